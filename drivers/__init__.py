@@ -1,0 +1,1 @@
+"""radar-hil: drivers package."""

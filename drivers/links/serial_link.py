@@ -1,0 +1,60 @@
+"""Serial link (pyserial): a USB-CDC tty, a UART, or a pty standing in for one.
+
+URL: ``serial:///dev/ttyACM0?baud=921600`` (any path pyserial opens, or a pyserial URL such
+as ``serial://loop://``). Parameters: ``baud`` (default 921600), ``rtscts`` (0/1).
+"""
+from __future__ import annotations
+
+import serial
+
+from drivers.errors import DeviceNotFoundError, LinkError
+from drivers.links.base import ByteLink
+
+
+class SerialLink(ByteLink):
+    """A :class:`ByteLink` over a pyserial port.
+
+    Parameters
+    ----------
+    url : str
+        The link URL (kept for messages).
+    port : str
+        Device path or pyserial URL.
+    baudrate : int
+        Line rate; irrelevant for USB-CDC and ptys, honoured by real UARTs.
+    """
+
+    def __init__(self, url: str, *, port: str, baudrate: int = 921600, rtscts: bool = False) -> None:
+        super().__init__(url)
+        try:
+            self._port = serial.serial_for_url(
+                port, baudrate=baudrate, rtscts=rtscts, timeout=0, write_timeout=2.0, exclusive=True
+            )
+        except (serial.SerialException, ValueError) as exc:
+            raise DeviceNotFoundError(f"cannot open serial port {port!r} for {url}: {exc}") from exc
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self._port.write(data)
+        except serial.SerialTimeoutException as exc:
+            raise LinkError(f"write to {self.url} timed out ({len(data)} bytes): is the device reading?") from exc
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"write to {self.url} failed: {exc}") from exc
+
+    def _read(self, timeout: float) -> bytes:
+        try:
+            self._port.timeout = timeout
+            first = self._port.read(1)  # blocks up to the timeout for the first byte
+            if not first:
+                return b""
+            waiting = self._port.in_waiting
+            return first + self._port.read(waiting) if waiting else first
+        except (serial.SerialException, OSError, TypeError) as exc:
+            # pyserial raises TypeError from read() on a port closed under it
+            raise LinkError(f"read from {self.url} failed: {exc}") from exc
+
+    def _close(self) -> None:
+        try:
+            self._port.close()
+        except (serial.SerialException, OSError):
+            pass  # closing a port whose device vanished: nothing left to release

@@ -1,0 +1,83 @@
+"""Runs a mock firmware on a device-side link end, in a thread of its own."""
+from __future__ import annotations
+
+import logging
+import threading
+
+from firmware_protocol import Frame, ProtocolError, StreamDecoder, decode_frame, encode_frame, encode_stream
+from firmware_protocol.frame import OVERHEAD
+from mocks.firmware.core import MockFirmware
+from mocks.phy.base import DeviceByteEnd, DevicePacketEnd
+
+log = logging.getLogger(__name__)
+
+_POLL_S = 0.05
+
+
+class BoardRunner:
+    """Connects a :class:`MockFirmware` to a device end and serves requests.
+
+    The firmware's ``transmit`` is wired to the end, so stream blocks and responses share
+    one write lock, as they share one wire.
+    """
+
+    def __init__(self, firmware: MockFirmware, end: DeviceByteEnd | DevicePacketEnd, *, url: str) -> None:
+        self.firmware = firmware
+        self.end = end
+        self.url = url
+        self._write_lock = threading.Lock()
+        self._stop = threading.Event()
+        if isinstance(end, DevicePacketEnd):
+            firmware.max_payload = min(firmware.max_payload, end.max_packet - OVERHEAD)
+            self._decoder: StreamDecoder | None = None
+        else:
+            self._decoder = StreamDecoder(on_error=self._on_rx_error)
+        firmware.transmit = self.transmit
+        self._thread = threading.Thread(target=self._serve, name=f"mock {firmware.board_name}", daemon=True)
+
+    def start(self) -> "BoardRunner":
+        self._thread.start()
+        return self
+
+    def transmit(self, frame: Frame) -> None:
+        with self._write_lock:
+            if self._decoder is not None:
+                self.end.write(encode_stream(frame))  # type: ignore[union-attr]
+            else:
+                self.end.send(encode_frame(frame))  # type: ignore[union-attr]
+
+    def _on_rx_error(self, exc: ProtocolError) -> None:
+        self.firmware.counters["rx_errors"] += 1
+
+    def _receive(self) -> list[Frame]:
+        if self._decoder is not None:
+            data = self.end.read(_POLL_S)  # type: ignore[union-attr]
+            return self._decoder.feed(data) if data else []
+        packet = self.end.recv(_POLL_S)  # type: ignore[union-attr]
+        if packet is None:
+            return []
+        try:
+            return [decode_frame(packet)]
+        except ProtocolError as exc:
+            self._on_rx_error(exc)
+            return []
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                frames = self._receive()
+            except OSError as exc:
+                if not self._stop.is_set():
+                    log.error("%s: device end failed: %s", self.url, exc)
+                return
+            for frame in frames:
+                response = self.firmware.handle_frame(frame)
+                if response is not None:
+                    self.transmit(response)
+
+    def stop(self) -> None:
+        """Stop serving and close the device end."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self.end.close()

@@ -1,0 +1,136 @@
+"""Frame codec, stream decoder and schema: behaviour a firmware engineer relies on."""
+from __future__ import annotations
+
+import struct
+import zlib
+
+import pytest
+
+from firmware_protocol import (
+    CrcError,
+    Frame,
+    FrameLengthError,
+    IncompatibleFlagsError,
+    ProtocolError,
+    StreamDecoder,
+    decode_body,
+    decode_frame,
+    encode_frame,
+    encode_stream,
+    make_frame,
+)
+from firmware_protocol import messages as m
+from firmware_protocol.schema import Direction, decode_payload, encode_payload, lookup, schema_hash
+
+
+def test_crc_is_iso_hdlc_check_value():
+    # The catalogue check value of CRC-32/ISO-HDLC.
+    assert zlib.crc32(b"123456789") == 0xCBF43926
+    frame = Frame(msg_id=2, seq=1, payload=b"123456789")
+    raw = encode_frame(frame)
+    assert struct.unpack("<I", raw[-4:])[0] == zlib.crc32(raw[:-4])
+
+
+def test_header_layout_matches_the_spec():
+    raw = encode_frame(Frame(msg_id=0x1234, seq=0xBEEF, payload=b"\xaa\xbb", flags=0x05, node=7))
+    assert raw[:10] == bytes([1, 0, 0x05, 7, 0x34, 0x12, 0xEF, 0xBE, 2, 0])
+    assert raw[10:12] == b"\xaa\xbb" and len(raw) == 16
+
+
+def test_errors_name_the_offset():
+    raw = bytearray(encode_frame(Frame(msg_id=2, seq=1, payload=b"abc")))
+    raw[-1] ^= 0xFF
+    with pytest.raises(CrcError, match="offset 13"):
+        decode_frame(bytes(raw))
+    with pytest.raises(FrameLengthError, match="offset 8"):
+        decode_frame(encode_frame(Frame(msg_id=2, seq=1, payload=b"abc")) + b"x")
+
+
+def test_unknown_incompat_flag_is_refused_but_unknown_flag_is_not():
+    body = struct.pack("<BBBBHHH", 1, 0x80, 0, 0, 2, 1, 0)
+    with pytest.raises(IncompatibleFlagsError, match="0x80"):
+        decode_frame(body + struct.pack("<I", zlib.crc32(body)))
+    body = struct.pack("<BBBBHHH", 1, 0, 0x80, 0, 2, 1, 0)
+    assert decode_frame(body + struct.pack("<I", zlib.crc32(body))).flags == 0x80
+
+
+def test_decoder_survives_arbitrary_chunking():
+    frames = [make_frame(m.PingRequest(nonce=i, data=bytes([i]) * i), seq=i) for i in range(50)]
+    wire = b"".join(encode_stream(f) for f in frames)
+    dec = StreamDecoder()
+    got = []
+    pos = 0
+    for size in [1, 2, 3, 5, 7, 250, 1000] * 100:
+        got += dec.feed(wire[pos : pos + size])
+        pos += size
+        if pos >= len(wire):
+            break
+    assert got == frames
+    assert dec.stats.error_count == 0 and dec.buffered == 0
+
+
+def test_decoder_resyncs_after_garbage_and_truncation():
+    a, b = (make_frame(m.PingRequest(nonce=n), seq=n) for n in (1, 2))
+    wire_a = encode_stream(a)
+    stream = b"\x13\x37garbage\x00" + wire_a[: len(wire_a) // 2] + b"\x00" + encode_stream(b)
+    dec = StreamDecoder()
+    assert dec.feed(stream) == [b]
+    assert dec.stats.error_count == 2 and dec.stats.discarded_bytes > 0
+
+
+def test_decoder_drops_oversize_without_buffering_it():
+    dec = StreamDecoder(max_payload=1024)
+    huge = encode_stream(Frame(msg_id=2, seq=1, payload=b"\x01" * 60000))
+    small = make_frame(m.PingRequest(nonce=5), seq=3)
+    out = []
+    for i in range(0, len(huge), 512):
+        out += dec.feed(huge[i : i + 512])
+        assert dec.buffered <= dec.max_encoded
+    out += dec.feed(encode_stream(small))
+    assert out == [small]
+    assert dec.stats.errors == {"oversize": 1}
+
+
+def test_every_core_message_round_trips_with_defaults():
+    for (msg_id, direction), spec in __import__("firmware_protocol.schema", fromlist=["REGISTRY"]).REGISTRY.items():
+        body = spec.cls()
+        assert decode_payload(spec, encode_payload(body)) == body, spec.name
+
+
+def test_payloads_extend_append_only():
+    spec = lookup(m.MsgId.PING, Direction.RESPONSE)
+    full = encode_payload(m.PingResponse(nonce=9, data=b"xy", uptime_s=1.5))
+    # An older board that does not send uptime_s: the field takes its default.
+    older = full[: -8]
+    assert decode_payload(spec, older) == m.PingResponse(nonce=9, data=b"xy", uptime_s=0.0)
+    # A newer board that appends a field we do not know: it is ignored.
+    assert decode_payload(spec, full + b"\x01\x02\x03") == m.PingResponse(nonce=9, data=b"xy", uptime_s=1.5)
+
+
+def test_schema_rejects_length_running_past_the_end():
+    spec = lookup(m.MsgId.PING, Direction.REQUEST)
+    bad = struct.pack("<II", 1, 100) + b"short"
+    with pytest.raises(ProtocolError, match="runs past the payload end"):
+        decode_payload(spec, bad)
+
+
+def test_error_response_decodes_as_nak():
+    req = make_frame(m.TableCommitRequest(table_id=1, crc32=5), seq=9)
+    from firmware_protocol.codec import nak_frame
+
+    nak = decode_body(nak_frame(req, m.Nak(code=5, detail=7, text="bad crc")))
+    assert isinstance(nak, m.Nak) and (nak.code, nak.detail, nak.text) == (5, 7, "bad crc")
+
+
+def test_schema_hash_is_stable_and_sensitive():
+    h = schema_hash()
+    assert h == schema_hash() and 0 < h < 2**64
+    from firmware_protocol import schema as sch
+
+    desc = sch.schema_description()
+    desc[0]["fields"][0][1] = "u16"  # a retyped field must change the hash
+    import hashlib
+    import json
+
+    text = json.dumps(desc, separators=(",", ":"), sort_keys=True)
+    assert int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") != h
