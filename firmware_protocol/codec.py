@@ -36,11 +36,14 @@ def nak_frame(request: Frame, nak: Any) -> Frame:
     )
 
 
+_STREAM, _RESPONSE, _ERROR = int(Flags.STREAM), int(Flags.RESPONSE), int(Flags.ERROR)
+
+
 def frame_direction(frame: Frame) -> Direction:
     """Direction implied by a frame's flags."""
-    if frame.flags & Flags.STREAM:
+    if frame.flags & _STREAM:
         return Direction.STREAM
-    if frame.flags & Flags.RESPONSE:
+    if frame.flags & _RESPONSE:
         return Direction.RESPONSE
     return Direction.REQUEST
 
@@ -52,6 +55,6 @@ def encode_body(body: Any) -> bytes:
 
 def decode_body(frame: Frame) -> Any:
     """Decode a frame's payload by its msg_id and flags (an ERROR response decodes as NAK)."""
-    if frame.flags & Flags.ERROR:
+    if frame.flags & _ERROR:
         return decode_payload(lookup(MsgId.NAK, Direction.RESPONSE), frame.payload)
     return decode_payload(lookup(frame.msg_id, frame_direction(frame)), frame.payload)

@@ -90,15 +90,15 @@ class Frame:
 
     @property
     def is_response(self) -> bool:
-        return bool(self.flags & Flags.RESPONSE)
+        return bool(self.flags & 0x01)
 
     @property
     def is_error(self) -> bool:
-        return bool(self.flags & Flags.ERROR)
+        return bool(self.flags & 0x02)
 
     @property
     def is_stream(self) -> bool:
-        return bool(self.flags & Flags.STREAM)
+        return bool(self.flags & 0x04)
 
 
 def encode_frame(frame: Frame) -> bytes:

@@ -213,7 +213,7 @@ def encode_payload(body: Any) -> bytes:
 
 def decode_payload(spec: MessageSpec, payload: bytes | memoryview) -> Any:
     """Decode ``payload`` as a body of ``spec``; :class:`SchemaError` names the bad offset."""
-    values: dict[str, Any] = {}
+    values: list[Any] = []  # in field order, so the body is built positionally (hot path)
     n = len(payload)
     off = 0
     for item in spec._layout:
@@ -221,7 +221,7 @@ def decode_payload(spec: MessageSpec, payload: bytes | memoryview) -> Any:
             break  # older, shorter payload: the rest take their defaults
         if isinstance(item, _Group):
             if off + item.packer.size <= n:
-                values.update(zip((f.name for f in item.fields), item.packer.unpack_from(payload, off)))
+                values.extend(item.packer.unpack_from(payload, off))
                 off += item.packer.size
                 continue
             for f in item.fields:  # a shorter payload may still end on a field boundary
@@ -230,7 +230,7 @@ def decode_payload(spec: MessageSpec, payload: bytes | memoryview) -> Any:
                 size = f.wire.size
                 if off + size > n:
                     raise SchemaError(f"{spec.name}.{f.name}: payload ends at offset {n} inside the field at offset {off}")
-                (values[f.name],) = struct.unpack_from("<" + f.wire.code, payload, off)
+                values.append(struct.unpack_from("<" + f.wire.code, payload, off)[0])
                 off += size
             continue
         psize = struct.calcsize(item.wire.prefix)
@@ -246,12 +246,12 @@ def decode_payload(spec: MessageSpec, payload: bytes | memoryview) -> Any:
         off += length
         if item.wire.text:
             try:
-                values[item.name] = data.decode("utf-8")
+                values.append(data.decode("utf-8"))
             except UnicodeDecodeError as exc:
                 raise SchemaError(f"{spec.name}.{item.name}: invalid UTF-8 at offset {off - length + exc.start}") from None
         else:
-            values[item.name] = data
-    return spec.cls(**values)
+            values.append(data)
+    return spec.cls(*values)
 
 
 def schema_description() -> list[dict[str, Any]]:

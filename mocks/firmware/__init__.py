@@ -1,0 +1,1 @@
+"""Mock board firmware: protocol core, tables, runner."""
