@@ -4,6 +4,7 @@
 ``schema`` (declarative message bodies, codec, schema hash) and ``messages`` (the core
 messages). See ``docs/protocol.md``.
 """
+from firmware_protocol import boards as boards  # registers the board messages
 from firmware_protocol import messages as messages  # registers the core messages
 from firmware_protocol.codec import decode_body, encode_body, make_frame
 from firmware_protocol.errors import (
@@ -24,6 +25,6 @@ __all__ = [
     "CrcError", "Direction", "Flags", "Frame", "FrameLengthError", "FramingError",
     "IncompatibleFlagsError", "MAX_PAYLOAD", "OversizeError", "PROTOCOL_VERSION",
     "ProtocolError", "SchemaError", "StreamDecoder", "TruncatedFrameError", "decode_body",
-    "decode_frame", "encode_body", "encode_frame", "encode_stream", "make_frame", "messages",
+    "decode_frame", "encode_body", "encode_frame", "encode_stream", "boards", "make_frame", "messages",
     "schema_hash",
 ]

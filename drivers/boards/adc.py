@@ -1,0 +1,115 @@
+"""Driver of the ADC board, the bench's clock master."""
+from __future__ import annotations
+
+import queue
+import time
+from typing import Iterator
+
+import numpy as np
+
+from drivers.boards.base import Board, CapabilityError
+from drivers.errors import LinkTimeoutError
+from drivers.stream_assembly import AcquiredFrame, FrameAssembler
+from firmware_protocol import ProtocolError, decode_body
+from firmware_protocol.boards import AdcConfigRequest, AdcConfigResponse, AdcInfoRequest, AdcInfoResponse, TableKind
+from firmware_protocol.messages import BoardKind, SampleFormat, StreamBlock, TriggerRequest
+
+
+class ADCBoard(Board):
+    """Complex I/Q sampling with a per-tick reception gate; streams STREAM_BLOCKs."""
+
+    KIND = BoardKind.ADC
+    NAME = "ADC board"
+    info: AdcInfoResponse
+
+    def __init__(self, client) -> None:
+        super().__init__(client)
+        self.config: AdcConfigResponse | None = None
+        self.decode_s = 0.0  #: host time spent decoding and assembling blocks (for benchmarks)
+
+    def read_info(self) -> AdcInfoResponse:
+        return self.client.request(AdcInfoRequest())
+
+    def configure(
+        self,
+        *,
+        sample_rate_hz: float,
+        gate_delay_s: float,
+        ticks_per_frame: int,
+        frame_interval_s: float = 0.0,
+        block_samples: int = 1024,
+    ) -> AdcConfigResponse:
+        """Sample clock, gate delay, frame length and block size, checked against ADC_INFO."""
+        info = self.info
+        self._limit("sample rate", sample_rate_hz, info.min_sample_rate_hz, info.max_sample_rate_hz, " Hz")
+        self._limit("gate delay", gate_delay_s, 0.0, np.nextafter(1.0 / sample_rate_hz, 0.0), " s")
+        self._limit("ticks per frame", ticks_per_frame, 1, info.max_ticks_per_frame)
+        self._limit("block size", block_samples, 1, info.max_block_samples, " samples")
+        if not info.sample_formats & (1 << SampleFormat.CI16):
+            raise CapabilityError(f"ADC board at {self.url} does not offer the ci16 sample format")
+        self.config = self.client.request(
+            AdcConfigRequest(
+                sample_rate_hz=sample_rate_hz, gate_delay_s=gate_delay_s, ticks_per_frame=ticks_per_frame,
+                frame_interval_s=frame_interval_s, block_samples=block_samples, sample_format=int(SampleFormat.CI16),
+            )
+        )
+        return self.config
+
+    def upload_gate_mask(self, table_id: int, mask: np.ndarray) -> int:
+        """Upload the per-tick reception gate (True = sample this tick)."""
+        return self.upload(table_id, np.asarray(mask, dtype=bool).astype(np.uint8), table_kind=TableKind.SAMPLE_MASK)
+
+    def trigger(self, n_frames: int) -> int:
+        """Start ``n_frames`` frames; returns the index of the first."""
+        return self.client.request(TriggerRequest(n_frames=n_frames)).first_frame
+
+    def drain(self) -> int:
+        """Discard stream frames waiting from an earlier run; returns how many."""
+        n = 0
+        while True:
+            try:
+                self.client.streams.get_nowait()
+                n += 1
+            except queue.Empty:
+                return n
+
+    def frames(self, n_frames: int, n_samples: int, *, timeout: float = 2.0) -> Iterator[AcquiredFrame]:
+        """Yield the next ``n_frames`` frames from the stream, in order.
+
+        A frame with missing samples is yielded with ``valid=False``. If the stream stops
+        for ``timeout`` seconds, the frames still owed are yielded as invalid and the
+        iterator raises :class:`LinkTimeoutError` after them.
+        """
+        assembler = FrameAssembler(n_samples)
+        emitted = 0
+        errors_seen = self.client.channel.stats.error_count
+        while emitted < n_frames:
+            try:
+                frame = self.client.streams.get(timeout=timeout)
+            except queue.Empty:
+                for f in assembler.flush():
+                    yield f
+                    emitted += 1
+                raise LinkTimeoutError(
+                    f"ADC board at {self.url}: stream stalled for {timeout:g} s after {emitted} of {n_frames} frames"
+                    f" ({self.client.stats.stream_dropped} stream frames dropped by the host queue,"
+                    f" {self.client.channel.stats.error_count} link errors)"
+                ) from None
+            t0 = time.perf_counter()
+            errors_now = self.client.channel.stats.error_count
+            if errors_now != errors_seen:
+                assembler.mark_link_error(f"{errors_now - errors_seen} link error(s) on {self.url}")
+                errors_seen = errors_now
+            try:
+                block = decode_body(frame)
+            except ProtocolError as exc:
+                assembler.mark_link_error(f"undecodable stream block: {exc}")
+                continue
+            if not isinstance(block, StreamBlock):
+                continue
+            done = assembler.add(block)
+            self.decode_s += time.perf_counter() - t0
+            for f in done:
+                if emitted < n_frames:
+                    yield f
+                    emitted += 1

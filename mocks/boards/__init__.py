@@ -1,0 +1,1 @@
+"""Mock firmware of the three bench boards (modulator, RF switch, ADC board)."""

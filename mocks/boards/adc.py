@@ -1,0 +1,182 @@
+"""Mock ADC board: the bench's clock master. It plays its reception-gate table on the
+sample clock, asks the shared tick line what the other boards play on the same ticks,
+and streams the digitised I/Q as STREAM_BLOCKs."""
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any, Callable
+
+import numpy as np
+
+from firmware_protocol.boards import AdcConfigResponse, AdcInfoResponse, BoardMsgId, TableKind
+from firmware_protocol.messages import (
+    ArmResponse,
+    BoardKind,
+    DeviceState,
+    MsgId,
+    NakCode,
+    SampleFormat,
+    StreamBlock,
+    StreamStatus,
+    TriggerResponse,
+)
+from mocks.firmware.core import MockFirmware
+from mocks.firmware.nak import NakReply
+from mocks.firmware.tables import CommittedTable
+from mocks.rf.synth import FrameSamples, TickTables
+
+log = logging.getLogger(__name__)
+
+#: Called by the ADC for each frame: (sample mask, tick period, gate delay, frame t0) -> samples.
+FramePlayer = Callable[[np.ndarray, float, float, float], FrameSamples]
+
+
+class MockAdcBoard(MockFirmware):
+    """Complex I/Q ADC with a per-tick reception gate, streaming blocks to the host."""
+
+    MIN_RATE_HZ = 1e3
+    MAX_RATE_HZ = 20e6
+    MAX_BLOCK_SAMPLES = 4096
+
+    def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001") -> None:
+        super().__init__(board_kind=BoardKind.ADC, serial=serial, board_name="mock ADC board")
+        self.player = player
+        self.bits = bits
+        self.config: Any = None
+        self.sample_index = 0
+        self.block_counter = 0
+        self.frame_index = 0
+        self.next_frame_s = 0.0  # simulated time of the next frame's first tick (never goes back)
+        self._run: threading.Thread | None = None
+        self._abort = threading.Event()
+        self.handlers.update({
+            BoardMsgId.ADC_INFO: self.on_info,
+            BoardMsgId.ADC_CONFIG: self.on_config,
+            MsgId.ARM: self.on_arm,
+            MsgId.TRIGGER: self.on_trigger,
+        })
+
+    # ------------------------------------------------------------------ requests
+    def on_info(self, req: Any) -> AdcInfoResponse:
+        return AdcInfoResponse(
+            channels=2, bits=self.bits, min_sample_rate_hz=self.MIN_RATE_HZ, max_sample_rate_hz=self.MAX_RATE_HZ,
+            max_block_samples=self.MAX_BLOCK_SAMPLES, sample_formats=1 << SampleFormat.CI16,
+            max_ticks_per_frame=self.tables.capacity,
+        )
+
+    def on_config(self, req: Any) -> AdcConfigResponse:
+        self._require_idle("ADC_CONFIG")
+        if not self.MIN_RATE_HZ <= req.sample_rate_hz <= self.MAX_RATE_HZ:
+            raise NakReply(NakCode.OUT_OF_RANGE, int(self.MAX_RATE_HZ),
+                           f"sample rate {req.sample_rate_hz:g} Hz outside {self.MIN_RATE_HZ:g}..{self.MAX_RATE_HZ:g} Hz")
+        tick = 1.0 / req.sample_rate_hz
+        if not 0.0 <= req.gate_delay_s < tick:
+            raise NakReply(NakCode.OUT_OF_RANGE, 0, f"gate delay {req.gate_delay_s:g} s outside 0..{tick:g} s (one tick)")
+        if not 1 <= req.block_samples <= self.MAX_BLOCK_SAMPLES:
+            raise NakReply(NakCode.OUT_OF_RANGE, self.MAX_BLOCK_SAMPLES, f"block of {req.block_samples} samples outside 1..{self.MAX_BLOCK_SAMPLES}")
+        if req.sample_format != SampleFormat.CI16:
+            raise NakReply(NakCode.OUT_OF_RANGE, int(SampleFormat.CI16), f"sample format {req.sample_format} not supported")
+        if not 1 <= req.ticks_per_frame <= self.tables.capacity:
+            raise NakReply(NakCode.OUT_OF_RANGE, self.tables.capacity, f"{req.ticks_per_frame} ticks per frame outside 1..{self.tables.capacity}")
+        duration = req.ticks_per_frame * tick
+        interval = req.frame_interval_s or duration
+        if interval < duration * (1 - 1e-12):
+            raise NakReply(NakCode.OUT_OF_RANGE, 0, f"frame interval {interval:g} s shorter than the frame ({duration:g} s)")
+        self.config = req
+        return AdcConfigResponse(
+            sample_rate_hz=req.sample_rate_hz, gate_delay_s=req.gate_delay_s, ticks_per_frame=req.ticks_per_frame,
+            frame_interval_s=interval, block_samples=req.block_samples, sample_format=req.sample_format,
+        )
+
+    def on_table_committed(self, table_id: int, table: CommittedTable) -> None:
+        if table.table_kind != TableKind.SAMPLE_MASK or table.entry_size != 1:
+            raise NakReply(NakCode.BAD_PAYLOAD, table.table_kind, "ADC tables are SAMPLE_MASK (u8 per tick)")
+
+    def _mask(self) -> np.ndarray:
+        return self.tables.get(self.selected_table).as_array("u1") != 0
+
+    def on_arm(self, req: Any) -> ArmResponse:
+        self._require_idle("ARM")
+        if self.config is None:
+            raise NakReply(NakCode.BAD_STATE, 0, "ARM before ADC_CONFIG")
+        mask = self._mask()
+        if mask.size != self.config.ticks_per_frame:
+            raise NakReply(NakCode.BAD_STATE, mask.size,
+                           f"gate table has {mask.size} ticks, ADC_CONFIG says {self.config.ticks_per_frame} per frame")
+        if not mask.any():
+            raise NakReply(NakCode.BAD_STATE, 0, "gate table opens the gate on no tick")
+        self.sample_index = self.block_counter = self.frame_index = 0
+        self.state = DeviceState.ARMED
+        return ArmResponse(state=int(self.state))
+
+    def on_trigger(self, req: Any) -> TriggerResponse:
+        if self.state is not DeviceState.ARMED:
+            raise NakReply(NakCode.BAD_STATE, int(self.state), f"TRIGGER while {self.state.name} (ARM first)")
+        if req.n_frames < 1:
+            raise NakReply(NakCode.OUT_OF_RANGE, 1, "TRIGGER needs n_frames >= 1")
+        self.state = DeviceState.RUNNING
+        self._abort.clear()
+        first = self.frame_index
+        self._run = threading.Thread(target=self._acquire, args=(req.n_frames,), name="mock ADC run", daemon=True)
+        self._run.start()
+        return TriggerResponse(state=int(self.state), first_frame=first)
+
+    def on_abort(self, req: Any) -> Any:
+        self.stop_run()
+        return super().on_abort(req)
+
+    # ------------------------------------------------------------------ the run
+    def stop_run(self) -> None:
+        """Stop a running acquisition and wait for its thread."""
+        self._abort.set()
+        run = self._run
+        if run is not None and run is not threading.current_thread():
+            run.join(timeout=5.0)
+        self._run = None
+
+    def _acquire(self, n_frames: int) -> None:
+        cfg = self.config
+        mask = self._mask()
+        tick = 1.0 / cfg.sample_rate_hz
+        interval = cfg.frame_interval_s or mask.size * tick
+        try:
+            for _ in range(n_frames):
+                if self._abort.is_set():
+                    return
+                t0 = self.next_frame_s
+                self.next_frame_s += interval
+                samples = self.player(mask, tick, cfg.gate_delay_s, t0)
+                self._stream_frame(samples, cfg.block_samples)
+                self.frame_index += 1
+                self.counters["frames_done"] += 1
+        except Exception:  # a simulator fault: the board goes to FAULT, like real firmware would
+            log.exception("mock ADC run failed")
+            self.state = DeviceState.FAULT
+            return
+        finally:
+            if self.state is DeviceState.RUNNING:
+                self.state = DeviceState.IDLE
+
+    def _stream_frame(self, samples: FrameSamples, block_samples: int) -> None:
+        codes = samples.codes
+        n = codes.shape[0]
+        for start in range(0, n, block_samples):
+            part = codes[start : start + block_samples]
+            status = StreamStatus.CLIPPING if samples.clipped else StreamStatus.NONE
+            if start == 0:
+                status |= StreamStatus.FRAME_START
+            if start + block_samples >= n:
+                status |= StreamStatus.FRAME_END
+            self.emit_block(part, status)
+
+    def emit_block(self, part: np.ndarray, status: int, *, dropped: int = 0) -> None:
+        """Send one block of ci16 samples (``part`` is int16 [n, 2])."""
+        block = StreamBlock(
+            stream_id=0, sample_format=int(SampleFormat.CI16), status=int(status), sample_count=part.shape[0],
+            block_counter=self.block_counter & 0xFFFFFFFF, first_sample_index=self.sample_index,
+            dropped=dropped, frame_index=self.frame_index, samples=part.astype("<i2").tobytes(),
+        )
+        self.send_stream(block, seq=self.block_counter)
+        self.block_counter += 1
+        self.sample_index += part.shape[0] + dropped

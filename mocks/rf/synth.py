@@ -1,0 +1,268 @@
+"""The RF world: VCO + targets + array + noise + ADC -> the samples of one frame.
+
+For every sampled tick the beat signal of each target is the exact phase difference of
+the transmitted and the delayed signal (``docs/conventions.md``, I/Q convention),
+
+    s(t) = A exp(j 2 pi integral_{t - tau}^{t} f(u) du),
+    tau(t) = (2 R(t) - (x_tx + x_m) sin(theta)) / c,
+
+with ``f`` the VCO's actual trajectory (:mod:`mocks.rf.vco`), ``x_m`` the element the RF
+switch selects at that tick and ``R(t) = R0 + v t`` at the sample instant. Thermal noise,
+an optional interferer, quantisation and clipping follow. The VCO state and the noise
+stream carry over from frame to frame. Formulas: ``docs/simulation.md``.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mocks.rf.adc import ci16_to_complex, quantize_ci16
+from mocks.rf.errors import RfModelError
+from mocks.rf.scene import SPEED_OF_LIGHT, ArrayGeometry, Interferer, PointTarget
+from mocks.rf.trajectory import VcoTrajectory
+from mocks.rf.vco import VcoModel
+
+#: Longest two-way delay simulated, s (~15 km); also the VCO history kept between frames.
+MAX_DELAY_S = 1.0e-4
+
+
+@dataclass(frozen=True, eq=False)
+class TickTables:
+    """What the three boards play on the shared tick during one frame.
+
+    Attributes
+    ----------
+    tick_period_s : float
+        One tick of the ADC sample clock, s.
+    dac_code : ndarray of uint16, shape (n_ticks,)
+        Modulator DAC code applied at each tick start.
+    element : ndarray of uint8, shape (n_ticks,)
+        Receive element selected by the RF switch during each tick.
+    sample_mask : ndarray of bool, shape (n_ticks,)
+        Reception gate: a sample is taken during this tick.
+    gate_delay_s : float
+        Sample instant after the tick start, ``0 <= gate_delay_s < tick_period_s``.
+    """
+
+    tick_period_s: float
+    dac_code: np.ndarray
+    element: np.ndarray
+    sample_mask: np.ndarray
+    gate_delay_s: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tick_period_s) and self.tick_period_s > 0.0):
+            raise RfModelError(
+                f"TickTables.tick_period_s={self.tick_period_s!r} must be > 0 s")
+        if not 0.0 <= self.gate_delay_s < self.tick_period_s:
+            raise RfModelError(
+                f"TickTables.gate_delay_s={self.gate_delay_s!r} must lie in "
+                f"[0, tick_period_s={self.tick_period_s!r}) s")
+        n = np.shape(self.dac_code)
+        if len(n) != 1 or n[0] == 0:
+            raise RfModelError(f"TickTables.dac_code must be non-empty 1-D, got shape {n}")
+        for name, dtype in (("dac_code", np.uint16), ("element", np.uint8),
+                            ("sample_mask", np.bool_)):
+            raw = np.asarray(getattr(self, name))
+            if raw.shape != n:
+                raise RfModelError(
+                    f"TickTables.{name} has shape {raw.shape}, dac_code has {n}")
+            if dtype is not np.bool_ and raw.size and (
+                    raw.min() < 0 or raw.max() > np.iinfo(dtype).max
+                    or not np.array_equal(raw, np.round(raw))):
+                raise RfModelError(
+                    f"TickTables.{name} values must be integers in 0..{np.iinfo(dtype).max}, "
+                    f"got range {raw.min()!r}..{raw.max()!r}")
+            arr = raw.astype(dtype)  # copy: the tables may not change under the world
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def n_ticks(self) -> int:
+        """Number of ticks in the frame."""
+        return int(self.dac_code.size)
+
+    @property
+    def duration_s(self) -> float:
+        """Frame length, ``n_ticks * tick_period_s``, s."""
+        return self.n_ticks * self.tick_period_s
+
+    @property
+    def sample_ticks(self) -> np.ndarray:
+        """Indices of the ticks that take a sample, in sample order."""
+        return np.flatnonzero(self.sample_mask)
+
+    def sample_times_s(self) -> np.ndarray:
+        """Sample instants relative to the frame's first tick, s."""
+        return self.sample_ticks * self.tick_period_s + self.gate_delay_s
+
+
+@dataclass
+class FrameSamples:
+    """The ADC output of one frame.
+
+    Attributes
+    ----------
+    iq : ndarray of complex64, shape (n_samples,)
+        Host view of the samples (``codes / 32768``): quantised, clipped, full scale = 1.
+    codes : ndarray of int16, shape (n_samples, 2)
+        I, Q wire codes (``ci16``, left-aligned).
+    clipped : bool
+        Whether any sample of the frame clipped.
+    """
+
+    iq: np.ndarray
+    codes: np.ndarray
+    clipped: bool
+
+
+class RfWorld:
+    """The simulated radar scene as seen by the ADC board.
+
+    Parameters
+    ----------
+    targets : sequence of PointTarget
+        Reflectors (may be empty: noise only).
+    array : ArrayGeometry
+        Element positions; ``TickTables.element`` indexes ``array.positions_m``.
+    vco : VcoModel
+        The modulator's VCO.
+    noise_rms : float
+        RMS of the thermal noise on each of I and Q separately, fraction of full scale
+        (complex noise power ``2 * noise_rms**2``).
+    adc_bits : int
+        ADC resolution, 1..16.
+    seed : int
+        Seed of the noise (and any other randomness); the same seed and the same calls
+        give bit-identical frames.
+    interferer : Interferer, optional
+        Extra signal added at the ADC input (e.g. :class:`~mocks.rf.scene.CwInterferer`).
+
+    Notes
+    -----
+    Frames must be synthesised in time order. Between frames the modulator holds its last
+    code and the VCO keeps evolving; before the first frame it sits settled at the first
+    frame's first code. Frame ``k`` (counting calls from 0) draws its noise from
+    ``SeedSequence(seed, spawn_key=(k,))``.
+    """
+
+    def __init__(self, *, targets: Sequence[PointTarget], array: ArrayGeometry,
+                 vco: VcoModel, noise_rms: float = 1e-3, adc_bits: int = 12, seed: int = 1,
+                 interferer: Interferer | None = None) -> None:
+        self.targets = tuple(targets)
+        for i, tgt in enumerate(self.targets):
+            if not isinstance(tgt, PointTarget):
+                raise RfModelError(f"RfWorld targets[{i}] is {type(tgt).__name__}, "
+                                   f"not PointTarget")
+        if not (math.isfinite(noise_rms) and noise_rms >= 0.0):
+            raise RfModelError(f"RfWorld noise_rms={noise_rms!r} must be >= 0 (full scale)")
+        if not (isinstance(adc_bits, int) and 1 <= adc_bits <= 16):
+            raise RfModelError(f"RfWorld adc_bits={adc_bits!r} must be an int in 1..16")
+        if interferer is not None and not isinstance(interferer, Interferer):
+            raise RfModelError(f"RfWorld interferer {interferer!r} has no baseband() method")
+        self.array = array
+        self.vco = vco
+        self.noise_rms = float(noise_rms)
+        self.adc_bits = adc_bits
+        self.seed = int(seed)
+        self.interferer = interferer
+        self._history: VcoTrajectory | None = None
+        self._prev_end_s: float | None = None
+        self._frame_index = 0
+
+    @property
+    def frames_synthesized(self) -> int:
+        """How many frames this world has produced."""
+        return self._frame_index
+
+    def synthesize_frame(self, tables: TickTables, frame_t0_s: float) -> FrameSamples:
+        """Play one frame and return what the ADC delivers.
+
+        Parameters
+        ----------
+        tables : TickTables
+            Per-tick DAC code, element and reception gate.
+        frame_t0_s : float
+            Absolute time of the frame's first tick, s (``t = 0`` is the first tick of
+            frame 0); not earlier than the end of the previous frame.
+
+        Returns
+        -------
+        FrameSamples
+            One sample per tick with ``sample_mask`` set, in tick order.
+        """
+        traj = self._play(tables, frame_t0_s)
+        clean = self.beat_signal(traj, tables, frame_t0_s)
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed,
+                                                           spawn_key=(self._frame_index,)))
+        noise = rng.standard_normal((clean.size, 2))
+        x = clean + self.noise_rms * (noise[:, 0] + 1j * noise[:, 1])
+        if self.interferer is not None:
+            x = x + self.interferer.baseband(frame_t0_s, tables.sample_times_s())
+        codes, clipped = quantize_ci16(x, self.adc_bits)
+        # Commit the state only once the frame is complete.
+        self._history = traj.history(tables.duration_s, MAX_DELAY_S)
+        self._prev_end_s = frame_t0_s + tables.duration_s
+        self._frame_index += 1
+        return FrameSamples(iq=ci16_to_complex(codes), codes=codes, clipped=clipped)
+
+    def _play(self, tables: TickTables, frame_t0_s: float) -> VcoTrajectory:
+        """VCO trajectory of this frame in frame-local time, continuing the last one."""
+        if not math.isfinite(frame_t0_s):
+            raise RfModelError(f"frame_t0_s={frame_t0_s!r} is not finite")
+        if tables.dac_code.max() > self.vco.max_code:
+            raise RfModelError(
+                f"TickTables.dac_code {int(tables.dac_code.max())} exceeds the VCO DAC's "
+                f"max code {self.vco.max_code} (dac_bits={self.vco.dac_bits})")
+        if tables.element.max() >= self.array.n_elements:
+            raise RfModelError(
+                f"TickTables.element {int(tables.element.max())} out of range: the array "
+                f"has {self.array.n_elements} elements")
+        gap = 0.0
+        if self._prev_end_s is not None:
+            gap = frame_t0_s - self._prev_end_s
+            # Contiguous frames whose t0 was computed another way may differ by rounding.
+            slack = 1e-9 * tables.tick_period_s + 4.0 * math.ulp(abs(frame_t0_s))
+            if gap < -slack:
+                raise RfModelError(
+                    f"frame_t0_s={frame_t0_s!r} s precedes the end of the previous frame "
+                    f"({self._prev_end_s!r} s); frames must be synthesised in time order")
+            gap = max(gap, 0.0)
+        return self.vco.play(tables.dac_code, tables.tick_period_s, history=self._history,
+                             gap_s=gap, keep_s=MAX_DELAY_S)
+
+    def beat_signal(self, traj: VcoTrajectory, tables: TickTables,
+                    frame_t0_s: float) -> np.ndarray:
+        """Noise-free sum of the target beat tones at the sample instants (complex128).
+
+        Parameters
+        ----------
+        traj : VcoTrajectory
+            The frame's VCO trajectory in frame-local time (0 = first tick).
+        tables : TickTables
+            The frame's tables.
+        frame_t0_s : float
+            Absolute time of the first tick, s (for the target motion).
+        """
+        ticks = tables.sample_ticks
+        t_loc = tables.sample_times_s()
+        x_sum = self.array.positions_m[tables.element[ticks]] + self.array.tx_position_m
+        out = np.zeros(t_loc.size, dtype=np.complex128)
+        if not self.targets or t_loc.size == 0:
+            return out
+        i_t = traj.integral_cycles(t_loc)
+        for k, tgt in enumerate(self.targets):
+            # R0 + v t0 first: the small local time then keeps its precision.
+            r = (tgt.range_m + tgt.velocity_mps * frame_t0_s) + tgt.velocity_mps * t_loc
+            tau = (2.0 * r - x_sum * math.sin(tgt.azimuth_rad)) / SPEED_OF_LIGHT
+            lo, hi = float(tau.min()), float(tau.max())
+            if lo <= 0.0 or hi > MAX_DELAY_S:
+                raise RfModelError(
+                    f"targets[{k}] ({tgt!r}) has a two-way delay in [{lo!r}, {hi!r}] s at "
+                    f"frame_t0_s={frame_t0_s!r}; it must lie in (0, {MAX_DELAY_S!r}] s")
+            cyc = traj.beat_cycles(t_loc, tau, integral_at_t=i_t)
+            out += tgt.amplitude * np.exp(2j * np.pi * cyc)
+        return out
