@@ -112,7 +112,10 @@ class FrameAssembler:
             self._current_index = k
         part = self._current
         assert part is not None
-        if lost:
+        offset = block.first_sample_index - k * self.n_samples
+        if lost and offset > 0:
+            # Lost blocks before a frame's first block belong to earlier frames, whose
+            # missing samples flag them; here they are a hole in this frame.
             part.status |= FrameStatus.GAP
             part.problems.append(f"{lost} block(s) lost before block {block.block_counter}")
         if block.dropped or block.status & _OVERFLOW:
@@ -121,7 +124,6 @@ class FrameAssembler:
             part.problems.append(f"device dropped {block.dropped} sample(s) before block {block.block_counter}")
         if block.status & _CLIP:
             part.status |= FrameStatus.CLIPPING
-        offset = block.first_sample_index - k * self.n_samples
         n = block.sample_count
         if offset < 0 or offset + n > self.n_samples or len(block.samples) != 4 * n:
             part.status |= FrameStatus.GAP

@@ -1,31 +1,94 @@
-"""The ``hil`` command line."""
+"""The ``hil`` command line: acquire, selftest, devices, info."""
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+from pathlib import Path
+
+from drivers.errors import DeviceError
+from hil.errors import HilError
 
 
 def _cmd_selftest(args: argparse.Namespace) -> int:
     from hil.selftest import format_results, greet, run_mock_selftest
 
-    if args.url:
-        results = [greet(f"board {i}", url) for i, url in enumerate(args.url)]
-    else:
-        results = run_mock_selftest()
+    results = [greet(f"board {i}", url) for i, url in enumerate(args.url)] if args.url else run_mock_selftest()
     print(format_results(results))
     failed = [r for r in results if r.hello is None or not r.ping_ok]
     print(f"\n{len(results) - len(failed)} of {len(results)} boards answered")
     return 1 if failed else 0
 
 
+def _cmd_acquire(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from hil.bench import Bench
+    from hil.config import load_config
+    from hil.report import format_session
+
+    cfg = load_config(args.config)
+    n_frames = args.frames if args.frames is not None else cfg.bench.frames
+    out_dir = Path(args.out if args.out is not None else cfg.recording.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out_path = out_dir / "recording.h5"
+    print(f"config: {cfg.source}  mode: {cfg.bench.mode}  frames: {n_frames}")
+    bars: dict[str, tqdm] = {}
+
+    def setup_progress(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage) or bars.setdefault(stage, tqdm(total=total, desc=stage, unit="step", leave=False))
+        bar.n = done
+        bar.refresh()
+
+    with Bench.open(cfg, progress=setup_progress) as bench:
+        for bar in bars.values():
+            bar.close()
+        for name, board in bench.boards.items():
+            h = board.hello
+            print(f"  {name:9s} {board.url}  {h.board_name} serial {h.serial} fw {h.fw_major}.{h.fw_minor}.{h.fw_patch}")
+        with tqdm(total=n_frames, desc="acquire", unit="frame") as bar:
+            result = bench.acquire(n_frames, out_path=out_path, overwrite=args.overwrite,
+                                   on_frame=lambda frame, targets: bar.update(1))
+    print(format_session(result))
+    return 0 if result.ok else 1
+
+
+def _cmd_devices(args: argparse.Namespace) -> int:
+    from hil.devices import format_devices
+
+    print(format_devices())
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from hil.recording import summarize
+
+    print(summarize(args.recording))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil", description="radar-hil bench driver and acquisition")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("acquire", help="run an acquisition session and record it")
+    p.add_argument("config", nargs="?", help="bench config (TOML); default: the built-in mock bench")
+    p.add_argument("--frames", type=int, help="number of frames (default: bench.frames of the config)")
+    p.add_argument("--out", help="output directory for recording.h5 (default: recording.out_dir)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing recording.h5")
+    p.set_defaults(func=_cmd_acquire)
+
     p = sub.add_parser("selftest", help="start the mock boards (or open --url) and print each board's HELLO")
     p.add_argument("--url", action="append", help="greet a real board at this link URL instead (repeatable)")
     p.set_defaults(func=_cmd_selftest)
+
+    p = sub.add_parser("devices", help="list serial ports, USB devices and CAN interfaces")
+    p.set_defaults(func=_cmd_devices)
+
+    p = sub.add_parser("info", help="summarise a recording")
+    p.add_argument("recording", help="path of a recording.h5")
+    p.set_defaults(func=_cmd_info)
     return parser
 
 
@@ -33,7 +96,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (HilError, DeviceError) as exc:
+        # Typed errors carry a message made for the user; a traceback would only hide it.
+        print(f"hil {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

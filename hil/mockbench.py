@@ -1,6 +1,8 @@
 """The bench factory's mock side: the one place in ``hil`` that starts mock boards."""
 from __future__ import annotations
 
+from typing import Any
+
 from firmware_protocol.messages import BoardKind
 from mocks.firmware.core import MockFirmware
 from mocks.serve import ServedBoard, serve
@@ -26,3 +28,18 @@ def start_selftest_boards() -> dict[str, ServedBoard]:
             b.stop()
         raise
     return boards
+
+
+def start_mock_bench(config: Any):
+    """The full mock bench (boards on a shared tick, RF world) described by ``config.mock``."""
+    from mocks.bench import MockBench, MockScene
+    from mocks.rf import PointTarget
+
+    m = config.mock
+    scene = MockScene(
+        targets=[PointTarget(t.range_m, t.velocity_mps, t.azimuth_deg, t.amplitude) for t in m.targets],
+        positions_m=config.array.positions_m, seed=m.seed, noise_rms=m.noise_rms, ideal_vco=m.ideal_vco,
+        adc_bits=m.adc_bits, vco=dict(m.vco),
+    )
+    links = {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
+    return MockBench(scene, links)

@@ -25,7 +25,12 @@ class CapabilityError(DeviceError, ValueError):
     """A request exceeds what the board announced it can do; nothing was sent.
 
     Also a ``ValueError``: the bad value came from the caller (usually the config).
+    ``quantity`` names what was out of range ("sample rate", "gate delay", ...).
     """
+
+    def __init__(self, message: str, *, quantity: str = "") -> None:
+        super().__init__(message)
+        self.quantity = quantity
 
 
 class Board:
@@ -85,7 +90,8 @@ class Board:
     def _limit(self, what: str, value: float, lo: float, hi: float, unit: str = "") -> None:
         if not lo <= value <= hi:
             raise CapabilityError(
-                f"{self.NAME} at {self.url}: {what} = {value:g}{unit} outside the board's range {lo:g}..{hi:g}{unit}"
+                f"{self.NAME} at {self.url}: {what} = {value:g}{unit} outside the board's range {lo:g}..{hi:g}{unit}",
+                quantity=what,
             )
 
     def upload(self, table_id: int, entries: np.ndarray, *, table_kind: int) -> int:

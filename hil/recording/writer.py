@@ -341,6 +341,10 @@ class RecordingWriter:
         """Record a clean end of session and close the file (idempotent)."""
         self._finish(error=None)
 
+    def close_with_error(self, error: str) -> None:
+        """End the session recording why it ended early; ``closed_cleanly`` stays False."""
+        self._finish(error=error)
+
     def _finish(self, error: str | None) -> None:
         if self._closed:
             return

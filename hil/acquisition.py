@@ -1,0 +1,136 @@
+"""One acquisition session: arm, trigger N frames, assemble, process, record.
+
+Everything the host does per frame is timed separately (link decode, processing,
+recording) so ``bench/acquire_throughput.py`` can report where the time goes. A link or
+device failure mid-run ends the session with the frames so far committed to the
+recording and the error written into it.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from drivers.errors import DeviceError
+from drivers.stream_assembly import AcquiredFrame
+from hil.calibration import calibration_record
+from hil.processing import TARGET_DTYPE, ProcessingPlan
+from hil.recording import RecordingWriter, provenance
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SessionResult:
+    """What a session did."""
+
+    path: Path | None
+    frames: int = 0
+    invalid_frames: int = 0
+    targets_last_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, TARGET_DTYPE))
+    link_errors: dict[str, int] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    error: str = ""
+    timing_s: dict[str, float] = field(default_factory=dict)  #: host time totals per stage
+    frame_duration_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+
+def _processing_options(config: Any) -> dict[str, Any]:
+    proc = config.processing
+    opts = dict(getattr(proc, "options", {}) or {})
+    if getattr(proc, "window", None):
+        opts.setdefault("window", proc.window)
+    return opts
+
+
+def run_session(
+    bench: Any,
+    n_frames: int,
+    *,
+    out_path: str | Path | None = None,
+    overwrite: bool = False,
+    on_frame: Callable[[AcquiredFrame, np.ndarray], None] | None = None,
+    stall_timeout_s: float = 5.0,
+) -> SessionResult:
+    """Acquire ``n_frames`` frames on an open :class:`~hil.bench.Bench`.
+
+    Parameters
+    ----------
+    out_path : path, optional
+        Where to write the HDF5 recording; ``None`` records nothing.
+    on_frame : callable, optional
+        Called after each frame with the frame and its targets (progress bars, live plots).
+    stall_timeout_s : float
+        How long the ADC stream may stay silent before the session gives up.
+    """
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    cfg = bench.config
+    schedule = bench.schedule
+    mod, sw, adc = bench.boards_checked()
+    plan = ProcessingPlan(schedule, **_processing_options(cfg))
+    interval = cfg.bench.frame_interval_s or schedule.frame_duration_s
+    result = SessionResult(path=Path(out_path) if out_path else None, frame_duration_s=schedule.frame_duration_s)
+    timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0}
+    writer = None
+    if out_path is not None:
+        writer = RecordingWriter(
+            out_path, config_toml=cfg.to_toml(),
+            provenance=provenance(mock_seed=cfg.mock.seed if cfg.bench.mode == "mock" else None),
+            hello=bench.hello_info(), schedule_labels=schedule.labels(), schedule_ticks=schedule.ticks(),
+            schedule_attrs={"tick_period_s": schedule.tick_period_s, "gate_delay_s": schedule.gate_delay_s,
+                            "waveform": dict(schedule.waveform)},
+            positions_m=bench.positions_m, n_samples=schedule.n_samples,
+            calibration=calibration_record(bench.vf_table), overwrite=overwrite,
+            compression=None if cfg.recording.compression == "none" else cfg.recording.compression,
+        )
+    adc.decode_s = 0.0
+    try:
+        bench.arm_all(n_frames)
+        adc.trigger(n_frames)
+        for frame in adc.frames(n_frames, schedule.n_samples, timeout=stall_timeout_s):
+            t0 = time.perf_counter()
+            targets = plan.process(frame.iq, frame.index) if frame.valid else np.zeros(0, TARGET_DTYPE)
+            t1 = time.perf_counter()
+            if writer is not None:
+                writer.write_frame(
+                    t0_s=frame.index * interval, iq=frame.iq, valid=frame.valid, status=int(frame.status),
+                    dropped_samples=frame.dropped_samples, targets=targets,
+                )
+            t2 = time.perf_counter()
+            timing["processing"] += t1 - t0
+            timing["recording"] += t2 - t1
+            result.frames += 1
+            if not frame.valid:
+                result.invalid_frames += 1
+                result.problems.extend(f"frame {frame.index}: {p}" for p in frame.problems)
+            else:
+                result.targets_last_frame = targets
+            if on_frame is not None:
+                on_frame(frame, targets)
+    except DeviceError as exc:
+        result.error = str(exc)
+        log.error("session ended early: %s", exc)
+    except BaseException as exc:  # Ctrl-C or a bug: the recording still says why it ended
+        result.error = f"{type(exc).__name__}: {exc}"
+        raise
+    finally:
+        timing["link_decode"] = adc.decode_s
+        result.timing_s = timing
+        result.problems.extend(bench.abort_all())
+        result.link_errors = {name: b.client.channel.stats.error_count + b.client.stats.stream_dropped
+                              for name, b in bench.boards.items()}
+        if writer is not None:
+            if result.error:
+                writer.close_with_error(result.error)
+            else:
+                writer.close()
+    return result

@@ -1,0 +1,220 @@
+"""A bench opened from a config: boards connected, calibrated, tables uploaded, armed.
+
+``Bench.open(config)`` works the same for the mock bench and for hardware: in mock mode
+it first starts the mock boards (:mod:`hil.mockbench`) and then opens their link URLs
+through the very same drivers.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from drivers.boards import ADCBoard, Modulator, RFSwitch
+from drivers.boards.base import Board, CapabilityError
+from drivers.tables import TableCapacityError
+from hil.calibration import calibrate_vf
+from hil.config import BenchConfig, load_config
+from hil.errors import ConfigError
+from hil.schedule import Schedule, compile_schedule
+from hil.vf_table import VfTable
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int], None]
+
+
+#: Which config key a board limit traces back to.
+_KEY_OF_QUANTITY = {
+    "sample rate": "timing.sample_rate_hz",
+    "tick rate": "timing.sample_rate_hz",
+    "gate delay": "timing.gate_delay_s",
+    "block size": "timing.block_samples",
+    "ticks per frame": "waveform (ticks per frame)",
+}
+
+
+@contextlib.contextmanager
+def _config_key(key: str, source: str) -> Iterator[None]:
+    """Re-raise a board capability violation as a ConfigError naming the config key."""
+    try:
+        yield
+    except (CapabilityError, TableCapacityError) as exc:
+        key = _KEY_OF_QUANTITY.get(getattr(exc, "quantity", ""), key)
+        raise ConfigError(f"{key} (in {source}): {exc}") from exc
+
+
+class Bench:
+    """The three boards of one bench, ready to acquire with :meth:`acquire`.
+
+    Use :meth:`open`; close with :meth:`close` (or ``with``).
+
+    Attributes
+    ----------
+    config : BenchConfig
+    modulator, switch, adc : board drivers
+    vf_table : VfTable
+        The V-f characteristic the schedule was compiled with.
+    schedule : Schedule
+    """
+
+    def __init__(self, config: BenchConfig) -> None:
+        self.config = config
+        self.mock: Any = None
+        self.modulator: Modulator | None = None
+        self.switch: RFSwitch | None = None
+        self.adc: ADCBoard | None = None
+        self.vf_table: VfTable | None = None
+        self.schedule: Schedule | None = None
+
+    # ------------------------------------------------------------------ opening
+    @classmethod
+    def open(cls, config: BenchConfig | str | None = None, *, progress: Progress | None = None) -> "Bench":
+        """Connect every board, calibrate, compile the schedule, upload and arm.
+
+        Parameters
+        ----------
+        config : BenchConfig, path or None
+            None opens the built-in default mock bench.
+        progress : callable, optional
+            ``progress(stage, done, total)`` during calibration and upload.
+        """
+        cfg = config if isinstance(config, BenchConfig) else load_config(config)
+        bench = cls(cfg)
+        try:
+            bench._connect()
+            bench._prepare(progress)
+        except BaseException:
+            bench.close()
+            raise
+        return bench
+
+    def _link(self, name: str) -> tuple[str, dict[str, Any]]:
+        if self.mock is not None:
+            return self.mock.url(name), self.mock.open_kwargs(name)
+        return getattr(self.config.links, name), {}
+
+    def _connect(self) -> None:
+        cfg = self.config
+        if cfg.bench.mode == "mock":
+            from hil.mockbench import start_mock_bench
+
+            self.mock = start_mock_bench(cfg)
+        for name, cls in (("modulator", Modulator), ("switch", RFSwitch), ("adc", ADCBoard)):
+            url, kwargs = self._link(name)
+            setattr(self, name, cls.open(url, **kwargs))
+            log.info("%s: %s", name, url)
+
+    def _prepare(self, progress: Progress | None) -> None:
+        cfg = self.config
+        mod, sw, adc = self.boards_checked()
+        self.vf_table = self._vf_table(progress)
+        self.schedule = sched = compile_schedule(
+            cfg.waveform, vf_table=self.vf_table, sample_rate_hz=cfg.timing.sample_rate_hz,
+            gate_delay_s=cfg.timing.gate_delay_s,
+        )
+        n_array = len(cfg.array.positions_m)
+        if sw.n_elements < n_array:
+            raise ConfigError(
+                f"array.positions_m lists {n_array} elements, the RF switch at {sw.url} has {sw.n_elements}"
+            )
+        if sched.element.max(initial=0) >= n_array:
+            raise ConfigError(
+                f"waveform selects element {int(sched.element.max())}, array.positions_m has {n_array} elements"
+            )
+        rate = cfg.timing.sample_rate_hz
+        src = str(cfg.source)
+        if progress:
+            progress("upload", 0, 3)
+        with _config_key("waveform (modulator DAC table)", src):
+            mod.configure(idle_code=int(sched.dac_code[0]))
+            mod.upload_codes(0, sched.dac_code, tick_rate_hz=rate)
+        if progress:
+            progress("upload", 1, 3)
+        with _config_key("waveform.elements (RF switch table)", src):
+            sw.configure(idle_element=int(sched.element[0]))
+            sw.upload_elements(0, sched.element, tick_rate_hz=rate)
+        if progress:
+            progress("upload", 2, 3)
+        with _config_key("timing", src):
+            adc.configure(
+                sample_rate_hz=rate, gate_delay_s=cfg.timing.gate_delay_s, ticks_per_frame=sched.n_ticks,
+                frame_interval_s=cfg.bench.frame_interval_s, block_samples=cfg.timing.block_samples,
+            )
+        with _config_key("waveform (ADC gate table)", src):
+            adc.upload_gate_mask(0, sched.sample_mask)
+        if progress:
+            progress("upload", 3, 3)
+        for board in (mod, sw, adc):
+            board.select(0)
+
+    def _vf_table(self, progress: Progress | None) -> VfTable:
+        cal = self.config.calibration
+        mod = self.boards_checked()[0]
+        bits = mod.info.dac_bits
+        if cal.mode == "counter":
+            report = (lambda done, total: progress("calibration", done, total)) if progress else None
+            return calibrate_vf(mod, points=cal.points, gate_time_s=cal.gate_time_s, progress=report)
+        if cal.mode == "table":
+            return VfTable(cal.codes, cal.freqs_hz, dac_bits=bits)
+        return VfTable.linear(cal.f_min_hz, cal.f_max_hz, dac_bits=bits)
+
+    def boards_checked(self) -> tuple[Modulator, RFSwitch, ADCBoard]:
+        """The three drivers (raises if the bench is closed)."""
+        if self.modulator is None or self.switch is None or self.adc is None:
+            raise RuntimeError("the bench is not open")
+        return self.modulator, self.switch, self.adc
+
+    @property
+    def boards(self) -> dict[str, Board]:
+        return {n: b for n, b in (("modulator", self.modulator), ("switch", self.switch), ("adc", self.adc)) if b}
+
+    # ------------------------------------------------------------------ running
+    def acquire(self, n_frames: int | None = None, **kwargs: Any):
+        """Run an acquisition session; see :func:`hil.acquisition.run_session`."""
+        from hil.acquisition import run_session
+
+        return run_session(self, self.config.bench.frames if n_frames is None else n_frames, **kwargs)
+
+    def arm_all(self, n_frames: int) -> None:
+        """Arm the followers first, then the clock master."""
+        mod, sw, adc = self.boards_checked()
+        adc.drain()
+        mod.arm(n_frames)
+        sw.arm(n_frames)
+        adc.arm(n_frames)
+
+    def abort_all(self) -> list[str]:
+        """ABORT every board; returns the errors of boards that did not answer."""
+        errors = []
+        for name, board in self.boards.items():
+            try:
+                board.abort()
+            except Exception as exc:  # keep aborting the others, report all
+                errors.append(f"{name}: {exc}")
+        return errors
+
+    def close(self) -> None:
+        """Close every link, then stop the mock boards (if any)."""
+        for board in self.boards.values():
+            board.close()
+        self.modulator = self.switch = self.adc = None
+        if self.mock is not None:
+            self.mock.close()
+            self.mock = None
+
+    def __enter__(self) -> "Bench":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def hello_info(self) -> dict[str, dict[str, Any]]:
+        """Each board's HELLO and capabilities (for the recording)."""
+        return {name: board.describe() for name, board in self.boards.items()}
+
+    @property
+    def positions_m(self) -> np.ndarray:
+        return np.asarray(self.config.array.positions_m, dtype=float)

@@ -1,0 +1,284 @@
+"""Detection on range profiles: non-coherent integration, CFAR, peak picking, sub-bin
+interpolation and sidelobe rejection.
+
+Integration
+    ``P[k] = mean over chirps (and elements) of |X[k]|^2`` (square law, ``L = n_chirps``
+    non-coherent looks).
+CFAR
+    A cell is declared when ``P[k] > alpha * Z[k]``, with ``Z`` estimated from ``n =
+    2 * train_cells`` training cells at offsets ``+-(guard_cells + 1 + j *
+    train_spacing)`` bins (scaled by the zero-padding factor; the axis is circular, as the
+    complex-I/Q spectrum is). Training cells are two bins apart by default because
+    Hann-windowed white noise is correlated between adjacent bins (power correlation 4/9)
+    and nearly independent two bins apart (1/36), which the false-alarm formulas assume.
+    ``alpha`` is set for a stated false-alarm probability per cell ``pfa`` in complex
+    Gaussian noise, cell and training cells ``Gamma(L)``-distributed:
+
+    - ``"os"`` (default), ordered statistic: ``Z`` = the ``rank``-th smallest training cell
+      (default ``rank = ceil(3 n / 4)``), so up to ``n - rank`` training cells may hold other
+      targets without masking a weaker one nearby. ``pfa = int_0^1 Q(L, alpha F^-1(u))
+      Beta(u; rank, n - rank + 1) du`` (``F`` the Gamma(L) CDF), solved numerically
+      (:func:`os_cfar_alpha`; for ``L = 1`` it is ``prod_{i<rank} (n - i) / (n - i + alpha)``).
+    - ``"ca"``, cell averaging: ``Z`` = mean of the training cells; ``pfa =
+      I_{1/(1+beta)}(n L, L)`` with ``alpha = n beta`` (:func:`ca_cfar_alpha`). Optimal in
+      homogeneous noise but masked by a strong neighbour.
+Peaks
+    Local maxima above the threshold, interpolated by the range plan's window kernel
+    (bias-free log-parabolic offset, scalloping-corrected level: ``power_db = 10 log10
+    P[k] - 20 log10 K(delta)``, so a tone of amplitude ``A`` reads ``20 log10 A``).
+Sidelobes
+    With zero padding the window's sidelobes are resolved into local maxima. A peak whose
+    level is below a stronger peak's level times the window's sidelobe envelope at their
+    distance, plus ``sidelobe_margin_db``, cannot be told from that peak's sidelobe and
+    is dropped (``sidelobe_margin_db=None`` keeps everything).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.integrate import IntegrationWarning, quad
+from scipy.optimize import brentq
+from scipy.special import betaincinv, betaln, gammaincc, gammaincinv
+
+from hil.errors import ConfigError
+from hil.processing.range import RangePlan
+
+__all__ = ["ca_cfar_alpha", "os_cfar_alpha", "Cfar", "Detections", "Detector"]
+
+
+def _check_cfar_args(pfa: float, n_train: int, n_looks: int) -> None:
+    if not 0.0 < pfa < 1.0:
+        raise ConfigError(f"pfa = {pfa!r} must be in (0, 1)")
+    if n_train < 1 or n_looks < 1:
+        raise ConfigError(f"n_train = {n_train!r} and n_looks = {n_looks!r} must be >= 1")
+
+
+@functools.lru_cache(maxsize=64)
+def ca_cfar_alpha(pfa: float, n_train: int, n_looks: int = 1) -> float:
+    """Threshold factor of a square-law cell-averaging CFAR in complex Gaussian noise.
+
+    Parameters
+    ----------
+    pfa : float
+        False-alarm probability per cell, in (0, 1).
+    n_train : int
+        Number of independent training cells.
+    n_looks : int, optional
+        Non-coherently integrated looks per cell. Default 1.
+
+    Returns
+    -------
+    float
+        ``alpha`` with ``P(cell > alpha * mean(training)) = pfa``; for one look
+        ``n_train * (pfa ** (-1 / n_train) - 1)``.
+    """
+    _check_cfar_args(pfa, n_train, n_looks)
+    one_minus_x = float(betaincinv(n_train * n_looks, n_looks, pfa))  # = 1 / (1 + beta)
+    return n_train * (1.0 - one_minus_x) / one_minus_x
+
+
+def _os_pfa(alpha: float, n_train: int, rank: int, n_looks: int) -> float:
+    """False-alarm probability of an OS-CFAR with factor ``alpha`` (see module docstring)."""
+    log_norm = betaln(rank, n_train - rank + 1)
+
+    def integrand(u: float) -> float:
+        density = math.exp((rank - 1) * math.log(u) + (n_train - rank) * math.log1p(-u) - log_norm)
+        return float(gammaincc(n_looks, alpha * gammaincinv(n_looks, u))) * density
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IntegrationWarning)
+        return quad(integrand, 0.0, 1.0, epsabs=0.0, epsrel=1e-10, limit=200)[0]
+
+
+@functools.lru_cache(maxsize=64)
+def os_cfar_alpha(pfa: float, n_train: int, rank: int, n_looks: int = 1) -> float:
+    """Threshold factor of a square-law ordered-statistic CFAR in complex Gaussian noise.
+
+    Parameters
+    ----------
+    pfa : float
+        False-alarm probability per cell, in (0, 1).
+    n_train : int
+        Number of independent training cells.
+    rank : int
+        The threshold is ``alpha`` times the ``rank``-th smallest training cell,
+        ``1 <= rank <= n_train``.
+    n_looks : int, optional
+        Non-coherently integrated looks per cell. Default 1.
+
+    Returns
+    -------
+    float
+        ``alpha`` with ``P(cell > alpha * Z_(rank)) = pfa`` (solved to 1e-10 relative).
+    """
+    _check_cfar_args(pfa, n_train, n_looks)
+    if not 1 <= rank <= n_train:
+        raise ConfigError(f"os_rank = {rank!r} must be in 1..{n_train} (the number of training cells)")
+    hi = 1.0
+    while _os_pfa(hi, n_train, rank, n_looks) > pfa:
+        hi *= 4.0
+    target = math.log(pfa)
+    return float(brentq(lambda a: math.log(max(_os_pfa(a, n_train, rank, n_looks), 1e-300)) - target,
+                        hi / 4.0 if hi > 1.0 else 0.0, hi, xtol=1e-12, rtol=1e-10))
+
+
+class Cfar:
+    """Circular CFAR threshold (see the module docstring for the statistics).
+
+    Parameters
+    ----------
+    n_bins : int
+        Length of the circular power profile.
+    n_looks : int
+        Non-coherent looks integrated into each cell.
+    method : {"os", "ca"}, optional
+        Ordered-statistic (default) or cell-averaging.
+    pfa : float, optional
+        False-alarm probability per cell. Default 1e-6.
+    guard_cells, train_cells, train_spacing : int, optional
+        Guard bins each side of the cell under test (default 2, the Hann main-lobe half
+        width), training cells each side (default 8), spacing between training cells
+        (default 2); in unpadded bins.
+    os_rank : int, optional
+        Rank of the OS statistic. Default ``ceil(0.75 * 2 * train_cells)``.
+    zero_pad : float, optional
+        FFT zero-padding factor; offsets are scaled by it. Default 1.
+    """
+
+    def __init__(self, n_bins: int, *, n_looks: int, method: str = "os", pfa: float = 1e-6, guard_cells: int = 2,
+                 train_cells: int = 8, train_spacing: int = 2, os_rank: int | None = None,
+                 zero_pad: float = 1.0) -> None:
+        for name, value, low in (("guard_cells", guard_cells, 0), ("train_cells", train_cells, 1),
+                                 ("train_spacing", train_spacing, 1)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ConfigError(f"{name} = {value!r} must be an integer >= {low}")
+        one_side = np.round((guard_cells + 1 + np.arange(train_cells) * train_spacing) * zero_pad).astype(np.int64)
+        if 2 * one_side[-1] >= n_bins:
+            raise ConfigError(f"train_cells = {train_cells}, guard_cells = {guard_cells}, train_spacing = "
+                              f"{train_spacing} reach {one_side[-1]} bins each side, more than half the "
+                              f"{n_bins}-bin profile")
+        self.offsets = np.concatenate([-one_side[::-1], one_side])
+        n_train = int(self.offsets.size)
+        self.method = method
+        self.pfa = float(pfa)
+        if method == "ca":
+            self.rank = None
+            self.alpha = ca_cfar_alpha(self.pfa, n_train, int(n_looks))
+        elif method == "os":
+            self.rank = math.ceil(0.75 * n_train) if os_rank is None else os_rank
+            self.alpha = os_cfar_alpha(self.pfa, n_train, int(self.rank), int(n_looks))
+        else:
+            raise ConfigError(f"cfar = {method!r} must be 'os' or 'ca'")
+        self._index = (np.arange(n_bins)[:, None] + self.offsets[None, :]) % n_bins
+
+    def threshold(self, power: ArrayLike) -> np.ndarray:
+        """Detection threshold per cell for ``power`` of shape (..., n_bins)."""
+        cells = np.asarray(power)[..., self._index]
+        if self.rank is None:
+            return self.alpha * cells.mean(axis=-1)
+        return self.alpha * np.partition(cells, self.rank - 1, axis=-1)[..., self.rank - 1]
+
+
+class Detections(NamedTuple):
+    """Result of :meth:`Detector.detect`, one entry per reported peak, range ascending."""
+
+    bin: np.ndarray
+    delta: np.ndarray
+    range_m: np.ndarray
+    power_db: np.ndarray
+
+
+class Detector:
+    """CFAR detection with sub-bin interpolation on a :class:`RangePlan`'s spectra.
+
+    Parameters
+    ----------
+    range_plan : RangePlan
+        Gives the bins and looks, the window kernel, the zero padding and the axis.
+    pfa : float, optional
+        CFAR false-alarm probability per range cell. Default 1e-6.
+    cfar : {"os", "ca"}, optional
+        CFAR statistic. Default ``"os"``.
+    guard_cells, train_cells, train_spacing, os_rank :
+        CFAR geometry (see :class:`Cfar`).
+    sidelobe_margin_db : float or None, optional
+        Drop peaks within this margin of a stronger peak's sidelobe envelope. Default 6.
+    min_range_m, max_range_m : float, optional
+        Report only peaks in this range interval. Default: the whole axis.
+    max_targets : int, optional
+        Keep only the strongest peaks. Default: all.
+    """
+
+    def __init__(self, range_plan: RangePlan, *, pfa: float = 1e-6, cfar: str = "os", guard_cells: int = 2,
+                 train_cells: int = 8, train_spacing: int = 2, os_rank: int | None = None,
+                 sidelobe_margin_db: float | None = 6.0, min_range_m: float = 0.0, max_range_m: float | None = None,
+                 max_targets: int | None = None) -> None:
+        self.range_plan = range_plan
+        self.cfar = Cfar(range_plan.n_fft, n_looks=range_plan.n_chirps, method=cfar, pfa=pfa,
+                         guard_cells=guard_cells, train_cells=train_cells, train_spacing=train_spacing,
+                         os_rank=os_rank, zero_pad=range_plan.zero_pad)
+        upper = np.inf if max_range_m is None else float(max_range_m)
+        if not float(min_range_m) < upper:
+            raise ConfigError(f"min_range_m = {min_range_m!r} must be below max_range_m = {max_range_m!r}")
+        if max_targets is not None and (isinstance(max_targets, bool) or max_targets < 1):
+            raise ConfigError(f"max_targets = {max_targets!r} must be None or an integer >= 1")
+        self.min_range_m = float(min_range_m)
+        self.max_range_m = upper
+        self.max_targets = max_targets
+        self.sidelobe_margin_db = sidelobe_margin_db
+
+    @staticmethod
+    def integrate(spectrum: np.ndarray) -> np.ndarray:
+        """Non-coherent integration: mean ``|X|^2`` over chirps (axis -2), float64."""
+        re = spectrum.real.astype(np.float64)
+        im = spectrum.imag.astype(np.float64)
+        return np.mean(re * re + im * im, axis=-2)
+
+    def _sidelobe_mask(self, position: np.ndarray, bin_power: np.ndarray, level: np.ndarray) -> np.ndarray:
+        """Keep-mask: False for peaks explained by a stronger peak's sidelobes."""
+        if self.sidelobe_margin_db is None or position.size < 2:
+            return np.ones(position.size, dtype=bool)
+        n_fft = self.range_plan.n_fft
+        distance = np.abs((position[None, :] - position[:, None] + n_fft / 2) % n_fft - n_fft / 2)
+        leak = level[:, None] * self.range_plan.kernel.sidelobe_envelope(distance) ** 2
+        leak *= 10.0 ** (self.sidelobe_margin_db / 10.0)
+        stronger = level[:, None] > level[None, :]  # row i stronger than column j
+        return ~np.any(stronger & (bin_power[None, :] < leak), axis=0)
+
+    def detect(self, power: np.ndarray) -> tuple[Detections, np.ndarray]:
+        """Detect targets in one integrated power profile.
+
+        Parameters
+        ----------
+        power : numpy.ndarray, shape (n_fft,)
+            Output of :meth:`integrate`.
+
+        Returns
+        -------
+        detections : Detections
+            Interpolated peaks above the CFAR threshold, range ascending.
+        threshold : numpy.ndarray, shape (n_fft,)
+            The CFAR threshold (same units as ``power``).
+        """
+        threshold = self.cfar.threshold(power)
+        bins = np.flatnonzero((power > threshold) & (power > np.roll(power, 1)) & (power >= np.roll(power, -1)))
+        delta, scallop_db = self.range_plan.kernel.sub_bin(power, bins)
+        n_fft = self.range_plan.n_fft
+        position = np.mod(bins + delta, n_fft)
+        level = power[bins] / 10.0 ** (scallop_db / 10.0)  # scalloping-corrected |A|^2
+        keep = self._sidelobe_mask(position, power[bins], level)
+        range_m = position * self.range_plan.bin_m
+        keep &= (range_m >= self.min_range_m) & (range_m <= self.max_range_m)
+        bins, delta, range_m, level = bins[keep], delta[keep], range_m[keep], level[keep]
+        if self.max_targets is not None and bins.size > self.max_targets:
+            strongest = np.sort(np.argsort(level)[::-1][: self.max_targets])
+            bins, delta, range_m, level = bins[strongest], delta[strongest], range_m[strongest], level[strongest]
+        order = np.argsort(range_m, kind="stable")
+        found = Detections(bins[order], delta[order], range_m[order], 10.0 * np.log10(level[order]))
+        return found, threshold

@@ -1,0 +1,42 @@
+"""Text a person reads at the bench: target tables and session summaries."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _cell(value: float, fmt: str) -> str:
+    return "-" if not np.isfinite(value) else format(value, fmt)
+
+
+def format_targets(targets: np.ndarray, *, title: str = "") -> str:
+    """A fixed-width table of target rows (range, velocity, azimuth, power)."""
+    lines = [title] if title else []
+    lines.append(f"{'#':>3} {'range m':>9} {'v m/s':>8} {'az deg':>7} {'power dB':>9}")
+    for i, row in enumerate(targets):
+        lines.append(
+            f"{i:>3} {_cell(row['range_m'], '9.3f')} {_cell(row['velocity_mps'], '8.2f')} "
+            f"{_cell(row['azimuth_deg'], '7.1f')} {_cell(row['power_db'], '9.1f')}"
+        )
+    if len(targets) == 0:
+        lines.append("    (no targets)")
+    return "\n".join(lines)
+
+
+def format_session(result) -> str:
+    """Summary lines of a :class:`~hil.acquisition.SessionResult`."""
+    lines = [
+        format_targets(result.targets_last_frame, title="Targets of the last valid frame:"),
+        "",
+        f"frames          {result.frames}",
+        f"invalid frames  {result.invalid_frames}",
+        "link errors     " + (", ".join(f"{k} {v}" for k, v in result.link_errors.items()) or "none"),
+    ]
+    if result.path is not None:
+        lines.append(f"recording       {result.path}")
+    if result.error:
+        lines.append(f"ENDED EARLY     {result.error}")
+    for p in result.problems[:10]:
+        lines.append(f"  problem: {p}")
+    if len(result.problems) > 10:
+        lines.append(f"  ... and {len(result.problems) - 10} more problems")
+    return "\n".join(lines)

@@ -1,0 +1,223 @@
+"""Range FFT, CFAR detection and sub-bin interpolation on synthesized frames.
+
+The I/Q is synthesized here from the closed form of docs/conventions.md for a static
+point target, ``s = A exp(j 2 pi f tau)``, ``tau = 2 R / c``, with ``f`` the schedule's
+commanded per-sample frequency (so the V-f table's DAC quantisation is in the signal),
+plus seeded circular complex Gaussian noise. Nothing of the processing is mocked.
+
+SNR below is the per-chirp range-profile SNR at the peak: ``A^2`` over the noise power
+per bin, ``sigma^2 * sum(w^2) / sum(w)^2 = 1.5 sigma^2 / N`` for a periodic Hann window.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+from hil.constants import C
+from hil.errors import ConfigError
+from hil.processing import TARGET_DTYPE, ProcessingPlan, RangePlan, ca_cfar_alpha, os_cfar_alpha
+from hil.schedule import FmcwSawtooth, SteppedSweep, TickPlan, compile_schedule
+from hil.vf_table import VfTable
+
+CODES = np.linspace(0, 65535, 33).round()
+U = CODES / 65535
+VF = VfTable(CODES, 76e9 + 1e9 * (U + 0.12 * U * (1 - U)))  # nonlinear VCO, 76-77 GHz
+
+FMCW = FmcwSawtooth(76.2e9, 300e6, 256, 16, flyback_ticks=4)
+FMCW_BIN = C / (2 * 300e6)
+STEPPED = SteppedSweep(76.3e9, 4e6, 64, sweeps=8, settle_ticks=1)
+STEPPED_BIN = C / (2 * 64 * 4e6)
+CASES = {"fmcw": (FMCW, FMCW_BIN, 256), "stepped": (STEPPED, STEPPED_BIN, 64)}
+
+
+def schedule_of(waveform):
+    return compile_schedule(waveform, vf_table=VF, sample_rate_hz=1e6, gate_delay_s=0.6e-6)
+
+
+SCHEDULES = {name: schedule_of(w) for name, (w, _, _) in CASES.items()}
+
+
+def synthesize(schedule, targets, noise_sigma, rng):
+    """Closed-form beat samples of static point targets [(range_m, amplitude), ...] + noise."""
+    iq = np.zeros(schedule.n_samples, dtype=np.complex128)
+    for range_m, amplitude in targets:
+        tau = 2.0 * range_m / C
+        iq += amplitude * np.exp(2j * np.pi * schedule.freq_hz * tau)
+    re, im = rng.standard_normal((2, schedule.n_samples))
+    noise = (re + 1j * im) * noise_sigma / np.sqrt(2.0)
+    return (iq + noise).astype(np.complex64)
+
+
+def sigma_for(snr_db, amplitude, n):
+    """Noise sigma giving the per-chirp profile SNR ``snr_db`` (see module docstring)."""
+    return amplitude * np.sqrt(n / (1.5 * 10 ** (snr_db / 10)))
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_range_axis_from_labels(case):
+    _, bin_m, n = CASES[case]
+    plan = RangePlan(SCHEDULES[case])
+    assert plan.mode == case and (plan.n_chirps, plan.samples_per_chirp) == ((16, 256) if case == "fmcw" else (8, n))
+    assert plan.bin_m == pytest.approx(bin_m, rel=1e-4)  # the fit sees the DAC-quantised frequencies
+    padded = RangePlan(SCHEDULES[case], n_fft=4 * n)
+    assert padded.bin_m == pytest.approx(bin_m / 4, rel=1e-4)
+    if case == "fmcw":  # R = f_beat c / (2 S) with S = B / (N T)
+        np.testing.assert_allclose(plan.beat_hz * C / (2 * 300e6 / 256e-6), plan.range_m, rtol=1e-4)
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("zero_pad", [1, 2])
+def test_sub_bin_range_and_power_at_high_snr(case, zero_pad):
+    """Window-aware interpolation: plain log-parabola would be off by up to 0.016 bin and
+    uncorrected scalloping by up to 1.42 dB, both beyond these tolerances."""
+    _, bin_m, n = CASES[case]
+    schedule = SCHEDULES[case]
+    plan = ProcessingPlan(schedule, n_fft=zero_pad * n)
+    rng = np.random.default_rng(7)
+    amplitude = 0.1
+    sigma = sigma_for(50.0, amplitude, n)
+    for offset in (0.0, 0.12, 0.25, 0.37, 0.5, 0.81):
+        range_m = (23 + offset) * bin_m
+        out = plan.process(synthesize(schedule, [(range_m, amplitude)], sigma, rng), frame_index=5)
+        assert out.dtype == TARGET_DTYPE and out.size == 1, out
+        assert abs(out["range_m"][0] - range_m) < 0.01 * plan.range_plan.bin_m
+        assert abs(out["power_db"][0] - 20 * np.log10(amplitude)) < 0.1
+        assert out["frame"][0] == 5 and np.isnan(out["velocity_mps"][0]) and np.isnan(out["azimuth_deg"][0])
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_range_within_005_bin_and_power_within_05_db_at_30_db_snr(case):
+    _, bin_m, n = CASES[case]
+    schedule = SCHEDULES[case]
+    plan = ProcessingPlan(schedule)
+    rng = np.random.default_rng(11)
+    amplitude = 0.05
+    sigma = sigma_for(30.0, amplitude, n)
+    for range_m in rng.uniform(5 * bin_m, (n - 5) * bin_m, size=12):
+        out = plan.process(synthesize(schedule, [(range_m, amplitude)], sigma, rng), 0)
+        assert out.size == 1, out
+        assert abs(out["range_m"][0] - range_m) < 0.05 * bin_m
+        assert abs(out["power_db"][0] - 20 * np.log10(amplitude)) < 0.5
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("separation, second_amplitude", [(3.0, 0.1), (3.4, 0.05), (5.5, 0.025)])
+def test_two_targets_three_or_more_bins_apart_both_found(case, separation, second_amplitude):
+    _, bin_m, n = CASES[case]
+    schedule = SCHEDULES[case]
+    truth = np.array([17.3, 17.3 + separation]) * bin_m
+    rng = np.random.default_rng(3)
+    iq = synthesize(schedule, [(truth[0], 0.1), (truth[1], second_amplitude)], sigma_for(40.0, 0.1, n), rng)
+    out = ProcessingPlan(schedule).process(iq, 1)
+    assert out.size == 2, out
+    assert np.all(np.abs(out["range_m"] - truth) < 0.1 * bin_m)
+    assert np.all(np.abs(out["power_db"] - 20 * np.log10([0.1, second_amplitude])) < 0.5)
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("cfar", ["os", "ca"])
+def test_pure_noise_false_alarms_within_cfar_bound(case, cfar):
+    """Raw CFAR exceedances match pfa; reported detections stay below the bound."""
+    schedule = SCHEDULES[case]
+    trials, pfa = 150, 1e-2
+    loose = ProcessingPlan(schedule, pfa=pfa, cfar=cfar)
+    default = ProcessingPlan(schedule, cfar=cfar)  # pfa = 1e-6
+    rng = np.random.default_rng(2024)
+    exceed = detections = default_detections = 0
+    for frame in range(trials):
+        iq = synthesize(schedule, [], 0.05, rng)
+        detections += loose.process(iq, frame).size
+        profile = loose.last_profile
+        exceed += int(np.count_nonzero(profile.power > profile.threshold))
+        default_detections += default.process(iq, frame).size
+    cells = trials * loose.range_plan.n_fft
+    expected = cells * pfa
+    assert 0.7 * expected < exceed < 1.4 * expected  # two-sided: the threshold is calibrated
+    assert detections <= expected + 5 * np.sqrt(expected)
+    # Default pfa: expected cells * 1e-6 << 1; three or more would have probability < 1e-4.
+    assert default_detections <= 2
+
+
+def test_cfar_alpha_matches_single_look_closed_forms():
+    for n_train in (4, 16, 32):
+        for pfa in (1e-2, 1e-6):
+            assert ca_cfar_alpha(pfa, n_train) == pytest.approx(n_train * (pfa ** (-1 / n_train) - 1), rel=1e-9)
+            rank = 3 * n_train // 4
+            alpha = os_cfar_alpha(pfa, n_train, rank)
+            closed = np.prod([(n_train - i) / (n_train - i + alpha) for i in range(rank)])
+            assert closed == pytest.approx(pfa, rel=1e-6)
+    assert ca_cfar_alpha(1e-6, 16, 16) < ca_cfar_alpha(1e-6, 16, 1)  # integration lowers the threshold
+    assert os_cfar_alpha(1e-6, 16, 12, 16) < os_cfar_alpha(1e-6, 16, 12, 1)
+
+
+def test_zero_padded_sidelobes_are_not_reported():
+    schedule = SCHEDULES["fmcw"]
+    iq = synthesize(schedule, [(20.3, 0.5)], sigma_for(60.0, 0.5, 256), np.random.default_rng(0))
+    out = ProcessingPlan(schedule, n_fft=1024).process(iq, 0)
+    assert out.size == 1 and abs(out["range_m"][0] - 20.3) < 0.01 * FMCW_BIN
+    assert abs(out["power_db"][0] - 20 * np.log10(0.5)) < 0.1
+    # Without the sidelobe check the resolved Hann sidelobes (about -31 dB) are detected.
+    assert ProcessingPlan(schedule, n_fft=1024, sidelobe_margin_db=None).process(iq, 0).size > 1
+
+
+class BitReversedSweep(SteppedSweep):
+    """Test-only waveform kind: the steps of each sweep transmitted in bit-reversed order
+    (US 8,232,914, seventh embodiment), built on the public extension point."""
+
+    kind: ClassVar[str] = "test_bit_reversed"
+
+    def tick_plan(self) -> TickPlan:
+        plan = super().tick_plan()
+        bits = int(np.log2(self.steps))
+        slots = np.arange(self.steps)
+        order = np.array([int(format(m, f"0{bits}b")[::-1], 2) for m in slots])
+        per_step = self.settle_ticks + 1
+        freq = plan.freq_hz.reshape(self.sweeps, self.steps, per_step)[:, order, :].ravel()
+        return TickPlan(freq_hz=freq, element=plan.element, gate=plan.gate, phase=plan.phase,
+                        chirp=plan.chirp, ramp=plan.ramp, index_in_chirp=plan.index_in_chirp)
+
+
+def test_permuted_step_order_is_rearranged_by_the_labels():
+    ordered, permuted = STEPPED, BitReversedSweep(76.3e9, 4e6, 64, sweeps=8, settle_ticks=1)
+    s_perm = schedule_of(permuted)
+    assert not np.all(np.diff(s_perm.freq_hz[:64]) > 0)  # really transmitted out of order
+    rng = np.random.default_rng(5)
+    truth = [(12.34, 0.1), (20.0, 0.05)]
+    found = [ProcessingPlan(s).process(synthesize(s, truth, 0.01, rng), 0)
+             for s in (schedule_of(ordered), s_perm)]
+    for out in found:
+        np.testing.assert_allclose(out["range_m"], [r for r, _ in truth], atol=0.05 * STEPPED_BIN)
+
+
+def test_element_cycling_integrates_all_chirps():
+    schedule = schedule_of(FmcwSawtooth(76.2e9, 300e6, 256, 16, elements=(0, 1, 2, 3)))
+    plan = ProcessingPlan(schedule)
+    np.testing.assert_array_equal(plan.range_plan.chirp_element, np.arange(16) % 4)
+    out = plan.process(synthesize(schedule, [(30.0, 0.1)], 0.01, np.random.default_rng(9)), 2)
+    assert out.size == 1 and abs(out["range_m"][0] - 30.0) < 0.01 * FMCW_BIN
+
+
+def test_last_profile_and_range_limits():
+    schedule = SCHEDULES["fmcw"]
+    iq = synthesize(schedule, [(10.0, 0.1), (40.0, 0.1)], 0.01, np.random.default_rng(1))
+    plan = ProcessingPlan(schedule, max_range_m=25.0)
+    out = plan.process(iq, 4)
+    assert out.size == 1 and abs(out["range_m"][0] - 10.0) < 0.01 * FMCW_BIN
+    profile = plan.last_profile
+    assert profile.frame == 4 and profile.spectrum.shape == (16, 256) and profile.spectrum.dtype == np.complex64
+    k = int(np.argmax(profile.power))
+    assert profile.range_m[k] == pytest.approx(10.0, abs=FMCW_BIN)
+    assert profile.power_db[k] > profile.threshold_db[k]
+    strongest = ProcessingPlan(schedule, max_targets=1).process(iq, 0)
+    assert strongest.size == 1
+
+
+def test_frame_of_wrong_length_is_refused():
+    plan = ProcessingPlan(SCHEDULES["stepped"])
+    with pytest.raises(ConfigError, match="512 samples"):
+        plan.process(np.zeros(511, dtype=np.complex64), 0)
+    with pytest.raises(ConfigError, match="n_fft"):
+        RangePlan(SCHEDULES["stepped"], n_fft=32)

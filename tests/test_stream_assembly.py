@@ -1,0 +1,78 @@
+"""Frame assembly from stream blocks: gaps are flagged, never patched."""
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.stream_assembly import FrameAssembler, FrameStatus
+from firmware_protocol.messages import SampleFormat, StreamBlock, StreamStatus
+
+N = 10  # samples per frame
+BLOCK = 4
+
+
+def _blocks(n_frames, rng):
+    """Blocks as the ADC board cuts them: frame-aligned, last block of a frame shorter."""
+    codes = rng.integers(-2000, 2000, size=(n_frames * N, 2), dtype=np.int16)
+    blocks, counter = [], 0
+    for k in range(n_frames):
+        for start in range(0, N, BLOCK):
+            part = codes[k * N + start : k * N + min(start + BLOCK, N)]
+            status = (StreamStatus.FRAME_START if start == 0 else 0) | (StreamStatus.FRAME_END if start + BLOCK >= N else 0)
+            blocks.append(StreamBlock(
+                sample_format=int(SampleFormat.CI16), status=int(status), sample_count=len(part), block_counter=counter,
+                first_sample_index=k * N + start, frame_index=k, samples=part.astype("<i2").tobytes()))
+            counter += 1
+    iq = (codes[:, 0] + 1j * codes[:, 1]).astype(np.complex64) / 32768
+    return blocks, iq.reshape(n_frames, N)
+
+
+def _run(blocks):
+    asm = FrameAssembler(N)
+    out = []
+    for b in blocks:
+        out += asm.add(b)
+    return out + asm.flush(), asm
+
+
+def test_complete_stream_gives_exact_frames():
+    blocks, iq = _blocks(4, np.random.default_rng(1))
+    frames, asm = _run(blocks)
+    assert [f.index for f in frames] == [0, 1, 2, 3]
+    assert all(f.valid and f.status == FrameStatus.NONE for f in frames)
+    np.testing.assert_array_equal(np.stack([f.iq for f in frames]), iq)
+    assert asm.lost_blocks == 0
+
+
+def test_lost_block_marks_only_its_frame_invalid_and_leaves_zeros():
+    blocks, iq = _blocks(3, np.random.default_rng(2))
+    del blocks[4]  # frame 1, samples 4..7
+    frames, asm = _run(blocks)
+    assert [f.valid for f in frames] == [True, False, True]
+    bad = frames[1]
+    assert bad.status & FrameStatus.GAP and bad.dropped_samples == 4
+    np.testing.assert_array_equal(bad.iq[4:8], 0)  # not patched from neighbours
+    np.testing.assert_array_equal(bad.iq[:4], iq[1, :4])
+    assert asm.lost_blocks == 1
+
+
+def test_a_wholly_lost_frame_is_reported_not_skipped():
+    blocks, _ = _blocks(3, np.random.default_rng(3))
+    blocks = [b for b in blocks if b.frame_index != 1]
+    frames, _ = _run(blocks)
+    assert [(f.index, f.valid) for f in frames] == [(0, True), (1, False), (2, True)]
+    assert frames[1].dropped_samples == N
+
+
+def test_device_overflow_is_told_apart_from_link_loss():
+    blocks, _ = _blocks(2, np.random.default_rng(4))
+    b = blocks[1]
+    blocks[1] = StreamBlock(**{**b.__dict__, "dropped": 3, "status": b.status | StreamStatus.OVERFLOW})
+    frames, asm = _run(blocks)
+    assert frames[0].status & FrameStatus.OVERFLOW and not frames[0].status & FrameStatus.GAP
+    assert not frames[0].valid and frames[1].valid and asm.lost_blocks == 0
+
+
+def test_truncated_last_frame_is_flushed_invalid():
+    blocks, _ = _blocks(2, np.random.default_rng(5))
+    frames, _ = _run(blocks[:-1])
+    assert [f.valid for f in frames] == [True, False]
