@@ -315,6 +315,9 @@ class Client:
         if not frame.is_response:
             log.warning("%s: ignoring a request frame from the device (msg_id 0x%04x)", self.url, frame.msg_id)
             return
+        if frame.node != self.node:
+            self.stats.late_responses += 1  # a response meant for another node on a shared link
+            return
         with self._lock:
             pending = self._pending.get(frame.seq)
         if pending is None or pending.msg_id != frame.msg_id or pending.event.is_set():

@@ -33,7 +33,7 @@ class NakError(DeviceError):
     Attributes
     ----------
     code : int
-        The NAK error code (see ``firmware_protocol.schema.NakCode``).
+        The NAK error code (see ``firmware_protocol.messages.NakCode``).
     detail : int
         A code-specific detail value (for example the offending offset).
     text : str

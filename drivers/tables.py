@@ -49,6 +49,8 @@ def upload_table(
         its ``table_slots`` (checked against HELLO before anything is sent).
     """
     arr = np.ascontiguousarray(entries)
+    if arr.size == 0:
+        raise ValueError(f"table {table_id} is empty: a board table needs at least one entry")
     if arr.ndim != 1 or arr.dtype.kind not in "iu" or arr.dtype.itemsize not in (1, 2, 4):
         raise TypeError(f"table entries must be a 1-D array of 1/2/4-byte integers, got {arr.dtype} {arr.shape}")
     hello = client.hello

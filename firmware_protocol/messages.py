@@ -53,13 +53,13 @@ class BoardKind(IntEnum):
 class NakCode(IntEnum):
     """Error codes carried by a NAK."""
 
-    UNKNOWN_MESSAGE = 1  #: msg_id not implemented by this board
-    BAD_PAYLOAD = 2  #: payload does not decode (detail: offset)
-    BAD_STATE = 3  #: not allowed in the current state (detail: state)
+    UNKNOWN_MESSAGE = 1  #: msg_id not implemented by this board (detail: the msg_id)
+    BAD_PAYLOAD = 2  #: payload does not decode or a table has the wrong kind (detail: 0 or the table kind)
+    BAD_STATE = 3  #: not allowed now (detail: the state, or the table id of a table never begun)
     OUT_OF_RANGE = 4  #: a value exceeds a capability (detail: the limit)
     TABLE_CRC_MISMATCH = 5  #: commit CRC differs from the received table (detail: computed CRC)
     TABLE_INCOMPLETE = 6  #: commit before all bytes arrived (detail: bytes received)
-    TABLE_OVERFLOW = 7  #: table larger than capacity, or chunk past the end (detail: capacity)
+    TABLE_OVERFLOW = 7  #: too many entries (detail: capacity in entries) or chunk past the end (detail: table bytes)
     NO_SUCH_TABLE = 8  #: table id not defined or not committed (detail: table id)
     BUSY = 9  #: the board cannot take the request now
     INTERNAL = 10  #: firmware fault

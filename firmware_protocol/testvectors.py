@@ -30,7 +30,11 @@ def _body_fields(body: Any) -> dict[str, Any]:
     out = {}
     for f in dataclasses.fields(body):
         v = getattr(body, f.name)
-        out[f.name] = v.hex() if isinstance(v, bytes) else v
+        if isinstance(v, bytes):
+            v = v.hex()
+        elif isinstance(v, int) and v >= 2**53:
+            v = f"0x{v:016x}"  # JSON numbers above 2**53 lose precision in many parsers
+        out[f.name] = v
     return out
 
 

@@ -36,17 +36,16 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
     bars: dict[str, tqdm] = {}
 
     def setup_progress(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage) or bars.setdefault(stage, tqdm(total=total, desc=stage, unit="step", leave=False))
-        bar.n = done
-        bar.refresh()
+        bar = bars.get(stage) or bars.setdefault(stage, tqdm(total=total, desc=f"{stage:11s}", unit="step"))
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
 
     with Bench.open(cfg, progress=setup_progress) as bench:
-        for bar in bars.values():
-            bar.close()
         for name, board in bench.boards.items():
             h = board.hello
             print(f"  {name:9s} {board.url}  {h.board_name} serial {h.serial} fw {h.fw_major}.{h.fw_minor}.{h.fw_patch}")
-        with tqdm(total=n_frames, desc="acquire", unit="frame") as bar:
+        with tqdm(total=n_frames, desc="acquire    ", unit="frame") as bar:
             result = bench.acquire(n_frames, out_path=out_path, overwrite=args.overwrite,
                                    on_frame=lambda frame, targets: bar.update(1))
     print(format_session(result))

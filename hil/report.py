@@ -5,7 +5,8 @@ import numpy as np
 
 
 def _cell(value: float, fmt: str) -> str:
-    return "-" if not np.isfinite(value) else format(value, fmt)
+    width = int(fmt.split(".")[0])
+    return "-".rjust(width) if not np.isfinite(value) else format(value, fmt)
 
 
 def format_targets(targets: np.ndarray, *, title: str = "") -> str:

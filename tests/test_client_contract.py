@@ -149,3 +149,20 @@ def test_unknown_message_is_a_typed_nak(board):
     with pytest.raises(NakError, match="UNKNOWN_MESSAGE") as info:
         client.request(StatusRequest())
     assert info.value.code == NakCode.UNKNOWN_MESSAGE
+
+
+def test_reconnect_does_not_replay_the_previous_session(board):
+    served, client = board
+    client.connect()
+    first = client.request(PingRequest(nonce=1))
+    url, kwargs = served.url, served.open_kwargs
+    client.close()
+    # A new host session starts its sequence numbers again from 1.
+    again = Client(open_link(url, **kwargs), timeout=1.0)
+    try:
+        again.connect()
+        assert again.request(PingRequest(nonce=2)).nonce == 2
+        assert served.firmware.executed[MsgId.HELLO] == 2
+    finally:
+        again.close()
+    assert first.nonce == 1

@@ -45,7 +45,8 @@ def session_inputs(n_samples: int, seed: int = SEED) -> dict:
             "vco": {"kind": "vco_dac", "serial": "V-0001", "fw_version": "1.2.3", "caps": [1, 2]},
             "switch": {"kind": "rf_switch", "serial": "S-0002", "fw_version": "0.9.0",
                        "n_elements": np.int64(4)},
-            "adc": {"kind": "adc", "serial": "A-0003", "fw_version": "2.0.1", "bits": 12},
+            "adc": {"board_name": "ADC board", "serial": "A-0003", "fw_major": 2, "fw_minor": 0, "fw_patch": 1,
+                    "url": "usb://1209:4d03", "info_bits": 12},
         },
         "schedule_labels": {
             "t_s": np.arange(n_samples) * 1e-6,
@@ -312,7 +313,7 @@ def test_summarize_reports_frames_boards_and_targets(tmp_path: Path) -> None:
     assert f"Targets: {n_rows} rows" in text and "Last frame (7) targets: 3" in text
     for value in last["range_m"]:
         assert f"{value:10.2f}" in text
-    assert "adc: kind=adc serial=A-0003 fw=2.0.1" in text
+    assert "adc: ADC board, serial A-0003, firmware 2.0.1, link usb://1209:4d03" in text
     assert "64 samples/frame, 8 ticks, 4 elements" in text and "Closed cleanly: yes" in text
 
 

@@ -34,6 +34,8 @@ def test_valid_vectors_decode_to_their_fields(vec):
     assert type(body).__name__ == vec["message"]
     for name, value in vec["fields"].items():
         got = getattr(body, name)
+        if isinstance(value, str) and value.startswith("0x"):
+            value = int(value, 16)  # u64 values are hex strings in the vector files
         assert (got.hex() if isinstance(got, bytes) else got) == value, name
 
 

@@ -30,10 +30,12 @@ def _num(value: float, spec: str) -> str:
 def _boards(rec: Recording) -> list[str]:
     lines = []
     for board, reply in rec.hello.items():
-        kind = reply.get("kind", reply.get("board_kind", "?"))
+        # Fields of drivers.boards.Board.describe(): the HELLO reply plus info_* capabilities.
+        name = reply.get("board_name", "?")
         serial = reply.get("serial", "?")
-        firmware = reply.get("fw_version", reply.get("firmware", reply.get("fw", "?")))
-        lines.append(f"  {board}: kind={kind} serial={serial} fw={firmware}")
+        firmware = ".".join(str(reply.get(k, "?")) for k in ("fw_major", "fw_minor", "fw_patch"))
+        url = reply.get("url", "")
+        lines.append(f"  {board}: {name}, serial {serial}, firmware {firmware}" + (f", link {url}" if url else ""))
     return lines or ["  (none)"]
 
 

@@ -126,14 +126,14 @@ class MockFirmware:
             return None
         with self.lock:
             key = zlib.crc32(frame.payload)
+            if frame.msg_id == MsgId.HELLO:
+                self._replay.clear()  # a new session: old sequence numbers mean nothing
             cached = self._replay.get(frame.seq)
             if cached is not None and cached[0] == frame.msg_id and cached[1] == key:
                 self.counters["replays"] += 1
                 response: Frame | None = cached[2]
             else:
                 response = self._execute(frame)
-                if frame.msg_id == MsgId.HELLO:
-                    self._replay.clear()  # a new session: old sequence numbers mean nothing
                 self._replay[frame.seq] = (frame.msg_id, key, response)
                 self._replay.move_to_end(frame.seq)
                 while len(self._replay) > self.REPLAY_CACHE:

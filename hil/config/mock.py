@@ -1,0 +1,119 @@
+"""``[mock]``: the simulated RF world behind the mock boards (ignored in hardware mode).
+
+No import of ``mocks`` here (imports point ``hil -> drivers``); the bench factory turns
+this section into the RF world. The VCO defaults mirror ``mocks.rf.vco.VcoModel``'s
+(a test checks they agree).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, ClassVar
+
+from hil.config._reader import TableReader, plain
+
+__all__ = ["VCO_DEFAULTS", "MockTarget", "MockSection"]
+
+VCO_DEFAULTS: Mapping[str, float] = MappingProxyType({
+    "f_min_hz": 76.0e9,
+    "f_max_hz": 77.0e9,
+    "nonlinearity": 0.12,
+    "natural_freq_hz": 3.0e6,
+    "damping": 0.45,
+})
+"""``[mock.vco]`` keys and their defaults (those of ``mocks.rf.vco.VcoModel``)."""
+
+
+@dataclass(frozen=True)
+class MockTarget:
+    """One ``[[mock.targets]]`` point reflector.
+
+    Attributes
+    ----------
+    range_m : float
+        Range at ``t = 0`` (first tick of frame 0), m (> 0).
+    velocity_mps : float
+        Radial velocity, m/s, positive = receding: ``R(t) = range_m + velocity_mps * t``.
+    azimuth_deg : float
+        Azimuth, degrees, positive = left of boresight, in (-90, 90).
+    amplitude : float
+        Beat tone amplitude at the ADC input, fraction of full scale (>= 0).
+    """
+
+    KEYS: ClassVar[tuple[str, ...]] = ("range_m", "velocity_mps", "azimuth_deg", "amplitude")
+
+    range_m: float
+    velocity_mps: float = 0.0
+    azimuth_deg: float = 0.0
+    amplitude: float = 0.1
+
+    @classmethod
+    def from_reader(cls, t: TableReader) -> MockTarget:
+        """Validate one target table."""
+        return cls(range_m=t.number("range_m", gt=0.0),
+                   velocity_mps=t.number("velocity_mps", cls.velocity_mps),
+                   azimuth_deg=t.number("azimuth_deg", cls.azimuth_deg, gt=-90.0, lt=90.0),
+                   amplitude=t.number("amplitude", cls.amplitude, ge=0.0))
+
+
+@dataclass(frozen=True)
+class MockSection:
+    """``[mock]``: seed, noise, ADC, VCO model and targets of the simulated world.
+
+    Attributes
+    ----------
+    seed : int
+        Seed of every random draw (>= 0); the same seed gives bit-identical frames.
+    noise_rms : float
+        Thermal noise, RMS of each of I and Q, fraction of ADC full scale (>= 0).
+    ideal_vco : bool
+        Linear V-f curve and instantaneous frequency steps.
+    adc_bits : int
+        ADC resolution, 4..16 bits.
+    vco : Mapping[str, float]
+        VCO model parameters (keys of :data:`VCO_DEFAULTS`, all filled in).
+    targets : tuple of MockTarget
+        Point reflectors of the scene (may be empty).
+    """
+
+    KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "vco", "targets")
+
+    seed: int = 1
+    noise_rms: float = 1e-3
+    ideal_vco: bool = False
+    adc_bits: int = 12
+    vco: Mapping[str, float] = field(default_factory=lambda: MappingProxyType(dict(VCO_DEFAULTS)))
+    targets: tuple[MockTarget, ...] = ()
+
+    @classmethod
+    def from_table(cls, data: Any) -> MockSection:
+        """Validate ``[mock]``, ``[mock.vco]`` and ``[[mock.targets]]``."""
+        t = TableReader(data, "mock", cls.KEYS)
+        targets = tuple(MockTarget.from_reader(r) for r in t.tables("targets", MockTarget.KEYS))
+        return cls(seed=t.integer("seed", cls.seed, ge=0),
+                   noise_rms=t.number("noise_rms", cls.noise_rms, ge=0.0),
+                   ideal_vco=t.boolean("ideal_vco", cls.ideal_vco),
+                   adc_bits=t.integer("adc_bits", cls.adc_bits, ge=4, le=16),
+                   vco=_vco(t.table("vco", VCO_DEFAULTS)),
+                   targets=targets)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved table (VCO defaults filled in, targets as an array of tables)."""
+        return plain(self)
+
+
+def _vco(t: TableReader) -> Mapping[str, float]:
+    """Validate ``[mock.vco]`` with the VCO model's own limits."""
+    f_min = t.number("f_min_hz", VCO_DEFAULTS["f_min_hz"], gt=0.0)
+    values = {
+        "f_min_hz": f_min,
+        "f_max_hz": t.number("f_max_hz", VCO_DEFAULTS["f_max_hz"], gt=f_min),
+        # below 1/4 the static curve stays monotonic
+        "nonlinearity": t.number("nonlinearity", VCO_DEFAULTS["nonlinearity"], ge=0.0, lt=0.25),
+        "natural_freq_hz": t.number("natural_freq_hz", VCO_DEFAULTS["natural_freq_hz"], gt=0.0),
+        # the step response model is underdamped
+        "damping": t.number("damping", VCO_DEFAULTS["damping"], gt=0.0, lt=1.0),
+    }
+    return MappingProxyType(values)

@@ -1,0 +1,29 @@
+"""Helpers for tests that run the whole mock bench from a modified default config."""
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+from typing import Any
+
+import tomli_w
+
+from hil.config import load_config_text
+
+
+def default_config_dict() -> dict[str, Any]:
+    text = resources.files("hil").joinpath("defaults/default.toml").read_text()
+    return tomllib.loads(text)
+
+
+def config_with(**sections: dict[str, Any]):
+    """The default config with whole sections or single keys replaced.
+
+    ``config_with(mock={"noise_rms": 0.0}, links={...})`` merges keys into a section;
+    a list value (``targets``) replaces the list.
+    """
+    d = copy.deepcopy(default_config_dict())
+    for name, values in sections.items():
+        d.setdefault(name, {})
+        d[name].update(values)
+    return load_config_text(tomli_w.dumps(d), source="<test config>")

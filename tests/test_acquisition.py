@@ -1,0 +1,70 @@
+"""End-to-end acquisition on the mock bench: every board on its link, through the drivers,
+into a recording, checked against closed forms."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchutil import config_with
+from hil.bench import Bench
+from hil.constants import C
+from hil.recording import open_recording
+
+
+def _closed_form(rec, target, frame):
+    """Beat signal per docs/conventions.md from the recorded schedule and array alone."""
+    sched = rec.schedule.labels
+    x = rec.positions_m[sched["element"].astype(int)]
+    t = rec.t0_s[frame] + sched["t_s"]
+    r = target["range_m"] + target["velocity_mps"] * t
+    tau = (2 * r - x * np.sin(np.radians(target["azimuth_deg"]))) / C
+    return target["amplitude"] * np.exp(2j * np.pi * sched["freq_hz"] * tau)
+
+
+def _ncorr(a, b):
+    return abs(np.vdot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b))
+
+
+@pytest.mark.parametrize(
+    "target",
+    [
+        {"range_m": 15.0, "velocity_mps": 0.0, "azimuth_deg": 0.0, "amplitude": 0.1},
+        {"range_m": 22.0, "velocity_mps": -12.0, "azimuth_deg": 20.0, "amplitude": 0.2},
+    ],
+    ids=["stationary", "moving"],
+)
+def test_recorded_iq_matches_the_closed_form_beat_phase(tmp_path, target):
+    # Ideal VCO: linear 76..77 GHz, which the linear V-f table describes exactly, so the
+    # recorded freq_hz is the transmitted frequency (the counter's +-1 count would not be).
+    cfg = config_with(
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [target]},
+        calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
+    )
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(4, out_path=tmp_path / "r.h5")
+    assert result.ok and result.frames == 4 and result.invalid_frames == 0
+    with open_recording(tmp_path / "r.h5") as rec:
+        assert rec.n_frames == 4 and rec.closed_cleanly
+        for k in range(4):
+            corr = _ncorr(np.asarray(rec.iq[k]), _closed_form(rec, target, k))
+            assert corr >= 0.99, f"frame {k}: normalised correlation {corr:.4f}"
+        # Frames follow each other back to back on the ADC's clock.
+        np.testing.assert_allclose(np.diff(rec.t0_s), rec.schedule.attrs["tick_period_s"] * rec.schedule.ticks["dac_code"].size)
+
+
+def test_default_bench_reports_the_scene_targets(tmp_path):
+    with Bench.open(None) as bench:
+        result = bench.acquire(3, out_path=tmp_path / "r.h5")
+        bin_m = C / (2 * bench.config.waveform.bandwidth_hz)
+        truth = [(t.range_m, t.velocity_mps) for t in bench.config.mock.targets]
+        wf = bench.config.waveform
+        chirp_s = wf.samples_per_chirp / bench.config.timing.sample_rate_hz
+        f_c = wf.f_start_hz + wf.bandwidth_hz / 2
+    assert result.ok and result.invalid_frames == 0
+    found = result.targets_last_frame["range_m"]
+    # Frame 2 is centred 2.5 frame durations after t = 0. An FMCW beat also carries the
+    # Doppler shift 2 v f_c / c, which reads as a range offset v f_c T_chirp / B.
+    t_mid = 2.5 * result.frame_duration_s
+    for r0, v in truth:
+        expected = r0 + v * t_mid + v * f_c * chirp_s / wf.bandwidth_hz
+        assert np.min(np.abs(found - expected)) < 0.25 * bin_m, (expected, found)
