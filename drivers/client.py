@@ -15,6 +15,7 @@ from collections import deque
 import logging
 import queue
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
@@ -41,6 +42,7 @@ class ClientStats:
     late_responses: int = 0  #: responses that came after their request gave up
     stream_frames: int = 0
     stream_dropped: int = 0  #: stream frames lost because the consumer fell behind
+    reader_cpu_s: float = 0.0  #: CPU time of the reader thread reading, decoding and dispatching
     link_errors: list[str] = field(default_factory=list)
 
 
@@ -278,6 +280,11 @@ class Client:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @property
+    def failure(self) -> DeviceError | None:
+        """The link error that stopped the reader, if any (the client is unusable then)."""
+        return self._fatal
+
     # ------------------------------------------------------------------ reader
     def _raise_if_dead(self) -> None:
         if self._fatal is not None:
@@ -285,6 +292,7 @@ class Client:
 
     def _read_loop(self) -> None:
         while not self._stop.is_set():
+            t0 = time.thread_time()  # CPU time of this thread only: blocking waits cost nothing
             try:
                 frames = self.channel.recv(_POLL_S)
             except LinkError as exc:
@@ -300,6 +308,7 @@ class Client:
                 return
             for frame in frames:
                 self._dispatch(frame)
+            self.stats.reader_cpu_s += time.thread_time() - t0
 
     def _dispatch(self, frame: Frame) -> None:
         if frame.is_stream:

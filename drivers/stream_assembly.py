@@ -131,8 +131,9 @@ class FrameAssembler:
                 f"block {block.block_counter}: samples {offset}..{offset + n} do not fit frame {k} of {self.n_samples}"
             )
         else:
-            pairs = np.frombuffer(block.samples, dtype="<i2").astype(np.float32) / _FULL_SCALE
-            part.iq[offset : offset + n] = pairs[0::2] + 1j * pairs[1::2]
+            # complex64 is (float32 I, float32 Q): scale the interleaved codes straight into it.
+            np.multiply(np.frombuffer(block.samples, dtype="<i2"), np.float32(1.0 / _FULL_SCALE),
+                        out=part.iq.view(np.float32)[2 * offset : 2 * (offset + n)], casting="unsafe")
             part.filled += n
         if block.status & StreamStatus.FRAME_END:
             out.append(self._finish())

@@ -290,3 +290,13 @@ class StreamBlock:
     dropped: Annotated[int, U32] = 0  #: samples the device dropped (FIFO overflow) since the previous block
     frame_index: Annotated[int, U32] = 0
     samples: Annotated[bytes, Bytes] = b""
+
+
+def _stream_block_overhead() -> int:
+    from firmware_protocol.schema import encode_payload
+
+    return len(encode_payload(StreamBlock()))
+
+
+#: STREAM_BLOCK payload bytes besides the samples (fixed fields + the samples' length prefix).
+STREAM_BLOCK_OVERHEAD = _stream_block_overhead()

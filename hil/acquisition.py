@@ -1,7 +1,9 @@
 """One acquisition session: arm, trigger N frames, assemble, process, record.
 
 Everything the host does per frame is timed separately (link decode, processing,
-recording) so ``bench/acquire_throughput.py`` can report where the time goes. A link or
+recording) as CPU time of the thread doing it (``time.thread_time``), so the mock boards'
+signal synthesis running in other threads of the same process is not counted;
+``bench/acquire_throughput.py`` reports where the time goes. A link or
 device failure mid-run ends the session with the frames so far committed to the
 recording and the error written into it.
 """
@@ -97,15 +99,15 @@ def run_session(
         bench.arm_all(n_frames)
         adc.trigger(n_frames)
         for frame in adc.frames(n_frames, schedule.n_samples, timeout=stall_timeout_s):
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             targets = plan.process(frame.iq, frame.index) if frame.valid else np.zeros(0, TARGET_DTYPE)
-            t1 = time.perf_counter()
+            t1 = time.thread_time()
             if writer is not None:
                 writer.write_frame(
                     t0_s=frame.index * interval, iq=frame.iq, valid=frame.valid, status=int(frame.status),
                     dropped_samples=frame.dropped_samples, targets=targets,
                 )
-            t2 = time.perf_counter()
+            t2 = time.thread_time()
             timing["processing"] += t1 - t0
             timing["recording"] += t2 - t1
             result.frames += 1

@@ -32,6 +32,7 @@ class MockScene:
     ideal_vco: bool = False
     adc_bits: int = 12
     vco: Mapping[str, Any] | None = None
+    realtime: bool = True  #: stream each frame once its ticks have passed on the wall clock
 
 
 class MockBench:
@@ -58,7 +59,7 @@ class MockBench:
         )
         self.modulator = MockModulator(self.vco, seed=scene.seed)
         self.switch = MockRfSwitch(len(scene.positions_m))
-        self.adc = MockAdcBoard(self._play_frame, bits=scene.adc_bits)
+        self.adc = MockAdcBoard(self._play_frame, bits=scene.adc_bits, realtime=scene.realtime)
         self.served: dict[str, ServedBoard] = {}
         usb_backend = None
         can_channel = unique_can_channel("mock-bench")

@@ -68,3 +68,58 @@ def test_default_bench_reports_the_scene_targets(tmp_path):
     for r0, v in truth:
         expected = r0 + v * t_mid + v * f_c * chirp_s / wf.bandwidth_hz
         assert np.min(np.abs(found - expected)) < 0.25 * bin_m, (expected, found)
+
+
+ASSIGNMENTS = [
+    {"modulator": "serial", "switch": "can", "adc": "usb"},  # the usual wiring
+    {"modulator": "can", "switch": "usb", "adc": "serial"},
+    {"modulator": "usb", "switch": "serial", "adc": "can"},
+    {"modulator": "serial", "switch": "serial", "adc": "serial"},
+    {"modulator": "usb", "switch": "usb", "adc": "usb"},
+    {"modulator": "can", "switch": "can", "adc": "can"},
+]
+
+
+@pytest.mark.parametrize("links", ASSIGNMENTS, ids=lambda d: "-".join(d.values()))
+def test_every_link_assignment_acquires_correctly(tmp_path, links):
+    target = {"range_m": 18.0, "velocity_mps": 3.0, "azimuth_deg": -15.0, "amplitude": 0.1}
+    cfg = config_with(
+        links=links, bench={"frames": 3},
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [target]},
+        calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
+    )
+    with Bench.open(cfg) as bench:
+        assert [b.url.split(":")[0] for b in bench.boards.values()] == list(links.values())
+        result = bench.acquire(out_path=tmp_path / "r.h5")
+    assert result.ok and result.frames == 3 and result.invalid_frames == 0
+    with open_recording(tmp_path / "r.h5") as rec:
+        for k in range(3):
+            assert _ncorr(np.asarray(rec.iq[k]), _closed_form(rec, target, k)) >= 0.99
+
+
+def test_a_board_limit_is_a_config_error_naming_key_limit_and_value():
+    from hil.errors import ConfigError
+
+    cfg = config_with(timing={"sample_rate_hz": 40e6, "gate_delay_s": 1e-8})
+    with pytest.raises(ConfigError) as info:
+        Bench.open(cfg)
+    text = str(info.value)
+    assert "timing.sample_rate_hz" in text and "4e+07" in text and "2e+07" in text and "<test config>" in text
+
+
+def test_unplugged_adc_ends_the_session_with_the_recording_intact(tmp_path):
+    cfg = config_with(mock={"targets": [{"range_m": 15.0, "amplitude": 0.1}]})
+    with Bench.open(cfg) as bench:
+        device = bench.mock.served["adc"].extra
+
+        def unplug_after_three(frame, targets):
+            if frame.index == 2:
+                device.unplug()
+
+        result = bench.acquire(50, out_path=tmp_path / "r.h5", on_frame=unplug_after_three, stall_timeout_s=1.0)
+    assert not result.ok
+    assert "disconnected" in result.error, result.error
+    with open_recording(tmp_path / "r.h5") as rec:
+        assert rec.n_frames >= 3 and not rec.closed_cleanly
+        assert rec.session["end_error"] == result.error[: len(rec.session["end_error"])]
+        assert rec.valid[:3].all()

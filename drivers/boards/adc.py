@@ -1,6 +1,7 @@
 """Driver of the ADC board, the bench's clock master."""
 from __future__ import annotations
 
+import logging
 import queue
 import time
 from typing import Iterator
@@ -12,7 +13,10 @@ from drivers.errors import LinkTimeoutError
 from drivers.stream_assembly import AcquiredFrame, FrameAssembler
 from firmware_protocol import ProtocolError, decode_body
 from firmware_protocol.boards import AdcConfigRequest, AdcConfigResponse, AdcInfoRequest, AdcInfoResponse, TableKind
-from firmware_protocol.messages import BoardKind, SampleFormat, StreamBlock, TriggerRequest
+from firmware_protocol.messages import STREAM_BLOCK_OVERHEAD, BoardKind, SampleFormat, StreamBlock, TriggerRequest
+
+
+log = logging.getLogger(__name__)
 
 
 class ADCBoard(Board):
@@ -25,7 +29,7 @@ class ADCBoard(Board):
     def __init__(self, client) -> None:
         super().__init__(client)
         self.config: AdcConfigResponse | None = None
-        self.decode_s = 0.0  #: host time spent decoding and assembling blocks (for benchmarks)
+        self.decode_s = 0.0  #: CPU time this thread spent decoding and assembling blocks (benchmarks)
 
     def read_info(self) -> AdcInfoResponse:
         return self.client.request(AdcInfoRequest())
@@ -41,6 +45,12 @@ class ADCBoard(Board):
     ) -> AdcConfigResponse:
         """Sample clock, gate delay, frame length and block size, checked against ADC_INFO."""
         info = self.info
+        # A block must fit one frame on this link (CAN ISO-TP packets are smaller than a
+        # stream link's frames): block_samples is an upper bound, lowered to fit.
+        fit = (self.client.max_payload - STREAM_BLOCK_OVERHEAD) // 4
+        if block_samples > fit:
+            log.info("%s: %d samples per block do not fit the link; using %d", self.url, block_samples, fit)
+            block_samples = fit
         self._limit("sample rate", sample_rate_hz, info.min_sample_rate_hz, info.max_sample_rate_hz, " Hz")
         self._limit("gate delay", gate_delay_s, 0.0, np.nextafter(1.0 / sample_rate_hz, 0.0), " s")
         self._limit("ticks per frame", ticks_per_frame, 1, info.max_ticks_per_frame)
@@ -73,6 +83,16 @@ class ADCBoard(Board):
             except queue.Empty:
                 return n
 
+    def _next_stream_frame(self, timeout: float):
+        """The next stream frame, or None after ``timeout`` s of silence or a link failure."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                return self.client.streams.get(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                if self.client.failure is not None or time.monotonic() >= deadline:
+                    return None
+
     def frames(self, n_frames: int, n_samples: int, *, timeout: float = 2.0) -> Iterator[AcquiredFrame]:
         """Yield the next ``n_frames`` frames from the stream, in order.
 
@@ -84,18 +104,19 @@ class ADCBoard(Board):
         emitted = 0
         errors_seen = self.client.channel.stats.error_count
         while emitted < n_frames:
-            try:
-                frame = self.client.streams.get(timeout=timeout)
-            except queue.Empty:
+            frame = self._next_stream_frame(timeout)
+            if frame is None:
                 for f in assembler.flush():
                     yield f
                     emitted += 1
+                if self.client.failure is not None:
+                    raise self.client.failure
                 raise LinkTimeoutError(
                     f"ADC board at {self.url}: stream stalled for {timeout:g} s after {emitted} of {n_frames} frames"
                     f" ({self.client.stats.stream_dropped} stream frames dropped by the host queue,"
                     f" {self.client.channel.stats.error_count} link errors)"
-                ) from None
-            t0 = time.perf_counter()
+                )
+            t0 = time.thread_time()
             errors_now = self.client.channel.stats.error_count
             if errors_now != errors_seen:
                 assembler.mark_link_error(f"{errors_now - errors_seen} link error(s) on {self.url}")
@@ -108,7 +129,7 @@ class ADCBoard(Board):
             if not isinstance(block, StreamBlock):
                 continue
             done = assembler.add(block)
-            self.decode_s += time.perf_counter() - t0
+            self.decode_s += time.thread_time() - t0
             for f in done:
                 if emitted < n_frames:
                     yield f

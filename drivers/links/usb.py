@@ -38,7 +38,7 @@ from drivers.links.base import ByteLink
 
 __all__ = ["UsbLink", "list_usb_devices"]
 
-_READ_BYTES = 16 * 1024
+_READ_BYTES = 65536  # one bulk IN read: large enough for several 16 KiB stream blocks
 _WRITE_CHUNK = 64 * 1024
 _MAX_TIMEOUT_MS = 2**31 - 1  # libusb takes a C unsigned int; stay within int range too
 _LISTED_MAX = 16             # devices named in a "not found" message

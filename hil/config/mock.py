@@ -72,18 +72,23 @@ class MockSection:
         Linear V-f curve and instantaneous frequency steps.
     adc_bits : int
         ADC resolution, 4..16 bits.
+    realtime : bool
+        The mock ADC board streams each frame when its last tick has passed on the wall
+        clock, as hardware does; false: as fast as the simulation runs.
     vco : Mapping[str, float]
         VCO model parameters (keys of :data:`VCO_DEFAULTS`, all filled in).
     targets : tuple of MockTarget
         Point reflectors of the scene (may be empty).
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "vco", "targets")
+    KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "realtime", "vco",
+                                            "targets")
 
     seed: int = 1
     noise_rms: float = 1e-3
     ideal_vco: bool = False
     adc_bits: int = 12
+    realtime: bool = True
     vco: Mapping[str, float] = field(default_factory=lambda: MappingProxyType(dict(VCO_DEFAULTS)))
     targets: tuple[MockTarget, ...] = ()
 
@@ -96,6 +101,7 @@ class MockSection:
                    noise_rms=t.number("noise_rms", cls.noise_rms, ge=0.0),
                    ideal_vco=t.boolean("ideal_vco", cls.ideal_vco),
                    adc_bits=t.integer("adc_bits", cls.adc_bits, ge=4, le=16),
+                   realtime=t.boolean("realtime", cls.realtime),
                    vco=_vco(t.table("vco", VCO_DEFAULTS)),
                    targets=targets)
 

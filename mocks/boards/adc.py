@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from typing import Any, Callable
 
 import numpy as np
 
 from firmware_protocol.boards import AdcConfigResponse, AdcInfoResponse, BoardMsgId, TableKind
 from firmware_protocol.messages import (
+    STREAM_BLOCK_OVERHEAD,
     ArmResponse,
     BoardKind,
     DeviceState,
@@ -39,10 +41,11 @@ class MockAdcBoard(MockFirmware):
     MAX_RATE_HZ = 20e6
     MAX_BLOCK_SAMPLES = 4096
 
-    def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001") -> None:
+    def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True) -> None:
         super().__init__(board_kind=BoardKind.ADC, serial=serial, board_name="mock ADC board")
         self.player = player
         self.bits = bits
+        self.realtime = realtime
         self.config: Any = None
         self.sample_index = 0
         self.block_counter = 0
@@ -75,6 +78,10 @@ class MockAdcBoard(MockFirmware):
             raise NakReply(NakCode.OUT_OF_RANGE, 0, f"gate delay {req.gate_delay_s:g} s outside 0..{tick:g} s (one tick)")
         if not 1 <= req.block_samples <= self.MAX_BLOCK_SAMPLES:
             raise NakReply(NakCode.OUT_OF_RANGE, self.MAX_BLOCK_SAMPLES, f"block of {req.block_samples} samples outside 1..{self.MAX_BLOCK_SAMPLES}")
+        if STREAM_BLOCK_OVERHEAD + 4 * req.block_samples > self.max_payload:
+            fit = (self.max_payload - STREAM_BLOCK_OVERHEAD) // 4
+            raise NakReply(NakCode.OUT_OF_RANGE, fit,
+                           f"block of {req.block_samples} samples does not fit the {self.max_payload}-byte payload (max {fit})")
         if req.sample_format != SampleFormat.CI16:
             raise NakReply(NakCode.OUT_OF_RANGE, int(SampleFormat.CI16), f"sample format {req.sample_format} not supported")
         if not 1 <= req.ticks_per_frame <= self.tables.capacity:
@@ -140,12 +147,19 @@ class MockAdcBoard(MockFirmware):
         mask = self._mask()
         tick = 1.0 / cfg.sample_rate_hz
         interval = cfg.frame_interval_s or mask.size * tick
+        duration = mask.size * tick
+        wall0 = time.monotonic() - self.next_frame_s  # wall-clock time of simulated t = 0
         try:
             for _ in range(n_frames):
                 if self._abort.is_set():
                     return
                 t0 = self.next_frame_s
                 self.next_frame_s += interval
+                if self.realtime:
+                    # Hardware has a frame's samples only once its last tick has passed.
+                    wait = wall0 + t0 + duration - time.monotonic()
+                    if wait > 0 and self._abort.wait(wait):
+                        return
                 samples = self.player(mask, tick, cfg.gate_delay_s, t0)
                 self._stream_frame(samples, cfg.block_samples)
                 self.frame_index += 1
