@@ -15,13 +15,14 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/hil selftest
+	$(BIN)/hil acquire --out runs/demo --overwrite
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
 	$(BIN)/python bench/protocol_throughput.py
+	$(BIN)/python bench/acquire_throughput.py
 
 vectors: $(STAMP)
 	$(BIN)/python -m firmware_protocol.testvectors --write
