@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from drivers.errors import DeviceError
-from hil.errors import HilError
+from hil.errors import HilError, RecordingError
 
 
 def _cmd_selftest(args: argparse.Namespace) -> int:
@@ -23,6 +23,8 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
 def _cmd_acquire(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    tqdm.monitor_interval = 0  # no monitor thread: bars here are updated from one loop
+
     from hil.bench import Bench
     from hil.config import load_config
     from hil.report import format_session
@@ -32,6 +34,9 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
     out_dir = Path(args.out if args.out is not None else cfg.recording.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     out_path = out_dir / "recording.h5"
+    if out_path.exists() and not args.overwrite:
+        # Refuse before touching any board: nothing is lost, nothing half-done.
+        raise RecordingError(f"{out_path} already exists; pass --overwrite to replace it or --out for another directory")
     print(f"config: {cfg.source}  mode: {cfg.bench.mode}  frames: {n_frames}")
     bars: dict[str, tqdm] = {}
 

@@ -33,12 +33,20 @@ def usb_devices(backend: Any = None) -> tuple[list[dict[str, Any]], str]:
 
 def can_configs() -> tuple[list[dict[str, Any]], str]:
     """python-can's detected interface configurations."""
+    import logging
+
     import can
 
+    # Probing loads every interface plug-in; each missing vendor library logs a warning.
+    can_log = logging.getLogger("can")
+    level = can_log.level
+    can_log.setLevel(logging.ERROR)
     try:
         return [dict(c) for c in can.detect_available_configs()], ""
     except Exception as exc:  # interface plug-ins may fail in many ways; report, do not crash
         return [], f"python-can could not probe interfaces: {exc}"
+    finally:
+        can_log.setLevel(level)
 
 
 def format_devices() -> str:

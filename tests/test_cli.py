@@ -1,0 +1,57 @@
+"""The command line a bench engineer types."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hil.cli import main
+from hil.recording import open_recording
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.mark.parametrize("name", ["fmcw.toml", "stepped.toml"])
+def test_examples_acquire_and_print_targets(tmp_path, capsys, name):
+    assert main(["acquire", str(EXAMPLES / name), "--frames", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "Targets of the last valid frame" in out and "invalid frames  0" in out
+    with open_recording(tmp_path / "recording.h5") as rec:
+        assert rec.n_frames == 3 and rec.closed_cleanly and rec.valid.all()
+        assert len(rec.targets_of(2)) >= 1
+
+
+def test_info_summarises_a_recording(tmp_path, capsys):
+    assert main(["acquire", "--frames", "2", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "recording.h5")]) == 0
+    out = capsys.readouterr().out
+    assert "2 committed" in out and "mock ADC board" in out
+
+
+def test_existing_recording_is_not_overwritten_without_the_flag(tmp_path, capsys):
+    assert main(["acquire", "--frames", "1", "--out", str(tmp_path)]) == 0
+    assert main(["acquire", "--frames", "1", "--out", str(tmp_path)]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_bad_config_is_one_clear_line_and_exit_code_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((EXAMPLES / "fmcw.toml").read_text().replace("[timing]", "[timing]\nsample_rat_hz = 1e6", 1))
+    assert main(["acquire", str(bad), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "timing.sample_rat_hz" in err and "sample_rate_hz" in err and "bad.toml" in err
+
+
+def test_selftest_greets_the_three_mock_boards(capsys):
+    assert main(["selftest"]) == 0
+    out = capsys.readouterr().out
+    assert "3 of 3 boards answered" in out
+    for link in ("serial://", "can://", "usb://"):
+        assert link in out
+
+
+def test_devices_lists_without_crashing(capsys):
+    assert main(["devices"]) == 0
+    out = capsys.readouterr().out
+    assert "Serial ports" in out and "USB devices" in out and "CAN interfaces" in out
