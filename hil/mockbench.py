@@ -4,11 +4,9 @@ from __future__ import annotations
 from typing import Any
 
 from firmware_protocol.messages import BoardKind
+from hil.config import DEFAULT_LINK_KINDS
 from mocks.firmware.core import MockFirmware
 from mocks.serve import ServedBoard, serve
-
-#: Each board's usual link on the mock bench.
-DEFAULT_LINKS = {"modulator": "serial", "switch": "can", "adc": "usb"}
 
 
 def start_selftest_boards() -> dict[str, ServedBoard]:
@@ -22,7 +20,7 @@ def start_selftest_boards() -> dict[str, ServedBoard]:
     try:
         for name, (kind, serial, label) in specs.items():
             fw = MockFirmware(board_kind=kind, serial=serial, board_name=label)
-            boards[name] = serve(fw, DEFAULT_LINKS[name], role=name)
+            boards[name] = serve(fw, DEFAULT_LINK_KINDS[name], role=name)
     except BaseException:
         for b in boards.values():
             b.stop()

@@ -119,14 +119,13 @@ def test_docs_examples_load_and_the_full_one_is_examples_fmcw():
 
 
 def test_mock_defaults_match_the_mock_models():
-    from hil.mockbench import DEFAULT_LINKS
     from mocks.rf import PointTarget, VcoModel
 
     vco = inspect.signature(VcoModel).parameters
     assert {k: vco[k].default for k in VCO_DEFAULTS} == dict(VCO_DEFAULTS)
     point = {f.name: f.default for f in dataclasses.fields(PointTarget)}
     assert {f.name: f.default for f in dataclasses.fields(MockTarget)} == point
-    assert dict(DEFAULT_LINK_KINDS) == DEFAULT_LINKS
+    assert dict(DEFAULT_LINK_KINDS) == {"modulator": "serial", "switch": "can", "adc": "usb"}
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: "default" if p is None else p.name)

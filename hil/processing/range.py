@@ -1,7 +1,11 @@
 """Range FFT plan: per chirp/sweep complex range spectra from one frame of I/Q.
 
 Compile once per schedule (:class:`RangePlan`), then apply per frame with one gather,
-one window multiply and one batched FFT.
+one window multiply and one batched FFT, all in single precision (complex64 in and out,
+the float32 window already divided by its sum). When the schedule's samples are already
+in processing order (the usual case) the gather is skipped and the window multiply reads
+the frame directly; with ``out=`` the FFT runs in place in a caller-owned buffer, so a
+frame costs no allocation.
 
 How the schedule's labels are used
 ----------------------------------
@@ -47,6 +51,7 @@ from hil.schedule.types import Schedule
 __all__ = ["RangePlan", "WindowKernel"]
 
 _GRID_TOLERANCE = 0.05  # allowed deviation of a frequency from the uniform grid, in steps
+_NEIGHBOURS = np.array([-1, 0, 1])  # bins read around a peak by the sub-bin interpolation
 
 
 def _fit_slope(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -169,6 +174,10 @@ class RangePlan:
         self.window_name = window
         self.window = win
         self._scaled_window = (win / win.sum()).astype(np.float32)
+        # Interleaved (w0, w0, w1, w1, ...): the window applied to a complex64 frame viewed as
+        # float32 pairs is one real multiply per component, the same products as w * (I + jQ).
+        self._window_pairs = np.repeat(self._scaled_window, 2)
+        self._in_order = bool(np.array_equal(self.index_map.ravel(), np.arange(self.index_map.size)))
         self.kernel = WindowKernel(win, self.n_fft)
         self.bin_m = C / (2.0 * self.n_fft * self.step_hz)
         self.range_m = np.arange(self.n_fft) * self.bin_m
@@ -194,13 +203,17 @@ class RangePlan:
             return None
         return np.arange(self.n_fft) / (self.n_fft * self.sample_interval_s)
 
-    def spectrum(self, iq: ArrayLike) -> np.ndarray:
+    def spectrum(self, iq: ArrayLike, *, out: np.ndarray | None = None) -> np.ndarray:
         """Complex range spectrum of each chirp/sweep.
 
         Parameters
         ----------
         iq : array_like of complex, shape (..., n_samples)
             Samples in acquisition order (one frame on the last axis).
+        out : numpy.ndarray of complex64, shape (n_chirps, n_fft), optional
+            C-contiguous buffer to compute into (one frame only, ``iq`` 1-D). The FFT runs
+            in place in it and it is returned; the caller owns it and decides when it may
+            be overwritten. Default: a new array.
 
         Returns
         -------
@@ -210,15 +223,42 @@ class RangePlan:
         Raises
         ------
         ConfigError
-            If the last axis does not hold the schedule's ``n_samples``.
+            If the last axis does not hold the schedule's ``n_samples``, or ``out`` is not
+            a C-contiguous complex64 array of shape (n_chirps, n_fft) for a 1-D ``iq``.
         """
         x = np.asarray(iq)
         if x.ndim == 0 or x.shape[-1] != self.n_samples:
             raise ConfigError(f"iq has shape {x.shape}; the schedule has {self.n_samples} samples per frame "
                               "(last axis)")
-        frames = x.astype(np.complex64, copy=False)[..., self.index_map]
-        frames *= self._scaled_window
-        return scipy.fft.fft(frames, n=self.n_fft, axis=-1, overwrite_x=True)
+        if x.ndim > 1:
+            if out is not None:
+                raise ConfigError(f"out= takes one frame; iq has shape {x.shape}")
+            frames = x.astype(np.complex64, copy=False)[..., self.index_map]
+            frames *= self._scaled_window
+            return scipy.fft.fft(frames, n=self.n_fft, axis=-1, overwrite_x=True, workers=1)
+        shape = (self.n_chirps, self.n_fft)
+        if out is None:
+            out = np.empty(shape, dtype=np.complex64)
+        elif out.shape != shape or out.dtype != np.complex64 or not out.flags.c_contiguous:
+            raise ConfigError(f"out has shape {out.shape}, dtype {out.dtype}; expected a C-contiguous complex64 "
+                              f"array of shape {shape}")
+        x = np.ascontiguousarray(x, dtype=np.complex64)
+        n = self.samples_per_chirp
+        head = out[:, :n]
+        if self._in_order:
+            np.multiply(x.view(np.float32).reshape(self.n_chirps, 2 * n), self._window_pairs,
+                        out=head.view(np.float32))
+        else:
+            np.take(x, self.index_map, out=head, mode="clip")  # "raise" would buffer a copy; indices are valid
+            pairs = head.view(np.float32)
+            np.multiply(pairs, self._window_pairs, out=pairs)
+        if self.n_fft > n:
+            out[:, n:] = 0.0
+        # Single precision is kept for complex64 input; threads cost more than they save here.
+        result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
+        if result is not out:  # in place in practice; stay correct if scipy ever copies
+            out[...] = result
+        return out
 
 
 class WindowKernel:
@@ -292,8 +332,9 @@ class WindowKernel:
         """
         n_bins = power.shape[-1]
         tiny = np.finfo(np.float64).tiny
-        a, b, c = (0.5 * np.log(np.maximum(power[(bins + m) % n_bins].astype(np.float64), tiny))
-                   for m in (-1, 0, 1))
+        # One gather and one log for the three neighbours of every peak.
+        around = power[(np.asarray(bins)[:, None] + _NEIGHBOURS) % n_bins].astype(np.float64, copy=False)
+        a, b, c = 0.5 * np.log(np.maximum(around, tiny)).T
         curvature = a - 2.0 * b + c
         with np.errstate(divide="ignore", invalid="ignore"):
             p = np.where(curvature < 0, 0.5 * (a - c) / curvature, 0.0)
