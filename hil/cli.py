@@ -1,4 +1,4 @@
-"""The ``hil`` command line: acquire, selftest, devices, info."""
+"""The ``hil`` command line: acquire, selftest, devices, info, plot."""
 from __future__ import annotations
 
 import argparse
@@ -71,6 +71,17 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from hil.plots import plot_recording
+
+    paths = plot_recording(args.recording, frame=args.frame, out_dir=args.out)
+    for p in paths:
+        print(p)
+    if not paths:
+        print(f"{args.recording}: no committed frames to plot")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil", description="radar-hil bench driver and acquisition")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
@@ -93,6 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="summarise a recording")
     p.add_argument("recording", help="path of a recording.h5")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("plot", help="write PNG plots of a recording (range profile, targets, I/Q)")
+    p.add_argument("recording", help="path of a recording.h5")
+    p.add_argument("--frame", type=int, default=-1, help="frame to show (default: the last)")
+    p.add_argument("--out", help="directory for the PNGs (default: next to the recording)")
+    p.set_defaults(func=_cmd_plot)
     return parser
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hil.cli import main
@@ -55,3 +56,18 @@ def test_devices_lists_without_crashing(capsys):
     assert main(["devices"]) == 0
     out = capsys.readouterr().out
     assert "Serial ports" in out and "USB devices" in out and "CAN interfaces" in out
+
+
+def test_plot_writes_pngs_and_offline_reprocessing_reproduces_the_targets(tmp_path, capsys):
+    from hil.plots import reprocess
+
+    assert main(["acquire", "--frames", "3", "--out", str(tmp_path)]) == 0
+    rec_path = tmp_path / "recording.h5"
+    assert main(["plot", str(rec_path), "--frame", "1", "--out", str(tmp_path / "plots")]) == 0
+    pngs = sorted((tmp_path / "plots").glob("*.png"))
+    assert [p.name for p in pngs] == ["recording_iq.png", "recording_range_profile.png", "recording_targets.png"]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    with open_recording(rec_path) as rec:
+        plan = reprocess(rec, 1)
+        again = plan.process(np.asarray(rec.iq[1]), 1)
+        np.testing.assert_array_equal(again["range_m"], rec.targets_of(1)["range_m"])

@@ -176,10 +176,26 @@ class Cfar:
         else:
             raise ConfigError(f"cfar = {method!r} must be 'os' or 'ca'")
         self._index = (np.arange(n_bins)[:, None] + self.offsets[None, :]) % n_bins
+        self._index.flags.writeable = False
 
     def threshold(self, power: ArrayLike) -> np.ndarray:
         """Detection threshold per cell for ``power`` of shape (..., n_bins)."""
-        cells = np.asarray(power)[..., self._index]
+        return self._statistic(np.asarray(power)[..., self._index])
+
+    def threshold_at(self, power: ArrayLike, bins: ArrayLike) -> np.ndarray:
+        """Threshold of the cells ``bins`` only (equal to ``threshold(power)[..., bins]``).
+
+        Parameters
+        ----------
+        power : array_like, shape (..., n_bins)
+            Power profile(s).
+        bins : array_like of int
+            Cells under test (0 <= bin < n_bins).
+        """
+        return self._statistic(np.asarray(power)[..., self._index[bins]])
+
+    def _statistic(self, cells: np.ndarray) -> np.ndarray:
+        """``alpha`` times the training statistic along the last axis of ``cells``."""
         if self.rank is None:
             return self.alpha * cells.mean(axis=-1)
         return self.alpha * np.partition(cells, self.rank - 1, axis=-1)[..., self.rank - 1]
@@ -235,10 +251,20 @@ class Detector:
 
     @staticmethod
     def integrate(spectrum: np.ndarray) -> np.ndarray:
-        """Non-coherent integration: mean ``|X|^2`` over chirps (axis -2), float64."""
-        re = spectrum.real.astype(np.float64)
-        im = spectrum.imag.astype(np.float64)
-        return np.mean(re * re + im * im, axis=-2)
+        """Non-coherent integration: mean ``|X|^2`` over chirps (axis -2), float64.
+
+        The squares are summed over chirps in the spectrum's own precision (relative error
+        about 1e-7 for complex64, the FFT's own accuracy), reading the real and imaginary
+        parts as one interleaved real array: one pass, no complex temporaries.
+        """
+        x = np.ascontiguousarray(spectrum)
+        if x.dtype.kind != "c":
+            x = x.astype(np.complex128)
+        pairs = x.view(x.real.dtype)  # (..., n_chirps, 2 n_bins): re, im, re, im, ...
+        sums = np.einsum("...ck,...ck->...k", pairs, pairs)
+        power = np.add(sums[..., 0::2], sums[..., 1::2], dtype=np.float64)
+        power *= 1.0 / x.shape[-2]
+        return power
 
     def _sidelobe_mask(self, position: np.ndarray, bin_power: np.ndarray, level: np.ndarray) -> np.ndarray:
         """Keep-mask: False for peaks explained by a stronger peak's sidelobes."""
@@ -250,6 +276,31 @@ class Detector:
         leak *= 10.0 ** (self.sidelobe_margin_db / 10.0)
         stronger = level[:, None] > level[None, :]  # row i stronger than column j
         return ~np.any(stronger & (bin_power[None, :] < leak), axis=0)
+
+    def peaks(self, power: np.ndarray) -> Detections:
+        """Detect targets in one integrated power profile (the threshold only where needed).
+
+        Equal to ``detect(power)[0]``: a cell is reported only if it is a local maximum, so
+        the CFAR statistic is evaluated at the local maxima alone.
+
+        Parameters
+        ----------
+        power : numpy.ndarray, shape (n_fft,)
+            Output of :meth:`integrate`.
+
+        Returns
+        -------
+        Detections
+            Interpolated peaks above the CFAR threshold, range ascending.
+        """
+        p = np.asarray(power)
+        ring = np.concatenate((p[-1:], p, p[:1]))  # circular neighbours without np.roll
+        centre = ring[1:-1]
+        is_max = centre > ring[:-2]
+        is_max &= centre >= ring[2:]
+        candidates = np.flatnonzero(is_max)
+        bins = candidates[p[candidates] > self.cfar.threshold_at(p, candidates)]
+        return self._report(p, bins)
 
     def detect(self, power: np.ndarray) -> tuple[Detections, np.ndarray]:
         """Detect targets in one integrated power profile.
@@ -266,13 +317,19 @@ class Detector:
         threshold : numpy.ndarray, shape (n_fft,)
             The CFAR threshold (same units as ``power``).
         """
-        threshold = self.cfar.threshold(power)
-        bins = np.flatnonzero((power > threshold) & (power > np.roll(power, 1)) & (power >= np.roll(power, -1)))
+        return self.peaks(power), self.cfar.threshold(power)
+
+    def _report(self, power: np.ndarray, bins: np.ndarray) -> Detections:
+        """Interpolate, clean and order the peaks at ``bins`` (above threshold, ascending)."""
+        if bins.size == 0:  # the usual noise-only frame
+            empty = np.zeros(0)
+            return Detections(bins, empty, empty.copy(), empty.copy())
         delta, scallop_db = self.range_plan.kernel.sub_bin(power, bins)
         n_fft = self.range_plan.n_fft
         position = np.mod(bins + delta, n_fft)
-        level = power[bins] / 10.0 ** (scallop_db / 10.0)  # scalloping-corrected |A|^2
-        keep = self._sidelobe_mask(position, power[bins], level)
+        bin_power = power[bins]
+        level = bin_power / 10.0 ** (scallop_db / 10.0)  # scalloping-corrected |A|^2
+        keep = self._sidelobe_mask(position, bin_power, level)
         range_m = position * self.range_plan.bin_m
         keep &= (range_m >= self.min_range_m) & (range_m <= self.max_range_m)
         bins, delta, range_m, level = bins[keep], delta[keep], range_m[keep], level[keep]
@@ -280,5 +337,4 @@ class Detector:
             strongest = np.sort(np.argsort(level)[::-1][: self.max_targets])
             bins, delta, range_m, level = bins[strongest], delta[strongest], range_m[strongest], level[strongest]
         order = np.argsort(range_m, kind="stable")
-        found = Detections(bins[order], delta[order], range_m[order], 10.0 * np.log10(level[order]))
-        return found, threshold
+        return Detections(bins[order], delta[order], range_m[order], 10.0 * np.log10(level[order]))

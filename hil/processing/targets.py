@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -39,9 +39,16 @@ def make_targets(frame: int, range_m: ArrayLike, power_db: ArrayLike, *, velocit
     return rows
 
 
-@dataclass(frozen=True, eq=False)
 class RangeProfile:
     """The range processing of one frame, kept for plotting.
+
+    Parameters
+    ----------
+    frame, range_m, spectrum, power :
+        See the attributes.
+    threshold : numpy.ndarray or callable
+        The CFAR threshold, or a function computing it from ``power`` on first access of
+        :attr:`threshold` (the plan defers the full CFAR, which detection does not need).
 
     Attributes
     ----------
@@ -50,18 +57,29 @@ class RangeProfile:
     range_m : numpy.ndarray, shape (n_bins,)
         Range axis, m.
     spectrum : numpy.ndarray of complex64, shape (n_chirps, n_bins)
-        Per chirp/sweep range spectrum (convention scaling).
+        Per chirp/sweep range spectrum (convention scaling). In the profiles of a
+        :class:`ProcessingPlan` this is the plan's own buffer, overwritten by the next
+        :meth:`ProcessingPlan.process`: copy it to keep it.
     power : numpy.ndarray, shape (n_bins,)
-        Non-coherently integrated power, mean ``|X|^2`` over chirps.
-    threshold : numpy.ndarray, shape (n_bins,)
-        CFAR threshold on ``power``.
+        Non-coherently integrated power, mean ``|X|^2`` over chirps (owned by the profile).
     """
 
-    frame: int
-    range_m: np.ndarray
-    spectrum: np.ndarray
-    power: np.ndarray
-    threshold: np.ndarray
+    __slots__ = ("frame", "range_m", "spectrum", "power", "_threshold")
+
+    def __init__(self, frame: int, range_m: np.ndarray, spectrum: np.ndarray, power: np.ndarray,
+                 threshold: np.ndarray | Callable[[np.ndarray], np.ndarray]) -> None:
+        self.frame = frame
+        self.range_m = range_m
+        self.spectrum = spectrum
+        self.power = power
+        self._threshold = threshold
+
+    @property
+    def threshold(self) -> np.ndarray:
+        """CFAR threshold on ``power``, shape (n_bins,) (computed on first access if deferred)."""
+        if callable(self._threshold):
+            self._threshold = self._threshold(self.power)
+        return self._threshold
 
     @property
     def power_db(self) -> np.ndarray:
@@ -92,6 +110,11 @@ class ProcessingPlan:
     -----
     Velocity and azimuth are NaN in this stage. ``power_db`` is scalloping-corrected
     (see :mod:`hil.processing.detect`).
+
+    The plan owns the spectrum buffer that :meth:`process` computes into (no per-frame
+    allocation of the largest array), so one plan serves one thread, and
+    ``last_profile.spectrum`` is overwritten by the next frame. The returned target rows
+    and ``last_profile.power`` are new arrays every frame.
     """
 
     def __init__(self, schedule: Schedule, *, window: str | tuple = "hann", n_fft: int | None = None,
@@ -100,6 +123,7 @@ class ProcessingPlan:
         self.range_plan = RangePlan(schedule, window=window, n_fft=n_fft)
         self.detector = Detector(self.range_plan, **detector_options)
         self.last_profile: RangeProfile | None = None
+        self._spectrum = np.zeros((self.range_plan.n_chirps, self.range_plan.n_fft), dtype=np.complex64)
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
         """Process one frame.
@@ -114,13 +138,15 @@ class ProcessingPlan:
         Returns
         -------
         numpy.ndarray of TARGET_DTYPE
-            Detected targets, range ascending. :attr:`last_profile` holds the profile.
+            Detected targets, range ascending. :attr:`last_profile` holds the profile (its
+            spectrum until the next call, its CFAR threshold computed on first access).
         """
         x = np.asarray(iq)
         if x.ndim != 1:
             raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
-        spectrum = self.range_plan.spectrum(x)
+        spectrum = self.range_plan.spectrum(x, out=self._spectrum)
         power = self.detector.integrate(spectrum)
-        found, threshold = self.detector.detect(power)
-        self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power, threshold)
+        found = self.detector.peaks(power)
+        self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power,
+                                         self.detector.cfar.threshold)
         return make_targets(int(frame_index), found.range_m, found.power_db)
