@@ -294,21 +294,24 @@ class Client:
         while not self._stop.is_set():
             t0 = time.thread_time()  # CPU time of this thread only: blocking waits cost nothing
             try:
-                frames = self.channel.recv(_POLL_S)
-            except LinkError as exc:
+                for frame in self.channel.recv(_POLL_S):
+                    self._dispatch(frame)
+            except Exception as exc:  # any failure here ends the reader: make it visible
                 if self._stop.is_set():
                     return
-                self._fatal = exc
-                self.stats.link_errors.append(str(exc))
-                log.error("%s: link failed: %s", self.url, exc)
-                with self._lock:
-                    waiting = list(self._pending.values())
-                for p in waiting:
-                    p.event.set()  # wake requests so they see the failure
+                self._die(exc if isinstance(exc, LinkError) else LinkError(
+                    f"{self.url}: reader stopped by {type(exc).__name__}: {exc}"))
                 return
-            for frame in frames:
-                self._dispatch(frame)
             self.stats.reader_cpu_s += time.thread_time() - t0
+
+    def _die(self, exc: LinkError) -> None:
+        self._fatal = exc
+        self.stats.link_errors.append(str(exc))
+        log.error("%s: link failed: %s", self.url, exc)
+        with self._lock:
+            waiting = list(self._pending.values())
+        for p in waiting:
+            p.event.set()  # wake requests so they see the failure
 
     def _dispatch(self, frame: Frame) -> None:
         if frame.is_stream:

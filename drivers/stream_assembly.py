@@ -60,18 +60,32 @@ class AcquiredFrame:
 
 
 class _Partial:
-    __slots__ = ("iq", "filled", "status", "dropped", "problems")
+    __slots__ = ("iq", "covered", "status", "dropped", "problems")
 
     def __init__(self, n: int) -> None:
         self.iq = np.zeros(n, dtype=np.complex64)
-        self.filled = 0
+        self.covered = np.zeros(n, dtype=bool)  # which samples arrived (duplicates do not count twice)
         self.status = FrameStatus.NONE
         self.dropped = 0
         self.problems: list[str] = []
 
+    def flag(self, status: FrameStatus, text: str) -> None:
+        self.status |= status
+        self.problems.append(text)
+
+
+def _counter_delta(counter: int, expected: int) -> int:
+    """Signed distance of a 32-bit block counter from the expected one (wraps at 2**32)."""
+    return ((counter - expected + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+
 
 class FrameAssembler:
     """Turns the ADC's block stream into :class:`AcquiredFrame` objects, in frame order.
+
+    Checks, per block: the block counter follows the previous one (a jump means blocks
+    were lost on the link; a step back means a late or repeated block, which is ignored);
+    ``first_sample_index`` follows the previous block's last sample plus ``dropped``; the
+    samples fall inside their frame; no sample arrives twice.
 
     Parameters
     ----------
@@ -84,24 +98,29 @@ class FrameAssembler:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
         self.n_samples = n_samples
         self.next_block: int | None = None
+        self.next_sample: int | None = None  # first_sample_index the next block should carry
         self.next_frame = 0  # first frame not yet emitted
         self.lost_blocks = 0
+        self.late_blocks = 0
         self._current: _Partial | None = None
         self._current_index = -1
 
     def add(self, block: StreamBlock) -> list[AcquiredFrame]:
         """Take one block; return the frames it completed (including skipped, invalid ones)."""
         out: list[AcquiredFrame] = []
-        if block.sample_format != SampleFormat.CI16:
-            raise ValueError(f"sample format {block.sample_format} not supported (expected CI16)")
         lost = 0
-        if self.next_block is not None and block.block_counter != self.next_block:
-            lost = (block.block_counter - self.next_block) & 0xFFFFFFFF
+        if self.next_block is not None:
+            delta = _counter_delta(block.block_counter, self.next_block)
+            if delta < 0:
+                self.late_blocks += 1  # late or repeated: its samples were already counted missing
+                return out
+            lost = delta
             self.lost_blocks += lost
         self.next_block = (block.block_counter + 1) & 0xFFFFFFFF
         k = block.frame_index
         if k < self.next_frame:
-            return out  # a late block of a frame already emitted: counted as its gap
+            self.late_blocks += 1
+            return out
         if k != self._current_index:
             if self._current is not None:
                 out.append(self._finish())
@@ -113,28 +132,36 @@ class FrameAssembler:
         part = self._current
         assert part is not None
         offset = block.first_sample_index - k * self.n_samples
+        n = block.sample_count
         if lost and offset > 0:
             # Lost blocks before a frame's first block belong to earlier frames, whose
             # missing samples flag them; here they are a hole in this frame.
-            part.status |= FrameStatus.GAP
-            part.problems.append(f"{lost} block(s) lost before block {block.block_counter}")
+            part.flag(FrameStatus.GAP, f"{lost} block(s) lost before block {block.block_counter}")
         if block.dropped or block.status & _OVERFLOW:
             part.status |= FrameStatus.OVERFLOW
             part.dropped += block.dropped
             part.problems.append(f"device dropped {block.dropped} sample(s) before block {block.block_counter}")
         if block.status & _CLIP:
             part.status |= FrameStatus.CLIPPING
-        n = block.sample_count
-        if offset < 0 or offset + n > self.n_samples or len(block.samples) != 4 * n:
-            part.status |= FrameStatus.GAP
-            part.problems.append(
-                f"block {block.block_counter}: samples {offset}..{offset + n} do not fit frame {k} of {self.n_samples}"
-            )
+        if not lost and self.next_sample is not None:
+            expected = self.next_sample + block.dropped
+            if block.first_sample_index != expected:
+                part.flag(FrameStatus.GAP, f"block {block.block_counter} starts at sample {block.first_sample_index},"
+                                           f" expected {expected}")
+        self.next_sample = block.first_sample_index + n
+        if block.sample_format != SampleFormat.CI16:
+            part.flag(FrameStatus.GAP, f"block {block.block_counter}: sample format {block.sample_format} is not"
+                                       f" CI16 ({int(SampleFormat.CI16)}); its samples are not used")
+        elif offset < 0 or offset + n > self.n_samples or len(block.samples) != 4 * n:
+            part.flag(FrameStatus.GAP, f"block {block.block_counter}: samples {offset}..{offset + n}"
+                                       f" ({len(block.samples)} bytes) do not fit frame {k} of {self.n_samples}")
+        elif part.covered[offset : offset + n].any():
+            part.flag(FrameStatus.GAP, f"block {block.block_counter}: samples {offset}..{offset + n} arrived twice")
         else:
             # complex64 is (float32 I, float32 Q): scale the interleaved codes straight into it.
             np.multiply(np.frombuffer(block.samples, dtype="<i2"), np.float32(1.0 / _FULL_SCALE),
                         out=part.iq.view(np.float32)[2 * offset : 2 * (offset + n)], casting="unsafe")
-            part.filled += n
+            part.covered[offset : offset + n] = True
         if block.status & StreamStatus.FRAME_END:
             out.append(self._finish())
         return out
@@ -152,12 +179,13 @@ class FrameAssembler:
     def _finish(self) -> AcquiredFrame:
         part = self._current
         assert part is not None
-        missing = self.n_samples - part.filled
-        if missing:
-            part.status |= FrameStatus.GAP
-            part.problems.append(f"{missing} of {self.n_samples} samples missing")
+        missing = self.n_samples - int(np.count_nonzero(part.covered))
+        unexplained = missing - part.dropped  # what the device did not announce was lost on the link
+        if unexplained > 0:
+            part.flag(FrameStatus.GAP, f"{missing} of {self.n_samples} samples missing"
+                                       f" ({part.dropped} dropped by the device)")
         valid = not (part.status & (FrameStatus.GAP | FrameStatus.OVERFLOW))
-        frame = AcquiredFrame(self._current_index, part.iq, valid, part.status, part.dropped + missing, part.problems)
+        frame = AcquiredFrame(self._current_index, part.iq, valid, part.status, max(missing, part.dropped), part.problems)
         self._current = None
         self.next_frame = self._current_index + 1
         return frame

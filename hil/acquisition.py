@@ -45,14 +45,6 @@ class SessionResult:
         return not self.error
 
 
-def _processing_options(config: Any) -> dict[str, Any]:
-    proc = config.processing
-    opts = dict(getattr(proc, "options", {}) or {})
-    if getattr(proc, "window", None):
-        opts.setdefault("window", proc.window)
-    return opts
-
-
 def run_session(
     bench: Any,
     n_frames: int,
@@ -60,7 +52,7 @@ def run_session(
     out_path: str | Path | None = None,
     overwrite: bool = False,
     on_frame: Callable[[AcquiredFrame, np.ndarray], None] | None = None,
-    stall_timeout_s: float = 5.0,
+    stall_timeout_s: float | None = None,
 ) -> SessionResult:
     """Acquire ``n_frames`` frames on an open :class:`~hil.bench.Bench`.
 
@@ -70,16 +62,19 @@ def run_session(
         Where to write the HDF5 recording; ``None`` records nothing.
     on_frame : callable, optional
         Called after each frame with the frame and its targets (progress bars, live plots).
-    stall_timeout_s : float
-        How long the ADC stream may stay silent before the session gives up.
+    stall_timeout_s : float, optional
+        How long the ADC stream may stay silent before the session gives up; default
+        5 s plus two frame intervals.
     """
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     cfg = bench.config
     schedule = bench.schedule
     mod, sw, adc = bench.boards_checked()
-    plan = ProcessingPlan(schedule, **_processing_options(cfg))
+    plan = ProcessingPlan(schedule, **cfg.processing.plan_options())
     interval = cfg.bench.frame_interval_s or schedule.frame_duration_s
+    if stall_timeout_s is None:
+        stall_timeout_s = 5.0 + 2 * interval
     result = SessionResult(path=Path(out_path) if out_path else None, frame_duration_s=schedule.frame_duration_s)
     timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0}
     writer = None
@@ -127,12 +122,25 @@ def run_session(
     finally:
         timing["link_decode"] = adc.decode_s
         result.timing_s = timing
-        result.problems.extend(bench.abort_all())
-        result.link_errors = {name: b.client.channel.stats.error_count + b.client.stats.stream_dropped
-                              for name, b in bench.boards.items()}
-        if writer is not None:
-            if result.error:
-                writer.close_with_error(result.error)
-            else:
-                writer.close()
+        try:
+            result.problems.extend(bench.abort_all())
+            result.link_errors = {name: b.client.channel.stats.error_count + b.client.stats.stream_dropped
+                                  for name, b in bench.boards.items()}
+        finally:
+            if writer is not None:
+                _close_recording(writer, result)
     return result
+
+
+def _close_recording(writer: RecordingWriter, result: SessionResult) -> None:
+    """Close the recording, marking why the session ended; never mask the session's own error."""
+    try:
+        if result.error:
+            writer.close_with_error(result.error)
+        else:
+            writer.close()
+    except Exception as exc:
+        log.error("closing %s failed: %s", writer.path, exc)
+        if not result.error:
+            raise
+        result.problems.append(f"closing the recording failed: {exc}")

@@ -124,6 +124,7 @@ class Bench:
             raise ConfigError(
                 f"waveform selects element {int(sched.element.max())}, array.positions_m has {n_array} elements"
             )
+        self._check_switch_settling(sched, sw.info.settle_time_s)
         rate = cfg.timing.sample_rate_hz
         src = str(cfg.source)
         if progress:
@@ -149,6 +150,20 @@ class Bench:
             progress("upload", 3, 3)
         for board in (mod, sw, adc):
             board.select(0)
+
+    def _check_switch_settling(self, sched: Schedule, settle_time_s: float) -> None:
+        """No sample may be taken before the RF switch has settled after changing element."""
+        if sched.gate_delay_s >= settle_time_s:
+            return
+        switched = np.flatnonzero(np.diff(sched.element.astype(np.int16)) != 0) + 1
+        sampled = switched[sched.sample_mask[switched]]
+        if sampled.size:
+            k = int(sampled[0])
+            raise ConfigError(
+                f"waveform.elements / timing.gate_delay_s (in {self.config.source}): the RF switch changes element at"
+                f" tick {k} and the gate samples {sched.gate_delay_s:g} s later, before the switch's settle time of"
+                f" {settle_time_s:g} s; close the gate on switching ticks (e.g. flyback_ticks) or raise the gate delay"
+            )
 
     def _vf_table(self, progress: Progress | None) -> VfTable:
         cal = self.config.calibration
@@ -197,13 +212,20 @@ class Bench:
         return errors
 
     def close(self) -> None:
-        """Close every link, then stop the mock boards (if any)."""
-        for board in self.boards.values():
-            board.close()
+        """Close every link, then stop the mock boards (if any); one failure stops none of the rest."""
+        boards, mock = list(self.boards.values()), self.mock
         self.modulator = self.switch = self.adc = None
-        if self.mock is not None:
-            self.mock.close()
-            self.mock = None
+        self.mock = None
+        errors = []
+        for board in boards:
+            try:
+                board.close()
+            except Exception as exc:  # keep closing the others
+                errors.append(f"{board.url}: {exc}")
+        if mock is not None:
+            mock.close()
+        if errors:
+            log.warning("closing the bench: %s", "; ".join(errors))
 
     def __enter__(self) -> "Bench":
         return self

@@ -60,6 +60,7 @@ class MockBench:
         self.modulator = MockModulator(self.vco, seed=scene.seed)
         self.switch = MockRfSwitch(len(scene.positions_m))
         self.adc = MockAdcBoard(self._play_frame, bits=scene.adc_bits, realtime=scene.realtime)
+        self.adc.on_armed = self.world.restart_scene
         self.served: dict[str, ServedBoard] = {}
         usb_backend = None
         can_channel = unique_can_channel("mock-bench")

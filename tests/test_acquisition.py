@@ -41,15 +41,22 @@ def test_recorded_iq_matches_the_closed_form_beat_phase(tmp_path, target):
         calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
     )
     with Bench.open(cfg) as bench:
-        result = bench.acquire(4, out_path=tmp_path / "r.h5")
-    assert result.ok and result.frames == 4 and result.invalid_frames == 0
-    with open_recording(tmp_path / "r.h5") as rec:
-        assert rec.n_frames == 4 and rec.closed_cleanly
-        for k in range(4):
-            corr = _ncorr(np.asarray(rec.iq[k]), _closed_form(rec, target, k))
-            assert corr >= 0.99, f"frame {k}: normalised correlation {corr:.4f}"
-        # Frames follow each other back to back on the ADC's clock.
-        np.testing.assert_allclose(np.diff(rec.t0_s), rec.schedule.attrs["tick_period_s"] * rec.schedule.ticks["dac_code"].size)
+        # Two sessions on one bench: each starts with the scene as configured (t = 0).
+        results = [bench.acquire(4, out_path=tmp_path / f"r{i}.h5") for i in range(2)]
+    for i, result in enumerate(results):
+        assert result.ok and result.frames == 4 and result.invalid_frames == 0
+        with open_recording(tmp_path / f"r{i}.h5") as rec:
+            assert rec.n_frames == 4 and rec.closed_cleanly
+            for k in range(4):
+                iq, ref = np.asarray(rec.iq[k]), _closed_form(rec, target, k)
+                # The issue asks >= 0.99; only 12-bit quantisation (~54 dB SNR) separates them.
+                corr = _ncorr(iq, ref)
+                assert corr >= 0.9999, f"session {i} frame {k}: normalised correlation {corr:.6f}"
+                gain = abs(np.vdot(ref, iq)) / np.vdot(ref, ref).real
+                assert abs(gain - 1) < 1e-3, f"session {i} frame {k}: amplitude ratio {gain:.5f}"
+            # Frames follow each other back to back on the ADC's clock.
+            np.testing.assert_allclose(
+                np.diff(rec.t0_s), rec.schedule.attrs["tick_period_s"] * rec.schedule.ticks["dac_code"].size)
 
 
 def test_default_bench_reports_the_scene_targets(tmp_path):
@@ -123,3 +130,12 @@ def test_unplugged_adc_ends_the_session_with_the_recording_intact(tmp_path):
         assert rec.n_frames >= 3 and not rec.closed_cleanly
         assert rec.session["end_error"] == result.error[: len(rec.session["end_error"])]
         assert rec.valid[:3].all()
+
+
+def test_sampling_before_the_switch_settles_is_refused():
+    from hil.errors import ConfigError
+
+    # No flyback ticks: the element changes on a sampled tick; 20 ns gate < 50 ns settling.
+    cfg = config_with(waveform={"flyback_ticks": 0}, timing={"gate_delay_s": 2e-8})
+    with pytest.raises(ConfigError, match=r"changes element at tick 256 .* settle time of 5e-08 s"):
+        Bench.open(cfg)

@@ -15,6 +15,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+from scipy.signal.windows import hann
 
 from hil.constants import C
 from hil.errors import ConfigError
@@ -221,3 +222,124 @@ def test_frame_of_wrong_length_is_refused():
         plan.process(np.zeros(511, dtype=np.complex64), 0)
     with pytest.raises(ConfigError, match="n_fft"):
         RangePlan(SCHEDULES["stepped"], n_fft=32)
+
+
+def reference_spectrum(schedule, iq, n_fft):
+    """Float64 reference of the range FFT: samples grouped by chirp, ordered by time (FMCW)
+    or frequency (stepped), periodic Hann, numpy FFT divided by the window sum."""
+    key = schedule.index_in_chirp if np.all(schedule.ramp == 1) else schedule.freq_hz
+    order = np.lexsort((key, schedule.chirp))
+    x = iq.astype(np.complex128)[order].reshape(np.unique(schedule.chirp).size, -1)
+    w = hann(x.shape[1], sym=False)
+    return np.fft.fft(x * (w / w.sum()), n=n_fft, axis=-1)
+
+
+def reference_detections(plan, power):
+    """Straightforward float64 detection: CFAR by np.roll and sort, log-parabola through the
+    kernel's tables, pairwise sidelobe rejection in dB. Returns (range_m, power_db, threshold)."""
+    cfar, kernel, n_fft = plan.detector.cfar, plan.range_plan.kernel, plan.range_plan.n_fft
+    cells = np.stack([np.roll(power, -offset) for offset in cfar.offsets], axis=-1)  # power[k + offset]
+    statistic = cells.mean(axis=-1) if cfar.rank is None else np.sort(cells, axis=-1)[:, cfar.rank - 1]
+    threshold = cfar.alpha * statistic
+    left, right = np.roll(power, 1), np.roll(power, -1)
+    bins = np.flatnonzero((power > threshold) & (power > left) & (power >= right))
+    a, b, c = (np.log(x[bins]) for x in (left, power, right))  # log power: the factor 2 cancels
+    delta = np.interp(0.5 * (a - c) / (a - 2 * b + c), kernel.p_grid, kernel.delta_grid)
+    bin_db = 10 * np.log10(power[bins])
+    level_db = bin_db - np.interp(delta, kernel.delta_grid, kernel.scallop_db_grid)
+    position = bins + delta
+    margin_db = plan.detector.sidelobe_margin_db
+    keep = []
+    for j in range(bins.size):
+        gap = np.abs((position - position[j] + n_fft / 2) % n_fft - n_fft / 2)
+        leak_db = level_db + 20 * np.log10(kernel.sidelobe_envelope(gap)) + margin_db
+        keep.append(not np.any((level_db > level_db[j]) & (bin_db[j] < leak_db)))
+    order = np.argsort(position[keep])
+    return position[keep][order] * plan.range_plan.bin_m, level_db[keep][order], threshold
+
+
+REFERENCE_SCHEDULES = {**SCHEDULES, "bit_reversed": schedule_of(BitReversedSweep(76.3e9, 4e6, 64, sweeps=8,
+                                                                                settle_ticks=1))}
+
+
+@pytest.mark.parametrize("case", REFERENCE_SCHEDULES)
+@pytest.mark.parametrize("zero_pad", [1, 2])
+@pytest.mark.parametrize("cfar", ["os", "ca"])
+def test_single_precision_plan_matches_float64_reference(case, zero_pad, cfar):
+    """The single-precision plan (gather, window, FFT, integration, screened CFAR, peak
+    interpolation) against the float64 reference above, on a reused plan (its buffers
+    hold the previous frame). Bounds: complex64 rounding of the spectrum (~1e-7 of its
+    peak); ranges to 1e-6 FFT bin and levels to 1e-3 dB."""
+    schedule = REFERENCE_SCHEDULES[case]
+    n = 256 if case == "fmcw" else 64
+    bin_m = FMCW_BIN if case == "fmcw" else STEPPED_BIN
+    plan = ProcessingPlan(schedule, n_fft=zero_pad * n, cfar=cfar)
+    rng = np.random.default_rng(17)
+    truth = [(17.3 * bin_m, 0.1), (22.8 * bin_m, 0.025), (40.6 * bin_m, 0.05)]
+    sigma = sigma_for(40.0, 0.1, n)
+    plan.process(synthesize(schedule, [(31.7 * bin_m, 0.3)], sigma, rng), 0)
+    iq = synthesize(schedule, truth, sigma, rng)
+    out = plan.process(iq, 1)
+    spectrum = reference_spectrum(schedule, iq, zero_pad * n)
+    power = np.mean(np.abs(spectrum) ** 2, axis=0)
+    profile = plan.last_profile
+    np.testing.assert_allclose(profile.spectrum, spectrum, rtol=0, atol=1e-6 * np.abs(spectrum).max())
+    np.testing.assert_allclose(profile.power, power, rtol=1e-5, atol=1e-7 * power.max())
+    range_m, power_db, threshold = reference_detections(plan, power)
+    np.testing.assert_allclose(profile.threshold, threshold, rtol=1e-5)
+    assert out.size == range_m.size >= (3 if cfar == "os" else 2), (out, range_m)  # CA: weak one masked
+    np.testing.assert_allclose(out["range_m"], range_m, rtol=0, atol=1e-6 * plan.range_plan.bin_m)
+    np.testing.assert_allclose(out["power_db"], power_db, rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("cfar", ["os", "ca"])
+@pytest.mark.parametrize("zero_pad", [1, 4])
+def test_cfar_shortcuts_equal_the_full_threshold(cfar, zero_pad):
+    """threshold_at is the full threshold at the asked cells, floor never exceeds it, and
+    peaks() (screened by floor) reports what detect() does."""
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule, n_fft=256 * zero_pad, cfar=cfar, pfa=1e-2)
+    cfar_, detector = plan.detector.cfar, plan.detector
+    rng = np.random.default_rng(4)
+    for trial in range(20):
+        targets = [(rng.uniform(5, 120), 10 ** rng.uniform(-2.5, -1)) for _ in range(trial % 4)]
+        plan.process(synthesize(schedule, targets, 0.02, rng), trial)
+        power = plan.last_profile.power
+        full = cfar_.threshold(power)
+        bins = rng.choice(power.size, size=17, replace=False)
+        np.testing.assert_array_equal(cfar_.threshold_at(power, bins), full[bins])
+        assert cfar_.floor(power) <= full.min()
+        found, threshold = detector.detect(power)
+        np.testing.assert_array_equal(threshold, full)
+        for fast, slow in zip(detector.peaks(power), found):
+            np.testing.assert_array_equal(fast, slow)
+    assert cfar_.floor(np.full(power.size, np.nan)) == -np.inf
+
+
+def test_spectrum_into_a_buffer_equals_the_allocating_paths():
+    for case in ("stepped", "fmcw"):
+        schedule = SCHEDULES[case] if case == "fmcw" else REFERENCE_SCHEDULES["bit_reversed"]  # in order / permuted
+        plan = RangePlan(schedule, n_fft=2 * RangePlan(schedule).samples_per_chirp)
+        iq = synthesize(schedule, [(12.0, 0.1)], 0.01, np.random.default_rng(8))
+        buffer = np.full((plan.n_chirps, plan.n_fft), np.nan, dtype=np.complex64)  # zero padding rewritten
+        assert plan.spectrum(iq, out=buffer) is buffer
+        np.testing.assert_array_equal(buffer, plan.spectrum(iq))
+        np.testing.assert_array_equal(buffer, plan.spectrum(np.stack([iq, iq]))[1])
+    with pytest.raises(ConfigError, match="C-contiguous complex64"):
+        plan.spectrum(iq, out=np.zeros((plan.n_chirps, plan.n_fft), dtype=np.complex128))
+
+
+def test_results_survive_the_next_frame():
+    """Target rows and the profile's power/threshold are the frame's own; only the
+    spectrum is the plan's buffer (documented)."""
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule)
+    rng = np.random.default_rng(6)
+    first = plan.process(synthesize(schedule, [(10.0, 0.1)], 0.01, rng), 0)
+    kept, profile = first.copy(), plan.last_profile
+    power = profile.power.copy()
+    plan.process(synthesize(schedule, [(40.0, 0.2), (60.0, 0.1)], 0.01, rng), 1)
+    assert first.tobytes() == kept.tobytes()
+    np.testing.assert_array_equal(profile.power, power)
+    np.testing.assert_array_equal(profile.threshold, plan.detector.cfar.threshold(power))  # deferred, own power
+    assert profile.spectrum is plan.last_profile.spectrum

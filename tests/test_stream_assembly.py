@@ -65,10 +65,15 @@ def test_a_wholly_lost_frame_is_reported_not_skipped():
 
 def test_device_overflow_is_told_apart_from_link_loss():
     blocks, _ = _blocks(2, np.random.default_rng(4))
+    # The device's FIFO lost samples 4..6 of frame 0: they keep their indices, the block
+    # after them says so (dropped=3) and carries sample 7 only.
     b = blocks[1]
-    blocks[1] = StreamBlock(**{**b.__dict__, "dropped": 3, "status": b.status | StreamStatus.OVERFLOW})
+    blocks[1] = StreamBlock(**{**b.__dict__, "dropped": 3, "first_sample_index": b.first_sample_index + 3,
+                               "sample_count": 1, "samples": b.samples[12:16],
+                               "status": b.status | StreamStatus.OVERFLOW})
     frames, asm = _run(blocks)
     assert frames[0].status & FrameStatus.OVERFLOW and not frames[0].status & FrameStatus.GAP
+    assert frames[0].dropped_samples == 3
     assert not frames[0].valid and frames[1].valid and asm.lost_blocks == 0
 
 
@@ -76,3 +81,43 @@ def test_truncated_last_frame_is_flushed_invalid():
     blocks, _ = _blocks(2, np.random.default_rng(5))
     frames, _ = _run(blocks[:-1])
     assert [f.valid for f in frames] == [True, False]
+
+
+def _replace(block, **changes):
+    return StreamBlock(**{**block.__dict__, **changes})
+
+
+def test_block_counter_wraps_around_without_loss():
+    blocks, iq = _blocks(3, np.random.default_rng(6))
+    start = 2**32 - 4  # the counter passes 0xFFFFFFFF inside frame 1
+    blocks = [_replace(b, block_counter=(start + i) & 0xFFFFFFFF) for i, b in enumerate(blocks)]
+    frames, asm = _run(blocks)
+    assert [f.valid for f in frames] == [True, True, True] and asm.lost_blocks == 0
+    np.testing.assert_array_equal(frames[1].iq, iq[1])
+
+
+def test_repeated_and_late_blocks_are_ignored_not_counted_as_loss():
+    blocks, iq = _blocks(2, np.random.default_rng(7))
+    stream = blocks[:2] + [blocks[1]] + blocks[2:4] + [blocks[0]] + blocks[4:]
+    frames, asm = _run(stream)
+    assert [f.valid for f in frames] == [True, True]
+    assert asm.lost_blocks == 0 and asm.late_blocks == 2
+    np.testing.assert_array_equal(np.stack([f.iq for f in frames]), iq)
+
+
+def test_sample_index_jump_without_a_counter_jump_is_a_gap():
+    blocks, _ = _blocks(2, np.random.default_rng(8))
+    b = blocks[1]
+    blocks[1] = _replace(b, first_sample_index=b.first_sample_index - 4)  # repeats samples 0..3
+    frames, _ = _run(blocks)
+    assert not frames[0].valid and frames[0].status & FrameStatus.GAP
+    assert any("expected 4" in p for p in frames[0].problems)
+    assert frames[1].valid
+
+
+def test_unknown_sample_format_invalidates_its_frame_only():
+    blocks, _ = _blocks(2, np.random.default_rng(9))
+    blocks[1] = _replace(blocks[1], sample_format=7)
+    frames, _ = _run(blocks)
+    assert [f.valid for f in frames] == [False, True]
+    assert any("sample format 7" in p for p in frames[0].problems)

@@ -9,11 +9,18 @@ from typing import Iterator
 import numpy as np
 
 from drivers.boards.base import Board, CapabilityError
-from drivers.errors import LinkTimeoutError
+from drivers.errors import DeviceError, LinkTimeoutError
 from drivers.stream_assembly import AcquiredFrame, FrameAssembler
 from firmware_protocol import ProtocolError, decode_body
 from firmware_protocol.boards import AdcConfigRequest, AdcConfigResponse, AdcInfoRequest, AdcInfoResponse, TableKind
-from firmware_protocol.messages import STREAM_BLOCK_OVERHEAD, BoardKind, SampleFormat, StreamBlock, TriggerRequest
+from firmware_protocol.messages import (
+    STREAM_BLOCK_OVERHEAD,
+    BoardKind,
+    DeviceState,
+    SampleFormat,
+    StreamBlock,
+    TriggerRequest,
+)
 
 
 log = logging.getLogger(__name__)
@@ -83,6 +90,18 @@ class ADCBoard(Board):
             except queue.Empty:
                 return n
 
+    def _stall_message(self, timeout: float, emitted: int, n_frames: int) -> str:
+        try:
+            state = DeviceState(self.status().state).name
+        except (DeviceError, ValueError) as exc:
+            state = f"unknown ({exc})"
+        interval = self.config.frame_interval_s if self.config is not None else float("nan")
+        return (
+            f"ADC board at {self.url}: stream stalled for {timeout:g} s after {emitted} of {n_frames} frames"
+            f" (board state {state}, frame interval {interval:g} s, {self.client.stats.stream_dropped} stream"
+            f" frames dropped by the host queue, {self.client.channel.stats.error_count} link errors)"
+        )
+
     def _next_stream_frame(self, timeout: float):
         """The next stream frame, or None after ``timeout`` s of silence or a link failure."""
         deadline = time.monotonic() + timeout
@@ -97,8 +116,9 @@ class ADCBoard(Board):
         """Yield the next ``n_frames`` frames from the stream, in order.
 
         A frame with missing samples is yielded with ``valid=False``. If the stream stops
-        for ``timeout`` seconds, the frames still owed are yielded as invalid and the
-        iterator raises :class:`LinkTimeoutError` after them.
+        for ``timeout`` seconds, the frame in progress is yielded (invalid) and the iterator
+        raises :class:`LinkTimeoutError` naming the board's state; if the link fails, it
+        raises the link's error. Frames never started are not invented.
         """
         assembler = FrameAssembler(n_samples)
         emitted = 0
@@ -111,11 +131,7 @@ class ADCBoard(Board):
                     emitted += 1
                 if self.client.failure is not None:
                     raise self.client.failure
-                raise LinkTimeoutError(
-                    f"ADC board at {self.url}: stream stalled for {timeout:g} s after {emitted} of {n_frames} frames"
-                    f" ({self.client.stats.stream_dropped} stream frames dropped by the host queue,"
-                    f" {self.client.channel.stats.error_count} link errors)"
-                )
+                raise LinkTimeoutError(self._stall_message(timeout, emitted, n_frames))
             t0 = time.thread_time()
             errors_now = self.client.channel.stats.error_count
             if errors_now != errors_seen:

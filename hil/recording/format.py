@@ -6,13 +6,13 @@ single source of truth in code.
 
 from __future__ import annotations
 
-import enum
 import json
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from drivers.stream_assembly import FrameStatus as _FrameStatus
 from hil.errors import RecordingError
 
 FORMAT_NAME = "radar-hil-recording"
@@ -52,21 +52,8 @@ ERROR_LEN = 256
 """Byte length of the fixed-length ``session/end_error`` string."""
 
 
-class FrameStatus(enum.IntFlag):
-    """Bit flags of ``frames/status`` (uint32); 0 means nothing to report.
-
-    A flagged frame may still be ``valid``: the flags say what happened, ``valid``
-    says whether the acquisition layer trusts the samples.
-    """
-
-    GAP = 1 << 0
-    """Frame did not start on schedule (trigger or time gap before it)."""
-    OVERFLOW = 1 << 1
-    """ADC board or host buffer overflowed; samples were lost."""
-    CLIPPING = 1 << 2
-    """At least one I or Q sample hit full scale."""
-    LINK_ERROR = 1 << 3
-    """A link error (CRC, framing, timeout) was seen while the frame was read."""
+# One definition of the status bits, shared with the frame assembler that sets them.
+FrameStatus = _FrameStatus
 
 
 def _json_default(value: Any) -> Any:

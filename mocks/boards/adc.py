@@ -44,6 +44,8 @@ class MockAdcBoard(MockFirmware):
     def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True) -> None:
         super().__init__(board_kind=BoardKind.ADC, serial=serial, board_name="mock ADC board")
         self.player = player
+        #: Called at ARM with the simulated time of the first frame (the bench restarts the scene).
+        self.on_armed: Callable[[float], None] = lambda t_s: None
         self.bits = bits
         self.realtime = realtime
         self.config: Any = None
@@ -113,7 +115,10 @@ class MockAdcBoard(MockFirmware):
                            f"gate table has {mask.size} ticks, ADC_CONFIG says {self.config.ticks_per_frame} per frame")
         if not mask.any():
             raise NakReply(NakCode.BAD_STATE, 0, "gate table opens the gate on no tick")
+        if self._run is not None and self._run.is_alive():
+            raise NakReply(NakCode.BUSY, 0, "the previous run is still stopping")
         self.sample_index = self.block_counter = self.frame_index = 0
+        self.on_armed(self.next_frame_s)
         self.state = DeviceState.ARMED
         return ArmResponse(state=int(self.state))
 
@@ -185,7 +190,12 @@ class MockAdcBoard(MockFirmware):
             self.emit_block(part, status)
 
     def emit_block(self, part: np.ndarray, status: int, *, dropped: int = 0) -> None:
-        """Send one block of ci16 samples (``part`` is int16 [n, 2])."""
+        """Send one block of ci16 samples (``part`` is int16 [n, 2]).
+
+        ``dropped`` samples were lost in the FIFO just before this block: they keep their
+        indices, so ``first_sample_index = previous first + previous count + dropped``.
+        """
+        self.sample_index += dropped
         block = StreamBlock(
             stream_id=0, sample_format=int(SampleFormat.CI16), status=int(status), sample_count=part.shape[0],
             block_counter=self.block_counter & 0xFFFFFFFF, first_sample_index=self.sample_index,
@@ -193,4 +203,4 @@ class MockAdcBoard(MockFirmware):
         )
         self.send_stream(block, seq=self.block_counter)
         self.block_counter += 1
-        self.sample_index += part.shape[0] + dropped
+        self.sample_index += part.shape[0]

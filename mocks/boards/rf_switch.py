@@ -43,6 +43,8 @@ class MockRfSwitch(MockFirmware):
 
     def on_config(self, req: Any) -> SwConfigResponse:
         self._require_idle("SW_CONFIG")
+        if req.tick_source not in (TickSource.EXTERNAL, TickSource.INTERNAL):
+            raise NakReply(NakCode.OUT_OF_RANGE, 1, f"tick source {req.tick_source} unknown")
         if req.idle_element >= self.n_elements:
             raise NakReply(NakCode.OUT_OF_RANGE, self.n_elements - 1, f"element {req.idle_element} >= {self.n_elements}")
         self.tick_source = TickSource(req.tick_source)

@@ -162,6 +162,11 @@ class MockFirmware:
             self.counters["naks"] += 1
             log.debug("%s NAK %s: %s", self.board_name, nak.code, nak.text)
             return nak_frame(frame, Nak(code=nak.code, detail=nak.detail & 0xFFFFFFFF, text=nak.text))
+        except Exception as exc:  # a firmware bug must not take the board off the link
+            self.counters["naks"] += 1
+            log.exception("%s: handler of msg_id 0x%04x failed", self.board_name, frame.msg_id)
+            text = f"internal error in msg_id 0x{frame.msg_id:04x} handler: {type(exc).__name__}: {exc}"
+            return nak_frame(frame, Nak(code=int(NakCode.INTERNAL), detail=frame.msg_id, text=text[:500]))
 
     def send_stream(self, body: Any, *, seq: int) -> None:
         """Send an unsolicited stream body to the host."""
@@ -205,16 +210,19 @@ class MockFirmware:
         return TableBeginResponse(table_id=req.table_id, n_bytes=n)
 
     def on_table_chunk(self, req: Any) -> TableChunkResponse:
+        self._require_idle("TABLE_CHUNK")
         self.tables.chunk(req.table_id, req.offset, req.data)
         return TableChunkResponse(table_id=req.table_id, offset=req.offset, length=len(req.data))
 
     def on_table_commit(self, req: Any) -> TableCommitResponse:
-        table = self.tables.commit(req.table_id, req.crc32)
-        self.on_table_committed(req.table_id, table)
+        self._require_idle("TABLE_COMMIT")
+        # The board checks the table before it replaces the committed one: a refused
+        # table leaves the previous table of that slot in place.
+        table = self.tables.commit(req.table_id, req.crc32, check=self.on_table_committed)
         return TableCommitResponse(table_id=req.table_id, crc32=req.crc32, n_entries=table.n_entries)
 
     def on_table_committed(self, table_id: int, table: Any) -> None:
-        """Hook for boards that check a table's kind and size against what they can play."""
+        """Hook for boards that check a table's kind and size before it is stored (raise NakReply)."""
 
     def on_table_select(self, req: Any) -> TableSelectResponse:
         self._require_idle("TABLE_SELECT")

@@ -71,7 +71,8 @@ class TableStore:
         up.data[offset:end] = data
         up.written[offset:end] = True
 
-    def commit(self, table_id: int, crc32: int) -> CommittedTable:
+    def commit(self, table_id: int, crc32: int, *, check=None) -> CommittedTable:
+        """Check the received table against ``crc32`` (and ``check(table_id, table)``), then store it."""
         self._check_id(table_id)
         up = self._uploads.get(table_id)
         if up is None:
@@ -90,8 +91,10 @@ class TableStore:
                 NakCode.TABLE_CRC_MISMATCH, crc, f"table {table_id}: CRC 0x{crc:08x} received, commit says 0x{crc32:08x}"
             )
         table = CommittedTable(up.table_kind, up.entry_size, bytes(up.data))
-        self.committed[table_id] = table
         del self._uploads[table_id]
+        if check is not None:
+            check(table_id, table)
+        self.committed[table_id] = table
         return table
 
     def get(self, table_id: int) -> CommittedTable:

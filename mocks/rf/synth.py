@@ -172,6 +172,17 @@ class RfWorld:
         self._history: VcoTrajectory | None = None
         self._prev_end_s: float | None = None
         self._frame_index = 0
+        #: Time at which the targets stand where ``targets`` puts them (range_m at t = epoch).
+        self.scene_epoch_s = 0.0
+
+    def restart_scene(self, t_s: float) -> None:
+        """Put every target back at its configured range at time ``t_s``.
+
+        The mock bench calls this when the ADC board is armed, so each acquisition session
+        starts with the scene as configured (``t = 0`` at its first frame), while the VCO
+        and the noise stream carry on as they physically would.
+        """
+        self.scene_epoch_s = float(t_s)
 
     @property
     def frames_synthesized(self) -> int:
@@ -256,7 +267,7 @@ class RfWorld:
         i_t = traj.integral_cycles(t_loc)
         for k, tgt in enumerate(self.targets):
             # R0 + v t0 first: the small local time then keeps its precision.
-            r = (tgt.range_m + tgt.velocity_mps * frame_t0_s) + tgt.velocity_mps * t_loc
+            r = (tgt.range_m + tgt.velocity_mps * (frame_t0_s - self.scene_epoch_s)) + tgt.velocity_mps * t_loc
             tau = (2.0 * r - x_sum * math.sin(tgt.azimuth_rad)) / SPEED_OF_LIGHT
             lo, hi = float(tau.min()), float(tau.max())
             if lo <= 0.0 or hi > MAX_DELAY_S:
