@@ -3,8 +3,9 @@
 Runs the built-in default config (``hil acquire`` with no arguments) for ``--frames``
 frames with recording, after a short warm-up, and prints one JSON object on its last line:
 
-- ``frames_per_s``: frames per wall-clock second of the whole run, mock synthesis included
-  (the mock ADC board makes frames as fast as it can, not at the frame rate);
+- ``frames_per_s``: frames per wall-clock second of the whole run. The mock ADC board
+  streams in real time by default (``[mock] realtime``), so this is about the frame rate
+  unless the host falls behind; it shows the run kept up, not how fast the host is;
 - ``host_ms_per_frame`` = ``link_decode_ms`` + ``processing_ms`` + ``recording_ms``: host
   CPU time per frame (``time.thread_time`` of the threads doing the work), i.e. excluding
   the mock's own signal synthesis in its threads. ``link_decode_ms`` covers reading the

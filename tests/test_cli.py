@@ -61,7 +61,9 @@ def test_devices_lists_without_crashing(capsys):
 def test_plot_writes_pngs_and_offline_reprocessing_reproduces_the_targets(tmp_path, capsys):
     from hil.plots import reprocess
 
-    assert main(["acquire", "--frames", "3", "--out", str(tmp_path)]) == 0
+    # fmcw.toml sets non-default processing (zero padding, range limits): the offline run
+    # must use the recording's own settings to reproduce the online targets.
+    assert main(["acquire", str(EXAMPLES / "fmcw.toml"), "--frames", "3", "--out", str(tmp_path)]) == 0
     rec_path = tmp_path / "recording.h5"
     assert main(["plot", str(rec_path), "--frame", "1", "--out", str(tmp_path / "plots")]) == 0
     pngs = sorted((tmp_path / "plots").glob("*.png"))

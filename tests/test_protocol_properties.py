@@ -85,3 +85,17 @@ def test_single_byte_damage_loses_at_most_the_two_neighbouring_frames(data):
     assert all(f in frames for f in got), "a damaged frame was delivered"
     assert [f for f in got if f in expected_min] == expected_min
     assert len(frames) - len(got) <= 2
+
+
+@SETTINGS
+@given(st.sampled_from(sorted(REGISTRY.values(), key=lambda s: (s.msg_id, s.direction))), st.binary(max_size=400),
+       st.sampled_from([0, 0x01, 0x02, 0x03, 0x04]))
+def test_valid_frames_with_arbitrary_payloads_decode_or_raise_protocol_errors(spec, payload, flags):
+    # A frame with a correct CRC around any payload, for every message id and direction
+    # bit pattern: decoding the body gives a body or a ProtocolError, nothing else.
+    frame = Frame(msg_id=spec.msg_id, seq=1, payload=payload, flags=flags)
+    (got,) = StreamDecoder().feed(encode_stream(frame))
+    try:
+        decode_body(got)
+    except ProtocolError:
+        pass
