@@ -31,6 +31,12 @@ Sidelobes
     level is below a stronger peak's level times the window's sidelobe envelope at their
     distance, plus ``sidelobe_margin_db``, cannot be told from that peak's sidelobe and
     is dropped (``sidelobe_margin_db=None`` keeps everything).
+Cost per frame
+    :meth:`Detector.peaks` evaluates the CFAR statistic only where it can matter: at local
+    maxima above :meth:`Cfar.floor`, a lower bound of every cell's threshold from one
+    partition of the profile (usually a handful of cells). The full threshold
+    (:meth:`Cfar.threshold`) is for plots and :meth:`Detector.detect`. Everything after
+    the CFAR works on those few peaks at once, so its cost is per-call overhead.
 """
 
 from __future__ import annotations
@@ -50,6 +56,14 @@ from hil.errors import ConfigError
 from hil.processing.range import RangePlan
 
 __all__ = ["ca_cfar_alpha", "os_cfar_alpha", "Cfar", "Detections", "Detector"]
+
+_CHIRP_GROUP = 8  # chirps summed in single precision before the float64 sum (see Detector.integrate)
+
+
+@functools.lru_cache(maxsize=16)
+def _chirp_group(n_chirps: int) -> int:
+    """Largest divisor of ``n_chirps`` up to ``_CHIRP_GROUP``."""
+    return max(m for m in range(1, min(n_chirps, _CHIRP_GROUP) + 1) if n_chirps % m == 0)
 
 
 def _check_cfar_args(pfa: float, n_train: int, n_looks: int) -> None:
@@ -180,7 +194,7 @@ class Cfar:
 
     def threshold(self, power: ArrayLike) -> np.ndarray:
         """Detection threshold per cell for ``power`` of shape (..., n_bins)."""
-        return self._statistic(np.asarray(power)[..., self._index])
+        return self._statistic(np.take(power, self._index, axis=-1))  # p[..., index] is slower
 
     def threshold_at(self, power: ArrayLike, bins: ArrayLike) -> np.ndarray:
         """Threshold of the cells ``bins`` only (equal to ``threshold(power)[..., bins]``).
@@ -192,7 +206,37 @@ class Cfar:
         bins : array_like of int
             Cells under test (0 <= bin < n_bins).
         """
-        return self._statistic(np.asarray(power)[..., self._index[bins]])
+        return self._statistic(np.take(power, self._index[bins], axis=-1))
+
+    def floor(self, power: np.ndarray) -> float:
+        """A lower bound of ``threshold(power)`` over all cells of one profile, cheaply.
+
+        Every cell's training cells are ``n_train`` distinct cells of the profile, so their
+        ``rank``-th smallest is at least the profile's ``rank``-th smallest, and (for
+        non-negative power) their mean at least the mean of the profile's ``n_train``
+        smallest. One partition of the profile instead of one per cell; cells at or below
+        ``floor`` need no CFAR statistic.
+
+        Parameters
+        ----------
+        power : numpy.ndarray, shape (n_bins,)
+            One power profile.
+
+        Returns
+        -------
+        float
+            The bound (``-inf`` if it is undefined, e.g. for NaN cells).
+        """
+        n_train = self.offsets.size
+        if self.rank is None:
+            smallest = np.partition(power, n_train - 1)[:n_train]
+            if smallest.min() < 0:  # sums with cancellation: no cheap rounding margin
+                return -math.inf
+            # the margin covers the rounding of two sums of n_train non-negative terms
+            bound = self.alpha * float(smallest.mean()) * (1.0 - 1e-12)
+        else:
+            bound = self.alpha * float(np.partition(power, self.rank - 1)[self.rank - 1])
+        return bound if bound == bound else -math.inf
 
     def _statistic(self, cells: np.ndarray) -> np.ndarray:
         """``alpha`` times the training statistic along the last axis of ``cells``."""
@@ -248,40 +292,55 @@ class Detector:
         self.max_range_m = upper
         self.max_targets = max_targets
         self.sidelobe_margin_db = sidelobe_margin_db
+        self._margin_factor = None if sidelobe_margin_db is None else 10.0 ** (sidelobe_margin_db / 10.0)
 
     @staticmethod
     def integrate(spectrum: np.ndarray) -> np.ndarray:
         """Non-coherent integration: mean ``|X|^2`` over chirps (axis -2), float64.
 
-        The squares are summed over chirps in the spectrum's own precision (relative error
-        about 1e-7 for complex64, the FFT's own accuracy), reading the real and imaginary
-        parts as one interleaved real array: one pass, no complex temporaries.
+        The real and imaginary parts are read as one interleaved real array (no complex
+        temporaries). Squares are summed in the spectrum's precision over groups of at most
+        8 chirps, and the group sums in float64: for complex64 the relative error is about
+        1e-7 at most (typically 4e-8), below the FFT's own, at the speed of a
+        single-precision pass.
         """
         x = np.ascontiguousarray(spectrum)
         if x.dtype.kind != "c":
             x = x.astype(np.complex128)
+        n_chirps = x.shape[-2]
+        group = _chirp_group(n_chirps)
         pairs = x.view(x.real.dtype)  # (..., n_chirps, 2 n_bins): re, im, re, im, ...
-        sums = np.einsum("...ck,...ck->...k", pairs, pairs)
-        power = np.add(sums[..., 0::2], sums[..., 1::2], dtype=np.float64)
-        power *= 1.0 / x.shape[-2]
+        pairs = pairs.reshape(*x.shape[:-2], n_chirps // group, group, pairs.shape[-1])
+        partial = np.einsum("...gck,...gck->...gk", pairs, pairs)
+        sums = np.add.reduce(partial, axis=-2, dtype=np.float64)
+        power = np.add(sums[..., 0::2], sums[..., 1::2])
+        power *= 1.0 / n_chirps
         return power
 
     def _sidelobe_mask(self, position: np.ndarray, bin_power: np.ndarray, level: np.ndarray) -> np.ndarray:
         """Keep-mask: False for peaks explained by a stronger peak's sidelobes."""
         if self.sidelobe_margin_db is None or position.size < 2:
             return np.ones(position.size, dtype=bool)
-        n_fft = self.range_plan.n_fft
-        distance = np.abs((position[None, :] - position[:, None] + n_fft / 2) % n_fft - n_fft / 2)
-        leak = level[:, None] * self.range_plan.kernel.sidelobe_envelope(distance) ** 2
-        leak *= 10.0 ** (self.sidelobe_margin_db / 10.0)
-        stronger = level[:, None] > level[None, :]  # row i stronger than column j
-        return ~np.any(stronger & (bin_power[None, :] < leak), axis=0)
+        half = self.range_plan.n_fft / 2
+        gap = position - position[:, None]  # [i, j]: from peak i to peak j, wrapped to +-half
+        gap += half
+        gap %= 2 * half
+        gap -= half
+        leak = self.range_plan.kernel.sidelobe_envelope(gap)
+        leak *= leak
+        stronger = level[:, None]
+        leak *= stronger
+        leak *= self._margin_factor
+        hidden = stronger > level  # row i stronger than column j ...
+        hidden &= bin_power < leak  # ... and j within i's sidelobe envelope
+        return ~np.logical_or.reduce(hidden, axis=0)
 
     def peaks(self, power: np.ndarray) -> Detections:
         """Detect targets in one integrated power profile (the threshold only where needed).
 
-        Equal to ``detect(power)[0]``: a cell is reported only if it is a local maximum, so
-        the CFAR statistic is evaluated at the local maxima alone.
+        Equal to ``detect(power)[0]``: a cell is reported only if it is a local maximum
+        above the threshold, so the CFAR statistic is evaluated only at the local maxima
+        above :meth:`Cfar.floor`.
 
         Parameters
         ----------
@@ -298,7 +357,8 @@ class Detector:
         centre = ring[1:-1]
         is_max = centre > ring[:-2]
         is_max &= centre >= ring[2:]
-        candidates = np.flatnonzero(is_max)
+        is_max &= centre > self.cfar.floor(p)  # exact screen: leaves a few cells for the CFAR statistic
+        candidates = is_max.nonzero()[0]
         bins = candidates[p[candidates] > self.cfar.threshold_at(p, candidates)]
         return self._report(p, bins)
 
@@ -325,16 +385,17 @@ class Detector:
             empty = np.zeros(0)
             return Detections(bins, empty, empty.copy(), empty.copy())
         delta, scallop_db = self.range_plan.kernel.sub_bin(power, bins)
-        n_fft = self.range_plan.n_fft
-        position = np.mod(bins + delta, n_fft)
+        position = np.mod(bins + delta, self.range_plan.n_fft)
         bin_power = power[bins]
         level = bin_power / 10.0 ** (scallop_db / 10.0)  # scalloping-corrected |A|^2
-        keep = self._sidelobe_mask(position, bin_power, level)
         range_m = position * self.range_plan.bin_m
-        keep &= (range_m >= self.min_range_m) & (range_m <= self.max_range_m)
-        bins, delta, range_m, level = bins[keep], delta[keep], range_m[keep], level[keep]
-        if self.max_targets is not None and bins.size > self.max_targets:
-            strongest = np.sort(np.argsort(level)[::-1][: self.max_targets])
-            bins, delta, range_m, level = bins[strongest], delta[strongest], range_m[strongest], level[strongest]
-        order = np.argsort(range_m, kind="stable")
-        return Detections(bins[order], delta[order], range_m[order], 10.0 * np.log10(level[order]))
+        keep = range_m >= self.min_range_m
+        keep &= range_m <= self.max_range_m
+        if self.sidelobe_margin_db is not None and bins.size > 1:  # all peaks may hide sidelobes
+            keep &= self._sidelobe_mask(position, bin_power, level)
+        chosen = keep.nonzero()[0]
+        if self.max_targets is not None and chosen.size > self.max_targets:
+            chosen = chosen[np.sort(np.argsort(level[chosen])[::-1][: self.max_targets])]
+        if chosen.size > 1:
+            chosen = chosen[np.argsort(range_m[chosen], kind="stable")]
+        return Detections(bins[chosen], delta[chosen], range_m[chosen], 10.0 * np.log10(level[chosen]))

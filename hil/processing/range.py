@@ -52,6 +52,8 @@ __all__ = ["RangePlan", "WindowKernel"]
 
 _GRID_TOLERANCE = 0.05  # allowed deviation of a frequency from the uniform grid, in steps
 _NEIGHBOURS = np.array([-1, 0, 1])  # bins read around a peak by the sub-bin interpolation
+_TINY = np.finfo(np.float64).tiny
+_STENCIL = np.array([[1.0, 0.5], [-2.0, 0.0], [1.0, -0.5]])  # logs (a, b, c) -> (a - 2 b + c, (a - c) / 2)
 
 
 def _fit_slope(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -256,8 +258,8 @@ class RangePlan:
             out[:, n:] = 0.0
         # Single precision is kept for complex64 input; threads cost more than they save here.
         result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
-        if result is not out:  # in place in practice; stay correct if scipy ever copies
-            out[...] = result
+        if not np.may_share_memory(result, out):  # in place (a view of out) in practice; stay correct
+            np.copyto(out, result)
         return out
 
 
@@ -310,8 +312,9 @@ class WindowKernel:
 
     def sidelobe_envelope(self, distance: ArrayLike) -> np.ndarray:
         """``max K(nu)`` over ``|nu| >= distance`` (FFT bins): the most a tone can leak there."""
-        d = np.abs(np.asarray(distance, dtype=np.float64))
-        return np.interp(np.minimum(d, self.n_fft / 2), self._env_nu, self._env)
+        # beyond the table's last point (n_fft / 2, the farthest circular distance) interp
+        # holds its last value
+        return np.interp(np.abs(distance), self._env_nu, self._env)
 
     def sub_bin(self, power: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Offsets and scalloping losses of peaks.
@@ -330,13 +333,11 @@ class WindowKernel:
         scallop_db : numpy.ndarray
             ``20 log10 K(delta)`` (<= 0); subtract it from the bin's level.
         """
-        n_bins = power.shape[-1]
-        tiny = np.finfo(np.float64).tiny
-        # One gather and one log for the three neighbours of every peak.
-        around = power[(np.asarray(bins)[:, None] + _NEIGHBOURS) % n_bins].astype(np.float64, copy=False)
-        a, b, c = 0.5 * np.log(np.maximum(around, tiny)).T
-        curvature = a - 2.0 * b + c
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p = np.where(curvature < 0, 0.5 * (a - c) / curvature, 0.0)
+        # One gather, one log and one product for all peaks (few: per-call costs dominate).
+        # Logs of power are twice the table's log magnitudes; the factor cancels in p.
+        around = np.take(power, np.asarray(bins)[:, None] + _NEIGHBOURS, mode="wrap")
+        logs = np.log(np.maximum(around, _TINY, dtype=np.float64))
+        curvature, half_slope = (logs @ _STENCIL).T
+        p = np.divide(half_slope, curvature, out=np.zeros(curvature.shape), where=curvature < 0)
         delta = np.interp(p, self.p_grid, self.delta_grid)
         return delta, np.interp(delta, self.delta_grid, self.scallop_db_grid)
