@@ -73,7 +73,7 @@ def test_builtin_default_is_the_documented_mock_bench():
     np.testing.assert_allclose(cfg.array.positions_m, half_lambda * np.arange(4), rtol=1e-12, atol=0)
     wf = cfg.waveform
     assert isinstance(wf, FmcwSawtooth)
-    assert (wf.f_start_hz, wf.bandwidth_hz, wf.samples_per_chirp, wf.chirps) == (76.2e9, 300e6, 256, 64)
+    assert (wf.f_start_hz, wf.bandwidth_hz, wf.samples_per_chirp, wf.chirps) == (76.2e9, 300e6, 256, 128)
     assert wf.flyback_ticks > 0 and wf.elements == (0, 1, 2, 3)
     assert cfg.calibration.mode == "counter"
     assert cfg.mock.noise_rms == 0.001

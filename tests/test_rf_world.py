@@ -409,3 +409,14 @@ def test_counter_reading_within_one_count_and_unbiased():
 def test_bad_inputs_raise_typed_errors_naming_the_value(make, match):
     with pytest.raises(RfModelError, match=match):
         make()
+
+
+def test_a_target_passing_the_radar_stops_echoing_instead_of_failing():
+    # 1 m away, approaching at 100 m/s: it reaches the radar 10 ms into the frame.
+    vco = VcoModel(ideal=True)
+    world = clean_world([PointTarget(1.0, velocity_mps=-100.0, amplitude=0.5)], vco)
+    t = tables(np.full(20000, 30000), tick=1e-6, gate=0.5e-6)
+    iq = world.synthesize_frame(t, 0.0).iq
+    crossing = int(1.0 / 100.0 / 1e-6)  # sample index where the range reaches 0
+    assert np.all(np.abs(iq[: crossing - 10]) > 0.4)
+    assert np.all(iq[crossing + 10 :] == 0)

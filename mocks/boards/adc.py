@@ -39,7 +39,7 @@ class MockAdcBoard(MockFirmware):
 
     MIN_RATE_HZ = 1e3
     MAX_RATE_HZ = 20e6
-    MAX_BLOCK_SAMPLES = 4096
+    MAX_BLOCK_SAMPLES = 16375  # (65535 - 32) / 4: one block per frame on a stream link
 
     def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True) -> None:
         super().__init__(board_kind=BoardKind.ADC, serial=serial, board_name="mock ADC board")

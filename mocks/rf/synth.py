@@ -157,6 +157,11 @@ class RfWorld:
             if not isinstance(tgt, PointTarget):
                 raise RfModelError(f"RfWorld targets[{i}] is {type(tgt).__name__}, "
                                    f"not PointTarget")
+        for i, tgt in enumerate(self.targets):
+            if 2.0 * tgt.range_m / SPEED_OF_LIGHT > MAX_DELAY_S:
+                raise RfModelError(
+                    f"RfWorld targets[{i}] at {tgt.range_m!r} m has a two-way delay beyond the simulated "
+                    f"{MAX_DELAY_S!r} s ({MAX_DELAY_S * SPEED_OF_LIGHT / 2:.0f} m)")
         if not (math.isfinite(noise_rms) and noise_rms >= 0.0):
             raise RfModelError(f"RfWorld noise_rms={noise_rms!r} must be >= 0 (full scale)")
         if not (isinstance(adc_bits, int) and 1 <= adc_bits <= 16):
@@ -269,11 +274,13 @@ class RfWorld:
             # R0 + v t0 first: the small local time then keeps its precision.
             r = (tgt.range_m + tgt.velocity_mps * (frame_t0_s - self.scene_epoch_s)) + tgt.velocity_mps * t_loc
             tau = (2.0 * r - x_sum * math.sin(tgt.azimuth_rad)) / SPEED_OF_LIGHT
-            lo, hi = float(tau.min()), float(tau.max())
-            if lo <= 0.0 or hi > MAX_DELAY_S:
-                raise RfModelError(
-                    f"targets[{k}] ({tgt!r}) has a two-way delay in [{lo!r}, {hi!r}] s at "
-                    f"frame_t0_s={frame_t0_s!r}; it must lie in (0, {MAX_DELAY_S!r}] s")
-            cyc = traj.beat_cycles(t_loc, tau, integral_at_t=i_t)
-            out += tgt.amplitude * np.exp(2j * np.pi * cyc)
+            # A target that has passed the radar (delay <= 0) or is beyond the simulated
+            # range returns no echo at those instants; the others are unaffected.
+            seen = (tau > 0.0) & (tau <= MAX_DELAY_S)
+            if seen.all():
+                cyc = traj.beat_cycles(t_loc, tau, integral_at_t=i_t)
+                out += tgt.amplitude * np.exp(2j * np.pi * cyc)
+            elif seen.any():
+                cyc = traj.beat_cycles(t_loc[seen], tau[seen], integral_at_t=i_t[seen])
+                out[seen] += tgt.amplitude * np.exp(2j * np.pi * cyc)
         return out
