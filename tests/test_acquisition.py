@@ -139,3 +139,11 @@ def test_sampling_before_the_switch_settles_is_refused():
     cfg = config_with(waveform={"flyback_ticks": 0}, timing={"gate_delay_s": 2e-8})
     with pytest.raises(ConfigError, match=r"changes element at tick 256 .* settle time of 5e-08 s"):
         Bench.open(cfg)
+
+
+def test_a_table_over_board_capacity_is_a_config_error_before_any_upload():
+    from hil.errors import ConfigError
+
+    cfg = config_with(waveform={"chirps": 256})  # 256 x 260 ticks = 66560 > 65536 entries
+    with pytest.raises(ConfigError, match=r"waveform \(modulator DAC table\).*66560 entries, board capacity is 65536"):
+        Bench.open(cfg)

@@ -73,3 +73,17 @@ def test_plot_writes_pngs_and_offline_reprocessing_reproduces_the_targets(tmp_pa
         plan = reprocess(rec, 1)
         again = plan.process(np.asarray(rec.iq[1]), 1)
         np.testing.assert_array_equal(again["range_m"], rec.targets_of(1)["range_m"])
+
+
+def test_missing_hardware_is_a_clear_error_naming_the_port(tmp_path, capsys):
+    cfg = tmp_path / "hw.toml"
+    cfg.write_text(
+        '[bench]\nmode = "hardware"\n[links]\nmodulator = "serial:///dev/radar-hil-no-such-port"\n'
+        'switch = "serial:///dev/radar-hil-no-such-port2"\nadc = "serial:///dev/radar-hil-no-such-port3"\n'
+        '[waveform]\nkind = "fmcw_sawtooth"\nf_start_hz = 76.2e9\nbandwidth_hz = 300e6\n'
+        'samples_per_chirp = 256\nchirps = 4\n[calibration]\nmode = "linear"\n'
+    )
+    assert main(["acquire", str(cfg), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "/dev/radar-hil-no-such-port" in err and "cannot open serial port" in err
+    assert not (tmp_path / "recording.h5").exists()

@@ -85,7 +85,7 @@ class MockAdcBoard(MockFirmware):
             raise NakReply(NakCode.OUT_OF_RANGE, fit,
                            f"block of {req.block_samples} samples does not fit the {self.max_payload}-byte payload (max {fit})")
         if req.sample_format != SampleFormat.CI16:
-            raise NakReply(NakCode.OUT_OF_RANGE, int(SampleFormat.CI16), f"sample format {req.sample_format} not supported")
+            raise NakReply(NakCode.OUT_OF_RANGE, int(SampleFormat.CI16), f"sample format {req.sample_format} not supported (supported: {int(SampleFormat.CI16)} = CI16)")
         if not 1 <= req.ticks_per_frame <= self.tables.capacity:
             raise NakReply(NakCode.OUT_OF_RANGE, self.tables.capacity, f"{req.ticks_per_frame} ticks per frame outside 1..{self.tables.capacity}")
         duration = req.ticks_per_frame * tick
