@@ -170,6 +170,12 @@ class FrameAssembler:
         """Emit the frame in progress (incomplete, so invalid) at the end of a run."""
         return [self._finish()] if self._current is not None else []
 
+    def missing_until(self, stop: int) -> list[AcquiredFrame]:
+        """Frames ``next_frame .. stop - 1`` as lost (no block of theirs arrived)."""
+        out = [self._missing(k) for k in range(self.next_frame, stop)]
+        self.next_frame = max(self.next_frame, stop)
+        return out
+
     def mark_link_error(self, text: str) -> None:
         """Flag the frame in progress: the link reported errors while it arrived."""
         if self._current is not None:

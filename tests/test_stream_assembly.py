@@ -121,3 +121,14 @@ def test_unknown_sample_format_invalidates_its_frame_only():
     frames, _ = _run(blocks)
     assert [f.valid for f in frames] == [False, True]
     assert any("sample format 7" in p for p in frames[0].problems)
+
+
+def test_frames_owed_at_the_end_of_a_run_are_reported_lost():
+    blocks, _ = _blocks(2, np.random.default_rng(10))
+    asm = FrameAssembler(N)
+    out = []
+    for b in blocks[:-1]:  # the last block of frame 1 never arrives
+        out += asm.add(b)
+    tail = asm.flush()
+    tail += asm.missing_until(asm.next_frame + 2)
+    assert [(f.index, f.valid) for f in out + tail] == [(0, True), (1, False), (2, False), (3, False)]

@@ -90,6 +90,13 @@ class ADCBoard(Board):
             except queue.Empty:
                 return n
 
+    def _run_is_over(self) -> bool:
+        """True when the board says it is IDLE (its triggered run has ended)."""
+        try:
+            return DeviceState(self.status().state) is DeviceState.IDLE
+        except (DeviceError, ValueError):
+            return False
+
     def _stall_message(self, timeout: float, emitted: int, n_frames: int) -> str:
         try:
             state = DeviceState(self.status().state).name
@@ -115,23 +122,39 @@ class ADCBoard(Board):
     def frames(self, n_frames: int, n_samples: int, *, timeout: float = 2.0) -> Iterator[AcquiredFrame]:
         """Yield the next ``n_frames`` frames from the stream, in order.
 
-        A frame with missing samples is yielded with ``valid=False``. If the stream stops
-        for ``timeout`` seconds, the frame in progress is yielded (invalid) and the iterator
-        raises :class:`LinkTimeoutError` naming the board's state; if the link fails, it
-        raises the link's error. Frames never started are not invented.
+        A frame with missing samples is yielded with ``valid=False``. When the stream goes
+        quiet the board is asked for its state: if its run is over (IDLE), the frames whose
+        blocks were lost on the link are yielded as invalid and the iterator ends; if it is
+        still running, waiting goes on up to ``timeout`` seconds of silence, after which the
+        frame in progress is yielded (invalid) and :class:`LinkTimeoutError` names the
+        board's state. If the link fails, its error is raised.
         """
         assembler = FrameAssembler(n_samples)
         emitted = 0
         errors_seen = self.client.channel.stats.error_count
+        interval = self.config.frame_interval_s if self.config is not None else 0.0
+        quiet_s = min(timeout, max(0.25, 3.0 * interval))
+        silent_s = 0.0
         while emitted < n_frames:
-            frame = self._next_stream_frame(timeout)
+            frame = self._next_stream_frame(quiet_s)
             if frame is None:
+                silent_s += quiet_s
+                if self.client.failure is None and self._run_is_over():
+                    # The board finished: what has not arrived was lost on the link.
+                    tail = assembler.flush()
+                    tail += assembler.missing_until(assembler.next_frame + n_frames - emitted - len(tail))
+                    for f in tail[: n_frames - emitted]:
+                        yield f
+                    return
+                if self.client.failure is None and silent_s < timeout:
+                    continue
                 for f in assembler.flush():
                     yield f
                     emitted += 1
                 if self.client.failure is not None:
                     raise self.client.failure
-                raise LinkTimeoutError(self._stall_message(timeout, emitted, n_frames))
+                raise LinkTimeoutError(self._stall_message(silent_s, emitted, n_frames))
+            silent_s = 0.0
             t0 = time.thread_time()
             errors_now = self.client.channel.stats.error_count
             if errors_now != errors_seen:

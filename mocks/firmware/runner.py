@@ -35,6 +35,11 @@ class BoardRunner:
         firmware.transmit = self.transmit
         self._thread = threading.Thread(target=self._serve, name=f"mock {firmware.board_name}", daemon=True)
 
+    def wrap_end(self, wrap) -> None:
+        """Replace the device end by ``wrap(end)`` (e.g. a :class:`~mocks.phy.faults.FaultyByteEnd`)."""
+        with self._write_lock:
+            self.end = wrap(self.end)
+
     def start(self) -> "BoardRunner":
         self._thread.start()
         return self
