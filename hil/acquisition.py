@@ -93,6 +93,7 @@ def run_session(
     try:
         bench.arm_all(n_frames)
         adc.trigger(n_frames)
+        interval = adc.config.frame_interval_s or interval  # what the board will actually play
         for frame in adc.frames(n_frames, schedule.n_samples, timeout=stall_timeout_s):
             t0 = time.thread_time()
             targets = plan.process(frame.iq, frame.index) if frame.valid else np.zeros(0, TARGET_DTYPE)

@@ -152,17 +152,28 @@ class Bench:
             board.select(0)
 
     def _check_switch_settling(self, sched: Schedule, settle_time_s: float) -> None:
-        """No sample may be taken before the RF switch has settled after changing element."""
-        if sched.gate_delay_s >= settle_time_s:
+        """No sample may be taken before the RF switch has settled after changing element.
+
+        Frames repeat back to back, so a change between the last and the first tick counts.
+        """
+        el = sched.element.astype(np.int16)
+        n, tick = el.size, sched.tick_period_s
+        switch = np.flatnonzero(el != np.roll(el, 1))
+        if switch.size == 0:
             return
-        switched = np.flatnonzero(np.diff(sched.element.astype(np.int16)) != 0) + 1
-        sampled = switched[sched.sample_mask[switched]]
-        if sampled.size:
-            k = int(sampled[0])
+        ticks = np.arange(n)
+        # Last switching tick at or before each tick, reaching back into the previous frame.
+        last = np.maximum.accumulate(np.where(el != np.roll(el, 1), ticks, -1))
+        last = np.where(last < 0, switch[-1] - n, last)
+        since = (ticks - last) * tick + sched.gate_delay_s
+        bad = np.flatnonzero(sched.sample_mask & (since < settle_time_s))
+        if bad.size:
+            k = int(bad[0])
             raise ConfigError(
-                f"waveform.elements / timing.gate_delay_s (in {self.config.source}): the RF switch changes element at"
-                f" tick {k} and the gate samples {sched.gate_delay_s:g} s later, before the switch's settle time of"
-                f" {settle_time_s:g} s; close the gate on switching ticks (e.g. flyback_ticks) or raise the gate delay"
+                f"waveform.elements / timing.gate_delay_s (in {self.config.source}): the sample of tick {k} comes"
+                f" {since[k]:g} s after the RF switch changed element at tick {int(last[k]) % n}, before the"
+                f" switch's settle time of {settle_time_s:g} s; close the gate on ticks after a switch"
+                f" (e.g. flyback_ticks) or raise the gate delay"
             )
 
     def _vf_table(self, progress: Progress | None) -> VfTable:
@@ -196,6 +207,8 @@ class Bench:
     def arm_all(self, n_frames: int) -> None:
         """Arm the followers first, then the clock master."""
         mod, sw, adc = self.boards_checked()
+        for board in (adc, sw, mod):
+            board.abort()  # a board left armed by an interrupted session would refuse ARM
         adc.drain()
         mod.arm(n_frames)
         sw.arm(n_frames)

@@ -119,6 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
+    except KeyboardInterrupt:
+        # The session has already closed its recording (marked as interrupted).
+        print(f"hil {args.command}: interrupted", file=sys.stderr)
+        return 130
     except (HilError, DeviceError) as exc:
         # Typed errors carry a message made for the user; a traceback would only hide it.
         print(f"hil {args.command}: error: {exc}", file=sys.stderr)

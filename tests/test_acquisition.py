@@ -137,7 +137,7 @@ def test_sampling_before_the_switch_settles_is_refused():
 
     # No flyback ticks: the element changes on a sampled tick; 20 ns gate < 50 ns settling.
     cfg = config_with(waveform={"flyback_ticks": 0}, timing={"gate_delay_s": 2e-8})
-    with pytest.raises(ConfigError, match=r"changes element at tick 256 .* settle time of 5e-08 s"):
+    with pytest.raises(ConfigError, match=r"tick 0 comes 2e-08 s after the RF switch changed element at tick 0"):
         Bench.open(cfg)
 
 
@@ -147,3 +147,43 @@ def test_a_table_over_board_capacity_is_a_config_error_before_any_upload():
     cfg = config_with(waveform={"chirps": 256})  # 256 x 260 ticks = 66560 > 65536 entries
     with pytest.raises(ConfigError, match=r"waveform \(modulator DAC table\).*66560 entries, board capacity is 65536"):
         Bench.open(cfg)
+
+
+@pytest.mark.parametrize("interval_s", [0.05, 0.2])
+def test_frames_with_idle_time_between_them_match_the_closed_form(tmp_path, interval_s):
+    target = {"range_m": 20.0, "velocity_mps": -8.0, "azimuth_deg": 12.0, "amplitude": 0.2}
+    cfg = config_with(
+        bench={"frame_interval_s": interval_s}, waveform={"chirps": 8},
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [target]},
+        calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
+    )
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(4, out_path=tmp_path / "r.h5")
+    assert result.ok and result.invalid_frames == 0, result.error
+    with open_recording(tmp_path / "r.h5") as rec:
+        np.testing.assert_allclose(np.diff(rec.t0_s), interval_s)
+        for k in range(4):
+            assert _ncorr(np.asarray(rec.iq[k]), _closed_form(rec, target, k)) >= 0.9999
+
+
+def test_settling_is_checked_on_every_tick_within_the_settle_time_and_across_frames():
+    from hil.bench import Bench as _B
+
+    sched = type("S", (), {})()
+    sched.tick_period_s, sched.gate_delay_s = 1e-6, 0.6e-6
+    bench = _B.__new__(_B)
+    bench.config = type("C", (), {"source": "<t>"})()
+    from hil.errors import ConfigError
+
+    # Settle 2 us: tick 3 switched and gated off, but tick 4's sample is 1.6 us after the switch.
+    sched.element = np.array([0, 0, 0, 1, 1, 1, 1, 0], dtype=np.uint8)
+    sched.sample_mask = np.array([0, 1, 1, 0, 1, 1, 1, 0], dtype=bool)
+    with pytest.raises(ConfigError, match=r"tick 4 comes 1.6e-06 s after .* tick 3"):
+        bench._check_switch_settling(sched, 2e-6)
+    # Ticks 3 and 4 closed: fine within the frame, but the frame wraps from element 1 to 0 at tick 0.
+    sched.element = np.array([0, 0, 0, 1, 1, 1, 1, 1], dtype=np.uint8)
+    sched.sample_mask = np.array([0, 1, 1, 0, 0, 1, 1, 1], dtype=bool)
+    with pytest.raises(ConfigError, match=r"tick 1 comes 1.6e-06 s after .* tick 0"):
+        bench._check_switch_settling(sched, 2e-6)
+    sched.sample_mask = np.array([0, 0, 1, 0, 0, 1, 1, 1], dtype=bool)
+    bench._check_switch_settling(sched, 2e-6)  # every sample >= 2.6 us after a switch

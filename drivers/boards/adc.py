@@ -18,6 +18,7 @@ from firmware_protocol.messages import (
     BoardKind,
     DeviceState,
     SampleFormat,
+    StatusRequest,
     StreamBlock,
     TriggerRequest,
 )
@@ -82,32 +83,32 @@ class ADCBoard(Board):
 
     def drain(self) -> int:
         """Discard stream frames waiting from an earlier run; returns how many."""
-        n = 0
-        while True:
-            try:
-                self.client.streams.get_nowait()
-                n += 1
-            except queue.Empty:
-                return n
+        return len(self._drain_queue())
 
-    def _run_is_over(self) -> bool:
-        """True when the board says it is IDLE (its triggered run has ended)."""
+    def _board_state(self, timeout: float) -> DeviceState | None:
+        """The board's state from one quick STATUS (None if it does not answer in time)."""
         try:
-            return DeviceState(self.status().state) is DeviceState.IDLE
+            return DeviceState(self.client.request(StatusRequest(), timeout=timeout, retries=0).state)
         except (DeviceError, ValueError):
-            return False
+            return None
 
     def _stall_message(self, timeout: float, emitted: int, n_frames: int) -> str:
-        try:
-            state = DeviceState(self.status().state).name
-        except (DeviceError, ValueError) as exc:
-            state = f"unknown ({exc})"
+        answer = self._board_state(0.5)
+        state = answer.name if answer is not None else "unknown: no answer to STATUS"
         interval = self.config.frame_interval_s if self.config is not None else float("nan")
         return (
             f"ADC board at {self.url}: stream stalled for {timeout:g} s after {emitted} of {n_frames} frames"
             f" (board state {state}, frame interval {interval:g} s, {self.client.stats.stream_dropped} stream"
             f" frames dropped by the host queue, {self.client.channel.stats.error_count} link errors)"
         )
+
+    def _drain_queue(self) -> list[object]:
+        out = []
+        while True:
+            try:
+                out.append(self.client.streams.get_nowait())
+            except queue.Empty:
+                return out
 
     def _next_stream_frame(self, timeout: float):
         """The next stream frame, or None after ``timeout`` s of silence or a link failure."""
@@ -127,34 +128,44 @@ class ADCBoard(Board):
         blocks were lost on the link are yielded as invalid and the iterator ends; if it is
         still running, waiting goes on up to ``timeout`` seconds of silence, after which the
         frame in progress is yielded (invalid) and :class:`LinkTimeoutError` names the
-        board's state. If the link fails, its error is raised.
+        board's state; a board in FAULT raises :class:`DeviceError` at once. If the link
+        fails, its error is raised.
         """
         assembler = FrameAssembler(n_samples)
         emitted = 0
         errors_seen = self.client.channel.stats.error_count
         interval = self.config.frame_interval_s if self.config is not None else 0.0
         quiet_s = min(timeout, max(0.25, 3.0 * interval))
-        silent_s = 0.0
+        last_block = time.monotonic()
+        pending: list[object] = []  # stream frames taken off the queue, not yet assembled
         while emitted < n_frames:
-            frame = self._next_stream_frame(quiet_s)
+            frame = pending.pop(0) if pending else self._next_stream_frame(quiet_s)
             if frame is None:
-                silent_s += quiet_s
-                if self.client.failure is None and self._run_is_over():
-                    # The board finished: what has not arrived was lost on the link.
-                    tail = assembler.flush()
-                    tail += assembler.missing_until(assembler.next_frame + n_frames - emitted - len(tail))
-                    for f in tail[: n_frames - emitted]:
+                if self.client.failure is not None:
+                    for f in assembler.flush():
                         yield f
+                    raise self.client.failure
+                silent = time.monotonic() - last_block
+                state = self._board_state(min(quiet_s, max(0.05, timeout - silent)))
+                if state is DeviceState.IDLE or state is DeviceState.FAULT:
+                    # The run is over. Blocks it sent before saying so are already queued.
+                    pending = self._drain_queue()
+                    if pending:
+                        continue
+                    tail = assembler.flush()
+                    if state is DeviceState.FAULT:
+                        yield from tail[: n_frames - emitted]
+                        raise DeviceError(f"ADC board at {self.url} went to FAULT after {emitted} of {n_frames} frames")
+                    tail += assembler.missing_until(assembler.next_frame + n_frames - emitted - len(tail))
+                    yield from tail[: n_frames - emitted]  # what never arrived was lost on the link
                     return
-                if self.client.failure is None and silent_s < timeout:
+                if time.monotonic() - last_block < timeout:
                     continue
                 for f in assembler.flush():
                     yield f
                     emitted += 1
-                if self.client.failure is not None:
-                    raise self.client.failure
-                raise LinkTimeoutError(self._stall_message(silent_s, emitted, n_frames))
-            silent_s = 0.0
+                raise LinkTimeoutError(self._stall_message(time.monotonic() - last_block, emitted, n_frames))
+            last_block = time.monotonic()
             t0 = time.thread_time()
             errors_now = self.client.channel.stats.error_count
             if errors_now != errors_seen:

@@ -145,7 +145,8 @@ class MockAdcBoard(MockFirmware):
         run = self._run
         if run is not None and run is not threading.current_thread():
             run.join(timeout=5.0)
-        self._run = None
+        if run is None or not run.is_alive():
+            self._run = None  # a thread that did not stop stays known, so ARM answers BUSY
 
     def _acquire(self, n_frames: int) -> None:
         cfg = self.config

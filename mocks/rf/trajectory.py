@@ -32,6 +32,10 @@ def _expm1_over_p(pole: complex, dt: np.ndarray) -> np.ndarray:
     return np.expm1(pole * dt) / pole
 
 
+#: Segments shorter than this are rounding artefacts of re-basing, not ticks.
+_SLIVER_S = 1e-12
+
+
 @dataclass(frozen=True, eq=False)
 class VcoTrajectory:
     """Frequency trajectory of a VCO as closed-form segments (see module docstring).
@@ -180,5 +184,10 @@ class VcoTrajectory:
         start, f_cmd, c = self.segments_from(t_end_s - keep_s)
         keep = start < t_end_s
         keep[0] = True
+        if start.size > 1 and keep[1] and start[1] - start[0] < _SLIVER_S:
+            # Rounding of t_end_s - keep_s can leave a first segment ~1e-17 s long; shifted
+            # by a later gap its start would merge with the next one. The next segment
+            # starts (and holds its own state) within that sliver, so it alone is kept.
+            keep[0] = False
         return VcoTrajectory.from_segments(start[keep] - t_end_s, f_cmd[keep], c[keep],
                                            self.pole, self.f_ref_hz)
