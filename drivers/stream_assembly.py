@@ -121,26 +121,29 @@ class FrameAssembler:
         if k < self.next_frame:
             self.late_blocks += 1
             return out
+        # Samples the device dropped just before this block keep their indices: they may
+        # belong to the frame in progress, to whole frames in between, and to this one.
+        drop = (block.first_sample_index - block.dropped, block.first_sample_index)
         if k != self._current_index:
             if self._current is not None:
+                self._add_dropped(self._current, self._current_index, drop, block.block_counter)
                 out.append(self._finish())
             while self.next_frame < k:  # frames of which no block arrived at all
-                out.append(self._missing(self.next_frame))
+                out.append(self._missing(self.next_frame, self._overlap(self.next_frame, drop)))
                 self.next_frame += 1
             self._current = _Partial(self.n_samples)
             self._current_index = k
         part = self._current
         assert part is not None
+        self._add_dropped(part, k, drop, block.block_counter)
         offset = block.first_sample_index - k * self.n_samples
         n = block.sample_count
         if lost and offset > 0:
             # Lost blocks before a frame's first block belong to earlier frames, whose
             # missing samples flag them; here they are a hole in this frame.
             part.flag(FrameStatus.GAP, f"{lost} block(s) lost before block {block.block_counter}")
-        if block.dropped or block.status & _OVERFLOW:
-            part.status |= FrameStatus.OVERFLOW
-            part.dropped += block.dropped
-            part.problems.append(f"device dropped {block.dropped} sample(s) before block {block.block_counter}")
+        if block.status & _OVERFLOW and not block.dropped:
+            part.flag(FrameStatus.OVERFLOW, f"block {block.block_counter}: device reports an overflow")
         if block.status & _CLIP:
             part.status |= FrameStatus.CLIPPING
         if not lost and self.next_sample is not None:
@@ -165,6 +168,17 @@ class FrameAssembler:
         if block.status & StreamStatus.FRAME_END:
             out.append(self._finish())
         return out
+
+    def _overlap(self, frame: int, drop: tuple[int, int]) -> int:
+        lo = max(drop[0], frame * self.n_samples)
+        hi = min(drop[1], (frame + 1) * self.n_samples)
+        return max(0, hi - lo)
+
+    def _add_dropped(self, part: _Partial, frame: int, drop: tuple[int, int], counter: int) -> None:
+        n = self._overlap(frame, drop)
+        if n:
+            part.dropped += n
+            part.flag(FrameStatus.OVERFLOW, f"device dropped {n} sample(s) of this frame (announced in block {counter})")
 
     def flush(self) -> list[AcquiredFrame]:
         """Emit the frame in progress (incomplete, so invalid) at the end of a run."""
@@ -196,8 +210,10 @@ class FrameAssembler:
         self.next_frame = self._current_index + 1
         return frame
 
-    def _missing(self, index: int) -> AcquiredFrame:
-        return AcquiredFrame(
-            index, np.zeros(self.n_samples, dtype=np.complex64), False, FrameStatus.GAP,
-            self.n_samples, ["no block of this frame arrived"],
-        )
+    def _missing(self, index: int, dropped: int = 0) -> AcquiredFrame:
+        if dropped >= self.n_samples:
+            return AcquiredFrame(index, np.zeros(self.n_samples, dtype=np.complex64), False, FrameStatus.OVERFLOW,
+                                 self.n_samples, ["the device dropped the whole frame (FIFO overflow)"])
+        status = FrameStatus.GAP | (FrameStatus.OVERFLOW if dropped else FrameStatus.NONE)
+        return AcquiredFrame(index, np.zeros(self.n_samples, dtype=np.complex64), False, status,
+                             self.n_samples, ["no block of this frame arrived"])

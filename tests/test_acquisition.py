@@ -90,8 +90,10 @@ ASSIGNMENTS = [
 @pytest.mark.parametrize("links", ASSIGNMENTS, ids=lambda d: "-".join(d.values()))
 def test_every_link_assignment_acquires_correctly(tmp_path, links):
     target = {"range_m": 18.0, "velocity_mps": 3.0, "azimuth_deg": -15.0, "amplitude": 0.1}
+    # 8 chirps every 20 ms (0.4 MB/s of samples) fit every link; the default 33 ms cycle
+    # (3.9 MB/s) would overflow an ADC on CAN, which test_link_faults checks.
     cfg = config_with(
-        links=links, bench={"frames": 3},
+        links=links, bench={"frames": 3, "frame_interval_s": 0.02}, waveform={"chirps": 8},
         mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [target]},
         calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
     )

@@ -53,3 +53,23 @@ def test_damaged_stream_blocks_invalidate_only_their_frames(tmp_path, fault):
                 assert corr > 0.9999, f"frame {k} accepted with correlation {corr:.6f}"
             else:
                 assert rec.status[k] & 1, f"invalid frame {k} is not marked GAP"
+
+
+def test_a_link_too_slow_for_the_adc_shows_as_device_overflow_not_silent_delay(tmp_path):
+    # 2048 samples every 2.08 ms is ~3.9 MB/s; ISO-TP on the virtual CAN FD bus carries
+    # ~2 MB/s here, so the board's FIFO overflows and it says so, as hardware would.
+    cfg = config_with(
+        links={"adc": "can"}, waveform={"chirps": 8},
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET]},
+        calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
+    )
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(150, out_path=tmp_path / "r.h5")
+    assert result.ok, result.error
+    assert result.frames == 150 and result.invalid_frames >= 1
+    with open_recording(tmp_path / "r.h5") as rec:
+        overflow = (rec.status & 2) != 0
+        assert overflow.any() and not rec.valid[overflow].any()
+        for k in np.flatnonzero(rec.valid):
+            iq, ref = np.asarray(rec.iq[k]), _closed_form(rec, k)
+            assert abs(np.vdot(ref, iq)) / (np.linalg.norm(ref) * np.linalg.norm(iq)) > 0.9999

@@ -132,3 +132,23 @@ def test_frames_owed_at_the_end_of_a_run_are_reported_lost():
     tail = asm.flush()
     tail += asm.missing_until(asm.next_frame + 2)
     assert [(f.index, f.valid) for f in out + tail] == [(0, True), (1, False), (2, False), (3, False)]
+
+
+def test_a_device_drop_is_charged_to_the_frames_whose_samples_it_covers():
+    # Samples 8..21 lost in the FIFO: the tail of frame 0 (8, 9), all of frame 1 (10..19)
+    # and the head of frame 2 (20, 21). The next block (frame 2, from sample 22) says dropped=14.
+    blocks, iq = _blocks(4, np.random.default_rng(11))
+    kept = [b for b in blocks if b.first_sample_index + b.sample_count <= 8 or b.first_sample_index >= 24]
+    b = next(b for b in blocks if b.first_sample_index == 20)  # frame 2, samples 20..23
+    tail = _replace(b, first_sample_index=22, sample_count=2, samples=b.samples[8:], dropped=14,
+                    status=int(b.status) | StreamStatus.OVERFLOW)
+    stream = sorted(kept + [tail], key=lambda x: x.first_sample_index)
+    stream = [_replace(x, block_counter=i) for i, x in enumerate(stream)]
+    frames, asm = _run(stream)
+    assert [f.index for f in frames] == [0, 1, 2, 3]
+    status = [f.status for f in frames]
+    assert all(s & FrameStatus.OVERFLOW for s in status[:3]) and not any(s & FrameStatus.GAP for s in status[:3])
+    assert [f.dropped_samples for f in frames[:3]] == [2, 10, 2]
+    assert [f.valid for f in frames] == [False, False, False, True]
+    np.testing.assert_array_equal(frames[2].iq[2:], iq[2, 2:])
+    assert asm.lost_blocks == 0

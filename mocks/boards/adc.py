@@ -39,6 +39,8 @@ class MockAdcBoard(MockFirmware):
 
     MIN_RATE_HZ = 1e3
     MAX_RATE_HZ = 20e6
+    #: How far (s) streaming may fall behind the sample clock before the FIFO overflows.
+    FIFO_S = 0.1
     MAX_BLOCK_SAMPLES = 16375  # (65535 - 32) / 4: one block per frame on a stream link
 
     def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True) -> None:
@@ -53,6 +55,7 @@ class MockAdcBoard(MockFirmware):
         self.block_counter = 0
         self.frame_index = 0
         self.next_frame_s = 0.0  # simulated time of the next frame's first tick (never goes back)
+        self._dropped_pending = 0  # samples lost in the FIFO, announced by the next block
         self._run: threading.Thread | None = None
         self._abort = threading.Event()
         self.handlers.update({
@@ -117,7 +120,7 @@ class MockAdcBoard(MockFirmware):
             raise NakReply(NakCode.BAD_STATE, 0, "gate table opens the gate on no tick")
         if self._run is not None and self._run.is_alive():
             raise NakReply(NakCode.BUSY, 0, "the previous run is still stopping")
-        self.sample_index = self.block_counter = self.frame_index = 0
+        self.sample_index = self.block_counter = self.frame_index = self._dropped_pending = 0
         self.on_armed(self.next_frame_s)
         self.state = DeviceState.ARMED
         return ArmResponse(state=int(self.state))
@@ -167,7 +170,14 @@ class MockAdcBoard(MockFirmware):
                     if wait > 0 and self._abort.wait(wait):
                         return
                 samples = self.player(mask, tick, cfg.gate_delay_s, t0)
-                self._stream_frame(samples, cfg.block_samples)
+                lag = time.monotonic() - (wall0 + t0 + duration)
+                if self.realtime and lag > max(self.FIFO_S, 2 * interval):
+                    # The link did not drain the FIFO in time: this frame's samples are
+                    # lost in the board, and the next block sent says how many.
+                    self._dropped_pending += int(mask.sum())
+                    log.info("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
+                else:
+                    self._stream_frame(samples, cfg.block_samples)
                 self.frame_index += 1
                 self.counters["frames_done"] += 1
         except Exception:  # a simulator fault: the board goes to FAULT, like real firmware would
@@ -188,7 +198,8 @@ class MockAdcBoard(MockFirmware):
                 status |= StreamStatus.FRAME_START
             if start + block_samples >= n:
                 status |= StreamStatus.FRAME_END
-            self.emit_block(part, status)
+            dropped, self._dropped_pending = self._dropped_pending, 0
+            self.emit_block(part, status | (StreamStatus.OVERFLOW if dropped else 0), dropped=dropped)
 
     def emit_block(self, part: np.ndarray, status: int, *, dropped: int = 0) -> None:
         """Send one block of ci16 samples (``part`` is int16 [n, 2]).
