@@ -46,6 +46,33 @@ def _config_key(key: str, source: str) -> Iterator[None]:
         raise ConfigError(f"{key} (in {source}): {exc}") from exc
 
 
+def check_switch_settling(sched: Schedule, settle_time_s: float, *, source: str) -> None:
+    """No sample may be taken before the RF switch has settled after changing element.
+
+    Frames repeat back to back, so a change between the last and the first tick counts.
+    Raises :class:`ConfigError` naming the first offending tick.
+    """
+    el = sched.element.astype(np.int16)
+    n, tick = el.size, sched.tick_period_s
+    switching = el != np.roll(el, 1)
+    if not switching.any():
+        return
+    ticks = np.arange(n)
+    # Last switching tick at or before each tick, reaching back into the previous frame.
+    last = np.maximum.accumulate(np.where(switching, ticks, -1))
+    last = np.where(last < 0, np.flatnonzero(switching)[-1] - n, last)
+    since = (ticks - last) * tick + sched.gate_delay_s
+    bad = np.flatnonzero(sched.sample_mask & (since < settle_time_s))
+    if bad.size:
+        k = int(bad[0])
+        raise ConfigError(
+            f"waveform.elements / timing.gate_delay_s (in {source}): the sample of tick {k} comes"
+            f" {since[k]:g} s after the RF switch changed element at tick {int(last[k]) % n}, before the"
+            f" switch's settle time of {settle_time_s:g} s; close the gate on ticks after a switch"
+            f" (e.g. flyback_ticks) or raise the gate delay"
+        )
+
+
 class Bench:
     """The three boards of one bench, ready to acquire with :meth:`acquire`.
 
@@ -124,7 +151,7 @@ class Bench:
             raise ConfigError(
                 f"waveform selects element {int(sched.element.max())}, array.positions_m has {n_array} elements"
             )
-        self._check_switch_settling(sched, sw.info.settle_time_s)
+        check_switch_settling(sched, sw.info.settle_time_s, source=str(cfg.source))
         rate = cfg.timing.sample_rate_hz
         src = str(cfg.source)
         if progress:
@@ -150,31 +177,6 @@ class Bench:
             progress("upload", 3, 3)
         for board in (mod, sw, adc):
             board.select(0)
-
-    def _check_switch_settling(self, sched: Schedule, settle_time_s: float) -> None:
-        """No sample may be taken before the RF switch has settled after changing element.
-
-        Frames repeat back to back, so a change between the last and the first tick counts.
-        """
-        el = sched.element.astype(np.int16)
-        n, tick = el.size, sched.tick_period_s
-        switch = np.flatnonzero(el != np.roll(el, 1))
-        if switch.size == 0:
-            return
-        ticks = np.arange(n)
-        # Last switching tick at or before each tick, reaching back into the previous frame.
-        last = np.maximum.accumulate(np.where(el != np.roll(el, 1), ticks, -1))
-        last = np.where(last < 0, switch[-1] - n, last)
-        since = (ticks - last) * tick + sched.gate_delay_s
-        bad = np.flatnonzero(sched.sample_mask & (since < settle_time_s))
-        if bad.size:
-            k = int(bad[0])
-            raise ConfigError(
-                f"waveform.elements / timing.gate_delay_s (in {self.config.source}): the sample of tick {k} comes"
-                f" {since[k]:g} s after the RF switch changed element at tick {int(last[k]) % n}, before the"
-                f" switch's settle time of {settle_time_s:g} s; close the gate on ticks after a switch"
-                f" (e.g. flyback_ticks) or raise the gate delay"
-            )
 
     def _vf_table(self, progress: Progress | None) -> VfTable:
         cal = self.config.calibration

@@ -169,23 +169,20 @@ def test_frames_with_idle_time_between_them_match_the_closed_form(tmp_path, inte
 
 
 def test_settling_is_checked_on_every_tick_within_the_settle_time_and_across_frames():
-    from hil.bench import Bench as _B
+    from types import SimpleNamespace
 
-    sched = type("S", (), {})()
-    sched.tick_period_s, sched.gate_delay_s = 1e-6, 0.6e-6
-    bench = _B.__new__(_B)
-    bench.config = type("C", (), {"source": "<t>"})()
+    from hil.bench import check_switch_settling
     from hil.errors import ConfigError
 
+    def sched(element, mask):
+        return SimpleNamespace(tick_period_s=1e-6, gate_delay_s=0.6e-6,
+                               element=np.array(element, np.uint8), sample_mask=np.array(mask, bool))
+
     # Settle 2 us: tick 3 switched and gated off, but tick 4's sample is 1.6 us after the switch.
-    sched.element = np.array([0, 0, 0, 1, 1, 1, 1, 0], dtype=np.uint8)
-    sched.sample_mask = np.array([0, 1, 1, 0, 1, 1, 1, 0], dtype=bool)
     with pytest.raises(ConfigError, match=r"tick 4 comes 1.6e-06 s after .* tick 3"):
-        bench._check_switch_settling(sched, 2e-6)
+        check_switch_settling(sched([0, 0, 0, 1, 1, 1, 1, 0], [0, 1, 1, 0, 1, 1, 1, 0]), 2e-6, source="<t>")
     # Ticks 3 and 4 closed: fine within the frame, but the frame wraps from element 1 to 0 at tick 0.
-    sched.element = np.array([0, 0, 0, 1, 1, 1, 1, 1], dtype=np.uint8)
-    sched.sample_mask = np.array([0, 1, 1, 0, 0, 1, 1, 1], dtype=bool)
     with pytest.raises(ConfigError, match=r"tick 1 comes 1.6e-06 s after .* tick 0"):
-        bench._check_switch_settling(sched, 2e-6)
-    sched.sample_mask = np.array([0, 0, 1, 0, 0, 1, 1, 1], dtype=bool)
-    bench._check_switch_settling(sched, 2e-6)  # every sample >= 2.6 us after a switch
+        check_switch_settling(sched([0, 0, 0, 1, 1, 1, 1, 1], [0, 1, 1, 0, 0, 1, 1, 1]), 2e-6, source="<t>")
+    # Every sample >= 2.6 us after a switch.
+    check_switch_settling(sched([0, 0, 0, 1, 1, 1, 1, 1], [0, 0, 1, 0, 0, 1, 1, 1]), 2e-6, source="<t>")

@@ -13,7 +13,7 @@ from firmware_protocol.boards import (
     TableKind,
     TickSource,
 )
-from firmware_protocol.messages import ArmResponse, BoardKind, DeviceState, MsgId, NakCode
+from firmware_protocol.messages import BoardKind, DeviceState, NakCode
 from mocks.firmware.core import MockFirmware
 from mocks.firmware.nak import NakReply
 from mocks.firmware.tables import CommittedTable
@@ -36,7 +36,6 @@ class MockModulator(MockFirmware):
             BoardMsgId.MOD_INFO: self.on_info,
             BoardMsgId.MOD_CONFIG: self.on_config,
             BoardMsgId.MOD_COUNTER: self.on_counter,
-            MsgId.ARM: self.on_arm,
         })
 
     def on_info(self, req: Any) -> ModInfoResponse:
@@ -73,12 +72,6 @@ class MockModulator(MockFirmware):
         codes = table.as_array("<u2")
         if codes.max(initial=0) > self.vco.max_code:
             raise NakReply(NakCode.OUT_OF_RANGE, self.vco.max_code, f"DAC code {codes.max()} > {self.vco.max_code}")
-
-    def on_arm(self, req: Any) -> ArmResponse:
-        self._require_idle("ARM")
-        self.tables.get(self.selected_table)
-        self.state = DeviceState.ARMED
-        return ArmResponse(state=int(self.state))
 
     def codes_for_frame(self, n_ticks: int) -> np.ndarray:
         """DAC codes the board plays in the next frame of ``n_ticks`` (the table loops)."""

@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 
 from firmware_protocol.boards import BoardMsgId, SwConfigResponse, SwInfoResponse, TableKind, TickSource
-from firmware_protocol.messages import ArmResponse, BoardKind, DeviceState, MsgId, NakCode
+from firmware_protocol.messages import BoardKind, DeviceState, NakCode
 from mocks.firmware.core import MockFirmware
 from mocks.firmware.nak import NakReply
 from mocks.firmware.tables import CommittedTable
@@ -32,7 +32,6 @@ class MockRfSwitch(MockFirmware):
         self.handlers.update({
             BoardMsgId.SW_INFO: self.on_info,
             BoardMsgId.SW_CONFIG: self.on_config,
-            MsgId.ARM: self.on_arm,
         })
 
     def on_info(self, req: Any) -> SwInfoResponse:
@@ -64,12 +63,6 @@ class MockRfSwitch(MockFirmware):
             raise NakReply(NakCode.BAD_PAYLOAD, 0, "element table plays no tick")
         if elements.max() >= self.n_elements:
             raise NakReply(NakCode.OUT_OF_RANGE, self.n_elements - 1, f"element {elements.max()} >= {self.n_elements}")
-
-    def on_arm(self, req: Any) -> ArmResponse:
-        self._require_idle("ARM")
-        self.tables.get(self.selected_table)
-        self.state = DeviceState.ARMED
-        return ArmResponse(state=int(self.state))
 
     def elements_for_frame(self, n_ticks: int) -> np.ndarray:
         """Element selected at each tick of the next frame (the table loops)."""

@@ -20,6 +20,7 @@ from firmware_protocol.codec import frame_direction, nak_frame
 from firmware_protocol.frame import MAX_PAYLOAD, PROTOCOL_VERSION
 from firmware_protocol.messages import (
     AbortResponse,
+    ArmResponse,
     BoardKind,
     DeviceState,
     HelloResponse,
@@ -113,6 +114,7 @@ class MockFirmware:
             MsgId.TABLE_CHUNK: self.on_table_chunk,
             MsgId.TABLE_COMMIT: self.on_table_commit,
             MsgId.TABLE_SELECT: self.on_table_select,
+            MsgId.ARM: self.on_arm,
             MsgId.ABORT: self.on_abort,
         }
 
@@ -229,6 +231,13 @@ class MockFirmware:
         self.tables.get(req.table_id)
         self.selected_table = req.table_id
         return TableSelectResponse(table_id=req.table_id)
+
+    def on_arm(self, req: Any) -> ArmResponse:
+        """Follower boards: play the selected committed table from the next tick line frame."""
+        self._require_idle("ARM")
+        self.tables.get(self.selected_table)
+        self.state = DeviceState.ARMED
+        return ArmResponse(state=int(self.state))
 
     def on_abort(self, req: Any) -> AbortResponse:
         self.state = DeviceState.IDLE
