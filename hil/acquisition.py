@@ -20,7 +20,8 @@ import numpy as np
 from drivers.errors import DeviceError
 from drivers.stream_assembly import AcquiredFrame
 from hil.calibration import calibration_record
-from hil.processing import TARGET_DTYPE, ProcessingPlan
+from hil.methods import processing_plan
+from hil.processing import TARGET_DTYPE
 from hil.recording import RecordingWriter, provenance
 
 log = logging.getLogger(__name__)
@@ -71,7 +72,7 @@ def run_session(
     cfg = bench.config
     schedule = bench.schedule
     mod, sw, adc = bench.boards_checked()
-    plan = ProcessingPlan(schedule, **cfg.processing.plan_options())
+    plan = processing_plan(schedule, **cfg.processing.plan_options())
     interval = cfg.bench.frame_interval_s or schedule.frame_duration_s
     if stall_timeout_s is None:
         stall_timeout_s = 5.0 + 2 * interval

@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hil.config import load_config_text  # noqa: E402
-from hil.processing import ProcessingPlan  # noqa: E402
+from hil.methods import processing_plan  # noqa: E402
 from hil.recording import Recording, open_recording  # noqa: E402
 from hil.schedule import Schedule  # noqa: E402
 
@@ -30,10 +30,10 @@ def schedule_of(rec: Recording) -> Schedule:
     )
 
 
-def reprocess(rec: Recording, frame: int) -> ProcessingPlan:
+def reprocess(rec: Recording, frame: int):
     """Run the recording's own processing settings on one recorded frame."""
     options = load_config_text(rec.config_toml, source=str(rec.path)).processing.plan_options()
-    plan = ProcessingPlan(schedule_of(rec), **options)
+    plan = processing_plan(schedule_of(rec), **options)
     plan.process(np.asarray(rec.iq[frame]), frame % rec.n_frames)
     return plan
 

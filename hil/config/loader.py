@@ -25,7 +25,7 @@ from hil.config.sections import (
     TimingSection,
 )
 from hil.errors import ConfigError
-from hil.schedule import WAVEFORMS, Waveform, waveform_from_dict
+from hil.schedule import Waveform, known_kinds, waveform_class, waveform_from_dict
 
 __all__ = ["DEFAULT_SOURCE", "SECTION_KEYS", "default_config_path", "load_config", "load_config_text"]
 
@@ -37,7 +37,7 @@ SECTION_KEYS: Mapping[str, tuple[str, ...]] = MappingProxyType({
     "links": LinksSection.KEYS,
     "timing": TimingSection.KEYS,
     "array": ArraySection.KEYS,
-    "waveform": ("kind",),  # the other keys depend on the kind (hil.schedule.WAVEFORMS)
+    "waveform": ("kind",),  # the other keys depend on the kind (hil.methods)
     "calibration": CalibrationSection.KEYS,
     "processing": ProcessingSection.KEYS,
     "recording": RecordingSection.KEYS,
@@ -129,11 +129,11 @@ def _check_top_level(data: Mapping[str, Any]) -> None:
 def _waveform(table: Any) -> Waveform:
     """``[waveform]`` through hil.schedule, after an unknown-key check that suggests the closest key."""
     if table is None:
-        raise ConfigError(f"[waveform] is missing; it needs kind = one of {', '.join(map(repr, sorted(WAVEFORMS)))} "
+        raise ConfigError(f"[waveform] is missing; it needs kind = one of {', '.join(map(repr, known_kinds()))} "
                           "and that kind's keys")
     if not isinstance(table, Mapping):
         raise ConfigError(f"waveform = {show(table)} must be a table ([waveform]), got {toml_type(table)}")
-    cls = WAVEFORMS.get(table.get("kind")) if isinstance(table.get("kind"), str) else None
+    cls = waveform_class(table["kind"]) if isinstance(table.get("kind"), str) else None
     if cls is not None:
         TableReader(table, "waveform", ["kind", *(f.name for f in dataclasses.fields(cls))])  # type: ignore[arg-type]
     return waveform_from_dict(table)

@@ -2,10 +2,13 @@
 
 A waveform knows nothing about DAC codes or clocks: it says, tick by tick, which
 frequency it wants, which receive element, whether the gate opens, and how each sample
-is labelled. :func:`hil.schedule.compile_schedule` does the rest. A new kind (pseudo-
-random or bit-reversed stepped patterns, dual-frequency CW, two-phase antenna
-switching, ...) is one more subclass of :class:`Waveform` registered in
-:data:`WAVEFORMS` with :func:`register_waveform`.
+is labelled. :func:`hil.schedule.compile_schedule` does the rest.
+
+This module holds only the base class, the registry and helpers shared by the kinds.
+Each kind lives with its processing in one module of :mod:`hil.methods` (a waveform
+subclass registered with :func:`register_waveform`, and its processing registered with
+:func:`hil.methods.register_method`); importing :mod:`hil.methods` registers them all,
+and the look-ups here do that first.
 
 Element cycling: the elements listed are selected in turn, one per chirp/sweep
 (chirp ``k`` uses ``elements[k % len(elements)]``, also during its gated-off ticks, so
@@ -25,7 +28,7 @@ import numpy as np
 from hil.errors import ConfigError
 from hil.schedule.types import TickPlan
 
-__all__ = ["Waveform", "FmcwSawtooth", "SteppedSweep", "WAVEFORMS", "register_waveform", "waveform_from_dict"]
+__all__ = ["Waveform", "WAVEFORMS", "register_waveform", "waveform_from_dict", "known_kinds", "waveform_class", "cycle_elements", "repeat_period"]
 
 _MAX_ELEMENT = 255  # element index is uint8 on the switch board
 
@@ -51,6 +54,13 @@ class Waveform(abc.ABC):
             value = getattr(self, field.name)
             out[field.name] = list(value) if isinstance(value, tuple) else value
         return out
+
+    def check_bench(self, *, positions_m: np.ndarray, sample_rate_hz: float, source: str) -> None:
+        """Checks of this kind that need the rest of the bench config (array, clock).
+
+        Called by the config loader before anything is sent to a board; raise
+        :class:`~hil.errors.ConfigError` naming the key and the rule. Default: none.
+        """
 
     # -- validation helpers for subclasses ------------------------------------------
     def _fail(self, name: str, value: Any, rule: str) -> ConfigError:
@@ -103,159 +113,41 @@ def register_waveform(cls: _W) -> _W:
     return cls
 
 
-def _cycle(elements: tuple[int, ...], n: int) -> np.ndarray:
+def known_kinds() -> list[str]:
+    """Every registered waveform kind, sorted (imports :mod:`hil.methods` to register them)."""
+    _register_all()
+    return sorted(WAVEFORMS)
+
+
+def waveform_class(kind: str) -> type[Waveform] | None:
+    """The waveform class registered under ``kind``, or None."""
+    _register_all()
+    return WAVEFORMS.get(kind)
+
+
+def _register_all() -> None:
+    import hil.methods  # noqa: F401  (each method module registers its waveform on import)
+
+
+def cycle_elements(elements: tuple[int, ...], n: int) -> np.ndarray:
     """Element of each of ``n`` chirps/sweeps, cycling through ``elements``."""
     return np.asarray(elements, dtype=np.uint8)[np.arange(n) % len(elements)]
 
 
-def _frame(per_period: Callable[[], dict[str, np.ndarray]], periods: int, elements: tuple[int, ...]) -> TickPlan:
+def repeat_period(per_period: Callable[[], dict[str, np.ndarray]], periods: int, elements: tuple[int, ...]) -> TickPlan:
     """Repeat one chirp/sweep period ``periods`` times with chirp index and element cycling."""
     one = per_period()
     ticks = one["freq_hz"].size
     chirp = np.repeat(np.arange(periods, dtype=np.int32), ticks)
     return TickPlan(
         freq_hz=np.tile(one["freq_hz"], periods),
-        element=np.repeat(_cycle(elements, periods), ticks),
+        element=np.repeat(cycle_elements(elements, periods), ticks),
         gate=np.tile(one["gate"], periods),
         phase=np.zeros(chirp.size, dtype=np.uint8),
         chirp=chirp,
         ramp=np.tile(one["ramp"], periods),
         index_in_chirp=np.tile(one["index_in_chirp"], periods),
     )
-
-
-@register_waveform
-@dataclasses.dataclass(frozen=True)
-class FmcwSawtooth(Waveform):
-    """Sawtooth FMCW: up-chirps as a staircase of one frequency step per tick.
-
-    Each chirp is ``flyback_ticks`` gated-off ticks at ``f_start_hz`` (the VCO returns
-    from the previous chirp's top and settles; the element switch settles too), then
-    ``samples_per_chirp`` gated ticks at ``f_start_hz + n * bandwidth_hz /
-    samples_per_chirp``. The ``N`` steps of ``B / N`` span the bandwidth ``B``, so the
-    range bin is ``c / (2 B)``.
-
-    Parameters
-    ----------
-    f_start_hz : float
-        Frequency of the first sample of a chirp, Hz.
-    bandwidth_hz : float
-        Swept bandwidth, Hz (> 0; up-chirp).
-    samples_per_chirp : int
-        Samples (gated ticks) per chirp, >= 2.
-    chirps : int
-        Chirps per frame, >= 1.
-    flyback_ticks : int, optional
-        Gated-off ticks at each chirp start. Default 4.
-    elements : sequence of int, optional
-        Receive elements selected in turn, one per chirp. Default ``(0,)``.
-    element_per : {"chirp"}, optional
-        What an element is held for. Only ``"chirp"`` so far.
-    """
-
-    kind: ClassVar[str] = "fmcw_sawtooth"
-
-    f_start_hz: float
-    bandwidth_hz: float
-    samples_per_chirp: int
-    chirps: int
-    flyback_ticks: int = 4
-    elements: tuple[int, ...] = (0,)
-    element_per: str = "chirp"
-
-    def __post_init__(self) -> None:
-        self._float("f_start_hz", positive=True)
-        self._float("bandwidth_hz", positive=True)
-        self._int("samples_per_chirp", 2)
-        self._int("chirps", 1)
-        self._int("flyback_ticks", 0)
-        self._elements()
-        self._choice("element_per", ("chirp",))
-
-    def tick_plan(self) -> TickPlan:
-        """Per-tick plan of one frame (see the class docstring for the layout)."""
-
-        def chirp() -> dict[str, np.ndarray]:
-            n_fly, n = self.flyback_ticks, self.samples_per_chirp
-            index = np.concatenate([np.full(n_fly, -1), np.arange(n)]).astype(np.int32)
-            step_hz = self.bandwidth_hz / n
-            return {
-                "freq_hz": self.f_start_hz + np.maximum(index, 0) * step_hz,
-                "gate": index >= 0,
-                "ramp": np.ones(index.size, dtype=np.int8),
-                "index_in_chirp": index,
-            }
-
-        return _frame(chirp, self.chirps, self.elements)
-
-
-@register_waveform
-@dataclasses.dataclass(frozen=True)
-class SteppedSweep(Waveform):
-    """Stepped-frequency sweep with a reception gate after every step.
-
-    Each sweep is ``flyback_ticks`` gated-off ticks at the first step's frequency, then
-    per step ``n = 0 .. steps-1``: ``settle_ticks`` gated-off ticks and one gated tick,
-    all at ``f_start_hz + n * step_hz`` (US 8,232,914, ninth embodiment: the gate blanks
-    the VCO's overshoot after each step; the gate delay within the sampled tick blanks
-    the rest). Range bin spacing ``c / (2 steps |step_hz|)``. Samples are labelled
-    ``ramp = 0`` (stepped), ``index_in_chirp = n``.
-
-    Parameters
-    ----------
-    f_start_hz : float
-        First step's frequency, Hz.
-    step_hz : float
-        Frequency increment per step, Hz (non-zero; negative sweeps down).
-    steps : int
-        Steps (samples) per sweep, >= 2.
-    sweeps : int, optional
-        Sweeps per frame. Default 1.
-    settle_ticks : int, optional
-        Gated-off ticks before each step's sample. Default 1.
-    elements : sequence of int, optional
-        Receive elements selected in turn, one per sweep. Default ``(0,)``.
-    flyback_ticks : int, optional
-        Extra gated-off ticks at each sweep start (the jump back to ``f_start_hz``).
-        Default 0.
-    """
-
-    kind: ClassVar[str] = "stepped"
-
-    f_start_hz: float
-    step_hz: float
-    steps: int
-    sweeps: int = 1
-    settle_ticks: int = 1
-    elements: tuple[int, ...] = (0,)
-    flyback_ticks: int = 0
-
-    def __post_init__(self) -> None:
-        self._float("f_start_hz", positive=True)
-        self._float("step_hz", nonzero=True)
-        self._int("steps", 2)
-        self._int("sweeps", 1)
-        self._int("settle_ticks", 0)
-        self._elements()
-        self._int("flyback_ticks", 0)
-
-    def tick_plan(self) -> TickPlan:
-        """Per-tick plan of one frame (see the class docstring for the layout)."""
-
-        def sweep() -> dict[str, np.ndarray]:
-            per_step = self.settle_ticks + 1
-            step = np.concatenate([np.zeros(self.flyback_ticks, dtype=np.int64),
-                                   np.repeat(np.arange(self.steps), per_step)])
-            gate = np.concatenate([np.zeros(self.flyback_ticks, dtype=bool),
-                                   np.tile(np.arange(per_step) == per_step - 1, self.steps)])
-            return {
-                "freq_hz": self.f_start_hz + step * self.step_hz,
-                "gate": gate,
-                "ramp": np.zeros(step.size, dtype=np.int8),
-                "index_in_chirp": np.where(gate, step, -1).astype(np.int32),
-            }
-
-        return _frame(sweep, self.sweeps, self.elements)
 
 
 def waveform_from_dict(d: Mapping[str, Any]) -> Waveform:
@@ -279,6 +171,7 @@ def waveform_from_dict(d: Mapping[str, Any]) -> Waveform:
     """
     if not isinstance(d, Mapping):
         raise ConfigError(f"waveform must be a table (mapping), got {type(d).__name__}")
+    _register_all()
     if "kind" not in d:
         raise ConfigError(f"waveform.kind is missing; known kinds: {sorted(WAVEFORMS)}")
     kind = d["kind"]

@@ -1,0 +1,92 @@
+"""Stepped-frequency sweep (US 8,232,914 B2, claims 1-2): one frequency step per sample.
+
+Waveform: :class:`SteppedSweep`. Processing: range FFT over the steps of each sweep,
+non-coherent integration over sweeps, CFAR, sub-bin interpolation
+(:class:`hil.processing.ProcessingPlan`).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import numpy as np
+
+from hil.methods import register_method
+from hil.processing import ProcessingPlan
+from hil.schedule.types import TickPlan
+from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
+
+__all__ = ["SteppedSweep"]
+
+
+@register_waveform
+@dataclasses.dataclass(frozen=True)
+class SteppedSweep(Waveform):
+    """Stepped-frequency sweep with a reception gate after every step.
+
+    Each sweep is ``flyback_ticks`` gated-off ticks at the first step's frequency, then
+    per step ``n = 0 .. steps-1``: ``settle_ticks`` gated-off ticks and one gated tick,
+    all at ``f_start_hz + n * step_hz`` (US 8,232,914, ninth embodiment: the gate blanks
+    the VCO's overshoot after each step; the gate delay within the sampled tick blanks
+    the rest). Range bin spacing ``c / (2 steps |step_hz|)``. Samples are labelled
+    ``ramp = 0`` (stepped), ``index_in_chirp = n``.
+
+    Parameters
+    ----------
+    f_start_hz : float
+        First step's frequency, Hz.
+    step_hz : float
+        Frequency increment per step, Hz (non-zero; negative sweeps down).
+    steps : int
+        Steps (samples) per sweep, >= 2.
+    sweeps : int, optional
+        Sweeps per frame. Default 1.
+    settle_ticks : int, optional
+        Gated-off ticks before each step's sample. Default 1.
+    elements : sequence of int, optional
+        Receive elements selected in turn, one per sweep. Default ``(0,)``.
+    flyback_ticks : int, optional
+        Extra gated-off ticks at each sweep start (the jump back to ``f_start_hz``).
+        Default 0.
+    """
+
+    kind: ClassVar[str] = "stepped"
+
+    f_start_hz: float
+    step_hz: float
+    steps: int
+    sweeps: int = 1
+    settle_ticks: int = 1
+    elements: tuple[int, ...] = (0,)
+    flyback_ticks: int = 0
+
+    def __post_init__(self) -> None:
+        self._float("f_start_hz", positive=True)
+        self._float("step_hz", nonzero=True)
+        self._int("steps", 2)
+        self._int("sweeps", 1)
+        self._int("settle_ticks", 0)
+        self._elements()
+        self._int("flyback_ticks", 0)
+
+    def tick_plan(self) -> TickPlan:
+        """Per-tick plan of one frame (see the class docstring for the layout)."""
+
+        def sweep() -> dict[str, np.ndarray]:
+            per_step = self.settle_ticks + 1
+            step = np.concatenate([np.zeros(self.flyback_ticks, dtype=np.int64),
+                                   np.repeat(np.arange(self.steps), per_step)])
+            gate = np.concatenate([np.zeros(self.flyback_ticks, dtype=bool),
+                                   np.tile(np.arange(per_step) == per_step - 1, self.steps)])
+            return {
+                "freq_hz": self.f_start_hz + step * self.step_hz,
+                "gate": gate,
+                "ramp": np.zeros(step.size, dtype=np.int8),
+                "index_in_chirp": np.where(gate, step, -1).astype(np.int32),
+            }
+
+        return repeat_period(sweep, self.sweeps, self.elements)
+
+
+
+register_method(SteppedSweep, ProcessingPlan)
