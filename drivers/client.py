@@ -3,17 +3,25 @@
 Policy lives here once for every board: timeouts (float seconds), retries, sequence
 numbers, NAK translation, the HELLO compatibility check. A background reader thread takes
 frames off the link; responses wake the waiting request, stream frames go to a bounded
-queue (or a handler) so a flood of samples never blocks the request path.
+queue (or a handler).
+
+The stream queue never drops a frame: when it is full the reader waits for the consumer,
+so it stops reading the link and the board sees backpressure (a USB device NAKs, a tty
+fills), as a host that cannot keep up does on hardware. A real-time board then overflows
+its own FIFO and announces the dropped samples; nothing is lost silently on the host.
+While the reader waits, responses queued behind the stream frames wait too, so a
+consumer must not block on a request while the queue is full; :meth:`Client.discarding_streams`
+lets the reader throw stream frames away (counted) while the session tears down.
 
 Retries are safe because a board answers a repeated sequence number from its replay cache
 instead of executing the command again (``docs/protocol.md``, "Retries").
 """
 from __future__ import annotations
 
+import contextlib
 import itertools
 from collections import deque
 import logging
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -21,6 +29,7 @@ from typing import Any, Callable, Iterable
 
 from drivers.errors import DeviceError, HandshakeError, LinkError, LinkTimeoutError, NakError
 from drivers.framing import FrameChannel
+from drivers.stream_queue import StreamQueue
 from drivers.links.base import ByteLink, PacketLink
 from firmware_protocol import Frame, ProtocolError, decode_body, make_frame, schema_hash
 from firmware_protocol.frame import PROTOCOL_VERSION
@@ -41,7 +50,8 @@ class ClientStats:
     naks: int = 0
     late_responses: int = 0  #: responses that came after their request gave up
     stream_frames: int = 0
-    stream_dropped: int = 0  #: stream frames lost because the consumer fell behind
+    stream_waits: int = 0  #: times the reader waited for the consumer (backpressure, nothing lost)
+    stream_discarded: int = 0  #: stream frames thrown away on purpose (:meth:`Client.discarding_streams`)
     reader_cpu_s: float = 0.0  #: CPU time of the reader thread reading, decoding and dispatching
     link_errors: list[str] = field(default_factory=list)
 
@@ -72,10 +82,12 @@ class Client:
     retries : int
         Extra attempts after a timeout (same sequence number, so never executed twice).
     stream_handler : callable, optional
-        Called in the reader thread with each stream :class:`Frame`. Must not block. When
-        absent, stream frames go to :attr:`streams` (bounded; overflow is counted).
+        Called in the reader thread with each stream :class:`Frame`. When absent, stream
+        frames go to :attr:`streams`.
     stream_queue_size : int
-        Bound of :attr:`streams`.
+        Bound of :attr:`streams` (a :class:`~drivers.stream_queue.StreamQueue`): a full
+        queue makes the reader wait (backpressure), except while a request waits for its
+        response.
     """
 
     def __init__(
@@ -97,13 +109,14 @@ class Client:
         self.retries = retries
         self.node = node
         self.stream_handler = stream_handler
-        self.streams: queue.Queue[Frame] = queue.Queue(maxsize=stream_queue_size)
+        self.streams: StreamQueue[Frame] = StreamQueue(stream_queue_size, lambda: bool(self._pending))
         self.stats = ClientStats()
         self.hello: HelloResponse | None = None
         self._seq = itertools.count(1)
         self._pending: dict[int, PendingRequest] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._discard_streams = 0  # > 0 while discarding_streams() is active
         self._fatal: DeviceError | None = None
         self._reader = threading.Thread(target=self._read_loop, name=f"client-reader {link.url}", daemon=True)
         self._reader.start()
@@ -215,6 +228,7 @@ class Client:
         req = PendingRequest(spec.name, spec.msg_id, seq, make_frame(body, seq=seq, node=self.node))
         with self._lock:
             self._pending[seq] = req
+        self.streams.wake()  # a reader waiting on a full stream queue must read on for the answer
         self.stats.requests += 1
         try:
             self.channel.send(req.frame)
@@ -280,6 +294,26 @@ class Client:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @contextlib.contextmanager
+    def discarding_streams(self):
+        """Within this block, stream frames are thrown away (and counted), queued ones too.
+
+        For tearing a run down: the reader keeps reading the link, so responses behind a
+        flood of stream frames arrive even though nobody consumes the stream any more.
+        """
+        with self._lock:
+            self._discard_streams += 1
+        try:
+            self._discard_queued()
+            yield self
+        finally:
+            with self._lock:
+                self._discard_streams -= 1
+            self._discard_queued()
+
+    def _discard_queued(self) -> None:
+        self.stats.stream_discarded += self.streams.clear()
+
     @property
     def failure(self) -> DeviceError | None:
         """The link error that stopped the reader, if any (the client is unusable then)."""
@@ -319,10 +353,7 @@ class Client:
             if self.stream_handler is not None:
                 self.stream_handler(frame)
                 return
-            try:
-                self.streams.put_nowait(frame)
-            except queue.Full:
-                self.stats.stream_dropped += 1
+            self._queue_stream(frame)
             return
         if not frame.is_response:
             log.warning("%s: ignoring a request frame from the device (msg_id 0x%04x)", self.url, frame.msg_id)
@@ -337,6 +368,18 @@ class Client:
             return
         pending.response = frame
         pending.event.set()
+
+
+    def _queue_stream(self, frame: Frame) -> None:
+        """Queue a stream frame, waiting while the queue is full (never dropping it)."""
+        if self._discard_streams:
+            self.stats.stream_discarded += 1
+            return
+        outcome = self.streams.put(frame, give_up=lambda: self._stop.is_set() or self._discard_streams > 0)
+        if outcome == "waited":
+            self.stats.stream_waits += 1
+        elif outcome == "gave_up":
+            self.stats.stream_discarded += 1
 
 
 def _kind_name(kind: int) -> str:

@@ -124,6 +124,8 @@ class FrameAssembler:
         # Samples the device dropped just before this block keep their indices: they may
         # belong to the frame in progress, to whole frames in between, and to this one.
         drop = (block.first_sample_index - block.dropped, block.first_sample_index)
+        if block.sample_count == 0:
+            return out + self._announcement(block, drop)
         if k != self._current_index:
             if self._current is not None:
                 self._add_dropped(self._current, self._current_index, drop, block.block_counter)
@@ -167,6 +169,22 @@ class FrameAssembler:
             part.covered[offset : offset + n] = True
         if block.status & StreamStatus.FRAME_END:
             out.append(self._finish())
+        return out
+
+    def _announcement(self, block: StreamBlock, drop: tuple[int, int]) -> list[AcquiredFrame]:
+        """A block without samples only announces a drop (the end-of-run block,
+        docs/protocol.md 9.1): charge it to the frames it covers, up to ``frame_index``."""
+        out: list[AcquiredFrame] = []
+        if self.next_sample is not None and block.first_sample_index != self.next_sample + block.dropped:
+            self.mark_link_error(f"announcement block {block.block_counter} starts at sample"
+                                 f" {block.first_sample_index}, expected {self.next_sample + block.dropped}")
+        if self._current is not None:
+            self._add_dropped(self._current, self._current_index, drop, block.block_counter)
+            out.append(self._finish())
+        while self.next_frame < block.frame_index:
+            out.append(self._missing(self.next_frame, self._overlap(self.next_frame, drop)))
+            self.next_frame += 1
+        self.next_sample = block.first_sample_index
         return out
 
     def _overlap(self, frame: int, drop: tuple[int, int]) -> int:

@@ -126,7 +126,7 @@ def run_session(
         result.timing_s = timing
         try:
             result.problems.extend(bench.abort_all())
-            result.link_errors = {name: b.client.channel.stats.error_count + b.client.stats.stream_dropped
+            result.link_errors = {name: b.client.channel.stats.error_count
                                   for name, b in bench.boards.items()}
         finally:
             if writer is not None:

@@ -21,8 +21,13 @@ def config_with(**sections: dict[str, Any]):
 
     ``config_with(mock={"noise_rms": 0.0}, links={...})`` merges keys into a section;
     a list value (``targets``) replaces the list.
+
+    The mock runs unpaced (``mock.realtime = false``) unless the caller sets it: a test of
+    content must not depend on how fast the machine is. Tests of real-time behaviour pass
+    ``mock={"realtime": True}`` and control their own load.
     """
     d = copy.deepcopy(default_config_dict())
+    d.setdefault("mock", {})["realtime"] = False
     for name, values in sections.items():
         d.setdefault(name, {})
         d[name].update(values)

@@ -60,21 +60,27 @@ def test_recorded_iq_matches_the_closed_form_beat_phase(tmp_path, target):
 
 
 def test_default_bench_reports_the_scene_targets(tmp_path):
-    with Bench.open(None) as bench:
+    # The built-in default scene, unpaced (config_with): content must not depend on speed.
+    with Bench.open(config_with()) as bench:
         result = bench.acquire(3, out_path=tmp_path / "r.h5")
         bin_m = C / (2 * bench.config.waveform.bandwidth_hz)
-        truth = [(t.range_m, t.velocity_mps) for t in bench.config.mock.targets]
+        truth = [(t.range_m, t.velocity_mps, t.amplitude) for t in bench.config.mock.targets]
         wf = bench.config.waveform
         chirp_s = wf.samples_per_chirp / bench.config.timing.sample_rate_hz
         f_c = wf.f_start_hz + wf.bandwidth_hz / 2
     assert result.ok and result.invalid_frames == 0
-    found = result.targets_last_frame["range_m"]
+    found = result.targets_last_frame
+    # Exactly the scene: no spurious detections (DAC spurs, sidelobes, mirrors).
+    assert found.size == len(truth), found
     # Frame 2 is centred 2.5 frame durations after t = 0. An FMCW beat also carries the
     # Doppler shift 2 v f_c / c, which reads as a range offset v f_c T_chirp / B.
     t_mid = 2.5 * result.frame_duration_s
-    for r0, v in truth:
+    for r0, v, amplitude in truth:
         expected = r0 + v * t_mid + v * f_c * chirp_s / wf.bandwidth_hz
-        assert np.min(np.abs(found - expected)) < 0.25 * bin_m, (expected, found)
+        k = int(np.argmin(np.abs(found["range_m"] - expected)))
+        assert abs(found["range_m"][k] - expected) < 0.25 * bin_m, (expected, found)
+        # power_db is the scalloping-corrected tone level in dB full scale: 20 log10(A).
+        assert abs(found["power_db"][k] - 20 * np.log10(amplitude)) < 1.0, (amplitude, found)
 
 
 ASSIGNMENTS = [
@@ -103,7 +109,11 @@ def test_every_link_assignment_acquires_correctly(tmp_path, links):
     assert result.ok and result.frames == 3 and result.invalid_frames == 0
     with open_recording(tmp_path / "r.h5") as rec:
         for k in range(3):
-            assert _ncorr(np.asarray(rec.iq[k]), _closed_form(rec, target, k)) >= 0.99
+            iq, ref = np.asarray(rec.iq[k]), _closed_form(rec, target, k)
+            # Only 12-bit quantisation separates them (0.99999x); sampling at the wrong
+            # instant (a gate delay ignored) already costs 0.9986.
+            corr = _ncorr(iq, ref)
+            assert corr >= 0.9999, f"{links} frame {k}: normalised correlation {corr:.6f}"
 
 
 def test_a_board_limit_is_a_config_error_naming_key_limit_and_value():

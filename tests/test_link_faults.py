@@ -60,7 +60,7 @@ def test_a_link_too_slow_for_the_adc_shows_as_device_overflow_not_silent_delay(t
     # ~2 MB/s here, so the board's FIFO overflows and it says so, as hardware would.
     cfg = config_with(
         links={"adc": "can"}, waveform={"chirps": 8},
-        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET]},
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET], "realtime": True},
         calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
     )
     with Bench.open(cfg) as bench:
@@ -70,6 +70,8 @@ def test_a_link_too_slow_for_the_adc_shows_as_device_overflow_not_silent_delay(t
     with open_recording(tmp_path / "r.h5") as rec:
         overflow = (rec.status & 2) != 0
         assert overflow.any() and not rec.valid[overflow].any()
+        # What the host could not take was lost in the board and announced, never on the link.
+        assert not (rec.status & 1).any(), f"GAP frames: {np.flatnonzero(rec.status & 1)}"
         for k in np.flatnonzero(rec.valid):
             iq, ref = np.asarray(rec.iq[k]), _closed_form(rec, k)
             assert abs(np.vdot(ref, iq)) / (np.linalg.norm(ref) * np.linalg.norm(iq)) > 0.9999

@@ -178,14 +178,38 @@ def test_read_timeout_returns_empty_within_bounded_wait(link):
     assert link.read(0.0) == b""  # 0 s must not become pyusb's 0 ms = wait forever
 
 
-def test_device_writes_overflowing_fifo_are_dropped_and_counted():
+def test_a_full_in_fifo_makes_the_device_wait_and_loses_nothing():
+    # USB bulk never loses bytes on the wire: the device NAKs until the host reads.
     device = MockUsbDevice(vid=VID, pid=PID, serial_number="F", buffer_bytes=4096)
     with UsbLink(URL, vid=VID, pid=PID, backend=MockUsbBackend([device])) as lk:
-        for tag in b"abc":  # the host is not reading: the third write does not fit
-            device.device_end.write(bytes([tag]) * 2000)
-        assert device.dropped_bytes == 2000
-        assert read_exactly(lk, 4000) == b"a" * 2000 + b"b" * 2000
+        done = threading.Event()
+
+        def firmware():
+            for tag in b"abc":  # the third write does not fit until the host reads
+                device.device_end.write(bytes([tag]) * 2000)
+            done.set()
+
+        writer = threading.Thread(target=firmware, name="usb-writer")
+        writer.start()
+        try:
+            deadline = time.monotonic() + 5.0
+            while device.in_waits == 0 and time.monotonic() < deadline:
+                time.sleep(0.005)
+            assert device.in_waits == 1 and not done.is_set()  # waiting, not dropped
+            assert read_exactly(lk, 6000) == b"a" * 2000 + b"b" * 2000 + b"c" * 2000
+            assert done.wait(5.0) and device.dropped_bytes == 0
+        finally:
+            writer.join(5.0)
         assert lk.read(0.02) == b""
+
+
+def test_device_writes_with_no_host_attached_are_dropped_and_counted():
+    device = MockUsbDevice(vid=VID, pid=PID, serial_number="G", buffer_bytes=4096)
+    with UsbLink(URL, vid=VID, pid=PID, backend=MockUsbBackend([device])):
+        device.device_end.write(b"x" * 3000)
+    device.device_end.write(b"y" * 3000)  # the host closed its link: nobody will read
+    device.device_end.write(b"z" * 3000)  # must not wait for room that never comes
+    assert device.dropped_bytes == 6000
 
 
 def test_write_times_out_when_device_does_not_read():

@@ -85,6 +85,11 @@ class ADCBoard(Board):
         """Discard stream frames waiting from an earlier run; returns how many."""
         return len(self._drain_queue())
 
+    def abort(self) -> DeviceState:
+        """ABORT the run, throwing away the stream still arriving so the answer gets through."""
+        with self.client.discarding_streams():
+            return super().abort()
+
     def _board_state(self, timeout: float) -> DeviceState | None:
         """The board's state from one quick STATUS (None if it does not answer in time)."""
         try:
@@ -98,8 +103,8 @@ class ADCBoard(Board):
         interval = self.config.frame_interval_s if self.config is not None else float("nan")
         return (
             f"ADC board at {self.url}: stream stalled for {timeout:g} s after {emitted} of {n_frames} frames"
-            f" (board state {state}, frame interval {interval:g} s, {self.client.stats.stream_dropped} stream"
-            f" frames dropped by the host queue, {self.client.channel.stats.error_count} link errors)"
+            f" (board state {state}, frame interval {interval:g} s, {self.client.channel.stats.error_count}"
+            f" link errors)"
         )
 
     def _drain_queue(self) -> list[object]:

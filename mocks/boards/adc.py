@@ -180,6 +180,11 @@ class MockAdcBoard(MockFirmware):
                     self._stream_frame(samples, cfg.block_samples)
                 self.frame_index += 1
                 self.counters["frames_done"] += 1
+            if self._dropped_pending:
+                # Frames dropped after the last block sent: say so before going IDLE.
+                self.emit_block(np.zeros((0, 2), np.int16), StreamStatus.OVERFLOW | StreamStatus.FRAME_END,
+                                dropped=self._dropped_pending)
+                self._dropped_pending = 0
         except Exception:  # a simulator fault: the board goes to FAULT, like real firmware would
             log.exception("mock ADC run failed")
             self.state = DeviceState.FAULT

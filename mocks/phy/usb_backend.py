@@ -159,6 +159,7 @@ class MockUsbDevice:
             self._handles.clear()
             self._claims.clear()
             generation = self._generation
+        self._in.set_host_attached(False)
         self._in.reset(False, generation)
         self._out.reset(False, generation)
 
@@ -191,8 +192,17 @@ class MockUsbDevice:
 
     @property
     def dropped_bytes(self) -> int:
-        """Bytes the firmware wrote that the IN FIFO could not hold (or sent while unplugged)."""
+        """Bytes the firmware wrote while no host could take them (unplugged, not claimed)."""
         return self._in.dropped_bytes
+
+    @property
+    def in_waits(self) -> int:
+        """Firmware writes that waited for the host to read (the IN FIFO was full)."""
+        return self._in.waits
+
+    def _claims_changed(self) -> None:
+        """Called with ``_lock`` held whenever the set of claims changes."""
+        self._in.set_host_attached(bool(self._claims))
 
     def device_descriptor(self) -> _Descriptor:
         speed = _BULK_SPEED[self.max_packet]
@@ -307,6 +317,7 @@ class MockUsbBackend(usb.backend.IBackend):
             dev._handles.discard(dev_handle)
             for intf in [i for i, owner in dev._claims.items() if owner is dev_handle]:
                 del dev._claims[intf]
+            dev._claims_changed()
 
     def set_configuration(self, dev_handle, config_value):
         dev = dev_handle.device
@@ -337,6 +348,7 @@ class MockUsbBackend(usb.backend.IBackend):
                 raise usb_error(_lu.LIBUSB_ERROR_BUSY)
             dev._claims[intf] = dev_handle
             dev.claim_log.append(("claim", intf))
+            dev._claims_changed()
 
     def release_interface(self, dev_handle, intf):
         dev = dev_handle.device
@@ -346,6 +358,7 @@ class MockUsbBackend(usb.backend.IBackend):
                 raise usb_error(_lu.LIBUSB_ERROR_NOT_FOUND)
             del dev._claims[intf]
             dev.claim_log.append(("release", intf))
+            dev._claims_changed()
 
     # -- transfers -------------------------------------------------------------------------
     def bulk_write(self, dev_handle, ep, intf, data, timeout):

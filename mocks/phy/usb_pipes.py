@@ -10,9 +10,13 @@ Transfer model (what a real device controller does, simplified):
 * Device -> host: each ``device_end.write`` is one transfer (ending with a short packet or
   ZLP). A host read gets at most one transfer, cut to its buffer (to a whole number of
   packets when the buffer holds at least one). ``device_end.write(b"")`` sends a bare ZLP.
-* Both directions are bounded FIFOs. Device -> host overflow drops the whole write and
-  counts it, like a hardware FIFO; host -> device overflow NAKs, so the host's bulk write
-  times out.
+* Both directions are bounded FIFOs, and neither loses bytes on the wire: a full FIFO
+  NAKs, as USB bulk does. Host -> device: the host's bulk write waits for room and times
+  out if the firmware does not read. Device -> host: the firmware's write waits until the
+  host has read enough (backpressure: a board streaming faster than the host reads is
+  slowed, or - a real-time board - overflows its own sample FIFO and says so). A write is
+  dropped and counted only when no host can take it: the device is unplugged, or no host
+  has the interface claimed (the host closed its link).
 * Timeouts are pyusb's integer milliseconds, and ``0`` means *wait forever* as in libusb.
   Errors are ``usb.core.USBError`` / ``USBTimeoutError`` carrying libusb's error code and
   errno, exactly as pyusb's libusb1 backend raises them.
@@ -54,7 +58,7 @@ def ms_to_seconds(timeout_ms: int) -> float | None:
 
 
 class BulkInFifo:
-    """Device -> host: queued transfers, bounded, drop-and-count on overflow."""
+    """Device -> host: queued transfers, bounded; a full FIFO makes the writer wait."""
 
     def __init__(self, capacity: int) -> None:
         self._cond = threading.Condition()
@@ -63,8 +67,11 @@ class BulkInFifo:
         self._queued = 0
         self._capacity = capacity
         self._connected, self._generation = True, 0
+        self._host_attached = False  # a host has the interface claimed (someone will read)
+        self._closed = False
         self.dropped_bytes = 0
         self.dropped_writes = 0
+        self.waits = 0  #: writes that had to wait for the host to read (backpressure)
 
     def reset(self, connected: bool, generation: int) -> None:
         """Discard queued data (unplug, replug, reset) and enter ``generation``."""
@@ -74,15 +81,39 @@ class BulkInFifo:
             self._connected, self._generation = connected, generation
             self._cond.notify_all()
 
-    def push(self, data: bytes) -> None:
-        """Queue one transfer from the firmware, or drop and count it if it does not fit."""
+    def set_host_attached(self, attached: bool) -> None:
+        """A host claimed (True) or released (False) the interface."""
         with self._cond:
-            if not self._connected or self._queued + len(data) > self._capacity:
-                self.dropped_bytes += len(data)
+            self._host_attached = attached
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        """The firmware stopped: a write waiting for room gives up."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def push(self, data: bytes) -> None:
+        """Queue one transfer from the firmware, waiting while the FIFO is full.
+
+        The write is dropped (and counted) only if no host can take it: unplugged, no
+        host attached, or the firmware closed.
+        """
+        n = len(data)
+        with self._cond:
+            def room() -> bool:
+                return (not self._connected or not self._host_attached or self._closed
+                        or self._queued == 0 or self._queued + n <= self._capacity)
+
+            if not room():
+                self.waits += 1
+                self._cond.wait_for(room)
+            if not self._connected or not self._host_attached or self._closed:
+                self.dropped_bytes += n
                 self.dropped_writes += 1
                 return
             self._queue.append(data)
-            self._queued += len(data)
+            self._queued += n
             self._cond.notify_all()
 
     def pop(self, limit: int, timeout: float | None, generation: int) -> bytes:
@@ -103,6 +134,7 @@ class BulkInFifo:
                 self._queue.popleft()
                 self._head = 0
             self._queued -= len(chunk)
+            self._cond.notify_all()  # room for a firmware write waiting on a full FIFO
             return chunk
 
 
@@ -186,7 +218,7 @@ class BulkDeviceEnd(DeviceByteEnd):
         self._closed = False
 
     def write(self, data: bytes) -> None:
-        """Queue one IN transfer for the host (dropped and counted if the FIFO is full)."""
+        """Queue one IN transfer for the host, waiting while the FIFO is full."""
         if not self._closed:
             self._in.push(bytes(data))
 
@@ -199,4 +231,5 @@ class BulkDeviceEnd(DeviceByteEnd):
         if not self._closed:
             self._closed = True
             self._on_close()
+            self._in.close()
             self._out.close()
