@@ -14,11 +14,15 @@ from hil.recording import open_recording
 
 CHILD = textwrap.dedent(
     """
+    import dataclasses
     import sys
     from hil.bench import Bench
+    from hil.config import load_config
 
     out = sys.argv[1]
-    with Bench.open(None) as bench:
+    cfg = load_config(None)  # the built-in default, unpaced: content must not depend on speed
+    cfg = dataclasses.replace(cfg, mock=dataclasses.replace(cfg.mock, realtime=False))
+    with Bench.open(cfg) as bench:
         def report(frame, targets):
             # on_frame runs after the frame was written and flushed
             print(frame.index, float(abs(frame.iq).sum()), flush=True)
