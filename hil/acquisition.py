@@ -3,12 +3,14 @@
 Everything the host does per frame is timed separately (link decode, processing,
 recording) as CPU time of the thread doing it (``time.thread_time``), so the mock boards'
 signal synthesis running in other threads of the same process is not counted;
-``bench/acquire_throughput.py`` reports where the time goes. A link or
-device failure mid-run ends the session with the frames so far committed to the
-recording and the error written into it.
+``bench/acquire_throughput.py`` reports where the time goes. A lost link mid-run is
+reconnected and the run resumed (:func:`run_session`); a failure that cannot be mended
+ends the session with the frames so far committed to the recording and the error written
+into it. Only intact frames are processed: an invalid frame yields no targets.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -17,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.errors import DeviceError
+from drivers.errors import DeviceError, LinkError, LinkTimeoutError
 from drivers.stream_assembly import AcquiredFrame
 from hil.calibration import calibration_record
 from hil.methods import processing_plan
@@ -25,6 +27,9 @@ from hil.processing import TARGET_DTYPE
 from hil.recording import RecordingWriter, provenance
 
 log = logging.getLogger(__name__)
+
+#: Recoveries in a row without a frame in between before the session gives up.
+MAX_FRUITLESS_RECOVERIES = 5
 
 
 @dataclass
@@ -35,15 +40,94 @@ class SessionResult:
     frames: int = 0
     invalid_frames: int = 0
     targets_last_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, TARGET_DTYPE))
-    link_errors: dict[str, int] = field(default_factory=dict)
+    link_errors: dict[str, int] = field(default_factory=dict)  #: corrupted frames detected per board
     problems: list[str] = field(default_factory=list)
     error: str = ""
     timing_s: dict[str, float] = field(default_factory=dict)  #: host time totals per stage
     frame_duration_s: float = 0.0
+    reconnects: int = 0
+    #: Fault and recovery events, as written to the recording's ``events``.
+    events: list[dict[str, Any]] = field(default_factory=list)
+    #: Per board: the link's error counters, retries, timeouts, late answers, lost blocks.
+    fault_counts: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
         return not self.error
+
+
+class _Session:
+    """The state of one run: recording, timing, events; see :func:`run_session`."""
+
+    def __init__(self, bench: Any, writer: RecordingWriter | None, result: SessionResult, interval: float,
+                 on_frame: Callable[[AcquiredFrame, np.ndarray], None] | None) -> None:
+        self.bench, self.writer, self.result = bench, writer, result
+        self.interval, self.on_frame = interval, on_frame
+        self.plan = processing_plan(bench.schedule, **bench.config.processing.plan_options())
+        self.timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0}
+        self.started = time.monotonic()
+        self.decode_s = 0.0  # of ADC drivers replaced by reconnects
+        self.prior_counts: dict[str, dict[str, int]] = {}  # counters of drivers replaced by reconnects
+        self.fruitless = 0  # recoveries since the last frame
+
+    def event(self, board: str, kind: str, detail: str = "", frame: int = -1) -> None:
+        row = {"t_s": time.monotonic() - self.started, "frame": frame, "board": board, "kind": kind,
+               "detail": detail}
+        self.result.events.append(row)
+        log.info("event %s %s (frame %d): %s", board, kind, frame, detail)
+        if self.writer is not None:
+            self.writer.write_event(**row)
+
+    def take(self, frame: AcquiredFrame, index: int) -> None:
+        """Process (if intact), record and report session frame ``index``."""
+        t0 = time.thread_time()
+        targets = self.plan.process(frame.iq, index) if frame.valid else np.zeros(0, TARGET_DTYPE)
+        t1 = time.thread_time()
+        if self.writer is not None:
+            self.writer.write_frame(
+                t0_s=index * self.interval, iq=frame.iq, valid=frame.valid, status=int(frame.status),
+                dropped_samples=frame.dropped_samples, targets=targets,
+            )
+        t2 = time.thread_time()
+        self.timing["processing"] += t1 - t0
+        self.timing["recording"] += t2 - t1
+        r = self.result
+        r.frames += 1
+        self.fruitless = 0
+        if not frame.valid:
+            r.invalid_frames += 1
+            r.problems.extend(f"frame {index}: {p}" for p in frame.problems)
+            self.event("adc", "frame_invalid", "; ".join(frame.problems), frame=index)
+        else:
+            r.targets_last_frame = targets
+        if self.on_frame is not None:
+            on_frame_index = frame if frame.index == index else dataclasses.replace(frame, index=index)
+            self.on_frame(on_frame_index, targets)
+
+    def recover(self, exc: DeviceError, frame: int) -> None:
+        """A board's link was lost mid-run: reconnect every unreachable board, or raise."""
+        bench, within = self.bench, self.bench.config.bench.reconnect_s
+        lost = bench.unreachable() or ["adc"]
+        for name in lost:
+            self.event(name, "link_lost", str(exc), frame=frame)
+        self.fruitless += 1
+        if within <= 0 or self.fruitless > MAX_FRUITLESS_RECOVERIES:
+            raise exc
+        t0 = time.monotonic()
+        for name in lost:
+            old = getattr(bench, name)
+            if old is not None:
+                if name == "adc":
+                    self.decode_s += old.decode_s
+                _add_counts(self.prior_counts.setdefault(name, {}), fault_counts(old))
+            try:
+                attempts = bench.reconnect(name, within_s=within)
+            except DeviceError as gone:
+                self.event(name, "gave_up", str(gone), frame=frame)
+                raise LinkError(f"{gone} (the link was lost: {exc})") from exc
+            self.result.reconnects += 1
+            self.event(name, "reconnected", f"after {time.monotonic() - t0:.3f} s, {attempts} attempt(s);"
+                                            " HELLO, tables re-uploaded and CRC-checked", frame=frame)
 
 
 def run_session(
@@ -57,27 +141,33 @@ def run_session(
 ) -> SessionResult:
     """Acquire ``n_frames`` frames on an open :class:`~hil.bench.Bench`.
 
+    A board whose link is lost mid-run (unplugged, silent past ``stall_timeout_s``) is
+    reconnected with backoff for up to ``bench.reconnect_s`` (HELLO again, tables uploaded
+    again and CRC-checked), the boards are armed again and the run resumes for the frames
+    still owed; the outage is written to the recording's events. Frames lost in the outage
+    are not in the recording (the session still delivers ``n_frames`` frames); after a
+    resume ``t0_s`` continues on the nominal frame clock.
+
     Parameters
     ----------
     out_path : path, optional
         Where to write the HDF5 recording; ``None`` records nothing.
     on_frame : callable, optional
-        Called after each frame with the frame and its targets (progress bars, live plots).
+        Called after each frame with the frame (its ``index`` the session frame) and its
+        targets (progress bars, live plots).
     stall_timeout_s : float, optional
-        How long the ADC stream may stay silent before the session gives up; default
-        5 s plus two frame intervals.
+        How long the ADC stream may stay silent before its link counts as lost; default
+        ``bench.stall_timeout_s`` plus two frame intervals.
     """
-    if n_frames < 1:
-        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
+        raise ValueError(f"n_frames must be an integer >= 1, got {n_frames!r}")
     cfg = bench.config
     schedule = bench.schedule
-    mod, sw, adc = bench.boards_checked()
-    plan = processing_plan(schedule, **cfg.processing.plan_options())
+    bench.boards_checked()
     interval = cfg.bench.frame_interval_s or schedule.frame_duration_s
     if stall_timeout_s is None:
-        stall_timeout_s = 5.0 + 2 * interval
+        stall_timeout_s = cfg.bench.stall_timeout_s + 2 * interval
     result = SessionResult(path=Path(out_path) if out_path else None, frame_duration_s=schedule.frame_duration_s)
-    timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0}
     writer = None
     if out_path is not None:
         writer = RecordingWriter(
@@ -90,31 +180,19 @@ def run_session(
             calibration=calibration_record(bench.vf_table), overwrite=overwrite,
             compression=None if cfg.recording.compression == "none" else cfg.recording.compression,
         )
-    adc.decode_s = 0.0
+    session = _Session(bench, writer, result, interval, on_frame)
+    bench.adc.decode_s = 0.0
     try:
-        bench.arm_all(n_frames)
-        adc.trigger(n_frames)
-        interval = adc.config.frame_interval_s or interval  # what the board will actually play
-        for frame in adc.frames(n_frames, schedule.n_samples, timeout=stall_timeout_s):
-            t0 = time.thread_time()
-            targets = plan.process(frame.iq, frame.index) if frame.valid else np.zeros(0, TARGET_DTYPE)
-            t1 = time.thread_time()
-            if writer is not None:
-                writer.write_frame(
-                    t0_s=frame.index * interval, iq=frame.iq, valid=frame.valid, status=int(frame.status),
-                    dropped_samples=frame.dropped_samples, targets=targets,
-                )
-            t2 = time.thread_time()
-            timing["processing"] += t1 - t0
-            timing["recording"] += t2 - t1
-            result.frames += 1
-            if not frame.valid:
-                result.invalid_frames += 1
-                result.problems.extend(f"frame {frame.index}: {p}" for p in frame.problems)
-            else:
-                result.targets_last_frame = targets
-            if on_frame is not None:
-                on_frame(frame, targets)
+        while result.frames < n_frames:
+            owed = n_frames - result.frames
+            try:
+                bench.arm_all(owed)
+                bench.adc.trigger(owed)
+                session.interval = bench.adc.config.frame_interval_s or interval  # what the board plays
+                for frame in bench.adc.frames(owed, schedule.n_samples, timeout=stall_timeout_s):
+                    session.take(frame, result.frames)
+            except (LinkError, LinkTimeoutError) as exc:
+                session.recover(exc, result.frames)
     except DeviceError as exc:
         result.error = str(exc)
         log.error("session ended early: %s", exc)
@@ -122,16 +200,39 @@ def run_session(
         result.error = f"{type(exc).__name__}: {exc}"
         raise
     finally:
-        timing["link_decode"] = adc.decode_s
-        result.timing_s = timing
-        try:
-            result.problems.extend(bench.abort_all())
-            result.link_errors = {name: b.client.channel.stats.error_count
-                                  for name, b in bench.boards.items()}
-        finally:
-            if writer is not None:
-                _close_recording(writer, result)
+        _finish(session)
     return result
+
+
+def _finish(session: _Session) -> None:
+    """Abort the boards, collect the counters, close the recording (never masking the error)."""
+    bench, result, writer = session.bench, session.result, session.writer
+    try:
+        result.problems.extend(bench.abort_all())
+        for name, board in bench.boards.items():
+            counts = _add_counts(dict(session.prior_counts.get(name, {})), fault_counts(board))
+            result.fault_counts[name] = counts
+            result.link_errors[name] = counts["corrupted_detected"]
+        adc = bench.adc
+        session.timing["link_decode"] = session.decode_s + (adc.decode_s if adc is not None else 0.0)
+        result.timing_s = session.timing
+    finally:
+        if writer is not None:
+            _close_recording(writer, result)
+
+
+def fault_counts(board: Any) -> dict[str, int]:
+    """What the host saw of a board's link: corrupted frames, retries, timeouts, late answers."""
+    stats, channel = board.client.stats, board.client.channel.stats
+    return {"corrupted_detected": channel.error_count, "retries": stats.retries, "timeouts": stats.timeouts,
+            "late_responses": stats.late_responses, "stream_waits": stats.stream_waits,
+            **{f"decoder_{k}": v for k, v in channel.errors.items()}}
+
+
+def _add_counts(into: dict[str, int], more: dict[str, int]) -> dict[str, int]:
+    for key, value in more.items():
+        into[key] = into.get(key, 0) + value
+    return into
 
 
 def _close_recording(writer: RecordingWriter, result: SessionResult) -> None:

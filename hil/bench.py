@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import time
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from drivers.boards import ADCBoard, Modulator, RFSwitch
 from drivers.boards.base import Board, CapabilityError
+from drivers.errors import DeviceError, HandshakeError, LinkError, LinkTimeoutError
 from drivers.tables import TableCapacityError
+from firmware_protocol.messages import StatusRequest
 from hil.calibration import calibrate_vf
 from hil.config import BenchConfig, load_config
 from hil.errors import ConfigError
@@ -22,6 +25,9 @@ from hil.schedule import Schedule, compile_schedule
 from hil.vf_table import VfTable
 
 log = logging.getLogger(__name__)
+
+BOARD_NAMES = ("modulator", "switch", "adc")
+_DRIVERS = {"modulator": Modulator, "switch": RFSwitch, "adc": ADCBoard}
 
 Progress = Callable[[str, int, int], None]
 
@@ -129,7 +135,7 @@ class Bench:
             from hil.mockbench import start_mock_bench
 
             self.mock = start_mock_bench(cfg)
-        for name, cls in (("modulator", Modulator), ("switch", RFSwitch), ("adc", ADCBoard)):
+        for name, cls in _DRIVERS.items():
             url, kwargs = self._link(name)
             setattr(self, name, cls.open(url, **kwargs))
             log.info("%s: %s", name, url)
@@ -152,31 +158,95 @@ class Bench:
                 f"waveform selects element {int(sched.element.max())}, array.positions_m has {n_array} elements"
             )
         check_switch_settling(sched, sw.info.settle_time_s, source=str(cfg.source))
+        self._upload(BOARD_NAMES, progress)
+
+    def _upload(self, names: tuple[str, ...], progress: Progress | None = None) -> None:
+        """Configure boards ``names`` and upload their tables (CRC-checked at commit), select them."""
+        cfg, sched = self.config, self.schedule
+        assert sched is not None
+        mod, sw, adc = self.boards_checked()
         rate = cfg.timing.sample_rate_hz
         src = str(cfg.source)
         if progress:
             progress("upload", 0, 3)
-        with _config_key("waveform (modulator DAC table)", src):
-            mod.configure(idle_code=int(sched.dac_code[0]))
-            mod.upload_codes(0, sched.dac_code, tick_rate_hz=rate)
+        if "modulator" in names:
+            with _config_key("waveform (modulator DAC table)", src):
+                mod.configure(idle_code=int(sched.dac_code[0]))
+                mod.upload_codes(0, sched.dac_code, tick_rate_hz=rate)
         if progress:
             progress("upload", 1, 3)
-        with _config_key("waveform.elements (RF switch table)", src):
-            sw.configure(idle_element=int(sched.element[0]))
-            sw.upload_elements(0, sched.element, tick_rate_hz=rate)
+        if "switch" in names:
+            with _config_key("waveform.elements (RF switch table)", src):
+                sw.configure(idle_element=int(sched.element[0]))
+                sw.upload_elements(0, sched.element, tick_rate_hz=rate)
         if progress:
             progress("upload", 2, 3)
-        with _config_key("timing", src):
-            adc.configure(
-                sample_rate_hz=rate, gate_delay_s=cfg.timing.gate_delay_s, ticks_per_frame=sched.n_ticks,
-                frame_interval_s=cfg.bench.frame_interval_s, block_samples=cfg.timing.block_samples,
-            )
-        with _config_key("waveform (ADC gate table)", src):
-            adc.upload_gate_mask(0, sched.sample_mask)
+        if "adc" in names:
+            with _config_key("timing", src):
+                adc.configure(
+                    sample_rate_hz=rate, gate_delay_s=cfg.timing.gate_delay_s, ticks_per_frame=sched.n_ticks,
+                    frame_interval_s=cfg.bench.frame_interval_s, block_samples=cfg.timing.block_samples,
+                )
+            with _config_key("waveform (ADC gate table)", src):
+                adc.upload_gate_mask(0, sched.sample_mask)
         if progress:
             progress("upload", 3, 3)
-        for board in (mod, sw, adc):
-            board.select(0)
+        for name in names:
+            getattr(self, name).select(0)
+
+    # ------------------------------------------------------------------ recovery
+    def unreachable(self) -> list[str]:
+        """Boards whose link has failed or that do not answer a quick STATUS."""
+        lost = []
+        for name, board in self.boards.items():
+            if board.client.failure is not None:
+                lost.append(name)
+                continue
+            try:
+                board.client.request(StatusRequest(), timeout=0.3, retries=1)
+            except DeviceError:
+                lost.append(name)
+        return lost
+
+    def reconnect(self, name: str, *, within_s: float) -> int:
+        """Reopen board ``name``'s link, with backoff, until it answers HELLO again.
+
+        The board's tables are uploaded again and checked (CRC at commit), as after a power
+        cycle. Returns the number of attempts.
+
+        Raises
+        ------
+        DeviceError
+            The board did not come back within ``within_s`` seconds (the message names the
+            board, its link and the last error).
+        """
+        cls = _DRIVERS[name]
+        url, kwargs = self._link(name)
+        old = getattr(self, name)
+        if old is not None:
+            try:
+                old.close()
+            except DeviceError as exc:  # the link is gone anyway
+                log.info("closing %s's lost link: %s", name, exc)
+        setattr(self, name, None)
+        deadline = time.monotonic() + within_s
+        delay, attempts = 0.05, 0
+        while True:
+            attempts += 1
+            try:
+                setattr(self, name, cls.open(url, **kwargs))
+                break
+            except HandshakeError:
+                raise  # another board or firmware answers: no point in retrying
+            except (LinkError, LinkTimeoutError) as exc:
+                last = exc
+            if time.monotonic() + delay > deadline:
+                raise LinkError(f"{name} at {url} did not come back within {within_s:g} s"
+                                f" ({attempts} attempts); last error: {last}") from last
+            time.sleep(delay)
+            delay = min(2 * delay, 1.0)
+        self._upload((name,))
+        return attempts
 
     def _vf_table(self, progress: Progress | None) -> VfTable:
         cal = self.config.calibration

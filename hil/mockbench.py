@@ -38,6 +38,7 @@ def start_mock_bench(config: Any):
         targets=[PointTarget(t.range_m, t.velocity_mps, t.azimuth_deg, t.amplitude) for t in m.targets],
         positions_m=config.array.positions_m, seed=m.seed, noise_rms=m.noise_rms, ideal_vco=m.ideal_vco,
         adc_bits=m.adc_bits, vco=dict(m.vco), realtime=m.realtime,
+        faults={name: f.as_dict() for name, f in m.faults.items() if f.enabled},
     )
     links = {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
     return MockBench(scene, links)

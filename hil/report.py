@@ -32,6 +32,10 @@ def format_session(result) -> str:
         f"invalid frames  {result.invalid_frames}",
         "link errors     " + (", ".join(f"{k} {v}" for k, v in result.link_errors.items()) or "none"),
     ]
+    if result.reconnects:
+        lines.append(f"reconnects      {result.reconnects}")
+    if result.events:
+        lines.append("fault events    " + event_counts([(e["board"], e["kind"]) for e in result.events]))
     if result.path is not None:
         lines.append(f"recording       {result.path}")
     if result.error:
@@ -41,3 +45,11 @@ def format_session(result) -> str:
     if len(result.problems) > 10:
         lines.append(f"  ... and {len(result.problems) - 10} more problems")
     return "\n".join(lines)
+
+
+def event_counts(pairs) -> str:
+    """``board kind xN, ...`` from (board, kind) pairs, in order of first appearance."""
+    counts: dict[tuple[str, str], int] = {}
+    for board, kind in pairs:
+        counts[(board, kind)] = counts.get((board, kind), 0) + 1
+    return ", ".join(f"{b} {k} x{n}" for (b, k), n in counts.items()) or "none"

@@ -6,7 +6,9 @@ hardware's shared trigger wiring would; the RF world turns that into samples.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+import threading
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -15,8 +17,11 @@ from mocks.boards.adc import MockAdcBoard
 from mocks.boards.modulator import MockModulator
 from mocks.boards.rf_switch import MockRfSwitch
 from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
+from mocks.phy.link_faults import LinkFaults
 from mocks.rf.synth import FrameSamples
 from mocks.serve import LINK_KINDS, ServedBoard, serve, unique_can_channel
+
+log = logging.getLogger(__name__)
 
 BOARD_NAMES = ("modulator", "switch", "adc")
 
@@ -33,6 +38,8 @@ class MockScene:
     adc_bits: int = 12
     vco: Mapping[str, Any] | None = None
     realtime: bool = True  #: stream each frame once its ticks have passed on the wall clock
+    #: Board name -> keyword arguments of :class:`~mocks.phy.link_faults.LinkFaults` (seed added).
+    faults: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
 
 class MockBench:
@@ -62,6 +69,11 @@ class MockBench:
         self.adc = MockAdcBoard(self._play_frame, bits=scene.adc_bits, realtime=scene.realtime)
         self.adc.on_armed = self.world.restart_scene
         self.served: dict[str, ServedBoard] = {}
+        self._frames_played = 0
+        self._faults = {name: LinkFaults(**dict(spec), seed=scene.seed) for name, spec in scene.faults.items()}
+        self._unplugged: set[str] = set()
+        self._timers: list[threading.Timer] = []
+        self.unplugs = {name: 0 for name in BOARD_NAMES}
         usb_backend = None
         can_channel = unique_can_channel("mock-bench")
         try:
@@ -72,8 +84,14 @@ class MockBench:
         except BaseException:
             self.close()
             raise
+        self.injectors = {name: self.served[name].runner.inject_faults(f)
+                          for name, f in self._faults.items() if f.any_frame_faults}
 
     def _play_frame(self, mask: np.ndarray, tick_s: float, gate_delay_s: float, t0_s: float) -> FrameSamples:
+        self._frames_played += 1
+        for name, f in self._faults.items():
+            if f.unplug_after_frames and self._frames_played == f.unplug_after_frames:
+                self.unplug(name, replug_after_s=f.replug_after_s)
         n = mask.size
         tables = TickTables(
             tick_period_s=tick_s, dac_code=self.modulator.codes_for_frame(n),
@@ -89,8 +107,56 @@ class MockBench:
         """Extra arguments of :func:`drivers.links.open_link` for board ``name`` (the USB backend)."""
         return dict(self.served[name].open_kwargs)
 
+    # ------------------------------------------------------------------ faults
+    def unplug(self, name: str, *, replug_after_s: float = 0.0) -> None:
+        """Pull board ``name``'s cable: a USB device leaves the bus (host I/O fails with
+        ENODEV); a serial or CAN board goes silent both ways. The board keeps its power,
+        tables and run. It comes back after ``replug_after_s`` (0 = only by :meth:`replug`).
+        """
+        board = self.served[name]
+        if name in self._unplugged:
+            return
+        self._unplugged.add(name)
+        self.unplugs[name] += 1
+        log.info("mock bench: %s unplugged (%s)", name, board.url)
+        if board.kind == "usb":
+            board.extra.unplug()
+        else:
+            board.runner.detached = True
+        if replug_after_s > 0:
+            timer = threading.Timer(replug_after_s, self.replug, args=(name,))
+            timer.daemon = True
+            timer.name = f"mock replug {name}"
+            self._timers.append(timer)
+            timer.start()
+
+    def replug(self, name: str) -> None:
+        """Plug board ``name`` back in (its URL is the same; the host must reopen it)."""
+        if name not in self._unplugged or name not in self.served:
+            return
+        self._unplugged.discard(name)
+        board = self.served[name]
+        log.info("mock bench: %s plugged back in (%s)", name, board.url)
+        if board.kind == "usb":
+            board.extra.replug()
+        else:
+            board.runner.detached = False
+
+    def fault_counters(self) -> dict[str, dict[str, int]]:
+        """Per board: what was done to its link (injected faults, unplugs)."""
+        out = {}
+        for name in BOARD_NAMES:
+            counts = self.injectors[name].counters.as_dict() if name in self.injectors else {}
+            counts["unplugs"] = self.unplugs[name]
+            out[name] = counts
+        return out
+
     def close(self) -> None:
         """Stop any run and every board's link."""
+        for timer in self._timers:
+            timer.cancel()
+            if timer.is_alive() and timer is not threading.current_thread():
+                timer.join(1.0)
         self.adc.stop_run()
         for board in self.served.values():
             board.stop()

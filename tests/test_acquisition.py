@@ -126,8 +126,8 @@ def test_a_board_limit_is_a_config_error_naming_key_limit_and_value():
     assert "timing.sample_rate_hz" in text and "4e+07" in text and "2e+07" in text and "<test config>" in text
 
 
-def test_unplugged_adc_ends_the_session_with_the_recording_intact(tmp_path):
-    cfg = config_with(mock={"targets": [{"range_m": 15.0, "amplitude": 0.1}]})
+def test_an_adc_that_stays_away_ends_the_session_with_the_recording_intact(tmp_path):
+    cfg = config_with(mock={"targets": [{"range_m": 15.0, "amplitude": 0.1}]}, bench={"reconnect_s": 0.5})
     with Bench.open(cfg) as bench:
         device = bench.mock.served["adc"].extra
 
@@ -137,11 +137,13 @@ def test_unplugged_adc_ends_the_session_with_the_recording_intact(tmp_path):
 
         result = bench.acquire(50, out_path=tmp_path / "r.h5", on_frame=unplug_after_three, stall_timeout_s=1.0)
     assert not result.ok
-    assert "disconnected" in result.error, result.error
+    assert "did not come back within 0.5 s" in result.error and "disconnected" in result.error, result.error
     with open_recording(tmp_path / "r.h5") as rec:
         assert rec.n_frames >= 3 and not rec.closed_cleanly
         assert rec.session["end_error"] == result.error[: len(rec.session["end_error"])]
         assert rec.valid[:3].all()
+        kinds = [(e["board"], e["kind"]) for e in rec.events]
+        assert (b"adc", b"link_lost") in kinds and (b"adc", b"gave_up") in kinds, kinds
 
 
 def test_sampling_before_the_switch_settles_is_refused():

@@ -13,6 +13,7 @@ from types import MappingProxyType
 from typing import Any, ClassVar
 
 from hil.config._reader import TableReader, plain
+from hil.config.faults import BoardFaults, read_faults
 
 __all__ = ["VCO_DEFAULTS", "MockTarget", "MockSection"]
 
@@ -79,10 +80,12 @@ class MockSection:
         VCO model parameters (keys of :data:`VCO_DEFAULTS`, all filled in).
     targets : tuple of MockTarget
         Point reflectors of the scene (may be empty).
+    faults : Mapping[str, BoardFaults]
+        ``[mock.faults.<board>]``: seeded link faults per board (absent = none).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "realtime", "vco",
-                                            "targets")
+                                            "targets", "faults")
 
     seed: int = 1
     noise_rms: float = 1e-3
@@ -91,6 +94,7 @@ class MockSection:
     realtime: bool = True
     vco: Mapping[str, float] = field(default_factory=lambda: MappingProxyType(dict(VCO_DEFAULTS)))
     targets: tuple[MockTarget, ...] = ()
+    faults: Mapping[str, BoardFaults] = field(default_factory=lambda: MappingProxyType({}))
 
     @classmethod
     def from_table(cls, data: Any) -> MockSection:
@@ -103,7 +107,8 @@ class MockSection:
                    adc_bits=t.integer("adc_bits", cls.adc_bits, ge=4, le=16),
                    realtime=t.boolean("realtime", cls.realtime),
                    vco=_vco(t.table("vco", VCO_DEFAULTS)),
-                   targets=targets)
+                   targets=targets,
+                   faults=read_faults(t))
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved table (VCO defaults filled in, targets as an array of tables)."""

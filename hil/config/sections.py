@@ -64,13 +64,21 @@ class BenchSection(_Section):
         Default number of frames of ``hil acquire`` (>= 1).
     frame_interval_s : float
         Start-to-start frame interval, s; 0 runs frames back to back.
+    stall_timeout_s : float
+        How long the ADC stream may stay silent while the board should be streaming
+        before the session calls its link lost, s (> 0).
+    reconnect_s : float
+        How long the session keeps trying to reconnect a lost board (with backoff) before
+        it stops with an error, s; 0 = stop at once.
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("mode", "frames", "frame_interval_s")
+    KEYS: ClassVar[tuple[str, ...]] = ("mode", "frames", "frame_interval_s", "stall_timeout_s", "reconnect_s")
 
     mode: str = "mock"
     frames: int = 20
     frame_interval_s: float = 0.0
+    stall_timeout_s: float = 2.0
+    reconnect_s: float = 10.0
 
     @classmethod
     def from_table(cls, data: Any) -> BenchSection:
@@ -78,7 +86,9 @@ class BenchSection(_Section):
         t = TableReader(data, "bench", cls.KEYS)
         return cls(mode=t.string("mode", cls.mode, choices=MODES),
                    frames=t.integer("frames", cls.frames, ge=1),
-                   frame_interval_s=t.number("frame_interval_s", cls.frame_interval_s, ge=0.0))
+                   frame_interval_s=t.number("frame_interval_s", cls.frame_interval_s, ge=0.0),
+                   stall_timeout_s=t.number("stall_timeout_s", cls.stall_timeout_s, gt=0.0, le=600.0),
+                   reconnect_s=t.number("reconnect_s", cls.reconnect_s, ge=0.0, le=3600.0))
 
     @property
     def is_mock(self) -> bool:

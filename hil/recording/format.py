@@ -46,6 +46,12 @@ TARGET_CHUNK = 1024
 """Chunk length (rows) of the ``targets`` dataset."""
 
 UTC_LEN = 32
+
+EVENT_DTYPE = np.dtype([("t_s", "<f8"), ("frame", "<i8"), ("board", "S16"), ("kind", "S24"), ("detail", "S200")])
+"""One fault or recovery event: seconds since the session started, the session frame it
+concerns (-1: none), the board, what happened, and a free-text detail (UTF-8, cut)."""
+
+EVENT_CHUNK = 64
 """Byte length of the fixed-length ``session/closed_utc`` string."""
 
 ERROR_LEN = 256

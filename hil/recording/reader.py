@@ -227,6 +227,16 @@ class Recording:
 
     # ------------------------------------------------------------------ static parts
     @property
+    def events(self) -> np.ndarray:
+        """Fault and recovery events (:data:`~hil.recording.format.EVENT_DTYPE`), oldest first;
+        empty for recordings made before events were recorded."""
+        if "events" not in self._file:
+            return np.zeros(0, dtype=fmt.EVENT_DTYPE)
+        ds = self._file["events"]
+        ds.refresh()  # the file may still be being written (SWMR)
+        return ds[()]
+
+    @property
     def schedule(self) -> RecordedSchedule:
         """Per-sample labels, per-tick tables and schedule attributes."""
         group = self._file["schedule"]

@@ -7,6 +7,8 @@ import os
 
 import numpy as np
 
+from hil.report import event_counts
+
 from hil.recording.format import FrameStatus
 from hil.recording.reader import Recording, open_recording
 
@@ -95,6 +97,7 @@ def summarize(path: str | os.PathLike[str]) -> str:
             f"Frames: {rec.n_frames} committed, {int(np.count_nonzero(~rec.valid))} invalid, "
             f"{int(np.sum(rec.dropped_samples))} dropped samples ({_status_counts(rec.status)})",
             f"Targets: {rec.targets.size} rows",
+            "Fault events: " + event_counts((e["board"].decode(), e["kind"].decode()) for e in rec.events),
             *_target_table(rec),
             f"File size: {_size(rec.file_size)}",
         ]

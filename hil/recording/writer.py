@@ -183,6 +183,9 @@ class RecordingWriter:
         self._targets = Appender(f.create_dataset("targets", shape=(0,), maxshape=(None,),
                                                    dtype=fmt.TARGET_DTYPE, chunks=(fmt.TARGET_CHUNK,)))
 
+        self._events = Appender(f.create_dataset("events", shape=(0,), maxshape=(None,),
+                                                  dtype=fmt.EVENT_DTYPE, chunks=(fmt.EVENT_CHUNK,)))
+        self.events_written = 0
         session = f.create_group("session")
         self._closed_cleanly = session.create_dataset("closed_cleanly", data=np.bool_(False))
         self._frames_committed = session.create_dataset("frames_committed", data=np.int64(0))
@@ -306,6 +309,28 @@ class RecordingWriter:
             raise RecordingError(f"{self.path} frame {i}: HDF5 write failed: {exc}") from exc
         self._n_target_rows += rows.size
         self.frames_written = i + 1
+        return i
+
+    def write_event(self, *, t_s: float, frame: int, board: str, kind: str, detail: str = "") -> int:
+        """Append one fault/recovery event (flushed at once); return its index.
+
+        Raises
+        ------
+        RecordingError
+            On a closed writer or an HDF5 write failure.
+        """
+        if self._closed:
+            raise RecordingError(f"{self.path}: write_event after close")
+        row = np.zeros(1, dtype=fmt.EVENT_DTYPE)
+        row[0] = (float(t_s), int(frame), board.encode("utf-8", "replace")[:16],
+                  kind.encode("utf-8", "replace")[:24], detail.encode("utf-8", "replace")[:200])
+        i = self.events_written
+        try:
+            self._events.append(i, row)
+            self._events.flush()
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise RecordingError(f"{self.path} event {i}: HDF5 write failed: {exc}") from exc
+        self.events_written = i + 1
         return i
 
     def _check_iq(self, iq: np.ndarray, index: int) -> np.ndarray:
