@@ -245,6 +245,7 @@ class Bench:
                                 f" ({attempts} attempts); last error: {last}") from last
             time.sleep(delay)
             delay = min(2 * delay, 1.0)
+        getattr(self, name).abort()  # it may have kept running its tables while away
         self._upload((name,))
         return attempts
 

@@ -119,10 +119,14 @@ class MockBench:
         self._unplugged.add(name)
         self.unplugs[name] += 1
         log.info("mock bench: %s unplugged (%s)", name, board.url)
+        board.runner.detached = True  # from now on the board sends nothing
+        if name in self.injectors:
+            self.injectors[name].drop_held()
         if board.kind == "usb":
+            # Pulled when the wire is idle: what the board sent before is read by the host
+            # (a pty and ISO-TP deliver what is in flight anyway).
+            board.extra.wait_in_drained(timeout_s=1.0)
             board.extra.unplug()
-        else:
-            board.runner.detached = True
         if replug_after_s > 0:
             timer = threading.Timer(replug_after_s, self.replug, args=(name,))
             timer.daemon = True
@@ -139,8 +143,7 @@ class MockBench:
         log.info("mock bench: %s plugged back in (%s)", name, board.url)
         if board.kind == "usb":
             board.extra.replug()
-        else:
-            board.runner.detached = False
+        board.runner.detached = False
 
     def fault_counters(self) -> dict[str, dict[str, int]]:
         """Per board: what was done to its link (injected faults, unplugs)."""

@@ -63,11 +63,10 @@ class BoardRunner:
             else:
                 self._send(wire)
 
-    def _send(self, wire: bytes) -> None:
+    def _send(self, wire: bytes) -> bool | None:
         if self._decoder is not None:
-            self.end.write(wire)  # type: ignore[union-attr]
-        else:
-            self.end.send(wire)  # type: ignore[union-attr]
+            return self.end.write(wire)  # type: ignore[union-attr]
+        return self.end.send(wire)  # type: ignore[union-attr]
 
     def _on_rx_error(self, exc: ProtocolError) -> None:
         self.firmware.counters["rx_errors"] += 1

@@ -15,8 +15,8 @@ class DeviceByteEnd(abc.ABC):
     kind = "stream"
 
     @abc.abstractmethod
-    def write(self, data: bytes) -> None:
-        """Send bytes to the host (may drop silently if the host is gone)."""
+    def write(self, data: bytes) -> bool | None:
+        """Send bytes to the host; False if nobody took them (the host is gone)."""
 
     @abc.abstractmethod
     def read(self, timeout: float) -> bytes:
@@ -34,8 +34,8 @@ class DevicePacketEnd(abc.ABC):
     max_packet: int = 4095
 
     @abc.abstractmethod
-    def send(self, packet: bytes) -> None:
-        """Send one packet to the host."""
+    def send(self, packet: bytes) -> bool | None:
+        """Send one packet to the host; False if it did not get through."""
 
     @abc.abstractmethod
     def recv(self, timeout: float) -> bytes | None:

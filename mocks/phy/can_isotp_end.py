@@ -81,8 +81,9 @@ class CanIsotpDeviceEnd(DevicePacketEnd):
             query += "&ext=1"
         return f"can://{self.interface}/{self.channel}?{query}"
 
-    def send(self, packet: bytes) -> None:
-        """Send one packet to the host; a failed send is logged and counted, not raised.
+    def send(self, packet: bytes) -> bool:
+        """Send one packet to the host; a failed send is logged and counted, not raised
+        (returns False then).
 
         Like a real board's transmit path, a host that is gone or stops answering flow
         control only loses the packet.
@@ -95,12 +96,14 @@ class CanIsotpDeviceEnd(DevicePacketEnd):
         if len(packet) > self.max_packet:
             raise ValueError(f"{self.url}: board packet of {len(packet)} bytes exceeds max_packet {self.max_packet}")
         if self._closed:
-            return
+            return False
         try:
             self._stack.send(bytes(packet), send_timeout=_SEND_TIMEOUT)
         except isotp.BlockingSendFailure as exc:
             self._count("send_failures")
             log.warning("%s: board could not send %d bytes: %s", self.url, len(packet), exc)
+            return False
+        return True
 
     def recv(self, timeout: float) -> bytes | None:
         if self._closed:

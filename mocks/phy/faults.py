@@ -1,4 +1,8 @@
-"""Seeded link faults on the board's side of a byte-stream link (composition, not inheritance).
+"""Seeded byte-level damage on the board's side of a byte-stream link (composition, not inheritance).
+
+Frame-level faults from the config (``[mock.faults.<board>]``) live in
+:mod:`mocks.phy.link_faults`; this wrapper damages single bytes, including delimiters,
+which the frame-level injector never does.
 
 ``FaultyByteEnd(end, ...)`` wraps any :class:`DeviceByteEnd` and damages what the board
 sends: single-bit flips and dropped bytes at given rates, from a seeded generator, so a
@@ -38,7 +42,7 @@ class FaultyByteEnd(DeviceByteEnd):
         self.flipped_bits = 0
         self.dropped_bytes = 0
 
-    def write(self, data: bytes) -> None:
+    def write(self, data: bytes) -> bool | None:
         buf = np.frombuffer(data, dtype=np.uint8).copy()
         if self.bit_error_rate and buf.size:
             n_flips = self._rng.binomial(buf.size * 8, self.bit_error_rate)
@@ -50,7 +54,7 @@ class FaultyByteEnd(DeviceByteEnd):
             keep = self._rng.random(buf.size) >= self.byte_drop_rate
             self.dropped_bytes += int(buf.size - keep.sum())
             buf = buf[keep]
-        self.end.write(buf.tobytes())
+        return self.end.write(buf.tobytes())
 
     def read(self, timeout: float) -> bytes:
         return self.end.read(timeout)

@@ -133,14 +133,14 @@ class FaultInjector:
         self.counters = FaultCounters()
         key = tuple(name.encode())
         self._rng = np.random.default_rng(np.random.SeedSequence(faults.seed, spawn_key=(0xFA17, *key)))
-        self._held: bytes | None = None  # a frame held back for reordering
+        self._held: tuple[bytes, str] | None = None  # a frame held back for reordering
         #: Tags of the frames sent damaged (lost, corrupted, late), most recent 100,000.
         self.damaged: deque[object] = deque(maxlen=100_000)
         self._lock = threading.Lock()
         self._stall = threading.Event()  # set: stop waiting (the link is closing)
 
     # -- board -> host -------------------------------------------------------------------
-    def transmit(self, wire: bytes, send: Callable[[bytes], None], *, tag: object = None) -> None:
+    def transmit(self, wire: bytes, send: Callable[[bytes], bool | None], *, tag: object = None) -> None:
         """Send one encoded frame (``wire``) through ``send`` with the configured damage.
 
         ``tag`` names the frame (the runner passes ``("stream", seq)`` for stream blocks);
@@ -158,15 +158,14 @@ class FaultInjector:
                 c.tx_dropped += 1
                 self.damaged.append(tag)
                 return
-            copies = [self._corrupt(wire, rng, tx=True)]
+            copies = [self._corrupt(wire, rng)]
             if f.duplicate_prob and rng.random() < f.duplicate_prob:
                 c.tx_duplicated += 1
-                copies.append(self._corrupt(wire, rng, tx=True))  # a second transmission: its own noise
-            parts = []
+                copies.append(self._corrupt(wire, rng))  # a second transmission: its own noise
+            # (bytes, what they are): "ok", "corrupt" or "garbage"; counted once on the wire.
+            parts = [(copy, "ok" if copy is wire else "corrupt") for copy in copies]
             if f.garbage_prob and rng.random() < f.garbage_prob:
-                c.garbage += 1
-                parts.append(self._garbage(rng))
-            parts.extend(copies)
+                parts.insert(0, (self._garbage(rng), "garbage"))
             if self._held is not None:  # the frame held back goes out after this one
                 parts.append(self._held)
                 self._held = None
@@ -176,15 +175,23 @@ class FaultInjector:
                 copies.pop()
             if not any(copy is wire for copy in copies):  # no intact copy arrives in time
                 self.damaged.append(tag)
-            for part in parts:
-                send(part)
+            for part, what in parts:
+                self._send(part, what, send)
 
-    def flush(self, send: Callable[[bytes], None]) -> None:
-        """Send a frame still held back for reordering (the board has nothing more to say)."""
+    def _send(self, part: bytes, what: str, send: Callable[[bytes], bool | None]) -> None:
+        """Send one part, counting the damage that reached the wire (a write nobody took, as
+        to a USB device with no host attached, reached no receiver)."""
+        if send(part) is False:
+            return
+        if what == "corrupt":
+            self.counters.tx_corrupted += 1
+        elif what == "garbage":
+            self.counters.garbage += 1
+
+    def drop_held(self) -> None:
+        """Forget a frame held back for reordering (the cable was pulled: it is lost)."""
         with self._lock:
-            held, self._held = self._held, None
-        if held is not None:
-            send(held)
+            self._held = None
 
     # -- host -> board ------------------------------------------------------------------
     def receive(self, wire: bytes, *, whole: bool = True) -> bytes | None:
@@ -208,7 +215,7 @@ class FaultInjector:
         self._stall.set()
 
     # -- helpers -------------------------------------------------------------------------
-    def _corrupt(self, wire: bytes, rng: np.random.Generator, *, tx: bool) -> bytes:
+    def _corrupt(self, wire: bytes, rng: np.random.Generator, *, tx: bool = True) -> bytes:
         ber = self.faults.bit_error_rate
         body = len(wire) - 1 if self.stream else len(wire)  # never the stream delimiter
         if not ber or body <= 0:
@@ -223,9 +230,7 @@ class FaultInjector:
             _zero_safe_flip(buf, positions, bits)
         else:
             np.bitwise_xor.at(buf, positions, (1 << bits).astype(np.uint8))
-        if tx:
-            self.counters.tx_corrupted += 1
-        else:
+        if not tx:
             self.counters.rx_corrupted += 1
         return buf.tobytes()
 

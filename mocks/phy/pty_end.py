@@ -30,7 +30,8 @@ class PtyDeviceEnd(DeviceByteEnd):
     def url(self) -> str:
         return f"serial://{self.port_path}"
 
-    def write(self, data: bytes) -> None:
+    def write(self, data: bytes) -> bool:
+        """Write all of ``data``, waiting while the tty is full; False if the host is gone."""
         view = memoryview(data)
         while view and not self._closed:
             try:
@@ -40,8 +41,9 @@ class PtyDeviceEnd(DeviceByteEnd):
                 select.select([], [self._master], [], 0.05)
             except OSError as exc:
                 if exc.errno in (errno.EIO, errno.EBADF):
-                    return  # host side gone: bytes are lost as on a real wire
+                    return False  # host side gone: bytes are lost as on a real wire
                 raise
+        return not view
 
     def read(self, timeout: float) -> bytes:
         if self._closed:

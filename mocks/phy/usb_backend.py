@@ -200,6 +200,10 @@ class MockUsbDevice:
         """Firmware writes that waited for the host to read (the IN FIFO was full)."""
         return self._in.waits
 
+    def wait_in_drained(self, timeout_s: float) -> bool:
+        """Wait until the host has read everything the firmware queued (or ``timeout_s``)."""
+        return self._in.wait_empty(timeout_s)
+
     def _claims_changed(self) -> None:
         """Called with ``_lock`` held whenever the set of claims changes."""
         self._in.set_host_attached(bool(self._claims))

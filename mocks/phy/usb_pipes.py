@@ -93,7 +93,12 @@ class BulkInFifo:
             self._closed = True
             self._cond.notify_all()
 
-    def push(self, data: bytes) -> None:
+    def wait_empty(self, timeout: float) -> bool:
+        """Wait until the host has read every queued byte; False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._queued == 0 or not self._host_attached, timeout)
+
+    def push(self, data: bytes) -> bool:
         """Queue one transfer from the firmware, waiting while the FIFO is full.
 
         The write is dropped (and counted) only if no host can take it: unplugged, no
@@ -111,10 +116,11 @@ class BulkInFifo:
             if not self._connected or not self._host_attached or self._closed:
                 self.dropped_bytes += n
                 self.dropped_writes += 1
-                return
+                return False
             self._queue.append(data)
             self._queued += n
             self._cond.notify_all()
+            return True
 
     def pop(self, limit: int, timeout: float | None, generation: int) -> bytes:
         """Up to ``limit`` bytes of the oldest transfer; raises timeout or ENODEV errors."""
@@ -217,10 +223,10 @@ class BulkDeviceEnd(DeviceByteEnd):
         self._in, self._out, self._on_close = in_fifo, out_fifo, on_close
         self._closed = False
 
-    def write(self, data: bytes) -> None:
-        """Queue one IN transfer for the host, waiting while the FIFO is full."""
-        if not self._closed:
-            self._in.push(bytes(data))
+    def write(self, data: bytes) -> bool:
+        """Queue one IN transfer for the host, waiting while the FIFO is full; False if no
+        host can take it."""
+        return not self._closed and self._in.push(bytes(data))
 
     def read(self, timeout: float) -> bytes:
         """Bytes of the host's completed transfers within ``timeout`` s, ``b""`` if none."""
