@@ -21,6 +21,7 @@ from drivers.errors import DeviceError
 from drivers.stream_assembly import AcquiredFrame
 from hil.calibration import calibration_record
 from hil.methods import processing_plan
+from hil.output import SessionOutputs, open_outputs
 from hil.processing import TARGET_DTYPE
 from hil.recording import RecordingWriter, provenance
 
@@ -40,6 +41,7 @@ class SessionResult:
     error: str = ""
     timing_s: dict[str, float] = field(default_factory=dict)  #: host time totals per stage
     frame_duration_s: float = 0.0
+    outputs: dict[str, Any] = field(default_factory=dict)  #: summaries of the outputs (``{"can": {...}}``)
 
     @property
     def ok(self) -> bool:
@@ -77,7 +79,7 @@ def run_session(
     if stall_timeout_s is None:
         stall_timeout_s = 5.0 + 2 * interval
     result = SessionResult(path=Path(out_path) if out_path else None, frame_duration_s=schedule.frame_duration_s)
-    timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0}
+    timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0, "output": 0.0}
     writer = None
     if out_path is not None:
         writer = RecordingWriter(
@@ -91,7 +93,10 @@ def run_session(
             compression=None if cfg.recording.compression == "none" else cfg.recording.compression,
         )
     adc.decode_s = 0.0
+    outputs: SessionOutputs | None = None
     try:
+        # Outputs (CAN object list) open before arming, so a bad bus fails before any frame.
+        outputs = open_outputs(cfg, frame_period_s=interval, recording_path=out_path)
         bench.arm_all(n_frames)
         adc.trigger(n_frames)
         interval = adc.config.frame_interval_s or interval  # what the board will actually play
@@ -105,8 +110,12 @@ def run_session(
                     dropped_samples=frame.dropped_samples, targets=targets,
                 )
             t2 = time.thread_time()
+            if frame.valid:  # an invalid frame is never output
+                outputs.frame(frame.index, frame.index * interval, targets)
+            t3 = time.thread_time()
             timing["processing"] += t1 - t0
             timing["recording"] += t2 - t1
+            timing["output"] += t3 - t2
             result.frames += 1
             if not frame.valid:
                 result.invalid_frames += 1
@@ -124,6 +133,8 @@ def run_session(
     finally:
         timing["link_decode"] = adc.decode_s
         result.timing_s = timing
+        if outputs is not None:
+            _close_outputs(outputs, result)
         try:
             result.problems.extend(bench.abort_all())
             result.link_errors = {name: b.client.channel.stats.error_count + b.client.stats.stream_dropped
@@ -132,6 +143,23 @@ def run_session(
             if writer is not None:
                 _close_recording(writer, result)
     return result
+
+
+def _close_outputs(outputs: SessionOutputs, result: SessionResult) -> None:
+    """Stop the outputs; their summaries go into the result and their trouble into its problems."""
+    try:
+        result.outputs = outputs.close()
+    except Exception as exc:  # a failing log close must not hide the session's own outcome
+        log.error("closing the outputs failed: %s", exc)
+        result.problems.append(f"closing the outputs failed: {exc}")
+        return
+    can = result.outputs.get("can")
+    if can:
+        dropped = can["dropped_queue_full"] + can["dropped_bus_error"]
+        if dropped or can["truncated_bus_error"]:
+            result.problems.append(f"CAN output: {dropped} of {can['cycles']} cycles dropped "
+                                   f"({can['dropped_queue_full']} queue full, {can['dropped_bus_error']} bus error), "
+                                   f"{can['truncated_bus_error']} truncated")
 
 
 def _close_recording(writer: RecordingWriter, result: SessionResult) -> None:

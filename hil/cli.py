@@ -1,4 +1,4 @@
-"""The ``hil`` command line: acquire, selftest, devices, info, plot."""
+"""The ``hil`` command line: acquire, selftest, devices, info, plot, can-decode."""
 from __future__ import annotations
 
 import argparse
@@ -82,6 +82,23 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- hil can-decode (CAN object-list output, docs/can-output.md) -------------------------
+def _cmd_can_decode(args: argparse.Namespace) -> int:
+    from hil.output import decode_log, format_cycles
+
+    if not Path(args.log).is_file():
+        raise RecordingError(f"{args.log}: no such CAN log file")
+    print(format_cycles(decode_log(args.log)))
+    return 0
+
+
+def _add_can_decode(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("can-decode", help="print the object-list cycles of a CAN log (BLF or ASC) with the ARS 408 DBC")
+    p.add_argument("log", help="path of a .blf or .asc log written by the CAN output")
+    p.set_defaults(func=_cmd_can_decode)
+# ---------------------------------------------------------------------------------------
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil", description="radar-hil bench driver and acquisition")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
@@ -110,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, default=-1, help="frame to show (default: the last)")
     p.add_argument("--out", help="directory for the PNGs (default: next to the recording)")
     p.set_defaults(func=_cmd_plot)
+
+    _add_can_decode(sub)
     return parser
 
 

@@ -34,6 +34,9 @@ def format_session(result) -> str:
     ]
     if result.path is not None:
         lines.append(f"recording       {result.path}")
+    can = getattr(result, "outputs", {}).get("can")
+    if can:
+        lines.append(format_can_output(can))
     if result.error:
         lines.append(f"ENDED EARLY     {result.error}")
     for p in result.problems[:10]:
@@ -41,3 +44,21 @@ def format_session(result) -> str:
     if len(result.problems) > 10:
         lines.append(f"  ... and {len(result.problems) - 10} more problems")
     return "\n".join(lines)
+
+
+def format_can_output(can: dict) -> str:
+    """One line of the CAN object-list output summary (``SessionResult.outputs["can"]``)."""
+    dropped = can["dropped_queue_full"] + can["dropped_bus_error"]
+    text = (f"CAN output      {can['cycles_sent']} of {can['cycles']} cycles sent on {can['interface']} "
+            f"{can['channel']!s} ({can['frames_sent']} frames, bus load {can['bus_load']:.1%} measured, "
+            f"{can['worst_case_bus_load']:.1%} worst case at <= {can['max_objects']} objects)")
+    if dropped or can["truncated_bus_error"]:
+        text += (f"; DROPPED {can['dropped_queue_full']} (queue full) + {can['dropped_bus_error']} (bus error), "
+                 f"{can['truncated_bus_error']} truncated")
+    if can["objects_capped"]:
+        text += f"; {can['objects_capped']} objects over the bus-load cap left out"
+    if can["clipped"]:
+        text += "; clipped " + ", ".join(f"{k} {v}" for k, v in sorted(can["clipped"].items()))
+    if can["log"]:
+        text += f"\nCAN log         {can['log']}"
+    return text

@@ -15,6 +15,7 @@ from hil.config.calibration import CALIBRATION_MODES, CalibrationSection
 from hil.config.loader import DEFAULT_SOURCE, SECTION_KEYS, default_config_path, load_config, load_config_text
 from hil.config.mock import VCO_DEFAULTS, MockSection, MockTarget
 from hil.config.model import BenchConfig
+from hil.config.output import CanOutputSection, OutputSection
 from hil.config.sections import (
     BOARDS,
     COMPRESSIONS,
@@ -40,6 +41,8 @@ __all__ = [
     "RecordingSection",
     "MockSection",
     "MockTarget",
+    "OutputSection",
+    "CanOutputSection",
     "load_config",
     "load_config_text",
     "default_config_path",

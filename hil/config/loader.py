@@ -16,6 +16,7 @@ from hil.config._reader import TableReader, show, suggestion, toml_type
 from hil.config.calibration import CalibrationSection
 from hil.config.mock import VCO_DEFAULTS, MockSection, MockTarget
 from hil.config.model import BenchConfig, check_consistency
+from hil.config.output import CanOutputSection, OutputSection
 from hil.config.sections import (
     ArraySection,
     BenchSection,
@@ -42,11 +43,12 @@ SECTION_KEYS: Mapping[str, tuple[str, ...]] = MappingProxyType({
     "processing": ProcessingSection.KEYS,
     "recording": RecordingSection.KEYS,
     "mock": MockSection.KEYS,
+    "output": OutputSection.KEYS,
 })
 """Top-level sections and the keys each accepts."""
 
 # Nested keys, for suggestions on a key written outside its table.
-_NESTED_KEYS = {"mock.vco": tuple(VCO_DEFAULTS), "mock.targets": MockTarget.KEYS}
+_NESTED_KEYS = {"mock.vco": tuple(VCO_DEFAULTS), "mock.targets": MockTarget.KEYS, "output.can": CanOutputSection.KEYS}
 
 
 def default_config_path() -> Traversable:
@@ -154,6 +156,7 @@ def _build(data: Mapping[str, Any], source: str) -> BenchConfig:
         processing=ProcessingSection.from_table(data.get("processing")),
         recording=RecordingSection.from_table(data.get("recording")),
         mock=MockSection.from_table(data.get("mock")),
+        output=OutputSection.from_table(data.get("output")),
         source=source,
     )
     check_consistency(cfg)

@@ -12,6 +12,7 @@ import tomli_w
 from hil.config._reader import plain, show
 from hil.config.calibration import CalibrationSection
 from hil.config.mock import MockSection
+from hil.config.output import OutputSection
 from hil.config.sections import (
     ArraySection,
     BenchSection,
@@ -36,7 +37,7 @@ class BenchConfig:
 
     Attributes
     ----------
-    bench, links, timing, array, calibration, processing, recording, mock :
+    bench, links, timing, array, calibration, processing, recording, mock, output :
         The sections (see their classes).
     waveform : hil.schedule.Waveform
         The validated waveform (``FmcwSawtooth``, ``SteppedSweep``, ...).
@@ -56,6 +57,7 @@ class BenchConfig:
     processing: ProcessingSection
     recording: RecordingSection
     mock: MockSection
+    output: OutputSection = field(default_factory=OutputSection)
     source: str = field(default="<string>", compare=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -70,6 +72,7 @@ class BenchConfig:
             "processing": self.processing.to_dict(),
             "recording": self.recording.to_dict(),
             "mock": self.mock.to_dict(),
+            "output": self.output.to_dict(),
         }
 
     def to_toml(self) -> str:
