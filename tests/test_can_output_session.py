@@ -1,0 +1,91 @@
+"""CAN output in a session: `hil acquire` writes can.blf whose cycles decode to the recording's
+targets; `hil can-decode`; [output.can] validation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.cli import main
+from hil.config import default_config_path, load_config_text
+from hil.errors import ConfigError
+from hil.output import decode_log, resolve_log_path
+from hil.recording import open_recording
+
+N_FRAMES = 4
+
+
+def _default_unpaced(extra: str = "") -> str:
+    text = default_config_path().read_text(encoding="utf-8")
+    assert "\n[mock]\n" in text
+    return text.replace("\n[mock]\n", "\n[mock]\nrealtime = false\n") + extra
+
+
+def test_hil_acquire_writes_can_blf_that_decodes_to_the_recording(tmp_path, capsys):
+    cfg = tmp_path / "fast.toml"
+    cfg.write_text(_default_unpaced(), encoding="utf-8")
+    out = tmp_path / "run"
+    assert main(["acquire", str(cfg), "--frames", str(N_FRAMES), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "CAN output" in printed and "can.blf" in printed
+    cycles = decode_log(out / "can.blf")
+    with open_recording(out / "recording.h5") as rec:
+        valid = np.flatnonzero(rec.valid)
+        per_frame = {int(k): rec.targets_of(int(k)) for k in valid}
+    assert valid.size >= 1 and cycles, "no valid frame or no cycle"
+    # a cycle may only be missing if the summary says it was dropped (printed as DROPPED)
+    assert len(cycles) == valid.size or "DROPPED" in printed
+    assert {c.meas_counter for c in cycles} <= set(per_frame)
+    for c in cycles:
+        rows = per_frame[c.meas_counter]
+        assert c.complete and c.n_objects == len(rows)
+        got = sorted(o["Obj_DistLong"] for o in c.objects)
+        want = sorted(np.where(np.isnan(rows["azimuth_deg"]), 1.0, np.cos(np.deg2rad(rows["azimuth_deg"])))
+                      * rows["range_m"])
+        np.testing.assert_allclose(got, want, atol=0.1 + 1e-6)   # 0.2 m quantisation
+        ids = [o["Obj_ID"] for o in c.objects]
+        assert len(set(ids)) == len(ids) and all(0 <= i <= 255 for i in ids)
+
+    assert main(["can-decode", str(out / "can.blf")]) == 0
+    text = capsys.readouterr().out
+    assert f"cycle {cycles[0].meas_counter}: {cycles[0].n_objects} objects" in text
+
+
+def test_disabled_output_writes_no_log(tmp_path):
+    cfg = tmp_path / "off.toml"
+    cfg.write_text(_default_unpaced("\n[output.can]\nenabled = false\n"), encoding="utf-8")
+    out = tmp_path / "run"
+    assert main(["acquire", str(cfg), "--frames", "2", "--out", str(out)]) == 0
+    assert (out / "recording.h5").exists() and not (out / "can.blf").exists()
+
+
+def test_can_decode_of_a_missing_file_is_a_clear_error(tmp_path, capsys):
+    assert main(["can-decode", str(tmp_path / "nope.blf")]) == 2
+    assert "no such CAN log file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("table, message", [
+    ('interface = "socketcann"', "output.can.interface = 'socketcann' must be one of"),
+    ('log = "can.txt"', "output.can.log = 'can.txt' must end in .blf or .asc"),
+    ("max_bus_load = 1.5", "output.can.max_bus_load = 1.5 must be"),
+    ('priority = "closest"', "output.can.priority = 'closest' must be one of"),
+    ("bitrate = 5", "output.can.bitrate = 5 must be >= 10000"),
+    ("channel = true", "output.can.channel = true must be a string or an integer"),
+    ("quallity = true", "did you mean output.can.quality?"),
+])
+def test_output_can_validation_names_the_key(table, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(".", r"\.")):
+        load_config_text(_default_unpaced(f"\n[output.can]\n{table}\n"))
+
+
+def test_output_can_defaults_and_round_trip():
+    cfg = load_config_text(_default_unpaced('\n[output.can]\nchannel = 0\nlog = "out/can.asc"\nquality = true\n'))
+    c = cfg.output.can
+    assert (c.interface, c.channel, c.bitrate, c.max_bus_load, c.priority, c.quality) == (
+        "virtual", 0, 500_000, 0.6, "nearest", True)
+    assert load_config_text(cfg.to_toml()) == cfg
+
+
+def test_relative_log_path_goes_next_to_the_recording(tmp_path):
+    assert resolve_log_path("can.blf", tmp_path / "r" / "recording.h5") == tmp_path / "r" / "can.blf"
+    assert resolve_log_path(str(tmp_path / "abs.asc"), None) == tmp_path / "abs.asc"
+    assert resolve_log_path("can.blf", None) is None and resolve_log_path("", tmp_path / "x.h5") is None
