@@ -137,17 +137,47 @@ def test_quality_and_extended_messages_carry_id_and_documented_values():
 
 # -- bus load -----------------------------------------------------------------------------
 
+def reference_frame_bits(aid: int, data: bytes) -> int:
+    """Bit by bit, as a CAN controller transmits: shift-register CRC-15, then stuffing inserted."""
+    def bits(v, w):
+        return [(v >> (w - 1 - i)) & 1 for i in range(w)]
+    seq = [0, *bits(aid, 11), 0, 0, 0, *bits(len(data), 4)] + [b for byte in data for b in bits(byte, 8)]
+    crc = 0
+    for b in seq:
+        top = ((crc >> 14) & 1) ^ b
+        crc = (crc << 1) & 0x7FFF
+        if top:
+            crc ^= 0x4599
+    seq += bits(crc, 15)
+    out: list[int] = []
+    for b in seq:
+        out.append(b)
+        if len(out) >= 5 and len(set(out[-5:])) == 1:
+            out.append(1 - b)  # stuff bit; it belongs to the next run (the window sees it)
+    return len(out) + 13       # CRC delimiter, ACK slot + delimiter, EOF, interframe space
+
+
 def test_worst_case_frame_lengths_and_exact_stuffing():
     # Davis et al. 2007: 8 n + 47 + floor((34 + 8 n - 1) / 4)
     assert [worst_case_bits(n) for n in (0, 2, 4, 7, 8)] == [55, 75, 95, 125, 135]
     # ID 0, DLC 0: 34 zero bits up to the CRC (CRC of zeros is 0): a stuff bit after 5, 10, ... 30
-    assert frame_bits(0x000, b"") == 34 + 6 + 13
+    assert frame_bits(0x000, b"") == 34 + 6 + 13 == reference_frame_bits(0x000, b"")
     rng = np.random.default_rng(1)
-    for _ in range(300):
+    for _ in range(120):
         n = int(rng.integers(0, 9))
         data = bytes(rng.integers(0, 256, n, dtype=np.uint8))
-        bits = frame_bits(int(rng.integers(0, 0x800)), data)
+        aid = int(rng.integers(0, 0x800))
+        bits = frame_bits(aid, data)
+        assert bits == reference_frame_bits(aid, data)
         assert 47 + 8 * n <= bits <= worst_case_bits(n)
+    # runs of exactly 5, 10, ... equal bits: stuff bits that join the next run
+    for pattern in ("0000011111", "00000111110", "1111100000000001", "0000111100001111"):
+        bits = (pattern * 8)[:64]
+        data = int(bits, 2).to_bytes(8, "big")
+        assert frame_bits(0x555, data) == reference_frame_bits(0x555, data)
+    # the frames the output sends
+    for m in ObjectListEncoder(quality=True, extended=True).cycle(rows_of([10.0, 99.0], v=[1.0, -7.0]), [0, 200], 3):
+        assert frame_bits(m.arbitration_id, bytes(m.data)) == reference_frame_bits(m.arbitration_id, bytes(m.data))
 
 
 def test_object_cap_from_the_budget():

@@ -157,23 +157,23 @@ class ObjectListEncoder:
         msgs = [can.Message(arbitration_id=STATUS_ID, is_extended_id=False, data=self._status.encode(
             {"Obj_NofObjects": n, "Obj_MeasCounter": int(meas_counter) & 0xFFFF,
              "Obj_InterfaceVersion": INTERFACE_VERSION}))]
-        r = rows["range_m"]
-        az = np.deg2rad(np.nan_to_num(rows["azimuth_deg"], nan=0.0))
-        v = rows["velocity_mps"]
-        cos, sin = np.cos(az), np.sin(az)
-        general, clip = self._general.encode, self._clip
+        az_rad = np.deg2rad(np.nan_to_num(rows["azimuth_deg"], nan=0.0))
+        # per-object arithmetic on Python floats (numpy scalars are several times slower)
+        r, v, power = rows["range_m"].tolist(), rows["velocity_mps"].tolist(), rows["power_db"].tolist()
+        az, cos, sin = az_rad.tolist(), np.cos(az_rad).tolist(), np.sin(az_rad).tolist()
+        ids = [int(i) for i in ids]
+        general, clip, ego, thr = self._general.encode, self._clip, ego_speed_mps, self.stationary_mps
         for k in range(n):
-            oid = int(ids[k])
-            vk = float(v[k])
+            oid, vk = ids[k], v[k]
             v_known = math.isfinite(vk)
             data = general({
                 "Obj_ID": oid,
-                "Obj_DistLong": clip("Obj_DistLong", float(r[k] * cos[k])),
-                "Obj_DistLat": clip("Obj_DistLat", float(r[k] * sin[k])),
-                "Obj_VrelLong": clip("Obj_VrelLong", vk * float(cos[k])) if v_known else 0.0,
-                "Obj_VrelLat": clip("Obj_VrelLat", vk * float(sin[k])) if v_known else 0.0,
-                "Obj_DynProp": dyn_prop(vk, float(az[k]), ego_speed_mps, self.stationary_mps),
-                "Obj_RCS": clip("Obj_RCS", float(rows["power_db"][k]) + self.rcs_offset_db),
+                "Obj_DistLong": clip("Obj_DistLong", r[k] * cos[k]),
+                "Obj_DistLat": clip("Obj_DistLat", r[k] * sin[k]),
+                "Obj_VrelLong": clip("Obj_VrelLong", vk * cos[k]) if v_known else 0.0,
+                "Obj_VrelLat": clip("Obj_VrelLat", vk * sin[k]) if v_known else 0.0,
+                "Obj_DynProp": dyn_prop(vk, az[k], ego, thr),
+                "Obj_RCS": clip("Obj_RCS", power[k] + self.rcs_offset_db),
             }, strict=False)
             msgs.append(can.Message(arbitration_id=GENERAL_ID, is_extended_id=False, data=data))
             if self.quality:

@@ -21,9 +21,12 @@ come from cantools.
 """
 from __future__ import annotations
 
+import re
+
 __all__ = ["worst_case_bits", "frame_bits", "crc15"]
 
 _CRC15_POLY = 0x4599
+_LONG_RUNS = re.compile(r"0{4,}|1{4,}")  # shorter runs never get a stuff bit, even with one carried in
 
 
 def worst_case_bits(n_bytes: int) -> int:
@@ -33,19 +36,36 @@ def worst_case_bits(n_bytes: int) -> int:
     return 8 * n_bytes + 47 + (34 + 8 * n_bytes - 1) // 4
 
 
-def crc15(bits: list[int]) -> int:
-    """ISO 11898-1 CRC-15 of a bit sequence (MSB first), as the CAN controller computes it."""
+def crc15(value: int, n_bits: int) -> int:
+    """ISO 11898-1 CRC-15 of the ``n_bits``-bit sequence ``value`` (MSB first).
+
+    With the register starting at 0 and no final XOR, the CAN CRC is the remainder of
+    ``M(x) x^15`` divided by the generator polynomial; the leading ``n_bits % 8`` bits are
+    shifted through one at a time, the rest a byte at a time through a 256-entry table.
+    """
     crc = 0
-    for b in bits:
-        nxt = b ^ ((crc >> 14) & 1)
+    lead = n_bits % 8
+    for i in range(lead - 1, -1, -1):
+        top = ((crc >> 14) ^ (value >> (n_bits - lead + i))) & 1
         crc = (crc << 1) & 0x7FFF
-        if nxt:
+        if top:
             crc ^= _CRC15_POLY
+    for i in range((n_bits - lead) // 8 - 1, -1, -1):
+        crc = ((crc << 8) & 0x7FFF) ^ _CRC15_TABLE[((crc >> 7) ^ (value >> (8 * i))) & 0xFF]
     return crc
 
 
-def _bits(value: int, width: int) -> list[int]:
-    return [(value >> (width - 1 - i)) & 1 for i in range(width)]
+def _crc15_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte << 7  # the byte aligned with the register's top 8 bits
+        for _ in range(8):
+            crc = ((crc << 1) ^ _CRC15_POLY) if crc & 0x4000 else crc << 1
+        table.append(crc & 0x7FFF)
+    return tuple(table)
+
+
+_CRC15_TABLE = _crc15_table()
 
 
 def frame_bits(arbitration_id: int, data: bytes) -> int:
@@ -55,19 +75,17 @@ def frame_bits(arbitration_id: int, data: bytes) -> int:
     n = len(data)
     if n > 8:
         raise ValueError(f"classic CAN carries 0..8 data bytes, got {n}")
-    # SOF(0), ID, RTR(0), IDE(0), r0(0), DLC, data
-    head = [0, *_bits(arbitration_id, 11), 0, 0, 0, *_bits(n, 4)]
-    for byte in data:
-        head += _bits(byte, 8)
-    stuffed = head + _bits(crc15(head), 15)
-    stuff = 0
-    run_bit, run_len = stuffed[0], 1
-    for b in stuffed[1:]:
-        if b == run_bit:
-            run_len += 1
-        else:
-            run_bit, run_len = b, 1
-        if run_len == 5:
-            stuff += 1
-            run_bit, run_len = 1 - run_bit, 1  # the stuff bit starts the next run
-    return len(stuffed) + stuff + 1 + 2 + 7 + 3  # CRC delimiter, ACK slot+delimiter, EOF, IFS
+    # SOF(0) | ID(11) | RTR, IDE, r0 (0 0 0) | DLC(4) | data: SOF is the leading zero of 19 + 8n bits
+    head = (((arbitration_id << 7) | n) << (8 * n)) | int.from_bytes(data, "big")
+    n_head = 19 + 8 * n
+    bits = format((head << 15) | crc15(head, n_head), f"0{n_head + 15}b")
+    # After five equal bits the controller inserts one complementary bit, which counts
+    # towards the next run; a run therefore gets floor(L / 5) stuff bits for its length L
+    # (plus one carried-in stuff bit when the previous run's length was a multiple of 5).
+    stuff, carry_at = 0, -1
+    for run in _LONG_RUNS.finditer(bits):
+        length = run.end() - run.start() + (run.start() == carry_at)
+        k = length // 5
+        stuff += k
+        carry_at = run.end() if k and length % 5 == 0 else -1
+    return len(bits) + stuff + 13  # CRC delimiter, ACK slot + delimiter, 7-bit EOF, 3-bit IFS
