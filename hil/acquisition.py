@@ -134,7 +134,7 @@ def run_session(
         timing["link_decode"] = adc.decode_s
         result.timing_s = timing
         if outputs is not None:
-            _close_outputs(outputs, result)
+            _close_outputs(outputs, result, writer)
         try:
             result.problems.extend(bench.abort_all())
             result.link_errors = {name: b.client.channel.stats.error_count + b.client.stats.stream_dropped
@@ -145,10 +145,12 @@ def run_session(
     return result
 
 
-def _close_outputs(outputs: SessionOutputs, result: SessionResult) -> None:
-    """Stop the outputs; their summaries go into the result and their trouble into its problems."""
+def _close_outputs(outputs: SessionOutputs, result: SessionResult, writer: RecordingWriter | None) -> None:
+    """Stop the outputs; their summaries go into the result and the recording, their trouble into problems."""
     try:
         result.outputs = outputs.close()
+        if writer is not None and result.outputs:
+            writer.write_outputs(result.outputs)
     except Exception as exc:  # a failing log close must not hide the session's own outcome
         log.error("closing the outputs failed: %s", exc)
         result.problems.append(f"closing the outputs failed: {exc}")

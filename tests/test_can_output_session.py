@@ -2,6 +2,8 @@
 targets; `hil can-decode`; [output.can] validation."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -31,6 +33,8 @@ def test_hil_acquire_writes_can_blf_that_decodes_to_the_recording(tmp_path, caps
     with open_recording(out / "recording.h5") as rec:
         valid = np.flatnonzero(rec.valid)
         per_frame = {int(k): rec.targets_of(int(k)) for k in valid}
+        recorded = json.loads(rec.session["outputs"])["can"]
+    assert recorded["cycles"] == valid.size and recorded["log"] == str(out / "can.blf")
     assert valid.size >= 1 and cycles, "no valid frame or no cycle"
     # a cycle may only be missing if the summary says it was dropped (printed as DROPPED)
     assert len(cycles) == valid.size or "DROPPED" in printed
@@ -89,3 +93,72 @@ def test_relative_log_path_goes_next_to_the_recording(tmp_path):
     assert resolve_log_path("can.blf", tmp_path / "r" / "recording.h5") == tmp_path / "r" / "can.blf"
     assert resolve_log_path(str(tmp_path / "abs.asc"), None) == tmp_path / "abs.asc"
     assert resolve_log_path("can.blf", None) is None and resolve_log_path("", tmp_path / "x.h5") is None
+
+
+def test_invalid_frames_are_never_output(tmp_path):
+    from benchutil import config_with
+    from hil.bench import Bench
+    from mocks.phy.faults import FaultyByteEnd
+
+    target = {"range_m": 17.0, "velocity_mps": 2.0, "azimuth_deg": 5.0, "amplitude": 0.2}
+    cfg = config_with(links={"adc": "serial"}, waveform={"chirps": 32},
+                      mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [target], "realtime": False},
+                      calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
+                      output={"can": {"queue_cycles": 64}})
+    with Bench.open(cfg) as bench:
+        bench.mock.served["adc"].runner.wrap_end(lambda end: FaultyByteEnd(end, seed=3, bit_error_rate=3e-7))
+        result = bench.acquire(30, out_path=tmp_path / "r.h5")
+    assert result.ok and result.invalid_frames >= 1
+    with open_recording(tmp_path / "r.h5") as rec:
+        valid = set(np.flatnonzero(rec.valid).tolist())
+    cycles = decode_log(tmp_path / "can.blf")
+    assert [c.meas_counter for c in cycles] == sorted(valid)   # one cycle per valid frame, none for the others
+    assert result.outputs["can"]["cycles"] == len(valid)
+
+
+class _DeadBus:
+    """A python-can bus whose every transmit fails (bus-off), built on BusABC."""
+
+    @staticmethod
+    def make():
+        import can
+
+        class Dead(can.BusABC):
+            def __init__(self):
+                super().__init__(channel="dead")
+
+            def send(self, msg, timeout=None):
+                raise can.CanOperationError("bus off")
+
+            def _recv_internal(self, timeout):
+                return None, False
+
+        return Dead()
+
+
+def test_bus_errors_reach_the_session_summary_and_the_recording(tmp_path):
+    from dataclasses import replace
+
+    from hil.acquisition import SessionResult, _close_outputs
+    from hil.config import CanOutputSection
+    from hil.output import CanObjectOutput, SessionOutputs
+    from hil.processing import make_targets
+    from hil.recording import RecordingWriter
+    from hil.report import format_session
+    from test_recording import session_inputs
+
+    bus = _DeadBus.make()
+    outputs = SessionOutputs(CanObjectOutput(replace(CanOutputSection(), log=""), frame_period_s=0.033, bus=bus))
+    for k in range(3):
+        outputs.frame(k, k * 0.033, make_targets(k, [10.0], [-20.0]))
+    writer = RecordingWriter(tmp_path / "r.h5", **session_inputs(64))
+    result = SessionResult(path=tmp_path / "r.h5")
+    _close_outputs(outputs, result, writer)
+    writer.close()
+    bus.shutdown()
+    assert result.outputs["can"]["dropped_bus_error"] == 3 and result.outputs["can"]["cycles_sent"] == 0
+    assert any("CAN output: 3 of 3 cycles dropped" in p for p in result.problems)
+    assert "DROPPED 0 (queue full) + 3 (bus error)" in format_session(result)
+    with open_recording(tmp_path / "r.h5") as rec:
+        recorded = json.loads(rec.session["outputs"])
+    assert recorded["can"]["dropped_bus_error"] == 3 and "bus off" in recorded["can"]["errors"][0]

@@ -51,6 +51,9 @@ UTC_LEN = 32
 ERROR_LEN = 256
 """Byte length of the fixed-length ``session/end_error`` string."""
 
+OUTPUTS_LEN = 4096
+"""Byte length of the fixed-length ``session/outputs`` JSON string."""
+
 
 # One definition of the status bits, shared with the frame assembler that sets them.
 FrameStatus = _FrameStatus

@@ -188,6 +188,7 @@ class RecordingWriter:
         self._frames_committed = session.create_dataset("frames_committed", data=np.int64(0))
         self._closed_utc = session.create_dataset("closed_utc", data=np.bytes_(b""), dtype=f"S{fmt.UTC_LEN}")
         self._end_error = session.create_dataset("end_error", data=np.bytes_(b""), dtype=f"S{fmt.ERROR_LEN}")
+        self._outputs = session.create_dataset("outputs", data=np.bytes_(b""), dtype=f"S{fmt.OUTPUTS_LEN}")
 
     def _provenance_attrs(self, provenance: Mapping[str, Any]) -> dict[str, Any]:
         attrs = {k: v for k, v in provenance.items() if v is not None}
@@ -335,6 +336,21 @@ class RecordingWriter:
         for name in fmt.TARGET_FIELDS:
             rows[name] = array[name] if name in names else np.nan
         return rows
+
+    def write_outputs(self, summaries: Mapping[str, Any]) -> None:
+        """Record the session outputs' summaries (``{"can": {...}}``) as JSON in ``session/outputs``.
+
+        Summaries longer than ``OUTPUTS_LEN`` bytes are stored without their ``errors`` lists.
+        """
+        where = f"{self.path} session/outputs"
+        text = fmt.to_json(dict(summaries), where=where).encode("utf-8")
+        if len(text) > fmt.OUTPUTS_LEN:
+            slim = {k: {kk: vv for kk, vv in v.items() if kk != "errors"} if isinstance(v, Mapping) else v
+                    for k, v in summaries.items()}
+            text = fmt.to_json(slim, where=where).encode("utf-8")
+        if len(text) > fmt.OUTPUTS_LEN:
+            raise RecordingError(f"{where}: summary of {len(text)} bytes exceeds {fmt.OUTPUTS_LEN}")
+        self._outputs[()] = np.bytes_(text)
 
     # ------------------------------------------------------------------ close
     def close(self) -> None:
