@@ -23,6 +23,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/protocol_throughput.py
 	$(BIN)/python bench/acquire_throughput.py
+	$(BIN)/python bench/can_output.py
 
 vectors: $(STAMP)
 	$(BIN)/python -m firmware_protocol.testvectors --write
