@@ -81,7 +81,7 @@ def main() -> None:
         "bus_load": round(summary["bus_load"], 4),
         "worst_case_bus_load": round(summary["worst_case_bus_load"], 4),
         "bitrate": summary["bitrate"],
-        "objects_per_cycle": summary["objects_sent"] / max(1, summary["cycles"]),
+        "objects_per_cycle": summary["objects_queued"] / max(1, summary["cycles"]),
         "max_objects": summary["max_objects"],
         "cycles_sent": summary["cycles_sent"],
         "dropped": summary["dropped_queue_full"] + summary["dropped_bus_error"],

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import can
 import numpy as np
 import pytest
 
@@ -116,24 +117,17 @@ def test_invalid_frames_are_never_output(tmp_path):
     assert result.outputs["can"]["cycles"] == len(valid)
 
 
-class _DeadBus:
-    """A python-can bus whose every transmit fails (bus-off), built on BusABC."""
+class DeadBus(can.BusABC):
+    """An interface whose every transmit fails (bus off)."""
 
-    @staticmethod
-    def make():
-        import can
+    def __init__(self):
+        super().__init__(channel="dead")
 
-        class Dead(can.BusABC):
-            def __init__(self):
-                super().__init__(channel="dead")
+    def send(self, msg, timeout=None):
+        raise can.CanOperationError("bus off")
 
-            def send(self, msg, timeout=None):
-                raise can.CanOperationError("bus off")
-
-            def _recv_internal(self, timeout):
-                return None, False
-
-        return Dead()
+    def _recv_internal(self, timeout):
+        return None, False
 
 
 def test_bus_errors_reach_the_session_summary_and_the_recording(tmp_path):
@@ -147,7 +141,7 @@ def test_bus_errors_reach_the_session_summary_and_the_recording(tmp_path):
     from hil.report import format_session
     from test_recording import session_inputs
 
-    bus = _DeadBus.make()
+    bus = DeadBus()
     outputs = SessionOutputs(CanObjectOutput(replace(CanOutputSection(), log=""), frame_period_s=0.033, bus=bus))
     for k in range(3):
         outputs.frame(k, k * 0.033, make_targets(k, [10.0], [-20.0]))

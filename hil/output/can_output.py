@@ -96,7 +96,7 @@ class CanObjectOutput:
                                       object_bytes=self.encoder.messages_per_object)
         self.tracker = tracker or Tracker()
         self.cycles = 0            #: frames offered
-        self.objects_sent = 0      #: objects put into submitted cycles
+        self.objects_queued = 0    #: objects in cycles the transmit queue accepted
         self.objects_capped = 0    #: objects left out by the bus-load cap
         self.untracked = 0         #: rows without a track ID (ID pool full)
         self.errors: Counter[str] = Counter()
@@ -141,7 +141,7 @@ class CanObjectOutput:
         cycle = self.encoder.cycle(rows[chosen], sel_ids, frame_index, ego_speed_mps=self.sender.ego_speed_mps,
                                    confirmed=confirmed, new=new)
         if self.sender.submit(cycle):
-            self.objects_sent += chosen.size
+            self.objects_queued += chosen.size
 
     def close(self) -> dict[str, Any]:
         """Flush and stop sending; the summary of the session's output (plain data)."""
@@ -156,7 +156,7 @@ class CanObjectOutput:
             "cycles": self.cycles, "cycles_sent": st.cycles_sent,
             "dropped_queue_full": st.dropped_queue_full, "dropped_bus_error": st.dropped_bus_error,
             "truncated_bus_error": st.truncated_bus_error,
-            "frames_sent": st.frames_sent, "objects_sent": self.objects_sent,
+            "frames_sent": st.frames_sent, "objects_queued": self.objects_queued,
             "objects_capped": self.objects_capped, "max_objects": self.max_objects,
             "untracked": self.untracked, "clipped": dict(self.encoder.clipped),
             "bus_load": st.bits_sent / (budget_bits * self.cycles) if self.cycles else 0.0,
