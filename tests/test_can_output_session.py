@@ -50,6 +50,9 @@ def test_hil_acquire_writes_can_blf_that_decodes_to_the_recording(tmp_path, caps
         ids = [o["Obj_ID"] for o in c.objects]
         assert len(set(ids)) == len(ids) and all(0 <= i <= 255 for i in ids)
 
+    assert main(["info", str(out / "recording.h5")]) == 0
+    assert f"CAN output      {len(cycles)} of {valid.size} cycles sent" in capsys.readouterr().out
+
     assert main(["can-decode", str(out / "can.blf")]) == 0
     text = capsys.readouterr().out
     assert f"cycle {cycles[0].meas_counter}: {cycles[0].n_objects} objects" in text

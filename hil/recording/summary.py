@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 
@@ -104,4 +105,18 @@ def summarize(path: str | os.PathLike[str]) -> str:
             lines.append(f"Closed cleanly: no, session aborted ({session['end_error']})")
         else:
             lines.append("Closed cleanly: no (writer killed or still running)")
+        lines.extend(_outputs(session.get("outputs", "")))
     return "\n".join(lines)
+
+
+def _outputs(text: str) -> list[str]:
+    """The session outputs' summaries (``session/outputs``, e.g. the CAN object list)."""
+    if not text:
+        return []
+    from hil.report import format_can_output
+
+    try:
+        summaries = json.loads(text)
+        return [format_can_output(summaries["can"])] if "can" in summaries else []
+    except (ValueError, KeyError, TypeError) as exc:
+        return [f"Outputs: unreadable summary ({exc})"]
