@@ -326,3 +326,15 @@ def test_object_ids_are_the_tracks_and_stay_stable(tmp_path):
         by_range = sorted(c.objects, key=lambda o: o["Obj_DistLong"])  # the targets never cross
         assert [o["Obj_ID"] for o in by_range[:3]] == [0, 1, 2]
     assert [o["Obj_ID"] for o in cycles[-1].objects if o["Obj_DistLong"] > 55] == [3]
+
+
+def test_unopenable_log_or_too_many_track_ids_are_output_errors(tmp_path):
+    from hil.output import OutputError
+    from hil.tracking import Tracker
+
+    with pytest.raises(OutputError, match="output.can.log: cannot open"):
+        CanObjectOutput(_section(), frame_period_s=PERIOD, log_path=tmp_path / "no" / "such" / "dir" / "c.blf")
+    with pytest.raises(OutputError, match="Obj_ID carries 0..255"):
+        CanObjectOutput(_section(), frame_period_s=PERIOD, tracker=Tracker(max_tracks=300))
+    with pytest.raises(OutputError, match="alone exceeds the budget"):
+        CanObjectOutput(_section(bitrate=10_000), frame_period_s=0.001)

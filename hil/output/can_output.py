@@ -95,6 +95,9 @@ class CanObjectOutput:
                                       max_bus_load=section.max_bus_load, status_bytes=self.encoder.status_length,
                                       object_bytes=self.encoder.messages_per_object)
         self.tracker = tracker or Tracker()
+        if self.tracker.max_tracks > _MAX_OBJECTS + 1:
+            raise OutputError(f"output.can: tracker IDs go up to {self.tracker.max_tracks - 1}, "
+                              f"Obj_ID carries 0..{_MAX_OBJECTS}")
         self.cycles = 0            #: frames offered
         self.objects_queued = 0    #: objects in cycles the transmit queue accepted
         self.objects_capped = 0    #: objects left out by the bus-load cap

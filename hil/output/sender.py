@@ -142,11 +142,21 @@ class CanSender:
                 item = self._queue.get(timeout=_IDLE_POLL_S)
             except queue.Empty:
                 item = None
-            self._poll_rx()
             if item is _STOP:
+                self._guarded(self._poll_rx)
                 return
+            self._guarded(self._poll_rx)
             if item is not None:
-                self._send_cycle(item)
+                self._guarded(self._send_cycle, item)
+
+    def _guarded(self, fn, *args) -> None:
+        """Run one step; an unexpected failure is counted and reported, and the thread goes on."""
+        try:
+            fn(*args)
+        except Exception as exc:  # a bug or a backend's surprise must not silently stop the output
+            if not self.stats.errors:
+                log.exception("CAN output thread")
+            self.stats.note_error(f"sending thread: {type(exc).__name__}: {exc}")
 
     def _send_cycle(self, cycle: list[can.Message]) -> None:
         for i, msg in enumerate(cycle):
