@@ -6,10 +6,12 @@ frames with recording, after a short warm-up, and prints one JSON object on its 
 - ``frames_per_s``: frames per wall-clock second of the whole run. The mock ADC board
   streams in real time by default (``[mock] realtime``), so this is about the frame rate
   unless the host falls behind; it shows the run kept up, not how fast the host is;
-- ``host_ms_per_frame`` = ``link_decode_ms`` + ``processing_ms`` + ``recording_ms``: host
-  CPU time per frame (``time.thread_time`` of the threads doing the work), i.e. excluding
-  the mock's own signal synthesis in its threads. ``link_decode_ms`` covers reading the
-  links, COBS/CRC/message decoding and frame assembly (client reader thread + consumer);
+- ``host_ms_per_frame`` = ``link_decode_ms`` + ``processing_ms`` + ``recording_ms`` +
+  ``output_ms``: host CPU time per frame (``time.thread_time`` of the threads doing the
+  work), i.e. excluding the mock's own signal synthesis in its threads. ``link_decode_ms``
+  covers reading the links, COBS/CRC/message decoding and frame assembly (client reader
+  thread + consumer); ``output_ms`` the CAN object list's tracking, capping and encoding on
+  the acquisition thread (its sending thread is not counted; see ``bench/can_output.py``);
 - ``frame_duration_ms``: ticks per frame / sample rate;
 - ``real_time_factor`` = frame duration / host time per frame.
 
@@ -43,7 +45,8 @@ def main() -> None:
     link = (result.timing_s["link_decode"] + reader) / n * 1e3
     proc = result.timing_s["processing"] / n * 1e3
     rec = result.timing_s["recording"] / n * 1e3
-    host = link + proc + rec
+    output = result.timing_s.get("output", 0.0) / n * 1e3
+    host = link + proc + rec + output
     out = {
         "frames": n,
         "frames_per_s": n / wall,
@@ -51,6 +54,7 @@ def main() -> None:
         "link_decode_ms": link,
         "processing_ms": proc,
         "recording_ms": rec,
+        "output_ms": output,
         "frame_duration_ms": result.frame_duration_s * 1e3,
         "real_time_factor": result.frame_duration_s * 1e3 / host,
     }
