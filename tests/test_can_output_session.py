@@ -159,3 +159,17 @@ def test_bus_errors_reach_the_session_summary_and_the_recording(tmp_path):
     with open_recording(tmp_path / "r.h5") as rec:
         recorded = json.loads(rec.session["outputs"])
     assert recorded["can"]["dropped_bus_error"] == 3 and "bus off" in recorded["can"]["errors"][0]
+
+
+def test_a_bus_that_cannot_be_opened_fails_the_session_before_any_frame(tmp_path):
+    from benchutil import config_with
+    from hil.bench import Bench
+    from hil.output import OutputError
+
+    cfg = config_with(mock={"realtime": False},
+                      output={"can": {"interface": "serial", "channel": str(tmp_path / "no-such-tty")}})
+    with Bench.open(cfg) as bench, pytest.raises(OutputError, match="output.can: cannot open interface 'serial'"):
+        bench.acquire(2, out_path=tmp_path / "r.h5")
+    with open_recording(tmp_path / "r.h5") as rec:
+        assert rec.n_frames == 0 and not rec.closed_cleanly
+        assert "cannot open interface" in rec.session["end_error"]
