@@ -23,6 +23,7 @@ from drivers.errors import DeviceError, LinkError, LinkTimeoutError
 from drivers.stream_assembly import AcquiredFrame
 from hil.calibration import calibration_record
 from hil.methods import processing_plan
+from hil.output import SessionOutputs, open_outputs
 from hil.processing import TARGET_DTYPE
 from hil.recording import RecordingWriter, provenance
 
@@ -50,6 +51,7 @@ class SessionResult:
     events: list[dict[str, Any]] = field(default_factory=list)
     #: Per board: the link's error counters, retries, timeouts, late answers, lost blocks.
     fault_counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    outputs: dict[str, Any] = field(default_factory=dict)  #: summaries of the outputs (``{"can": {...}}``)
 
     @property
     def ok(self) -> bool:
@@ -64,7 +66,8 @@ class _Session:
         self.bench, self.writer, self.result = bench, writer, result
         self.interval, self.on_frame = interval, on_frame
         self.plan = processing_plan(bench.schedule, **bench.config.processing.plan_options())
-        self.timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0}
+        self.timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0, "output": 0.0}
+        self.outputs: SessionOutputs | None = None
         self.started = time.monotonic()
         self.decode_s = 0.0  # of ADC drivers replaced by reconnects
         self.prior_counts: dict[str, dict[str, int]] = {}  # counters of drivers replaced by reconnects
@@ -89,8 +92,12 @@ class _Session:
                 dropped_samples=frame.dropped_samples, targets=targets,
             )
         t2 = time.thread_time()
+        if frame.valid and self.outputs is not None:  # an invalid frame is never output
+            self.outputs.frame(index, index * self.interval, targets)
+        t3 = time.thread_time()
         self.timing["processing"] += t1 - t0
         self.timing["recording"] += t2 - t1
+        self.timing["output"] += t3 - t2
         r = self.result
         r.frames += 1
         self.fruitless = 0
@@ -183,6 +190,8 @@ def run_session(
     session = _Session(bench, writer, result, interval, on_frame)
     bench.adc.decode_s = 0.0
     try:
+        # Outputs (CAN object list) open before arming, so a bad bus fails before any frame.
+        session.outputs = open_outputs(cfg, frame_period_s=interval, recording_path=out_path)
         while result.frames < n_frames:
             owed = n_frames - result.frames
             try:
@@ -207,6 +216,8 @@ def run_session(
 def _finish(session: _Session) -> None:
     """Abort the boards, collect the counters, close the recording (never masking the error)."""
     bench, result, writer = session.bench, session.result, session.writer
+    if session.outputs is not None:
+        _close_outputs(session.outputs, result, writer)
     try:
         result.problems.extend(bench.abort_all())
         for name, board in bench.boards.items():
@@ -227,6 +238,25 @@ def fault_counts(board: Any) -> dict[str, int]:
     return {"corrupted_detected": channel.error_count, "retries": stats.retries, "timeouts": stats.timeouts,
             "late_responses": stats.late_responses, "stream_waits": stats.stream_waits,
             **{f"decoder_{k}": v for k, v in channel.errors.items()}}
+
+
+def _close_outputs(outputs: SessionOutputs, result: SessionResult, writer: RecordingWriter | None) -> None:
+    """Stop the outputs; their summaries go into the result and the recording, their trouble into problems."""
+    try:
+        result.outputs = outputs.close()
+        if writer is not None and result.outputs:
+            writer.write_outputs(result.outputs)
+    except Exception as exc:  # a failing log close must not hide the session's own outcome
+        log.error("closing the outputs failed: %s", exc)
+        result.problems.append(f"closing the outputs failed: {exc}")
+        return
+    can = result.outputs.get("can")
+    if can:
+        dropped = can["dropped_queue_full"] + can["dropped_bus_error"]
+        if dropped or can["truncated_bus_error"]:
+            result.problems.append(f"CAN output: {dropped} of {can['cycles']} cycles dropped "
+                                   f"({can['dropped_queue_full']} queue full, {can['dropped_bus_error']} bus error), "
+                                   f"{can['truncated_bus_error']} truncated")
 
 
 def _add_counts(into: dict[str, int], more: dict[str, int]) -> dict[str, int]:
