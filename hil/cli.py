@@ -1,4 +1,4 @@
-"""The ``hil`` command line: acquire, selftest, devices, info, plot."""
+"""The ``hil`` command line: acquire, selftest, devices, info, plot, config, process, report."""
 from __future__ import annotations
 
 import argparse
@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 
 from drivers.errors import DeviceError
+from hil.commands import add_set_option
+from hil.commands import config as config_command
 from hil.errors import HilError, RecordingError
 
 
@@ -29,7 +31,7 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
     from hil.config import load_config
     from hil.report import format_session
 
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, overrides=args.set)
     n_frames = args.frames if args.frames is not None else cfg.bench.frames
     out_dir = Path(args.out if args.out is not None else cfg.recording.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -92,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, help="number of frames (default: bench.frames of the config)")
     p.add_argument("--out", help="output directory for recording.h5 (default: recording.out_dir)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording.h5")
+    add_set_option(p)
     p.set_defaults(func=_cmd_acquire)
 
     p = sub.add_parser("selftest", help="start the mock boards (or open --url) and print each board's HELLO")
@@ -110,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, default=-1, help="frame to show (default: the last)")
     p.add_argument("--out", help="directory for the PNGs (default: next to the recording)")
     p.set_defaults(func=_cmd_plot)
+
+    # Commands in their own modules (hil/commands/): one line each here.
+    config_command.add_parser(sub)
     return parser
 
 

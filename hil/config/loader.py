@@ -6,7 +6,7 @@ import copy
 import dataclasses
 import os
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from importlib.resources import files
 from importlib.resources.abc import Traversable
 from types import MappingProxyType
@@ -16,6 +16,7 @@ from hil.config._reader import TableReader, show, suggestion, toml_type
 from hil.config.calibration import CalibrationSection
 from hil.config.mock import VCO_DEFAULTS, MockSection, MockTarget
 from hil.config.model import BenchConfig, check_consistency
+from hil.config.overrides import apply_overrides, blame
 from hil.config.sections import (
     ArraySection,
     BenchSection,
@@ -54,7 +55,7 @@ def default_config_path() -> Traversable:
     return files("hil").joinpath("defaults", "default.toml")
 
 
-def load_config(path: str | os.PathLike[str] | None = None) -> BenchConfig:
+def load_config(path: str | os.PathLike[str] | None = None, *, overrides: Iterable[str] = ()) -> BenchConfig:
     """Read and validate a bench config file.
 
     Parameters
@@ -62,6 +63,8 @@ def load_config(path: str | os.PathLike[str] | None = None) -> BenchConfig:
     path : str or os.PathLike, optional
         TOML file. ``None`` loads the built-in default mock bench
         (:func:`default_config_path`).
+    overrides : iterable of str, optional
+        ``"key=value"`` overrides applied before validation (:mod:`hil.config.overrides`).
 
     Returns
     -------
@@ -75,7 +78,8 @@ def load_config(path: str | os.PathLike[str] | None = None) -> BenchConfig:
         message names the dotted key and the file.
     """
     if path is None:
-        return load_config_text(default_config_path().read_text(encoding="utf-8"), source=DEFAULT_SOURCE)
+        return load_config_text(default_config_path().read_text(encoding="utf-8"), source=DEFAULT_SOURCE,
+                                overrides=overrides)
     source = os.fspath(path)
     try:
         with open(source, encoding="utf-8") as f:
@@ -83,10 +87,10 @@ def load_config(path: str | os.PathLike[str] | None = None) -> BenchConfig:
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise ConfigError(f"cannot read config file {source!r}: {reason}") from exc
-    return load_config_text(text, source=source)
+    return load_config_text(text, source=source, overrides=overrides)
 
 
-def load_config_text(text: str, *, source: str = "<string>") -> BenchConfig:
+def load_config_text(text: str, *, source: str = "<string>", overrides: Iterable[str] = ()) -> BenchConfig:
     """Validate a bench config given as TOML text.
 
     Parameters
@@ -95,6 +99,8 @@ def load_config_text(text: str, *, source: str = "<string>") -> BenchConfig:
         TOML document (see ``docs/configuration.md`` for the keys).
     source : str, optional
         Named in error messages and kept as ``BenchConfig.source``.
+    overrides : iterable of str, optional
+        ``"key=value"`` overrides applied before validation (:mod:`hil.config.overrides`).
 
     Raises
     ------
@@ -107,10 +113,12 @@ def load_config_text(text: str, *, source: str = "<string>") -> BenchConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"TOML syntax error: {exc} (in {source})") from exc
+    parsed = []
     try:
+        parsed = apply_overrides(data, overrides)
         return _build(data, source)
     except ConfigError as exc:
-        raise ConfigError(f"{exc} (in {source})") from exc
+        raise ConfigError(f"{blame(str(exc), parsed)} (in {source})") from exc
 
 
 def _check_top_level(data: Mapping[str, Any]) -> None:
