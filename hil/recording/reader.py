@@ -21,6 +21,7 @@ import numpy as np
 
 from hil.errors import RecordingError
 from hil.recording import format as fmt
+from hil.recording.integrity import check_not_truncated
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,7 @@ class Recording:
         self.path = Path(path)
         if not self.path.is_file():
             raise RecordingError(f"{self.path}: recording file not found (or not a regular file)")
+        check_not_truncated(self.path)  # SWMR mode would hang on it instead of failing
         try:
             # SWMR read mode opens files whose writer was killed or is still writing.
             self._file = h5py.File(self.path, "r", swmr=True)
