@@ -57,6 +57,11 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
             result = bench.acquire(n_frames, out_path=out_path, overwrite=args.overwrite,
                                    on_frame=lambda frame, targets: bar.update(1))
     print(format_session(result))
+    if args.plot and out_path.exists():
+        from hil.plots import plot_recording
+
+        for png in plot_recording(out_path, out_dir=out_dir):
+            print(f"plot            {png}")
     return 0 if result.ok else 1
 
 
@@ -95,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, help="number of frames (default: bench.frames of the config)")
     p.add_argument("--out", help="output directory for recording.h5 (default: recording.out_dir)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording.h5")
+    p.add_argument("--plot", action="store_true", help="write the recording's PNG plots (hil plot) at the end of the run")
     add_set_option(p)
     p.set_defaults(func=_cmd_acquire)
 
@@ -109,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording", help="path of a recording.h5")
     p.set_defaults(func=_cmd_info)
 
-    p = sub.add_parser("plot", help="write PNG plots of a recording (range profile, targets, I/Q)")
+    p = sub.add_parser("plot", help="write PNG plots of a recording (range profile, targets, I/Q, V-f calibration)")
     p.add_argument("recording", help="path of a recording.h5")
     p.add_argument("--frame", type=int, default=-1, help="frame to show (default: the last)")
     p.add_argument("--out", help="directory for the PNGs (default: next to the recording)")

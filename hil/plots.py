@@ -1,81 +1,129 @@
 """Plots of a recording (matplotlib, files only: no display needed at the bench PC).
 
-``hil plot RECORDING`` writes PNGs next to the recording: the range profile of one frame
-with its CFAR threshold and detections, the targets over time, and one frame's I/Q with
-the commanded frequency. The profile is recomputed from the recorded I/Q and schedule
-(offline reprocessing), so it shows exactly what the processing saw.
+``hil plot RECORDING`` writes PNGs next to the recording:
+
+* ``*_range_profile.png``: one frame's integrated range profile with its CFAR threshold
+  and the recorded detections, recomputed from the recorded I/Q and schedule (offline
+  reprocessing), so it shows exactly what the processing saw;
+* ``*_targets.png``: the targets' range against time, and their radial velocity and
+  azimuth where the method measures them (not NaN), coloured by power;
+* ``*_iq.png``: one frame's first chirp/sweep, I and Q with the commanded frequency;
+* ``*_calibration.png`` (when the recording holds a V-f calibration): the measured
+  points and the interpolated characteristic, its deviation from a straight line, and the
+  leave-one-out residual of the interpolation.
+
+Every title names the config the recording was made with and, where it applies, the
+frame. ``figures(rec, frame)`` returns the same figures for other outputs (the HTML
+report).
 """
 from __future__ import annotations
 
+import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 import matplotlib
 
 matplotlib.use("Agg")  # files only; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from hil.config import load_config_text  # noqa: E402
+from hil.errors import ConfigError  # noqa: E402
 from hil.methods import processing_plan  # noqa: E402
+from hil.offline import schedule_of  # noqa: E402
 from hil.recording import Recording, open_recording  # noqa: E402
-from hil.schedule import Schedule  # noqa: E402
+from hil.vf_table import VfTable  # noqa: E402
+
+__all__ = ["schedule_of", "reprocess", "config_name", "figures", "save_figure", "plot_recording",
+           "fig_range_profile", "fig_targets_over_time", "fig_frame_iq", "fig_calibration",
+           "plot_range_profile", "plot_targets_over_time", "plot_frame_iq", "plot_calibration"]
+
+_DPI = 110
+_SOURCE = re.compile(r"^# radar-hil bench configuration, resolved from (.+)$", re.M)
 
 
-def schedule_of(rec: Recording) -> Schedule:
-    """The :class:`Schedule` a recording was acquired with."""
-    s = rec.schedule
-    return Schedule.from_tables(
-        s.ticks, s.labels, tick_period_s=s.attrs["tick_period_s"], gate_delay_s=s.attrs["gate_delay_s"],
-        waveform=s.attrs.get("waveform", {}),
-    )
+def config_name(rec: Recording) -> str:
+    """Name of the config a recording was made with (its file name, or ``built-in default``)."""
+    m = _SOURCE.search(rec.config_toml)
+    if m is None:
+        return "config ?"
+    source = m.group(1).strip()
+    return "built-in default" if source.startswith("<") else Path(source).name
+
+
+def _title(rec: Recording, what: str, frame: int | None = None) -> str:
+    where = f", frame {frame % rec.n_frames}" if frame is not None else ""
+    return f"{config_name(rec)} ({rec.path.name}): {what}{where}"
 
 
 def reprocess(rec: Recording, frame: int):
-    """Run the recording's own processing settings on one recorded frame."""
+    """Run the recording's own processing settings on one recorded frame; returns the plan."""
     options = load_config_text(rec.config_toml, source=str(rec.path)).processing.plan_options()
     plan = processing_plan(schedule_of(rec), **options)
     plan.process(np.asarray(rec.iq[frame]), frame % rec.n_frames)
     return plan
 
 
-def plot_range_profile(rec: Recording, frame: int, path: Path) -> Path:
-    plan = reprocess(rec, frame)
-    prof = plan.last_profile
+def save_figure(fig: Figure, out: str | Path | IO[bytes]) -> None:
+    """Write ``fig`` as PNG to a path or a binary file object, then free it."""
+    try:
+        fig.savefig(out, dpi=_DPI, format="png")
+    finally:
+        plt.close(fig)
+
+
+# -- figures ---------------------------------------------------------------------------
+def fig_range_profile(rec: Recording, frame: int) -> Figure:
+    """Integrated range profile of ``frame``, CFAR threshold and recorded targets."""
+    prof = reprocess(rec, frame).last_profile
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    ax.plot(prof.range_m, prof.power_db, lw=1, label="integrated power")
-    ax.plot(prof.range_m, 10 * np.log10(np.maximum(prof.threshold, 1e-30)), lw=1, ls="--", label="CFAR threshold")
+    if prof is None or not hasattr(prof, "range_m"):
+        ax.text(0.5, 0.5, "this method keeps no range profile", ha="center", transform=ax.transAxes)
+    else:
+        ax.plot(prof.range_m, prof.power_db, lw=1, label="integrated power")
+        ax.plot(prof.range_m, 10 * np.log10(np.maximum(prof.threshold, 1e-30)), lw=1, ls="--", label="CFAR threshold")
     t = rec.targets_of(frame)
     if len(t):
         ax.plot(t["range_m"], t["power_db"], "v", ms=8, label="recorded targets (scalloping-corrected)")
-    ax.set(xlabel="range (m)", ylabel="power (dBFS)", title=f"{rec.path.name}: range profile, frame {frame % rec.n_frames}")
+    ax.set(xlabel="range (m)", ylabel="power (dBFS)", title=_title(rec, "range profile", frame))
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right")
+    ax.legend(loc="best", framealpha=0.8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return fig
 
 
-def plot_targets_over_time(rec: Recording, path: Path) -> Path:
+def fig_targets_over_time(rec: Recording) -> Figure:
+    """Range, and velocity / azimuth where measured, of every target against frame start time."""
     t = rec.targets
-    fig, ax = plt.subplots(figsize=(9, 4.5))
-    if len(t):
-        times = rec.t0_s[t["frame"]]
-        sc = ax.scatter(times, t["range_m"], c=t["power_db"], s=12, cmap="viridis")
-        fig.colorbar(sc, ax=ax, label="power (dBFS)")
+    panels = [("range_m", "range (m)")]
+    for name, label in (("velocity_mps", "radial velocity (m/s, + receding)"), ("azimuth_deg", "azimuth (deg, + left)")):
+        if len(t) and np.isfinite(t[name]).any():
+            panels.append((name, label))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.2 + 2.3 * len(panels)), sharex=True, squeeze=False)
+    axes = axes[:, 0]
     bad = np.flatnonzero(~rec.valid)
-    for k in bad:
-        ax.axvline(rec.t0_s[k], color="r", alpha=0.3, lw=1)
-    ax.set(xlabel="frame start (s)", ylabel="range (m)",
-           title=f"{rec.path.name}: targets over time ({len(bad)} invalid frames in red)")
-    ax.grid(alpha=0.3)
+    times = rec.t0_s[t["frame"]] if len(t) else np.zeros(0)
+    for ax, (name, label) in zip(axes, panels):
+        if len(t):
+            sc = ax.scatter(times, t[name], c=t["power_db"], s=12, cmap="viridis")
+            fig.colorbar(sc, ax=ax, label="power (dBFS)")
+        else:
+            ax.text(0.5, 0.5, "no targets", ha="center", transform=ax.transAxes)
+        for k in bad:
+            ax.axvline(rec.t0_s[k], color="r", alpha=0.3, lw=1)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("frame start (s)")
+    axes[0].set_title(_title(rec, f"targets over time, frames 0-{rec.n_frames - 1} ({len(bad)} invalid, in red)"))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return fig
 
 
-def plot_frame_iq(rec: Recording, frame: int, path: Path) -> Path:
+def fig_frame_iq(rec: Recording, frame: int) -> Figure:
+    """I and Q of the frame's first chirp/sweep, with the commanded frequency."""
     labels = rec.schedule.labels
     iq = np.asarray(rec.iq[frame])
     first = labels["chirp"] == labels["chirp"][0]
@@ -83,29 +131,136 @@ def plot_frame_iq(rec: Recording, frame: int, path: Path) -> Path:
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax1.plot(t_us, iq[first].real, lw=1, label="I")
     ax1.plot(t_us, iq[first].imag, lw=1, label="Q")
-    ax1.set(ylabel="full scale", title=f"{rec.path.name}: frame {frame % rec.n_frames}, first chirp/sweep")
+    ax1.set(ylabel="I, Q (full scale)", title=_title(rec, "I/Q of the first chirp/sweep", frame))
     ax1.legend(loc="upper right")
     ax1.grid(alpha=0.3)
     ax2.plot(t_us, labels["freq_hz"][first] / 1e9, ".", ms=3)
-    ax2.set(xlabel="time in frame (us)", ylabel="commanded f (GHz)")
+    ax2.set(xlabel="time in frame (us)", ylabel="commanded frequency (GHz)")
     ax2.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
+
+
+def calibration_residuals(codes: np.ndarray, freqs_hz: np.ndarray, *, dac_bits: int = 16) -> np.ndarray:
+    """Leave-one-out residual of the V-f interpolation at each interior point, Hz (NaN at the ends).
+
+    Point ``i`` is predicted by the table built without it (:class:`hil.vf_table.VfTable`,
+    the model the session used) and compared with its measurement: an estimate of the
+    interpolation error between calibration points.
+    """
+    out = np.full(codes.size, np.nan)
+    for i in range(1, codes.size - 1):
+        keep = np.arange(codes.size) != i
+        table = VfTable(codes[keep], freqs_hz[keep], dac_bits=dac_bits)
+        out[i] = float(table.freq_for(int(codes[i]))) - freqs_hz[i]
+    return out
+
+
+def fig_calibration(rec: Recording) -> Figure | None:
+    """The recorded V-f calibration: points and curve, deviation from a line, LOO residuals; None if absent."""
+    cal = rec.calibration
+    if cal is None or "codes" not in cal or "freqs_hz" not in cal:
+        return None
+    codes, freqs = np.asarray(cal["codes"], dtype=np.int64), np.asarray(cal["freqs_hz"], dtype=np.float64)
+    resolution_hz = None
+    try:
+        cfg = load_config_text(rec.config_toml, source=str(rec.path))
+        how = f"calibration.mode = {cfg.calibration.mode!r}"
+        if cfg.calibration.mode == "counter":
+            how += f", {codes.size} points, counter gate {cfg.calibration.gate_time_s:g} s"
+            prescaler = rec.hello.get("modulator", {}).get("info_counter_prescaler")
+            if prescaler:  # the counter resolves prescaler / gate
+                resolution_hz = float(prescaler) / cfg.calibration.gate_time_s
+    except ConfigError:
+        how = f"{codes.size} points"
+    dac_bits = int(rec.hello.get("modulator", {}).get("info_dac_bits", 16) or 16)
+    dac_bits = max(dac_bits, int(codes.max()).bit_length())
+    table = VfTable(codes, freqs, dac_bits=dac_bits)
+    grid = np.linspace(codes[0], codes[-1], 1000).round().astype(np.int64)
+    line = freqs[0] + (freqs[-1] - freqs[0]) * (codes - codes[0]) / (codes[-1] - codes[0])
+    line_grid = freqs[0] + (freqs[-1] - freqs[0]) * (grid - codes[0]) / (codes[-1] - codes[0])
+    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    ax1.plot(grid, table.freq_for(grid) / 1e9, lw=1, label="V-f table (PCHIP)")
+    ax1.plot(codes, freqs / 1e9, "o", ms=4, label="measured")
+    ax1.set(ylabel="frequency (GHz)", title=_title(rec, f"V-f calibration\n{how}"))
+    ax1.legend(loc="upper left")
+    ax2.plot(grid, (table.freq_for(grid) - line_grid) / 1e6, lw=1)
+    ax2.plot(codes, (freqs - line) / 1e6, "o", ms=4)
+    ax2.set(ylabel="minus straight line (MHz)")
+    res = calibration_residuals(codes, freqs, dac_bits=dac_bits)
+    if np.isfinite(res).any():
+        ax3.plot(codes, res / 1e3, "o-", ms=4, lw=1)
+    else:
+        ax3.text(0.5, 0.5, "no interior points (2-point table)", ha="center", transform=ax3.transAxes)
+    ax3.axhline(0.0, color="k", lw=0.5)
+    if resolution_hz is not None:
+        ax3.axhspan(-resolution_hz / 2e3, resolution_hz / 2e3, color="0.85", zorder=0,
+                    label=f"counter resolution {resolution_hz / 1e3:.3g} kHz")
+        ax3.legend(loc="upper right")
+    # Predicting a point without it spans twice the point spacing: an upper estimate.
+    ax3.set(xlabel="DAC code", ylabel="leave-one-out residual (kHz)",
+            title="measured minus the table built without that point (interpolation error at 2x the spacing)")
+    for ax in (ax1, ax2, ax3):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def figures(rec: Recording, frame: int = -1) -> dict[str, Figure]:
+    """Every plot of ``rec`` by name (``range_profile``, ``targets``, ``iq``, ``calibration``)."""
+    if rec.n_frames == 0:
+        return {}
+    makers: dict[str, Callable[[], Figure | None]] = {
+        "range_profile": lambda: fig_range_profile(rec, frame),
+        "targets": lambda: fig_targets_over_time(rec),
+        "iq": lambda: fig_frame_iq(rec, frame),
+        "calibration": lambda: fig_calibration(rec),
+    }
+    out = {}
+    for name, make in makers.items():
+        fig = make()
+        if fig is not None:
+            out[name] = fig
+    return out
+
+
+# -- files -----------------------------------------------------------------------------
+def _to_file(fig: Figure | None, path: Path) -> Path | None:
+    if fig is None:
+        return None
+    save_figure(fig, path)
     return path
 
 
+def plot_range_profile(rec: Recording, frame: int, path: Path) -> Path:
+    """Write :func:`fig_range_profile` to ``path``."""
+    return _to_file(fig_range_profile(rec, frame), path)  # type: ignore[return-value]
+
+
+def plot_targets_over_time(rec: Recording, path: Path) -> Path:
+    """Write :func:`fig_targets_over_time` to ``path``."""
+    return _to_file(fig_targets_over_time(rec), path)  # type: ignore[return-value]
+
+
+def plot_frame_iq(rec: Recording, frame: int, path: Path) -> Path:
+    """Write :func:`fig_frame_iq` to ``path``."""
+    return _to_file(fig_frame_iq(rec, frame), path)  # type: ignore[return-value]
+
+
+def plot_calibration(rec: Recording, path: Path) -> Path | None:
+    """Write :func:`fig_calibration` to ``path`` (None when the recording has no calibration)."""
+    return _to_file(fig_calibration(rec), path)
+
+
 def plot_recording(path: str | Path, *, frame: int = -1, out_dir: str | Path | None = None) -> list[Path]:
-    """Write the recording's plots as PNG files; returns their paths."""
+    """Write the recording's plots as PNG files ``<stem>_<name>.png``; returns their paths."""
     path = Path(path)
     out = Path(out_dir) if out_dir is not None else path.parent
     out.mkdir(parents=True, exist_ok=True)
-    stem = path.stem
     with open_recording(path) as rec:
-        if rec.n_frames == 0:
-            return []
-        return [
-            plot_range_profile(rec, frame, out / f"{stem}_range_profile.png"),
-            plot_targets_over_time(rec, out / f"{stem}_targets.png"),
-            plot_frame_iq(rec, frame, out / f"{stem}_iq.png"),
-        ]
+        written = []
+        for name, fig in figures(rec, frame).items():
+            target = out / f"{path.stem}_{name}.png"
+            save_figure(fig, target)
+            written.append(target)
+        return written

@@ -67,7 +67,8 @@ def test_plot_writes_pngs_and_offline_reprocessing_reproduces_the_targets(tmp_pa
     rec_path = tmp_path / "recording.h5"
     assert main(["plot", str(rec_path), "--frame", "1", "--out", str(tmp_path / "plots")]) == 0
     pngs = sorted((tmp_path / "plots").glob("*.png"))
-    assert [p.name for p in pngs] == ["recording_iq.png", "recording_range_profile.png", "recording_targets.png"]
+    assert [p.name for p in pngs] == ["recording_calibration.png", "recording_iq.png", "recording_range_profile.png",
+                                      "recording_targets.png"]
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     with open_recording(rec_path) as rec:
         plan = reprocess(rec, 1)
