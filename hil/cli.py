@@ -10,6 +10,7 @@ from drivers.errors import DeviceError
 from hil.commands import add_set_option
 from hil.commands import config as config_command
 from hil.commands import process as process_command
+from hil.commands import report as report_command
 from hil.errors import HilError, RecordingError
 
 
@@ -124,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     # Commands in their own modules (hil/commands/): one line each here.
     config_command.add_parser(sub)
     process_command.add_parser(sub)
+    report_command.add_parser(sub)
     return parser
 
 
