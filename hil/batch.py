@@ -118,8 +118,10 @@ def process_many(
                                dashboard_address=":0", silence_logs=logging.CRITICAL)
     try:
         with Client(cluster if cluster is not None else scheduler) as client:
-            futures = {client.submit(process_recording, str(p), overrides=overrides, out_dir=out_dir, name=n,
-                                     pure=False): i
+            # Absolute paths: a worker of an existing cluster need not share our working directory.
+            dest = None if out_dir is None else str(Path(out_dir).resolve())
+            futures = {client.submit(process_recording, str(p.resolve()), overrides=overrides, out_dir=dest,
+                                     name=n, pure=False): i
                        for i, (p, n) in enumerate(zip(paths, names))}
             for future in as_completed(futures):
                 item = items[futures[future]]
