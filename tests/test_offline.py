@@ -132,3 +132,21 @@ def test_process_fmcw_rejects_bad_input():
     with pytest.raises(ConfigError, match="chirp_interval_s"):
         process_fmcw(np.zeros((2, 256), np.complex64), sample_rate_hz=1e6, f_start_hz=76e9, bandwidth_hz=1e8,
                      chirp_interval_s=100e-6)
+
+
+def test_a_truncated_copy_is_refused_at_once_not_retried(recordings, tmp_path):
+    # HDF5 in SWMR read mode skips its truncation check and then retries reads for minutes;
+    # the reader refuses a cleanly closed file shorter than its superblock's end instead
+    # (without the check this test hangs until the pytest timeout).
+    from hil.errors import RecordingError
+
+    data = recordings[1].read_bytes()
+    for cut in (100, len(data) // 2, len(data) - 1):
+        path = tmp_path / f"cut{cut}.h5"
+        path.write_bytes(data[:cut])
+        with pytest.raises(RecordingError, match=rf"truncated file: {cut} bytes on disk"):
+            open_recording(path)
+    whole = tmp_path / "whole.h5"
+    whole.write_bytes(data)
+    with open_recording(whole) as rec:  # an intact copy still opens
+        assert rec.n_frames == 3
