@@ -1,4 +1,4 @@
-"""The ``hil`` command line: acquire, selftest, devices, info, plot, can-decode."""
+"""The ``hil`` command line: acquire, selftest, devices, info, plot, can-decode, config, process, report."""
 from __future__ import annotations
 
 import argparse
@@ -7,6 +7,10 @@ import sys
 from pathlib import Path
 
 from drivers.errors import DeviceError
+from hil.commands import add_set_option
+from hil.commands import config as config_command
+from hil.commands import process as process_command
+from hil.commands import report as report_command
 from hil.errors import HilError, RecordingError
 
 
@@ -29,7 +33,7 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
     from hil.config import load_config
     from hil.report import format_session
 
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, overrides=args.set)
     n_frames = args.frames if args.frames is not None else cfg.bench.frames
     out_dir = Path(args.out if args.out is not None else cfg.recording.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -54,6 +58,11 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
             result = bench.acquire(n_frames, out_path=out_path, overwrite=args.overwrite,
                                    on_frame=lambda frame, targets: bar.update(1))
     print(format_session(result))
+    if args.plot and out_path.exists():
+        from hil.plots import plot_recording
+
+        for png in plot_recording(out_path, out_dir=out_dir):
+            print(f"plot            {png}")
     return 0 if result.ok else 1
 
 
@@ -96,7 +105,7 @@ def _add_can_decode(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("can-decode", help="print the object-list cycles of a CAN log (BLF or ASC) with the ARS 408 DBC")
     p.add_argument("log", help="path of a .blf or .asc log written by the CAN output")
     p.set_defaults(func=_cmd_can_decode)
-# ---------------------------------------------------------------------------------------
+
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, help="number of frames (default: bench.frames of the config)")
     p.add_argument("--out", help="output directory for recording.h5 (default: recording.out_dir)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording.h5")
+    p.add_argument("--plot", action="store_true", help="write the recording's PNG plots (hil plot) at the end of the run")
+    add_set_option(p)
     p.set_defaults(func=_cmd_acquire)
 
     p = sub.add_parser("selftest", help="start the mock boards (or open --url) and print each board's HELLO")
@@ -122,13 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording", help="path of a recording.h5")
     p.set_defaults(func=_cmd_info)
 
-    p = sub.add_parser("plot", help="write PNG plots of a recording (range profile, targets, I/Q)")
+    p = sub.add_parser("plot", help="write PNG plots of a recording (range profile, targets, I/Q, V-f calibration)")
     p.add_argument("recording", help="path of a recording.h5")
     p.add_argument("--frame", type=int, default=-1, help="frame to show (default: the last)")
     p.add_argument("--out", help="directory for the PNGs (default: next to the recording)")
     p.set_defaults(func=_cmd_plot)
 
     _add_can_decode(sub)
+    # Commands in their own modules (hil/commands/): one line each here.
+    config_command.add_parser(sub)
+    process_command.add_parser(sub)
+    report_command.add_parser(sub)
     return parser
 
 
