@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from drivers.errors import DeviceError, LinkError, LinkTimeoutError
-from drivers.stream_assembly import AcquiredFrame
+from drivers.stream_assembly import AcquiredFrame, FrameStatus
 from hil.calibration import calibration_record
 from hil.methods import processing_plan
 from hil.output import SessionOutputs, open_outputs
@@ -47,6 +47,7 @@ class SessionResult:
     timing_s: dict[str, float] = field(default_factory=dict)  #: host time totals per stage
     frame_duration_s: float = 0.0
     reconnects: int = 0
+    clipped_frames: int = 0  #: complete frames whose samples hit full scale (recorded, no targets)
     #: Fault and recovery events, as written to the recording's ``events``.
     events: list[dict[str, Any]] = field(default_factory=list)
     #: Per board: the link's error counters, retries, timeouts, late answers, lost blocks.
@@ -84,7 +85,10 @@ class _Session:
     def take(self, frame: AcquiredFrame, index: int) -> None:
         """Process (if intact), record and report session frame ``index``."""
         t0 = time.thread_time()
-        targets = self.plan.process(frame.iq, index) if frame.valid else np.zeros(0, TARGET_DTYPE)
+        # Targets only from intact, unsaturated samples: a clipped frame is recorded (valid:
+        # every sample arrived) but its harmonics must not become targets.
+        usable = frame.valid and not frame.status & FrameStatus.CLIPPING
+        targets = self.plan.process(frame.iq, index) if usable else np.zeros(0, TARGET_DTYPE)
         t1 = time.thread_time()
         if self.writer is not None:
             self.writer.write_frame(
@@ -92,7 +96,7 @@ class _Session:
                 dropped_samples=frame.dropped_samples, targets=targets,
             )
         t2 = time.thread_time()
-        if frame.valid and self.outputs is not None:  # an invalid frame is never output
+        if usable and self.outputs is not None:  # an invalid or clipped frame is never output
             self.outputs.frame(index, index * self.interval, targets)
         t3 = time.thread_time()
         self.timing["processing"] += t1 - t0
@@ -105,6 +109,9 @@ class _Session:
             r.invalid_frames += 1
             r.problems.extend(f"frame {index}: {p}" for p in frame.problems)
             self.event("adc", "frame_invalid", "; ".join(frame.problems), frame=index)
+        elif not usable:
+            r.clipped_frames += 1
+            self.event("adc", "frame_clipped", "ADC at full scale: no targets from this frame", frame=index)
         else:
             r.targets_last_frame = targets
         if self.on_frame is not None:

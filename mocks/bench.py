@@ -86,6 +86,13 @@ class MockBench:
             raise
         self.injectors = {name: self.served[name].runner.inject_faults(f)
                           for name, f in self._faults.items() if f.any_frame_faults}
+        for name, f in self._faults.items():
+            if f.usb_stall_prob and self.served[name].kind == "usb":
+                self.served[name].extra.inject_stalls(f.usb_stall_prob, seed=scene.seed)
+        adc_faults = self._faults.get("adc")
+        self._clip_prob = adc_faults.clip_prob if adc_faults else 0.0
+        self._clip_rng = np.random.default_rng(np.random.SeedSequence(scene.seed, spawn_key=(0xC11B,)))
+        self.clipped_frames = 0  #: frames saturated by the clip_prob fault
 
     def _play_frame(self, mask: np.ndarray, tick_s: float, gate_delay_s: float, t0_s: float) -> FrameSamples:
         self._frames_played += 1
@@ -97,7 +104,21 @@ class MockBench:
             tick_period_s=tick_s, dac_code=self.modulator.codes_for_frame(n),
             element=self.switch.elements_for_frame(n), sample_mask=mask, gate_delay_s=gate_delay_s,
         )
-        return self.world.synthesize_frame(tables, t0_s)
+        samples = self.world.synthesize_frame(tables, t0_s)
+        if self._clip_prob and self._clip_rng.random() < self._clip_prob:
+            samples = self._saturate(samples)
+        return samples
+
+    def _saturate(self, samples: FrameSamples) -> FrameSamples:
+        """A burst drives the ADC into saturation for a quarter of the frame (clip_prob fault)."""
+        codes = samples.codes.copy()
+        n = codes.shape[0]
+        start = int(self._clip_rng.integers(0, max(1, n - n // 4)))
+        burst = codes[start:start + max(1, n // 4)]
+        burst[:] = np.where(burst >= 0, 32767, -32768)
+        self.clipped_frames += 1
+        return FrameSamples(iq=(codes[:, 0] + 1j * codes[:, 1]).astype(np.complex64) / np.float32(32768),
+                            codes=codes, clipped=True)
 
     def url(self, name: str) -> str:
         """Link URL of board ``name`` for :func:`drivers.links.open_link`."""

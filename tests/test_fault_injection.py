@@ -61,3 +61,50 @@ def test_injected_faults_are_all_detected_and_only_damaged_frames_are_invalid(tm
                 ref = _closed_form(rec, k)
                 corr = abs(np.vdot(ref, iq)) / (np.linalg.norm(ref) * np.linalg.norm(iq))
                 assert corr > 0.9999, (k, corr)
+
+
+def test_usb_endpoint_stalls_are_cleared_and_lose_nothing(tmp_path):
+    cfg = config_with(
+        links={"adc": "usb"}, waveform={"chirps": 8}, timing={"block_samples": 512},
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET], "faults": {"adc": {"usb_stall_prob": 0.05}}},
+        calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
+    )
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(20, out_path=tmp_path / "r.h5")
+        injected = bench.mock.served["adc"].extra.stalls
+        cleared = bench.adc.client.channel.link.stalls_cleared
+    assert result.ok and result.invalid_frames == 0, result.problems
+    assert injected > 0 and cleared == injected
+
+
+def test_can_error_frames_and_bus_off_are_counted_and_survived(tmp_path):
+    cfg = config_with(
+        links={"adc": "can", "switch": "can"}, waveform={"chirps": 4}, bench={"stall_timeout_s": 1.0},
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET],
+              "faults": {"adc": {"error_frame_prob": 0.2, "bus_off_prob": 0.1, "bus_off_s": 0.05}}},
+        calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
+    )
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(30, out_path=tmp_path / "r.h5")
+        c = bench.mock.injectors["adc"].counters
+        seen = bench.adc.client.channel.link.stats["error_frames"]
+    assert result.ok, result.error
+    assert c.error_frames > 0 and c.bus_offs > 0
+    assert seen == c.error_frames  # the host saw and ignored every one
+    assert result.invalid_frames == 0  # error frames and a short bus-off lose no data
+
+
+def test_clipped_frames_are_recorded_flagged_and_give_no_targets(tmp_path):
+    cfg = config_with(
+        waveform={"chirps": 8},
+        mock={"noise_rms": 0.001, "targets": [TARGET], "faults": {"adc": {"clip_prob": 0.3}}},
+    )
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(20, out_path=tmp_path / "r.h5")
+        clipped = bench.mock.clipped_frames
+    assert result.ok and 0 < clipped < 20
+    assert result.clipped_frames == clipped
+    with open_recording(tmp_path / "r.h5") as rec:
+        is_clipped = (rec.status & 4) != 0
+        assert int(is_clipped.sum()) == clipped and rec.valid.all()
+        assert (rec.n_targets[is_clipped] == 0).all() and (rec.n_targets[~is_clipped] >= 1).all()

@@ -151,6 +151,7 @@ class UsbLink(ByteLink):
         self.write_timeout = float(write_timeout)
         self._write_ms = _timeout_ms(write_timeout)
         self._reattach = False
+        self.stalls_cleared = 0  #: halted IN endpoints cleared (EPIPE on a read)
         self._dev = self._find(backend)
         try:
             self._open()
@@ -279,6 +280,13 @@ class UsbLink(ByteLink):
             n = self._dev.read(self._ep_in, self._rx, _timeout_ms(timeout))
         except usb.core.USBError as exc:
             if isinstance(exc, usb.core.USBTimeoutError) or exc.errno == errno.ETIMEDOUT:
+                return b""
+            if exc.errno == errno.EPIPE:  # the device halted the endpoint: clear it, read on
+                self.stalls_cleared += 1
+                try:
+                    self._dev.clear_halt(self._ep_in)
+                except usb.core.USBError as again:
+                    raise self._error(again, "clearing a halted IN endpoint") from again
                 return b""
             raise self._error(exc, "reading") from exc
         return bytes(memoryview(self._rx)[:n])

@@ -23,7 +23,8 @@ class BoardFaults:
     """Fault rates of one board's link (see ``mocks.phy.link_faults.LinkFaults``)."""
 
     PROBABILITIES: ClassVar[tuple[str, ...]] = ("bit_error_rate", "drop_prob", "duplicate_prob", "reorder_prob",
-                                                 "garbage_prob", "stall_prob")
+                                                 "garbage_prob", "stall_prob", "error_frame_prob", "bus_off_prob",
+                                                 "usb_stall_prob", "clip_prob")
 
     bit_error_rate: float = 0.0
     drop_prob: float = 0.0
@@ -35,6 +36,11 @@ class BoardFaults:
     stall_s: float = 0.5
     unplug_after_frames: int = 0
     replug_after_s: float = 0.5
+    error_frame_prob: float = 0.0
+    bus_off_prob: float = 0.0
+    bus_off_s: float = 0.2
+    usb_stall_prob: float = 0.0
+    clip_prob: float = 0.0
 
     @classmethod
     def from_reader(cls, t: TableReader) -> BoardFaults:
@@ -43,6 +49,7 @@ class BoardFaults:
         values["stall_s"] = t.number("stall_s", cls.stall_s, ge=0.0, le=60.0)
         values["unplug_after_frames"] = t.integer("unplug_after_frames", 0, ge=0)
         values["replug_after_s"] = t.number("replug_after_s", cls.replug_after_s, ge=0.0, le=600.0)
+        values["bus_off_s"] = t.number("bus_off_s", cls.bus_off_s, ge=0.0, le=60.0)
         return cls(**values)
 
     def as_dict(self) -> dict[str, Any]:

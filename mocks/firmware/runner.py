@@ -59,7 +59,8 @@ class BoardRunner:
             if self.detached:
                 return
             if self.injector is not None:
-                self.injector.transmit(wire, self._send, tag=("stream", frame.seq) if frame.is_stream else None)
+                self.injector.transmit(wire, self._send, tag=("stream", frame.seq) if frame.is_stream else None,
+                                       error_frame=getattr(self.end, "send_error_frame", None))
             else:
                 self._send(wire)
 

@@ -105,6 +105,15 @@ class CanIsotpDeviceEnd(DevicePacketEnd):
             return False
         return True
 
+    def send_error_frame(self) -> None:
+        """Put a CAN error frame on the bus (as a node does that saw a bus error).
+
+        It carries the board's identifier so that identifier filters pass it, as
+        SocketCAN's error mask would deliver it to a listening host."""
+        if not self._closed:
+            self._bus.send(can.Message(arbitration_id=self.tx_id, is_error_frame=True, is_extended_id=self.extended_id,
+                                       is_fd=self.fd, data=b""))
+
     def recv(self, timeout: float) -> bytes | None:
         if self._closed:
             return None

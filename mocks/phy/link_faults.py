@@ -53,7 +53,21 @@ class LinkFaults:
     unplug_after_frames : int
         The board drops off its link after this many radar frames (0 = never) ...
     replug_after_s : float
-        ... and comes back, power-cycled (tables and state lost), after this long (0 = never).
+        ... and comes back after this long (0 = never). The board keeps its power, tables
+        and run while away (a pulled cable); the host re-uploads anyway.
+    error_frame_prob : float
+        CAN only: probability per frame sent that an error frame precedes it on the bus.
+    bus_off_prob : float
+        CAN only: probability per frame sent that the board's controller goes bus-off
+        first (an error frame, then silent) ...
+    bus_off_s : float
+        ... for this long.
+    usb_stall_prob : float
+        USB only: probability per host bulk IN read that the endpoint halts (EPIPE) until
+        the host clears it; no data is lost.
+    clip_prob : float
+        ADC only: probability per frame that a burst saturates the ADC (a quarter of the
+        frame at full scale; the blocks say CLIPPING).
     seed : int
         Seed of the fault generator (mixed with the board's name).
     """
@@ -68,16 +82,26 @@ class LinkFaults:
     stall_s: float = 0.5
     unplug_after_frames: int = 0
     replug_after_s: float = 0.5
+    error_frame_prob: float = 0.0
+    bus_off_prob: float = 0.0
+    bus_off_s: float = 0.2
+    usb_stall_prob: float = 0.0
+    clip_prob: float = 0.0
     seed: int = 1
 
-    PROBABILITIES = ("bit_error_rate", "drop_prob", "duplicate_prob", "reorder_prob", "garbage_prob", "stall_prob")
+    PROBABILITIES = ("bit_error_rate", "drop_prob", "duplicate_prob", "reorder_prob", "garbage_prob", "stall_prob",
+                     "error_frame_prob", "bus_off_prob")
 
     def __post_init__(self) -> None:
         for name in self.PROBABILITIES:
             value = getattr(self, name)
             if not 0.0 <= value < 1.0:
                 raise ValueError(f"{name} = {value!r} must be in [0, 1)")
-        if self.garbage_bytes < 1 or self.stall_s < 0 or self.unplug_after_frames < 0 or self.replug_after_s < 0:
+        for name in ("usb_stall_prob", "clip_prob"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"{name} = {getattr(self, name)!r} must be in [0, 1)")
+        if (self.garbage_bytes < 1 or self.stall_s < 0 or self.unplug_after_frames < 0 or self.replug_after_s < 0
+                or self.bus_off_s < 0):
             raise ValueError(f"invalid fault settings {self!r}")
 
     @property
@@ -97,6 +121,8 @@ class FaultCounters:
     tx_reordered: int = 0
     garbage: int = 0  #: garbage insertions
     stalls: int = 0
+    error_frames: int = 0  #: CAN error frames put on the bus
+    bus_offs: int = 0
     rx_frames: int = 0
     rx_corrupted: int = 0
     rx_dropped: int = 0
@@ -140,11 +166,13 @@ class FaultInjector:
         self._stall = threading.Event()  # set: stop waiting (the link is closing)
 
     # -- board -> host -------------------------------------------------------------------
-    def transmit(self, wire: bytes, send: Callable[[bytes], bool | None], *, tag: object = None) -> None:
+    def transmit(self, wire: bytes, send: Callable[[bytes], bool | None], *, tag: object = None,
+                 error_frame: Callable[[], None] | None = None) -> None:
         """Send one encoded frame (``wire``) through ``send`` with the configured damage.
 
         ``tag`` names the frame (the runner passes ``("stream", seq)`` for stream blocks);
         the tags of frames lost, corrupted or delivered late are kept in :attr:`damaged`.
+        ``error_frame`` puts a CAN error frame on the bus (CAN links only).
         """
         f = self.faults
         with self._lock:
@@ -154,6 +182,15 @@ class FaultInjector:
             if f.stall_prob and rng.random() < f.stall_prob:
                 c.stalls += 1
                 self._stall.wait(f.stall_s)
+            if error_frame is not None:  # a CAN node: error frames and bus-off
+                if f.bus_off_prob and rng.random() < f.bus_off_prob:
+                    c.bus_offs += 1
+                    c.error_frames += 1
+                    error_frame()
+                    self._stall.wait(f.bus_off_s)
+                if f.error_frame_prob and rng.random() < f.error_frame_prob:
+                    c.error_frames += 1
+                    error_frame()
             if f.drop_prob and rng.random() < f.drop_prob:
                 c.tx_dropped += 1
                 self.damaged.append(tag)

@@ -134,6 +134,9 @@ class MockUsbDevice:
         self._claims: dict[int, _Handle] = {}  # interface number -> the claiming handle
         self.claim_log: list[tuple[str, int]] = []
         self._in = BulkInFifo(buffer_bytes)
+        self._halted = False  # the IN endpoint is halted until the host clears it
+        self._stall_prob, self._stall_rng = 0.0, None
+        self.stalls = 0  #: IN endpoint halts injected
         self._out = BulkOutFifo(buffer_bytes, max_packet, rx_transfer_size)
         self.device_end: DeviceByteEnd = BulkDeviceEnd(self._in, self._out, self.unplug)
         bulk = usb.util.ENDPOINT_TYPE_BULK
@@ -199,6 +202,21 @@ class MockUsbDevice:
     def in_waits(self) -> int:
         """Firmware writes that waited for the host to read (the IN FIFO was full)."""
         return self._in.waits
+
+    def inject_stalls(self, probability: float, *, seed: int) -> None:
+        """Halt the bulk IN endpoint on a host read with ``probability`` (EPIPE until cleared)."""
+        import numpy as np
+
+        self._stall_prob = float(probability)
+        self._stall_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x57A1,)))
+
+    def _maybe_halt(self) -> None:
+        """Raise EPIPE if the IN endpoint is (or now becomes) halted."""
+        if not self._halted and self._stall_prob and self._stall_rng.random() < self._stall_prob:
+            self._halted = True
+            self.stalls += 1
+        if self._halted:
+            raise usb_error(_lu.LIBUSB_ERROR_PIPE)
 
     def wait_in_drained(self, timeout_s: float) -> bool:
         """Wait until the host has read everything the firmware queued (or ``timeout_s``)."""
@@ -376,6 +394,7 @@ class MockUsbBackend(usb.backend.IBackend):
         generation = dev._check(dev_handle)
         if ep != EP_IN:
             raise usb_error(_lu.LIBUSB_ERROR_INVALID_PARAM)
+        dev._maybe_halt()
         view = memoryview(buff).cast("B")
         size, mps = len(view), dev.max_packet
         limit = size if size < mps else size - size % mps  # whole packets when one fits
@@ -404,6 +423,8 @@ class MockUsbBackend(usb.backend.IBackend):
         dev_handle.device._check(dev_handle)
         if ep not in (EP_OUT, EP_IN):
             raise usb_error(_lu.LIBUSB_ERROR_INVALID_PARAM)
+        if ep == EP_IN:
+            dev_handle.device._halted = False
 
     def reset_device(self, dev_handle):
         generation = dev_handle.device._check(dev_handle)
