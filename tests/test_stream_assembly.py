@@ -152,3 +152,17 @@ def test_a_device_drop_is_charged_to_the_frames_whose_samples_it_covers():
     assert [f.valid for f in frames] == [False, False, False, True]
     np.testing.assert_array_equal(frames[2].iq[2:], iq[2, 2:])
     assert asm.lost_blocks == 0
+
+
+def test_the_end_of_run_block_charges_drops_after_the_last_block_to_their_frames():
+    # Frames 0 and 1 arrive; the board drops frames 2 and 3 in its FIFO and, having no
+    # later block to announce them in, sends the end-of-run block (docs/protocol.md 9.1).
+    blocks, iq = _blocks(2, np.random.default_rng(12))
+    end = StreamBlock(sample_format=int(SampleFormat.CI16), status=int(StreamStatus.OVERFLOW | StreamStatus.FRAME_END),
+                      sample_count=0, block_counter=len(blocks), first_sample_index=4 * N, dropped=2 * N,
+                      frame_index=4, samples=b"")
+    frames, asm = _run(blocks + [end])
+    assert [(f.index, f.valid) for f in frames] == [(0, True), (1, True), (2, False), (3, False)]
+    assert all(f.status == FrameStatus.OVERFLOW and f.dropped_samples == N for f in frames[2:])
+    np.testing.assert_array_equal(frames[1].iq, iq[1])
+    assert asm.lost_blocks == 0
