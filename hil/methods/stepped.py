@@ -1,8 +1,8 @@
 """Stepped-frequency sweep (US 8,232,914 B2, claims 1-2): one frequency step per sample.
 
-Waveform: :class:`SteppedSweep`. Processing: range FFT over the steps of each sweep,
-non-coherent integration over sweeps, CFAR, sub-bin interpolation
-(:class:`hil.processing.ProcessingPlan`).
+Waveform: :class:`SteppedSweep`. Processing (:class:`SteppedPlan`): range FFT over the
+steps of each sweep, non-coherent integration over sweeps, CFAR, sub-bin interpolation
+(:class:`hil.processing.ProcessingPlan`), plus the seed's beat-frequency axis (Eq. 9).
 """
 from __future__ import annotations
 
@@ -11,12 +11,13 @@ from typing import ClassVar
 
 import numpy as np
 
+from hil.constants import C
 from hil.methods import register_method
 from hil.processing import ProcessingPlan
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
-__all__ = ["SteppedSweep"]
+__all__ = ["SteppedSweep", "SteppedPlan"]
 
 
 @register_waveform
@@ -89,4 +90,34 @@ class SteppedSweep(Waveform):
 
 
 
-register_method(SteppedSweep, ProcessingPlan)
+class SteppedPlan(ProcessingPlan):
+    """:class:`~hil.processing.ProcessingPlan` of a stepped sweep, with the Eq. 9 beat axis.
+
+    With one step per sample the received tone ``exp(j 2 pi f_n tau)`` advances by
+    ``2 pi df tau`` per sample period ``dt``: a beat frequency ``fp = (df / dt) tau`` in
+    time (FIG. 3-4), and Eq. 9 ``Range = (c / 2) (T / (n df)) fp`` turns it back into range
+    (``n df / T = df / dt`` is the sweep rate).
+
+    Attributes
+    ----------
+    sweep_rate_hz_per_s : float
+        ``df / dt`` when the FFT inputs are equally spaced in time (NaN otherwise, e.g. a
+        permuted order, where the samples carry no beat tone in time).
+    """
+
+    def __init__(self, schedule, **options) -> None:
+        super().__init__(schedule, **options)
+        t = schedule.t_s[self.range_plan.index_map]
+        dt = np.diff(t, axis=1)
+        uniform = dt.size > 0 and np.allclose(dt, dt.flat[0], rtol=1e-9, atol=0.0) and dt.flat[0] > 0
+        self.sweep_rate_hz_per_s = self.range_plan.step_hz / float(dt.flat[0]) if uniform else float("nan")
+
+    @property
+    def beat_hz(self) -> np.ndarray | None:
+        """Beat frequency of each range bin, ``fp = 2 R (n df / T) / c`` (Eq. 9), Hz, or None."""
+        if not np.isfinite(self.sweep_rate_hz_per_s):
+            return None
+        return 2.0 * self.range_plan.range_m * self.sweep_rate_hz_per_s / C
+
+
+register_method(SteppedSweep, SteppedPlan)
