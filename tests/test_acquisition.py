@@ -64,17 +64,16 @@ def test_default_bench_reports_the_scene_targets(tmp_path):
         result = bench.acquire(3, out_path=tmp_path / "r.h5")
         bin_m = C / (2 * bench.config.waveform.bandwidth_hz)
         truth = [(t.range_m, t.velocity_mps) for t in bench.config.mock.targets]
-        wf = bench.config.waveform
-        chirp_s = wf.samples_per_chirp / bench.config.timing.sample_rate_hz
-        f_c = wf.f_start_hz + wf.bandwidth_hz / 2
     assert result.ok and result.invalid_frames == 0
     found = result.targets_last_frame["range_m"]
-    # Frame 2 is centred 2.5 frame durations after t = 0. An FMCW beat also carries the
-    # Doppler shift 2 v f_c / c, which reads as a range offset v f_c T_chirp / B.
+    # Frame 2 is centred 2.5 frame durations after t = 0. The FMCW beat's Doppler shift
+    # 2 v f_c / c (a range offset v f_c T_chirp / B) is corrected with the measured velocity.
     t_mid = 2.5 * result.frame_duration_s
     for r0, v in truth:
-        expected = r0 + v * t_mid + v * f_c * chirp_s / wf.bandwidth_hz
-        assert np.min(np.abs(found - expected)) < 0.25 * bin_m, (expected, found)
+        expected = r0 + v * t_mid
+        k = int(np.argmin(np.abs(found - expected)))
+        assert abs(found[k] - expected) < 0.1 * bin_m, (expected, found)
+        assert abs(result.targets_last_frame["velocity_mps"][k] - v) < 0.1, (v, result.targets_last_frame)
 
 
 ASSIGNMENTS = [

@@ -1,7 +1,11 @@
 """FMCW sawtooth: up-chirps as a staircase of one frequency step per tick.
 
-Waveform: :class:`FmcwSawtooth`. Processing: per-chirp range FFT, non-coherent
-integration over chirps, CFAR, sub-bin interpolation (:class:`hil.processing.ProcessingPlan`).
+Waveform: :class:`FmcwSawtooth`. Processing (:class:`FmcwPlan`): per-chirp range FFT,
+non-coherent integration over chirps, CFAR, sub-bin interpolation
+(:class:`hil.processing.ProcessingPlan`); then, at each detected peak, a Doppler FFT over
+the chirps of each element (velocity modulo the per-element span, unfolded with the range
+walk across the frame) and the range corrected for range-Doppler coupling
+(docs/methods.md, "fmcw_sawtooth").
 """
 from __future__ import annotations
 
@@ -10,12 +14,14 @@ from typing import ClassVar
 
 import numpy as np
 
+from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.processing import ProcessingPlan
+from hil.processing import ProcessingPlan, RangeProfile, make_targets
+from hil.processing.doppler import DopplerPlan, peak_offset, unfold
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
-__all__ = ["FmcwSawtooth"]
+__all__ = ["FmcwSawtooth", "FmcwPlan"]
 
 
 @register_waveform
@@ -83,5 +89,81 @@ class FmcwSawtooth(Waveform):
         return repeat_period(chirp, self.chirps, self.elements)
 
 
+class FmcwPlan(ProcessingPlan):
+    """Range, radial velocity and coupling-corrected range of a sawtooth FMCW frame.
 
-register_method(FmcwSawtooth, ProcessingPlan)
+    Parameters are those of :class:`~hil.processing.ProcessingPlan`; the Doppler FFT uses
+    the same window (4x zero padded).
+
+    Notes
+    -----
+    The beat of a target at range ``R`` moving at ``v`` is ``f_b = S 2 R / c + 2 v f_c / c``
+    (``S`` chirp slope), so the range FFT reads ``R + v f_c / S``; that term is removed
+    once ``v`` is known. The velocity comes from the slow-time phase of the peak's range
+    bin over one element's chirps (span ``c / (2 f_c PRI)``, PRI = chirp period times the
+    number of elements cycled); the fold is chosen by the range walk between the first and
+    the second half of the frame's chirps (``dR / dt``), which needs ``sigma_R`` well below
+    ``span * T_frame / 4``. With one chirp per element the velocity is NaN.
+    """
+
+    def __init__(self, schedule, **options) -> None:
+        super().__init__(schedule, **options)
+        rp = self.range_plan
+        first = rp.index_map[:, 0]
+        t_chirp = schedule.t_s[first]
+        elements = np.unique(rp.chirp_element)
+        rows = [np.flatnonzero(rp.chirp_element == e) for e in elements]
+        n_per = min(r.size for r in rows)
+        self._rows = np.stack([r[:n_per] for r in rows])  # (n_elements, n_per) chirp indices
+        self.doppler: DopplerPlan | None = None
+        if n_per >= 2:
+            pri = np.diff(t_chirp[self._rows], axis=1)
+            if np.allclose(pri, pri.flat[0], rtol=1e-9, atol=0.0):
+                # A few chirps: the window may leave too little to interpolate; boxcar then.
+                for window in (rp.window_name, "boxcar"):
+                    try:
+                        self.doppler = DopplerPlan(n_per, float(pri.flat[0]), rp.center_freq_hz, window=window)
+                        break
+                    except ConfigError:
+                        continue
+        half = rp.n_chirps // 2
+        self._halves = (slice(0, half), slice(half, 2 * half))
+        self._walk_dt = float(t_chirp[half:2 * half].mean() - t_chirp[:half].mean()) if half else float("nan")
+        self.coupling_s = rp.center_freq_hz / rp.slope_hz_per_s  # R_apparent - R = v * coupling_s
+
+    def process(self, iq, frame_index: int) -> np.ndarray:
+        """Process one frame (see :meth:`ProcessingPlan.process`); ``velocity_mps`` filled in."""
+        x = np.asarray(iq)
+        if x.ndim != 1:
+            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        spectrum = self.range_plan.spectrum(x, out=self._spectrum)
+        power = self.detector.integrate(spectrum)
+        found = self.detector.peaks(power)
+        self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power,
+                                         self.detector.cfar.threshold)
+        velocity = self._velocity(spectrum, found.bin)
+        range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s
+        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+
+    def _velocity(self, spectrum: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        if self.doppler is None or bins.size == 0:
+            return np.full(bins.size, np.nan)
+        # One gather of the 5 bins around each peak on every chirp; all else works on it.
+        cols = (bins[:, None] + np.arange(-2, 3)) % self.range_plan.n_fft
+        near = spectrum[:, cols]  # (chirps, peaks, 5)
+        v_alias = self.doppler.velocity(near[self._rows, :, 2].transpose(2, 0, 1))
+        if not np.isfinite(self._walk_dt):
+            return v_alias
+        near_power = near.real.astype(np.float64) ** 2 + near.imag.astype(np.float64) ** 2
+        ranges = []
+        for h in self._halves:  # each half's own peak near the frame's: a fast target crosses bins
+            p5 = near_power[h].mean(axis=0)
+            k = 1 + np.argmax(p5[:, 1:4], axis=1)
+            around = np.take_along_axis(p5, k[:, None] + np.array([-1, 0, 1]), axis=1)
+            delta, _ = peak_offset(self.range_plan.kernel, around)
+            ranges.append((bins + k - 2 + delta) * self.range_plan.bin_m)
+        v_walk = (ranges[1] - ranges[0]) / self._walk_dt
+        return unfold(v_alias, v_walk, self.doppler.span_mps)
+
+
+register_method(FmcwSawtooth, FmcwPlan)
