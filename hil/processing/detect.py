@@ -53,7 +53,9 @@ from scipy.optimize import brentq
 from scipy.special import betaincinv, betaln, gammaincc, gammaincinv
 
 from hil.errors import ConfigError
+from hil.constants import C
 from hil.processing.range import RangePlan
+from hil.processing.spurs import grid_spur_spectrum
 
 __all__ = ["ca_cfar_alpha", "os_cfar_alpha", "Cfar", "Detections", "Detector"]
 
@@ -293,6 +295,11 @@ class Detector:
         self.max_targets = max_targets
         self.sidelobe_margin_db = sidelobe_margin_db
         self._margin_factor = None if sidelobe_margin_db is None else 10.0 ** (sidelobe_margin_db / 10.0)
+        # Spurs of the schedule's DAC-quantised frequency grid (hil.processing.spurs), per unit delay.
+        rp = range_plan
+        freq = getattr(rp, "processing_freq_hz", None)
+        self._spur = None if freq is None else grid_spur_spectrum(freq, rp.window, rp.n_fft,
+                                                                  spread=max(1, int(round(rp.zero_pad))))
 
     @staticmethod
     def integrate(spectrum: np.ndarray) -> np.ndarray:
@@ -328,6 +335,10 @@ class Detector:
         gap -= half
         leak = self.range_plan.kernel.sidelobe_envelope(gap)
         leak *= leak
+        if self._spur is not None:  # plus the known DAC spurs of a peak at delay 2 R / c
+            tau = 2.0 * position * self.range_plan.bin_m / C
+            spur = self._spur[np.rint(gap).astype(np.int64) % self.range_plan.n_fft] * (2 * np.pi * tau[:, None])
+            leak += spur * spur
         stronger = level[:, None]
         leak *= stronger
         leak *= self._margin_factor

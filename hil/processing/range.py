@@ -143,6 +143,7 @@ class RangePlan:
         self.chirp_phase = schedule.phase[self.index_map[:, 0]].copy()
 
         freq = schedule.freq_hz[self.index_map]
+        self.processing_freq_hz = freq  # commanded frequency of each FFT input (DAC spurs)
         self.center_freq_hz = float(schedule.freq_hz.mean())
         if self.mode == "fmcw":
             t = schedule.t_s[self.index_map]

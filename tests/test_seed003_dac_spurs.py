@@ -1,0 +1,50 @@
+"""No ghost targets from the DAC: a single strong target gives exactly one target, every kind.
+
+Whole DAC codes leave each commanded frequency up to half a code step off the uniform grid,
+in a repeating pattern; its spurs sit 40-65 dB below a strong target (hil.processing.spurs)
+and used to be reported as targets."""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+
+from hil.bench import Bench
+from hil.config import load_config_text
+from hil.methods import METHODS
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+KINDS = {"fmcw_sawtooth": None, "stepped": "stepped.toml", "stepped_seed": "stepped_seed.toml"}
+
+
+def _single_target_config(example: str | None, range_m: float):
+    if example is None:
+        from importlib import resources
+        text = resources.files("hil").joinpath("defaults/default.toml").read_text()
+    else:
+        text = (EXAMPLES / example).read_text()
+    d = tomllib.loads(text)
+    # 0.3 full scale over 3e-4 RMS noise: ~60 dB SNR per chirp after the FFT.
+    d["mock"].update(realtime=False, noise_rms=3e-4,
+                     targets=[{"range_m": range_m, "velocity_mps": 0.0, "amplitude": 0.3}])
+    d["processing"]["min_range_m"] = 0.5
+    return load_config_text(tomli_w.dumps(d), source=f"<{example or 'default'} single target>")
+
+
+def test_every_registered_kind_is_covered():
+    assert set(METHODS) <= set(KINDS) | {"stepped_seed"}, sorted(METHODS)
+
+
+@pytest.mark.parametrize("range_m", [8.0, 33.0, 60.0])
+@pytest.mark.parametrize("name", sorted(KINDS))
+def test_a_single_strong_target_is_exactly_one_target(name, range_m):
+    cfg = _single_target_config(KINDS[name], range_m)
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(1)
+    rows = result.targets_last_frame
+    assert len(rows) == 1, (name, range_m, rows[["range_m", "power_db"]])
+    assert abs(rows["range_m"][0] - range_m) < 0.05
+    assert np.isfinite(rows["power_db"][0])
