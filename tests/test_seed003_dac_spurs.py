@@ -17,7 +17,8 @@ from hil.config import load_config_text
 from hil.methods import METHODS
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-KINDS = {"fmcw_sawtooth": None, "stepped": "stepped.toml", "stepped_seed": "stepped_seed.toml"}
+KINDS = {"fmcw_sawtooth": None, "stepped": "stepped.toml", "stepped_seed": "stepped_seed.toml",
+         "pn_stepped": "pn_stepped.toml"}
 
 
 def _single_target_config(example: str | None, range_m: float):

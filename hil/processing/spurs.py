@@ -58,3 +58,67 @@ def grid_spur_spectrum(freq_hz: ArrayLike, window: ArrayLike, n_fft: int, *, spr
     spec = scipy.fft.fft(e * (w / w.sum()), n=int(n_fft), axis=-1)
     g = np.sqrt(np.mean(np.abs(spec) ** 2, axis=0))
     return maximum_filter1d(g, size=2 * int(spread) + 1, mode="wrap")
+
+
+def motion_spur_spectrum(t_s: ArrayLike, doppler_hz: ArrayLike, window: ArrayLike, n_fft: int, *,
+                         spread: int = 1) -> np.ndarray:
+    """Response of a rearranged sweep to a moving target, per unit amplitude, around its bin.
+
+    A target moving at ``v`` adds the phase ``2 pi f_D t`` to each sample (``f_D = 2 v f_c
+    / c``). In a time-ordered sweep that is a ramp over the steps (a shift of the peak); in
+    a permuted order the ramp is scrambled and spreads into sidelobes
+    ``|FFT(w exp(j 2 pi f_D t_k))| / sum(w)``, ``t_k`` the instant step ``k`` was sampled.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Sample instant of each FFT input (processing order), s.
+    doppler_hz : array_like, shape (n_peaks,)
+        Doppler frequency of each peak, Hz.
+    window : array_like, shape (n,)
+    n_fft : int
+    spread : int, optional
+        Bins of the local maximum each side. Default 1.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_peaks, n_fft)
+        Magnitude ``d`` bins from each peak, relative to a stationary target's peak.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    t = t - t.mean()
+    w = np.asarray(window, dtype=np.float64)
+    f = np.atleast_1d(np.asarray(doppler_hz, dtype=np.float64))
+    ramp = np.exp(2j * np.pi * f[:, None] * t[None, :]) * (w / w.sum())
+    mag = np.abs(scipy.fft.fft(ramp, n=int(n_fft), axis=-1))
+    mag /= np.maximum(mag.max(axis=-1, keepdims=True), np.finfo(float).tiny)  # peak-normalised
+    return maximum_filter1d(mag, size=2 * int(spread) + 1, axis=-1, mode="wrap")
+
+
+def explained_peaks(position: ArrayLike, bin_power: ArrayLike, level: ArrayLike, response: np.ndarray, *,
+                    margin_db: float = 6.0) -> np.ndarray:
+    """Keep-mask of peaks that no stronger peak's known response explains.
+
+    Parameters
+    ----------
+    position : array_like, shape (n_peaks,)
+        Peak positions, FFT bins (fractional).
+    bin_power, level : array_like, shape (n_peaks,)
+        Power at the peak's bin and its scalloping-corrected level.
+    response : numpy.ndarray, shape (n_peaks, n_fft)
+        Magnitude response of each peak at ``d`` bins from it (peak-normalised).
+    margin_db : float, optional
+        A peak must exceed the stronger peak's response by this much to be kept.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+    """
+    pos = np.asarray(position, dtype=np.float64)
+    pw = np.asarray(bin_power, dtype=np.float64)
+    lv = np.asarray(level, dtype=np.float64)
+    n_fft = response.shape[-1]
+    gap = np.rint(pos[None, :] - pos[:, None]).astype(np.int64) % n_fft  # [i, j]: from i to j
+    leak = np.take_along_axis(response, gap, axis=1) ** 2 * lv[:, None] * 10.0 ** (margin_db / 10.0)
+    hidden = (lv[:, None] > lv[None, :]) & (pw[None, :] < leak)
+    return ~np.any(hidden, axis=0)

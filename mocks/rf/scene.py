@@ -128,11 +128,16 @@ class CwInterferer:
         Amplitude, fraction of full scale.
     phase_rad : float
         Phase at ``t = 0``, rad.
+    on_s, off_s : float, optional
+        The tone is present for absolute times ``on_s <= t < off_s`` (an emitter switched
+        on, or off, part-way through a sweep). Default: always.
     """
 
     offset_hz: float
     amplitude: float
     phase_rad: float = 0.0
+    on_s: float = -math.inf
+    off_s: float = math.inf
 
     def __post_init__(self) -> None:
         for name in ("offset_hz", "amplitude", "phase_rad"):
@@ -140,10 +145,17 @@ class CwInterferer:
                 raise RfModelError(f"CwInterferer.{name}={getattr(self, name)!r} is not finite")
         if self.amplitude < 0.0:
             raise RfModelError(f"CwInterferer.amplitude={self.amplitude!r} must be >= 0")
+        if math.isnan(self.on_s) or math.isnan(self.off_s) or not self.on_s < self.off_s:
+            raise RfModelError(f"CwInterferer on_s={self.on_s!r} must be before off_s={self.off_s!r}")
 
     def baseband(self, frame_t0_s: float, t_local_s: np.ndarray) -> np.ndarray:
-        """Tone samples at ``frame_t0_s + t_local_s`` (complex128)."""
+        """Tone samples at ``frame_t0_s + t_local_s`` (complex128; 0 outside ``[on_s, off_s)``)."""
+        t_local = np.asarray(t_local_s, dtype=np.float64)
         # Reduce the frame-start phase to cycles mod 1 first: f * t0 grows without bound.
         cycles0 = math.fmod(self.offset_hz * frame_t0_s, 1.0)
-        cycles = cycles0 + self.offset_hz * np.asarray(t_local_s, dtype=np.float64)
-        return self.amplitude * np.exp(1j * (2.0 * np.pi * cycles + self.phase_rad))
+        cycles = cycles0 + self.offset_hz * t_local
+        tone = self.amplitude * np.exp(1j * (2.0 * np.pi * cycles + self.phase_rad))
+        if math.isfinite(self.on_s) or math.isfinite(self.off_s):
+            t = frame_t0_s + t_local
+            tone[(t < self.on_s) | (t >= self.off_s)] = 0.0
+        return tone
