@@ -16,10 +16,9 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.constants import C
 from hil.processing import ProcessingPlan, RangeProfile, make_targets
-from hil.processing.doppler import DopplerPlan
-from hil.processing.spurs import explained_peaks, motion_spur_spectrum
+from hil.processing.doppler import element_doppler
+from hil.processing.spurs import velocity_and_motion_sidelobes
 from hil.processing.rearrange import rearrangement_index
 from hil.schedule.pn import pn_order
 from hil.schedule.types import TickPlan
@@ -133,7 +132,7 @@ class PnPlan(ProcessingPlan):
                               f"{wf.get('code')} pattern; cannot rearrange")
         self.pattern = pattern
         self._t_in_order = schedule.t_s[rp.index_map[0]]
-        self.doppler = _sweep_doppler(rp, schedule)
+        self.doppler = element_doppler(rp, schedule.t_s[rp.index_map[:, 0]])
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame; ``velocity_mps`` from the sweep-to-sweep phase (NaN with one sweep per element).
@@ -150,39 +149,8 @@ class PnPlan(ProcessingPlan):
         power = self.detector.integrate(spectrum)
         found = self.detector.peaks(power)
         self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
-        velocity = np.full(found.bin.size, np.nan)
-        if self.doppler is not None and found.bin.size:
-            plan, rows = self.doppler
-            velocity = plan.velocity(spectrum[rows][:, :, found.bin].transpose(2, 0, 1))
-            if found.bin.size > 1:
-                f_d = 2.0 * velocity * rp.center_freq_hz / C
-                response = motion_spur_spectrum(self._t_in_order, f_d, rp.window, rp.n_fft,
-                                                spread=max(1, int(round(rp.zero_pad))))
-                level = 10.0 ** (found.power_db / 10.0)
-                keep = explained_peaks(found.bin + found.delta, power[found.bin], level, response)
-                found = type(found)(*(a[keep] for a in found))
-                velocity = velocity[keep]
+        found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
         return make_targets(int(frame_index), found.range_m, found.power_db, velocity_mps=velocity)
-
-
-def _sweep_doppler(rp, schedule):
-    """Doppler plan over each element's sweeps and their chirp indices, or None (one sweep each)."""
-    first_t = schedule.t_s[rp.index_map[:, 0]]
-    elements = np.unique(rp.chirp_element)
-    rows = [np.flatnonzero(rp.chirp_element == e) for e in elements]
-    n_per = min(r.size for r in rows)
-    if n_per < 2:
-        return None
-    rows = np.stack([r[:n_per] for r in rows])
-    pri = np.diff(first_t[rows], axis=1)
-    if not np.allclose(pri, pri.flat[0], rtol=1e-9, atol=0.0):
-        return None
-    for window in (rp.window_name, "boxcar"):
-        try:
-            return DopplerPlan(n_per, float(pri.flat[0]), rp.center_freq_hz, window=window), rows
-        except ConfigError:
-            continue
-    return None
 
 
 register_method(PnStepped, PnPlan)

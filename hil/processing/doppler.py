@@ -21,7 +21,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.range import WindowKernel
 
-__all__ = ["DopplerPlan", "unfold", "peak_offset"]
+__all__ = ["DopplerPlan", "unfold", "peak_offset", "element_doppler"]
 
 
 def peak_offset(kernel: WindowKernel, around: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,3 +129,38 @@ class DopplerPlan:
         delta, _ = peak_offset(self.kernel, around)
         nu = (b + delta + self.n_fft / 2) % self.n_fft - self.n_fft / 2  # signed bins
         return nu * self.bin_mps
+
+
+def element_doppler(range_plan, chirp_t_s: ArrayLike) -> tuple[DopplerPlan, np.ndarray] | None:
+    """Doppler plan over each element's chirps/sweeps of a range plan, and their indices.
+
+    Parameters
+    ----------
+    range_plan : RangePlan
+        Gives ``chirp_element``, ``center_freq_hz`` and ``window_name``.
+    chirp_t_s : array_like, shape (n_chirps,)
+        Time of each chirp/sweep (e.g. its first FFT input), s.
+
+    Returns
+    -------
+    (DopplerPlan, rows) or None
+        ``rows`` (n_elements, n_per): chirp indices of each element, equally many. None when
+        an element has a single chirp or the chirps are not equally spaced; the range
+        window, or boxcar if too few chirps for it.
+    """
+    t = np.asarray(chirp_t_s, dtype=np.float64)
+    elements = np.unique(range_plan.chirp_element)
+    rows = [np.flatnonzero(range_plan.chirp_element == e) for e in elements]
+    n_per = min(r.size for r in rows)
+    if n_per < 2:
+        return None
+    stacked = np.stack([r[:n_per] for r in rows])
+    pri = np.diff(t[stacked], axis=1)
+    if not np.allclose(pri, pri.flat[0], rtol=1e-9, atol=0.0):
+        return None
+    for window in (range_plan.window_name, "boxcar"):
+        try:
+            return DopplerPlan(n_per, float(pri.flat[0]), range_plan.center_freq_hz, window=window), stacked
+        except ConfigError:
+            continue
+    return None

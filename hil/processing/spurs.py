@@ -21,7 +21,8 @@ import scipy.fft
 from numpy.typing import ArrayLike
 from scipy.ndimage import maximum_filter1d
 
-__all__ = ["grid_spur_spectrum", "grid_error_hz"]
+__all__ = ["grid_spur_spectrum", "grid_error_hz", "motion_spur_spectrum", "explained_peaks",
+           "velocity_and_motion_sidelobes"]
 
 
 def grid_error_hz(freq_hz: ArrayLike) -> np.ndarray:
@@ -122,3 +123,44 @@ def explained_peaks(position: ArrayLike, bin_power: ArrayLike, level: ArrayLike,
     leak = np.take_along_axis(response, gap, axis=1) ** 2 * lv[:, None] * 10.0 ** (margin_db / 10.0)
     hidden = (lv[:, None] > lv[None, :]) & (pw[None, :] < leak)
     return ~np.any(hidden, axis=0)
+
+
+def velocity_and_motion_sidelobes(found, spectrum: np.ndarray, power: np.ndarray, range_plan, doppler,
+                                  t_in_order: ArrayLike):
+    """Velocity of each detected peak of a permuted-order sweep, and the peaks its motion explains dropped.
+
+    Parameters
+    ----------
+    found : hil.processing.Detections
+        Peaks of the frame.
+    spectrum : numpy.ndarray, shape (n_chirps, n_fft)
+    power : numpy.ndarray, shape (n_fft,)
+    range_plan : RangePlan
+    doppler : (DopplerPlan, rows) or None
+        From :func:`hil.processing.doppler.element_doppler`; None: velocity NaN, nothing dropped.
+    t_in_order : array_like, shape (n,)
+        Sample instant of each FFT input of one sweep, s.
+
+    Returns
+    -------
+    found : Detections
+        The peaks kept.
+    velocity : numpy.ndarray
+        Their velocity, m/s (modulo the Doppler plan's span).
+    """
+    from hil.constants import C
+
+    velocity = np.full(found.bin.size, np.nan)
+    if doppler is None or found.bin.size == 0:
+        return found, velocity
+    plan, rows = doppler
+    velocity = plan.velocity(spectrum[:, found.bin][rows].transpose(2, 0, 1))
+    if found.bin.size > 1:
+        f_d = 2.0 * velocity * range_plan.center_freq_hz / C
+        response = motion_spur_spectrum(t_in_order, f_d, range_plan.window, range_plan.n_fft,
+                                        spread=max(1, int(round(range_plan.zero_pad))))
+        level = 10.0 ** (found.power_db / 10.0)
+        keep = explained_peaks(found.bin + found.delta, power[found.bin], level, response)
+        found = type(found)(*(a[keep] for a in found))
+        velocity = velocity[keep]
+    return found, velocity
