@@ -12,7 +12,7 @@ from hil.bench import Bench
 from hil.config import load_config_text
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-NAMES = ["stepped_seed", "pn_stepped", "bitreversed"]
+NAMES = ["stepped_seed", "pn_stepped", "bitreversed", "band_hop"]
 
 
 def run_example(name: str, frames: int = 2, **mock):

@@ -18,7 +18,7 @@ import numpy as np
 from hil.errors import ConfigError
 from hil.methods import register_method
 from hil.processing import ProcessingPlan, RangeProfile, make_targets
-from hil.processing.doppler import element_doppler
+from hil.processing.doppler import coupling_s, element_doppler
 from hil.processing.radix2 import bit_reverse_permutation, fft_bitreversed_input
 from hil.processing.spurs import velocity_and_motion_sidelobes
 from hil.schedule.types import TickPlan
@@ -111,6 +111,7 @@ class BitReversedPlan(ProcessingPlan):
         self._arrival_window = (rp.window / rp.window.sum())[bitrev].astype(np.complex64)
         self._t_in_order = schedule.t_s[rp.index_map[0]]
         self.doppler = element_doppler(rp, schedule.t_s[rp.index_map[:, 0]])
+        self.coupling_s = coupling_s(self._t_in_order, rp.center_freq_hz, rp.step_hz)
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame (as :meth:`ProcessingPlan.process`; velocity from the sweeps)."""
@@ -124,7 +125,8 @@ class BitReversedPlan(ProcessingPlan):
         found = self.detector.peaks(power)
         self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
         found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
-        return make_targets(int(frame_index), found.range_m, found.power_db, velocity_mps=velocity)
+        range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s  # range-Doppler coupling
+        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
 
 
 register_method(BitReversed, BitReversedPlan)

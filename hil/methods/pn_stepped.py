@@ -2,7 +2,7 @@
 
 Waveform: :class:`PnStepped` — the ``steps`` frequencies of a stepped sweep sent in the
 order of an LFSR-generated pattern (M-sequence or Gold code, :mod:`hil.schedule.pn`).
-Processing (:class:`PnPlan`): the received samples are rearranged by the stored pattern
+Processing (:class:`hil.processing.permuted.PermutedSweepPlan`): the received samples are rearranged by the stored pattern
 (:func:`hil.processing.rearrange.rearrangement_index`) into step order, then processed as
 a stepped sweep (range FFT, integration, CFAR, sub-bin interpolation). A CW interferer
 that is a tone in time is scattered over all range bins by the rearrangement.
@@ -16,15 +16,12 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.processing import ProcessingPlan, RangeProfile, make_targets
-from hil.processing.doppler import element_doppler
-from hil.processing.spurs import velocity_and_motion_sidelobes
-from hil.processing.rearrange import rearrangement_index
+from hil.processing.permuted import PermutedSweepPlan
 from hil.schedule.pn import pn_order
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
-__all__ = ["PnStepped", "PnPlan"]
+__all__ = ["PnStepped", "plan"]
 
 
 @register_waveform
@@ -106,51 +103,15 @@ class PnStepped(Waveform):
         return repeat_period(sweep, self.sweeps, self.elements)
 
 
-class PnPlan(ProcessingPlan):
-    """Stepped-sweep processing after rearranging each sweep by the stored pattern.
-
-    The gather index of every sweep comes from the waveform's pattern
-    (:func:`~hil.processing.rearrange.rearrangement_index`); it is checked against the
-    schedule's frequency labels (a recording whose pattern does not match its labels is
-    refused) and becomes the range plan's index map, so rearrangement and window are one
-    pass per frame.
-    """
-
-    def __init__(self, schedule, **options) -> None:
-        super().__init__(schedule, **options)
-        wf = dict(schedule.waveform)
-        wf.pop("kind", None)
-        pattern = PnStepped(**{k: tuple(v) if isinstance(v, list) else v for k, v in wf.items()}).order()
-        if np.sign(schedule.waveform["step_hz"]) < 0:
-            pattern = pattern.size - 1 - pattern  # frequency rank ascending = step index descending
-        gather = rearrangement_index(pattern)
-        rp = self.range_plan
-        starts = np.searchsorted(schedule.chirp, np.arange(rp.n_chirps))
-        expected = starts[:, None] + gather[None, :]
-        if not np.array_equal(expected, rp.index_map):
-            raise ConfigError(f"pn_stepped: the recorded frequencies do not follow the waveform's "
-                              f"{wf.get('code')} pattern; cannot rearrange")
-        self.pattern = pattern
-        self._t_in_order = schedule.t_s[rp.index_map[0]]
-        self.doppler = element_doppler(rp, schedule.t_s[rp.index_map[:, 0]])
-
-    def process(self, iq, frame_index: int) -> np.ndarray:
-        """Process one frame; ``velocity_mps`` from the sweep-to-sweep phase (NaN with one sweep per element).
-
-        A moving target's phase ramp over the sweep is scrambled by the permuted order into
-        sidelobes of known shape (:func:`~hil.processing.spurs.motion_spur_spectrum`); peaks
-        those explain are dropped like window sidelobes.
-        """
-        x = np.asarray(iq)
-        if x.ndim != 1:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
-        rp = self.range_plan
-        spectrum = rp.spectrum(x, out=self._spectrum)
-        power = self.detector.integrate(spectrum)
-        found = self.detector.peaks(power)
-        self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
-        found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
-        return make_targets(int(frame_index), found.range_m, found.power_db, velocity_mps=velocity)
+def waveform_of(schedule) -> PnStepped:
+    """The waveform a schedule was compiled from (its recorded description)."""
+    wf = {k: tuple(v) if isinstance(v, list) else v for k, v in schedule.waveform.items() if k != "kind"}
+    return PnStepped(**wf)
 
 
-register_method(PnStepped, PnPlan)
+def plan(schedule, **options) -> PermutedSweepPlan:
+    """Processing of a ``pn_stepped`` schedule: rearranged by its stored pattern (see the module docstring)."""
+    return PermutedSweepPlan(schedule, waveform_of(schedule).order(), **options)
+
+
+register_method(PnStepped, plan)

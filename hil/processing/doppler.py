@@ -21,7 +21,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.range import WindowKernel
 
-__all__ = ["DopplerPlan", "unfold", "peak_offset", "element_doppler"]
+__all__ = ["DopplerPlan", "unfold", "peak_offset", "element_doppler", "coupling_s"]
 
 
 def peak_offset(kernel: WindowKernel, around: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -164,3 +164,16 @@ def element_doppler(range_plan, chirp_t_s: ArrayLike) -> tuple[DopplerPlan, np.n
         except ConfigError:
             continue
     return None
+
+
+def coupling_s(t_in_order: ArrayLike, center_freq_hz: float, step_hz: float) -> float:
+    """Range shift per unit velocity of a sweep whose step ``k`` is sampled at ``t_in_order[k]``, s.
+
+    The Doppler phase ``2 pi f_D t_k`` has a part linear in ``k``, ``2 pi f_D (dt/dk) k``,
+    which the range FFT reads as a delay ``f_D (dt/dk) / df``: a range ``v f_c (dt/dk) / df``
+    too far (stepped in time order: ``v f_c T / B``; a pseudo-random order: about 0). The
+    least-squares ``dt/dk`` is used.
+    """
+    t = np.asarray(t_in_order, dtype=np.float64)
+    k = np.arange(t.size, dtype=np.float64) - (t.size - 1) / 2.0
+    return float(center_freq_hz * (k @ (t - t.mean())) / (k @ k) / step_hz)
