@@ -12,7 +12,11 @@ from hil.bench import Bench
 from hil.config import load_config_text
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-NAMES = ["stepped_seed", "pn_stepped", "bitreversed", "band_hop"]
+# Tolerances (range m, velocity m/s): two_period's rate is a range difference over 2.6 ms
+# (measured spread 0.03-0.11 m/s over 12 frames at these levels) and its range carries
+# f_c T / (n df) = 0.38 s times that error.
+NAMES = {"stepped_seed": (0.05, 0.1), "pn_stepped": (0.05, 0.1), "bitreversed": (0.05, 0.1),
+         "band_hop": (0.05, 0.1), "two_period": (0.2, 0.4), "fmcw_pattern": (0.02, 0.05)}
 
 
 def run_example(name: str, frames: int = 2, **mock):
@@ -37,7 +41,8 @@ def check_scene(cfg, result, frames: int, *, range_tol_m: float, velocity_tol_mp
             assert abs(rows["velocity_mps"][k] - v) < velocity_tol_mps, (v, rows)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", sorted(NAMES))
 def test_example_reports_its_scene(name):
     cfg, result = run_example(name)
-    check_scene(cfg, result, 2, range_tol_m=0.05)
+    range_tol, velocity_tol = NAMES[name]
+    check_scene(cfg, result, 2, range_tol_m=range_tol, velocity_tol_mps=velocity_tol)

@@ -62,11 +62,12 @@ def grid_spur_spectrum(freq_hz: ArrayLike, window: ArrayLike, n_fft: int, *, spr
 
 
 def motion_spur_spectrum(t_s: ArrayLike, doppler_hz: ArrayLike, window: ArrayLike, n_fft: int, *,
-                         spread: int = 1) -> np.ndarray:
-    """Response of a rearranged sweep to a moving target, per unit amplitude, around its bin.
+                         spread: int = 1, freq_hz: ArrayLike | None = None) -> np.ndarray:
+    """Response of a sweep to a moving target, per unit amplitude, around its peak.
 
-    A target moving at ``v`` adds the phase ``2 pi f_D t`` to each sample (``f_D = 2 v f_c
-    / c``). In a time-ordered sweep that is a ramp over the steps (a shift of the peak); in
+    A target moving at ``v`` adds the phase ``2 pi f_D t`` to each sample (``f_D = 2 v f /
+    c``). In a time-ordered sweep that is a ramp over the steps (a shift of the peak) plus,
+    as ``f`` changes along the sweep, a quadratic phase that raises the near sidelobes; in
     a permuted order the ramp is scrambled and spreads into sidelobes
     ``|FFT(w exp(j 2 pi f_D t_k))| / sum(w)``, ``t_k`` the instant step ``k`` was sampled.
 
@@ -75,24 +76,29 @@ def motion_spur_spectrum(t_s: ArrayLike, doppler_hz: ArrayLike, window: ArrayLik
     t_s : array_like, shape (n,)
         Sample instant of each FFT input (processing order), s.
     doppler_hz : array_like, shape (n_peaks,)
-        Doppler frequency of each peak, Hz.
+        Doppler frequency of each peak at the sweep's mean frequency, Hz.
     window : array_like, shape (n,)
     n_fft : int
     spread : int, optional
         Bins of the local maximum each side. Default 1.
+    freq_hz : array_like, shape (n,), optional
+        Frequency of each FFT input: the Doppler then scales as ``f_k / mean(f)``.
 
     Returns
     -------
     numpy.ndarray, shape (n_peaks, n_fft)
-        Magnitude ``d`` bins from each peak, relative to a stationary target's peak.
+        Magnitude ``d`` bins from each peak's maximum, relative to that maximum.
     """
     t = np.asarray(t_s, dtype=np.float64)
     t = t - t.mean()
     w = np.asarray(window, dtype=np.float64)
     f = np.atleast_1d(np.asarray(doppler_hz, dtype=np.float64))
-    ramp = np.exp(2j * np.pi * f[:, None] * t[None, :]) * (w / w.sum())
+    scale = np.ones(t.size) if freq_hz is None else np.asarray(freq_hz, dtype=np.float64) / np.mean(freq_hz)
+    ramp = np.exp(2j * np.pi * f[:, None] * (scale * t)[None, :]) * (w / w.sum())
     mag = np.abs(scipy.fft.fft(ramp, n=int(n_fft), axis=-1))
-    mag /= np.maximum(mag.max(axis=-1, keepdims=True), np.finfo(float).tiny)  # peak-normalised
+    peak = np.argmax(mag, axis=-1)
+    mag = mag[np.arange(mag.shape[0])[:, None], (np.arange(int(n_fft))[None, :] + peak[:, None]) % int(n_fft)]
+    mag /= np.maximum(mag[:, :1], np.finfo(float).tiny)  # peak-normalised, peak at d = 0
     return maximum_filter1d(mag, size=2 * int(spread) + 1, axis=-1, mode="wrap")
 
 

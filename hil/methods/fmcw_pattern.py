@@ -1,0 +1,194 @@
+"""FMCW principle with an arbitrary step pattern over two FFT periods (US 8,232,914, sixth
+embodiment, FIG. 13-14, Eqs. 16-19).
+
+Waveform: :class:`FmcwPattern` — two periods of the same ``steps`` frequencies, each sent
+in its own order (``phase`` label 0 and 1). Processing
+(:class:`hil.methods.two_period.TwoLookPlan`): each period rearranged into step order, range
+FFT, and at each peak the readings of both periods, ``R_p = R + v c_p`` with
+``c_p = f_c (dt/dk)_p / df + (t_p - t_mid)``, solved for range and rate. For the seed's
+pattern (``"triangle"``: the first period descending, the second ascending in time) the
+two readings are ``fp-`` and ``fp+`` and the solution is Eqs. 18-19,
+``Range = (fp+ + fp-) c T / (4 n df)``, ``Rate = (fp- - fp+) c / (4 f_c)`` (with the
+motion between the periods also taken out).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import numpy as np
+
+from hil.errors import ConfigError
+from hil.methods import register_method
+from hil.methods.two_period import TwoLookPlan
+from hil.processing import Cfar, RangeProfile, make_targets
+from hil.processing.twolook import solve_two_looks
+from hil.schedule.pn import pn_order
+from hil.schedule.types import TickPlan
+from hil.schedule.waveforms import Waveform, register_waveform
+
+__all__ = ["FmcwPattern", "plan"]
+
+PATTERNS = ("triangle", "up_down", "pn", "custom")
+
+
+@register_waveform
+@dataclasses.dataclass(frozen=True)
+class FmcwPattern(Waveform):
+    """Two FFT periods, each sending the ``steps`` frequencies in its own order.
+
+    Parameters
+    ----------
+    f_start_hz, step_hz, steps, settle_ticks, flyback_ticks :
+        As for ``stepped`` (``flyback_ticks`` default 1).
+    pattern : {"triangle", "up_down", "pn", "custom"}, optional
+        ``"triangle"`` (default): period 1 descending, period 2 ascending in time (the
+        seed's FIG. 13-14); ``"up_down"``: the reverse; ``"pn"``: both M-sequence orders
+        (different seeds: the rate then comes only from the motion between the periods);
+        ``"custom"``: ``order_1`` and ``order_2``.
+    order_1, order_2 : sequence of int, optional
+        With ``pattern = "custom"``: the step index sent at each position of period 1 / 2
+        (permutations of ``0 .. steps-1``).
+    pairs : int, optional
+        Period pairs per frame. Default 1.
+    element : int, optional
+        Receive element. Default 0.
+    max_speed_mps : float, optional
+        Largest |radial velocity| expected: a peak of period 1 and one of period 2 are the
+        same target only if the velocity they imply is within it. Default 40.
+    """
+
+    kind: ClassVar[str] = "fmcw_pattern"
+
+    f_start_hz: float
+    step_hz: float
+    steps: int
+    pattern: str = "triangle"
+    order_1: tuple[int, ...] = ()
+    order_2: tuple[int, ...] = ()
+    pairs: int = 1
+    settle_ticks: int = 0
+    flyback_ticks: int = 1
+    element: int = 0
+    max_speed_mps: float = 40.0
+
+    def __post_init__(self) -> None:
+        self._float("max_speed_mps", positive=True)
+        self._float("f_start_hz", positive=True)
+        self._float("step_hz", nonzero=True)
+        self._int("steps", 2)
+        self._choice("pattern", PATTERNS)
+        self._int("pairs", 1)
+        self._int("settle_ticks", 0)
+        self._int("flyback_ticks", 0)
+        self._int("element", 0, 255)
+        for name in ("order_1", "order_2"):
+            value = tuple(int(v) for v in getattr(self, name))
+            object.__setattr__(self, name, value)
+            if self.pattern == "custom" and sorted(value) != list(range(self.steps)):
+                raise self._fail(name, list(value)[:8], f"must be a permutation of 0..{self.steps - 1} "
+                                 "(pattern = 'custom')")
+            if self.pattern != "custom" and value:
+                raise self._fail(name, list(value)[:8], "is only used with pattern = 'custom'")
+
+    def orders(self) -> tuple[np.ndarray, np.ndarray]:
+        """Step index sent at each position of period 1 and period 2."""
+        up = np.arange(self.steps)
+        if self.pattern == "triangle":
+            return up[::-1].copy(), up
+        if self.pattern == "up_down":
+            return up, up[::-1].copy()
+        if self.pattern == "pn":
+            return pn_order(self.steps, seed=1), pn_order(self.steps, seed=2)
+        return np.array(self.order_1), np.array(self.order_2)
+
+    def tick_plan(self) -> TickPlan:
+        """Per-tick plan: per period flyback ticks, then per position settle ticks and a sample."""
+        per_step = self.settle_ticks + 1
+        parts = {k: [] for k in ("freq_hz", "gate", "phase", "chirp", "index")}
+        for p in range(2 * self.pairs):
+            order = self.orders()[p % 2]
+            step = np.concatenate([np.full(self.flyback_ticks, order[0]), np.repeat(order, per_step)])
+            gate = np.concatenate([np.zeros(self.flyback_ticks, dtype=bool),
+                                   np.tile(np.arange(per_step) == per_step - 1, self.steps)])
+            position = np.concatenate([np.full(self.flyback_ticks, -1), np.repeat(np.arange(self.steps), per_step)])
+            parts["freq_hz"].append(self.f_start_hz + step * self.step_hz)
+            parts["gate"].append(gate)
+            parts["phase"].append(np.full(step.size, p % 2))
+            parts["chirp"].append(np.full(step.size, p))
+            parts["index"].append(np.where(gate, position, -1))
+        n = sum(a.size for a in parts["gate"])
+        return TickPlan(freq_hz=np.concatenate(parts["freq_hz"]), element=np.full(n, self.element),
+                        gate=np.concatenate(parts["gate"]), phase=np.concatenate(parts["phase"]),
+                        chirp=np.concatenate(parts["chirp"]), ramp=np.zeros(n, dtype=np.int8),
+                        index_in_chirp=np.concatenate(parts["index"]))
+
+
+class PatternPlan(TwoLookPlan):
+    """Per-period detection and pairing, then range and rate from the pair (Eqs. 16-19).
+
+    With a triangle the two periods see a moving target ``2 v f_c T / (n df)`` apart (the
+    seed's fp- and fp+), often several bins: peaks are detected in each period's own
+    integrated power (CFAR set for its number of looks) and paired — strongest pairs of
+    similar level first, only if the velocity they imply is within ``max_speed_mps``.
+    An unpaired peak is not reported.
+    """
+
+    def __init__(self, schedule, **options) -> None:
+        super().__init__(schedule, key="waveform.pattern", **options)
+        rp = self.range_plan
+        det_keys = {"pfa": "pfa", "cfar": "method", "guard_cells": "guard_cells", "train_cells": "train_cells",
+                    "train_spacing": "train_spacing", "os_rank": "os_rank"}
+        cfar_opts = {det_keys[k]: v for k, v in options.items() if k in det_keys}
+        self._looks = []
+        for look in (0, 1):
+            rows = np.flatnonzero(rp.chirp_phase == look)
+            cfar = Cfar(rp.n_fft, n_looks=int(rows.size), zero_pad=rp.zero_pad, **cfar_opts)
+            self._looks.append((rows, cfar, float(self.coefficients_s[rows].mean())))
+        self.max_speed_mps = float(schedule.waveform.get("max_speed_mps", 40.0))
+
+    def process(self, iq, frame_index: int) -> np.ndarray:
+        """Process one frame: paired peaks with ``range_m`` and ``velocity_mps``."""
+        x = np.asarray(iq)
+        if x.ndim != 1:
+            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        rp = self.range_plan
+        det = self.detector
+        spectrum = rp.spectrum(x, out=self._spectrum)
+        power = det.integrate(spectrum)
+        self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, det.cfar.threshold)
+        looks = []
+        for rows, cfar, c in self._looks:
+            p = det.integrate(spectrum[rows])
+            ring = np.concatenate((p[-1:], p, p[:1]))
+            is_max = (ring[1:-1] > ring[:-2]) & (ring[1:-1] >= ring[2:])
+            cand = np.flatnonzero(is_max)
+            bins = cand[p[cand] > cfar.threshold_at(p, cand)]
+            looks.append(det._report(p, bins))  # interpolation, sidelobe/spur rejection, range limits off below
+        (a, c1), (b, c2) = (looks[0], self._looks[0][2]), (looks[1], self._looks[1][2])
+        if a.bin.size == 0 or b.bin.size == 0:
+            return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
+        v = (a.range_m[:, None] - b.range_m[None, :]) / (c1 - c2)
+        cost = np.abs(a.power_db[:, None] - b.power_db[None, :]) + np.abs(v) / self.max_speed_mps
+        cost[np.abs(v) > self.max_speed_mps] = np.inf
+        pairs = []
+        while np.isfinite(cost).any():
+            i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+            pairs.append((i, j))
+            cost[i, :] = np.inf
+            cost[:, j] = np.inf
+        if not pairs:
+            return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
+        i, j = (np.array(t) for t in zip(*pairs))
+        range_m, velocity = solve_two_looks(a.range_m[i], b.range_m[j], c1, c2)
+        order = np.argsort(range_m)
+        level = 0.5 * (a.power_db[i] + b.power_db[j])
+        return make_targets(int(frame_index), range_m[order], level[order], velocity_mps=velocity[order])
+
+
+def plan(schedule, **options) -> PatternPlan:
+    """Processing of an ``fmcw_pattern`` schedule (see the module docstring)."""
+    return PatternPlan(schedule, **options)
+
+
+register_method(FmcwPattern, plan)

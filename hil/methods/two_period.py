@@ -1,0 +1,143 @@
+"""Two stepped FFT periods: rate from the peak-frequency difference (US 8,232,914, third
+embodiment, FIG. 8, Eqs. 10-15).
+
+Waveform: :class:`TwoPeriod` — pairs of identical stepped sweeps T1, T2 back to back
+(``phase`` label 0 and 1). Processing (:class:`TwoPeriodPlan`): range FFT of every period,
+detection on the integrated power, then at each peak the sub-bin peak of each period
+``fp1``, ``fp2``; ``Rate = c dfp / (2 n df)`` (Eq. 14: the range moved by ``Rate T``
+between the periods) and the range corrected for the Doppler part of ``fp`` (Eq. 15).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import numpy as np
+
+from hil.errors import ConfigError
+from hil.methods import register_method
+from hil.processing import ProcessingPlan, RangeProfile, make_targets
+from hil.processing.doppler import coupling_s
+from hil.constants import C
+from hil.processing.spurs import explained_peaks, motion_spur_spectrum
+from hil.processing.twolook import look_positions, solve_looks
+from hil.schedule.types import TickPlan
+from hil.schedule.waveforms import Waveform, register_waveform
+
+__all__ = ["TwoPeriod", "TwoLookPlan"]
+
+
+@register_waveform
+@dataclasses.dataclass(frozen=True)
+class TwoPeriod(Waveform):
+    """Pairs of stepped sweeps (FFT periods T1, T2), one step per sample.
+
+    Each period: ``flyback_ticks`` blank ticks at the first step, then per step
+    ``settle_ticks`` blank ticks and one sample at ``f_start_hz + k step_hz``. Period ``2j``
+    is labelled ``phase = 0`` (T1), ``2j + 1`` ``phase = 1`` (T2).
+
+    Parameters
+    ----------
+    f_start_hz, step_hz, steps, settle_ticks, flyback_ticks :
+        As for ``stepped`` (``flyback_ticks`` default 1).
+    pairs : int, optional
+        (T1, T2) pairs per frame. Default 1.
+    element : int, optional
+        Receive element. Default 0.
+    """
+
+    kind: ClassVar[str] = "two_period"
+
+    f_start_hz: float
+    step_hz: float
+    steps: int
+    pairs: int = 1
+    settle_ticks: int = 0
+    flyback_ticks: int = 1
+    element: int = 0
+
+    def __post_init__(self) -> None:
+        self._float("f_start_hz", positive=True)
+        self._float("step_hz", nonzero=True)
+        self._int("steps", 2)
+        self._int("pairs", 1)
+        self._int("settle_ticks", 0)
+        self._int("flyback_ticks", 0)
+        self._int("element", 0, 255)
+
+    def tick_plan(self) -> TickPlan:
+        """Per-tick plan of one frame (see the class docstring)."""
+        per_step = self.settle_ticks + 1
+        step = np.concatenate([np.zeros(self.flyback_ticks, dtype=np.int64), np.repeat(np.arange(self.steps), per_step)])
+        gate = np.concatenate([np.zeros(self.flyback_ticks, dtype=bool),
+                               np.tile(np.arange(per_step) == per_step - 1, self.steps)])
+        n_periods = 2 * self.pairs
+        ticks = step.size
+        return TickPlan(
+            freq_hz=np.tile(self.f_start_hz + step * self.step_hz, n_periods),
+            element=np.full(ticks * n_periods, self.element, dtype=np.uint8),
+            gate=np.tile(gate, n_periods),
+            phase=np.repeat(np.arange(n_periods) % 2, ticks).astype(np.uint8),
+            chirp=np.repeat(np.arange(n_periods), ticks).astype(np.int32),
+            ramp=np.zeros(ticks * n_periods, dtype=np.int8),
+            index_in_chirp=np.tile(np.where(gate, step, -1), n_periods).astype(np.int32),
+        )
+
+
+class TwoLookPlan(ProcessingPlan):
+    """Range and rate from the peak of every period (:mod:`hil.processing.twolook`).
+
+    Period ``p`` reads ``R_p = R + v c_p`` with ``c_p = f_c (dt/dk)_p / df + (t_p - t_mid)``
+    (coupling of its step-time order plus its mean time from the frame's mean sample
+    time); ``R`` and ``v`` are the least-squares solution, which for one (T1, T2) pair is
+    Eqs. 14-15 exactly and for more pairs averages them. Range is reported at the frame's
+    mean sample time.
+
+    Raises
+    ------
+    ConfigError
+        If all periods read range and rate alike (spread of ``c_p`` below 1e-6 s: no rate
+        can be separated), naming ``key``.
+    """
+
+    def __init__(self, schedule, *, key: str = "waveform", **options) -> None:
+        super().__init__(schedule, **options)
+        rp = self.range_plan
+        t_mid = float(schedule.t_s.mean())
+        t = schedule.t_s[rp.index_map]  # (periods, steps): instant of each FFT input
+        self._t_order = t[0]
+        self._f_order = schedule.freq_hz[rp.index_map[0]]
+        self.coefficients_s = np.array([coupling_s(row, rp.center_freq_hz, rp.step_hz) + row.mean() - t_mid
+                                        for row in t])
+        if np.ptp(self.coefficients_s) < 1e-6:
+            raise ConfigError(f"{key}: the periods read range and rate alike (coefficients "
+                              f"{self.coefficients_s.tolist()!r} s); no rate can be separated")
+
+    def process(self, iq, frame_index: int) -> np.ndarray:
+        """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
+        x = np.asarray(iq)
+        if x.ndim != 1:
+            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        rp = self.range_plan
+        spectrum = rp.spectrum(x, out=self._spectrum)
+        power = self.detector.integrate(spectrum)
+        found = self.detector.peaks(power)
+        self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
+        if found.bin.size == 0:
+            return make_targets(int(frame_index), found.range_m, found.power_db, velocity_mps=found.range_m)
+        cols = (found.bin[:, None] + np.arange(-2, 3)) % rp.n_fft
+        near = spectrum[:, cols]  # (periods, peaks, 5)
+        near_power = near.real.astype(np.float64) ** 2 + near.imag.astype(np.float64) ** 2
+        readings = (found.bin + look_positions(near_power, rp.kernel)) * rp.bin_m
+        range_m, velocity = solve_looks(readings, self.coefficients_s)
+        if found.bin.size > 1:  # a fast target's quadratic Doppler phase raises its near sidelobes
+            f_d = 2.0 * velocity * rp.center_freq_hz / C
+            response = motion_spur_spectrum(self._t_order, f_d, rp.window, rp.n_fft, freq_hz=self._f_order,
+                                            spread=max(1, int(round(rp.zero_pad))))
+            keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
+                                   response)
+            range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
+        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+
+
+register_method(TwoPeriod, TwoLookPlan)
