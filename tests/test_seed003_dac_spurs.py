@@ -19,7 +19,8 @@ from hil.methods import METHODS
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 KINDS = {"fmcw_sawtooth": None, "stepped": "stepped.toml", "stepped_seed": "stepped_seed.toml",
          "pn_stepped": "pn_stepped.toml", "bitreversed": "bitreversed.toml", "band_hop": "band_hop.toml",
-         "two_period": "two_period.toml", "fmcw_pattern": "fmcw_pattern.toml"}
+         "two_period": "two_period.toml", "fmcw_pattern": "fmcw_pattern.toml",
+         "dual_cw": "dual_cw.toml", "dual_cw_random": "dual_cw_random.toml"}
 
 
 def _single_target_config(example: str | None, range_m: float):

@@ -14,9 +14,11 @@ from hil.config import load_config_text
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 # Tolerances (range m, velocity m/s): two_period's rate is a range difference over 2.6 ms
 # (measured spread 0.03-0.11 m/s over 12 frames at these levels) and its range carries
-# f_c T / (n df) = 0.38 s times that error.
+# f_c T / (n df) = 0.38 s times that error; dual_cw's rate is (R_peak - R_phase) / 1.8 s,
+# R_phase from the phase at 80 m per radian.
 NAMES = {"stepped_seed": (0.05, 0.1), "pn_stepped": (0.05, 0.1), "bitreversed": (0.05, 0.1),
-         "band_hop": (0.05, 0.1), "two_period": (0.2, 0.4), "fmcw_pattern": (0.02, 0.05)}
+         "band_hop": (0.05, 0.1), "two_period": (0.2, 0.4), "fmcw_pattern": (0.02, 0.05),
+         "dual_cw": (0.3, 0.6), "dual_cw_random": (0.05, 0.1)}
 
 
 def run_example(name: str, frames: int = 2, **mock):

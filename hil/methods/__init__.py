@@ -77,4 +77,14 @@ def processing_plan(schedule: Schedule, **options: Any) -> FramePlan:
 
 
 # Every method module registers itself on import; keep this list sorted.
-from hil.methods import band_hop, bitreversed, fmcw_pattern, fmcw_sawtooth, pn_stepped, stepped, two_period  # noqa: E402,F401
+from hil.methods import (  # noqa: E402,F401
+    band_hop,
+    bitreversed,
+    dual_cw,
+    dual_cw_random,
+    fmcw_pattern,
+    fmcw_sawtooth,
+    pn_stepped,
+    stepped,
+    two_period,
+)
