@@ -120,7 +120,7 @@ class FmcwPlan(ProcessingPlan):
             pri = np.diff(t_chirp[self._rows], axis=1)
             if np.allclose(pri, pri.flat[0], rtol=1e-9, atol=0.0):
                 # A few chirps: the window may leave too little to interpolate; boxcar then.
-                for window in (rp.window_name, "boxcar"):
+                for window in ((rp.window_name, "boxcar") if n_per >= 4 else ("boxcar",)):
                     try:
                         self.doppler = DopplerPlan(n_per, float(pri.flat[0]), rp.center_freq_hz, window=window)
                         break

@@ -158,7 +158,7 @@ def element_doppler(range_plan, chirp_t_s: ArrayLike) -> tuple[DopplerPlan, np.n
     pri = np.diff(t[stacked], axis=1)
     if not np.allclose(pri, pri.flat[0], rtol=1e-9, atol=0.0):
         return None
-    for window in (range_plan.window_name, "boxcar"):
+    for window in ((range_plan.window_name, "boxcar") if n_per >= 4 else ("boxcar",)):
         try:
             return DopplerPlan(n_per, float(pri.flat[0]), range_plan.center_freq_hz, window=window), stacked
         except ConfigError:

@@ -89,7 +89,7 @@ class DualCwPlan(ProcessingPlan):
         self.doppler = None
         first = t[self._lo, 0]
         if self._lo.size >= 2 and np.allclose(np.diff(first), first[1] - first[0], rtol=1e-9, atol=0.0):
-            for window in (rp.window_name, "boxcar"):
+            for window in ((rp.window_name, "boxcar") if self._lo.size >= 4 else ("boxcar",)):
                 try:
                     self.doppler = DopplerPlan(self._lo.size, float(first[1] - first[0]), rp.center_freq_hz,
                                                window=window)
