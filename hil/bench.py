@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -98,6 +99,21 @@ class Bench:
 
     # ------------------------------------------------------------------ opening
     @classmethod
+    def connect(cls, config: BenchConfig | str | None = None) -> "Bench":
+        """Connect every board (starting the mock bench if asked) without calibrating or uploading.
+
+        For tools that talk to the boards themselves (``hil calibrate``); close it as usual.
+        """
+        cfg = config if isinstance(config, BenchConfig) else load_config(config)
+        bench = cls(cfg)
+        try:
+            bench._connect()
+        except BaseException:
+            bench.close()
+            raise
+        return bench
+
+    @classmethod
     def open(cls, config: BenchConfig | str | None = None, *, progress: Progress | None = None) -> "Bench":
         """Connect every board, calibrate, compile the schedule, upload and arm.
 
@@ -187,6 +203,15 @@ class Bench:
             return calibrate_vf(mod, points=cal.points, gate_time_s=cal.gate_time_s, progress=report)
         if cal.mode == "table":
             return VfTable(cal.codes, cal.freqs_hz, dac_bits=bits)
+        if cal.mode == "file":
+            from hil.vf_file import check_board, load_vf_file
+
+            path = Path(cal.file)
+            if not path.is_absolute() and Path(str(self.config.source)).is_file():
+                path = Path(str(self.config.source)).parent / path
+            table, doc = load_vf_file(path)
+            check_board(doc, serial=mod.hello.serial if mod.hello else "", dac_bits=bits, path=path)
+            return table
         return VfTable.linear(cal.f_min_hz, cal.f_max_hz, dac_bits=bits)
 
     def boards_checked(self) -> tuple[Modulator, RFSwitch, ADCBoard]:

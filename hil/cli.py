@@ -82,6 +82,33 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- hil calibrate (issue 6, seed 003 claims 3 and 12) -------------------------------------
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from hil.bench import Bench
+    from hil.calibration import calibrate_vf
+    from hil.vf_file import save_vf_file
+
+    with Bench.connect(args.config) as bench:
+        cal, mod = bench.config.calibration, bench.modulator
+        table = calibrate_vf(mod, points=cal.points, gate_time_s=cal.gate_time_s)
+        h = mod.hello
+        doc = save_vf_file(args.out, table, serial=h.serial, board_name=h.board_name,
+                           firmware=f"{h.fw_major}.{h.fw_minor}.{h.fw_patch}", gate_time_s=cal.gate_time_s)
+    fit = doc["fit"]
+    print(f"{args.out}: {len(table.codes)} points from {mod.url} (board {h.serial}), "
+          f"{fit['f_min_hz'] / 1e9:.6f}..{fit['f_max_hz'] / 1e9:.6f} GHz, "
+          f"{fit['straight_line_max_dev_hz'] / 1e6:.1f} MHz from a straight line")
+    return 0
+
+
+def _add_calibrate(sub) -> None:
+    p = sub.add_parser("calibrate", help="measure the VCO's V-f curve through the modulator's counter and store it")
+    p.add_argument("config", nargs="?", help="bench config (TOML); [calibration] points and gate_time_s are used")
+    p.add_argument("--out", default="vf_calibration.json", help="file to write (default: vf_calibration.json)")
+    p.set_defaults(func=_cmd_calibrate)
+# --- end hil calibrate -----------------------------------------------------------------------
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil", description="radar-hil bench driver and acquisition")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
@@ -110,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, default=-1, help="frame to show (default: the last)")
     p.add_argument("--out", help="directory for the PNGs (default: next to the recording)")
     p.set_defaults(func=_cmd_plot)
+    _add_calibrate(sub)
     return parser
 
 

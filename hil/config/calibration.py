@@ -11,7 +11,7 @@ from hil.vf_table import VfTable
 
 __all__ = ["CALIBRATION_MODES", "CalibrationSection"]
 
-CALIBRATION_MODES = ("counter", "table", "linear")
+CALIBRATION_MODES = ("counter", "table", "linear", "file")
 _DAC_BITS = 16  # DAC codes are uint16 on the wire
 
 
@@ -34,6 +34,9 @@ class CalibrationSection:
         Linear mode: frequency at code 0 and at the full-scale code, Hz.
     codes, freqs_hz : tuple or None
         Table mode: calibration points (same length >= 2, strictly increasing).
+    file : str or None
+        File mode: a calibration file written by ``hil calibrate`` (relative paths from
+        the config file's folder).
 
     Notes
     -----
@@ -42,7 +45,7 @@ class CalibrationSection:
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("mode", "points", "gate_time_s", "f_min_hz", "f_max_hz", "codes",
-                                       "freqs_hz")
+                                       "freqs_hz", "file")
 
     mode: str = "counter"
     points: int = 33
@@ -51,6 +54,7 @@ class CalibrationSection:
     f_max_hz: float = 77.0e9
     codes: tuple[int, ...] | None = None
     freqs_hz: tuple[float, ...] | None = None
+    file: str | None = None
 
     @classmethod
     def from_table(cls, data: Any) -> CalibrationSection:
@@ -63,6 +67,9 @@ class CalibrationSection:
         if mode == "table" and (codes is None or freqs is None):
             missing = " and ".join(t.key(k) for k, v in (("codes", codes), ("freqs_hz", freqs)) if v is None)
             raise ConfigError(f"{missing} missing: calibration.mode = 'table' needs codes and freqs_hz")
+        file = t.string("file") if "file" in (data or {}) else None
+        if mode == "file" and file is None:
+            raise ConfigError(f"{t.key('file')} missing: calibration.mode = 'file' needs the file `hil calibrate` wrote")
         if (codes is None) != (freqs is None):
             raise ConfigError("calibration.codes and calibration.freqs_hz go together; give both or neither")
         if codes is not None and freqs is not None:
@@ -77,7 +84,8 @@ class CalibrationSection:
                    f_min_hz=f_min,
                    f_max_hz=t.number("f_max_hz", cls.f_max_hz, gt=f_min),
                    codes=codes,
-                   freqs_hz=freqs)
+                   freqs_hz=freqs,
+                   file=file)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved table (``codes``/``freqs_hz`` only when given)."""
@@ -93,7 +101,8 @@ class CalibrationSection:
         return None
 
     def static_vf_table(self, *, dac_bits: int = _DAC_BITS) -> VfTable | None:
-        """The V-f table of table or linear mode; ``None`` in counter mode (measured at session start)."""
+        """The V-f table of table or linear mode; ``None`` in counter mode (measured at session start) and
+        file mode (read by the bench, which knows the config's folder and the board)."""
         if self.mode == "linear":
             return VfTable.linear(self.f_min_hz, self.f_max_hz, dac_bits=dac_bits)
         if self.mode == "table":
