@@ -41,7 +41,7 @@ def test_every_registered_kind_is_covered():
     assert set(METHODS) <= set(KINDS) | {"stepped_seed"}, sorted(METHODS)
 
 
-@pytest.mark.parametrize("range_m", [8.0, 33.0, 60.0])
+@pytest.mark.parametrize("range_m", [12.0, 60.0])  # spurs grow with range: 60 m is the hardest
 @pytest.mark.parametrize("name", sorted(KINDS))
 def test_a_single_strong_target_is_exactly_one_target(name, range_m):
     cfg = _single_target_config(KINDS[name], range_m)

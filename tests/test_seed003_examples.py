@@ -32,8 +32,12 @@ def run_example(name: str, frames: int = 2, **mock):
 
 def check_scene(cfg, result, frames: int, *, range_tol_m: float, velocity_tol_mps: float = 0.1):
     assert result.ok and result.invalid_frames == 0
-    rows = result.targets_last_frame
-    t_mid = (frames - 0.5) * result.frame_duration_s
+    check_rows(cfg, result.targets_last_frame, (frames - 0.5) * result.frame_duration_s,
+               range_tol_m=range_tol_m, velocity_tol_mps=velocity_tol_mps)
+
+
+def check_rows(cfg, rows, t_mid: float, *, range_tol_m: float, velocity_tol_mps: float = 0.1):
+    """Exactly the scene's targets, at their range at ``t_mid`` (and rate, where measured)."""
     truth = [(t.range_m + t.velocity_mps * t_mid, t.velocity_mps) for t in cfg.mock.targets]
     assert len(rows) == len(truth), rows
     for r, v in truth:
@@ -44,7 +48,18 @@ def check_scene(cfg, result, frames: int, *, range_tol_m: float, velocity_tol_mp
 
 
 @pytest.mark.parametrize("name", sorted(NAMES))
-def test_example_reports_its_scene(name):
-    cfg, result = run_example(name)
+def test_example_runs_with_hil_acquire_and_reports_its_scene(tmp_path, capsys, name):
+    from hil.cli import main
+    from hil.config import load_config
+    from hil.recording import open_recording
+
+    assert main(["acquire", str(EXAMPLES / f"{name}.toml"), "--frames", "2", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "Targets of the last valid frame" in out and "invalid frames  0" in out
+    with open_recording(tmp_path / "recording.h5") as rec:
+        assert rec.n_frames == 2 and rec.valid.all()
+        rows = rec.targets_of(1)
+        frame_s = rec.schedule.attrs["tick_period_s"] * rec.schedule.ticks["dac_code"].size
     range_tol, velocity_tol = NAMES[name]
-    check_scene(cfg, result, 2, range_tol_m=range_tol, velocity_tol_mps=velocity_tol)
+    check_rows(load_config(EXAMPLES / f"{name}.toml"), rows, 1.5 * frame_s, range_tol_m=range_tol,
+               velocity_tol_mps=velocity_tol)
