@@ -2,7 +2,6 @@
 seed's formulas; other scenes than the examples'; pattern errors name the key."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from hil.constants import C

@@ -164,7 +164,7 @@ class PatternPlan(TwoLookPlan):
             is_max = (ring[1:-1] > ring[:-2]) & (ring[1:-1] >= ring[2:])
             cand = np.flatnonzero(is_max)
             bins = cand[p[cand] > cfar.threshold_at(p, cand)]
-            looks.append(det._report(p, bins))  # interpolation, sidelobe/spur rejection, range limits off below
+            looks.append(det.report(p, bins))  # interpolation, range limits, sidelobe/spur rejection
         (a, c1), (b, c2) = (looks[0], self._looks[0][2]), (looks[1], self._looks[1][2])
         if a.bin.size == 0 or b.bin.size == 0:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))

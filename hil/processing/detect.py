@@ -390,6 +390,14 @@ class Detector:
         """
         return self.peaks(power), self.cfar.threshold(power)
 
+    def report(self, power: np.ndarray, bins: np.ndarray) -> Detections:
+        """Interpolate, clean (range limits, sidelobes, DAC spurs) and order peaks found elsewhere.
+
+        For methods that pick their own candidate ``bins`` (local maxima above their own
+        threshold) in a ``power`` profile of this plan's axis.
+        """
+        return self._report(power, bins)
+
     def _report(self, power: np.ndarray, bins: np.ndarray) -> Detections:
         """Interpolate, clean and order the peaks at ``bins`` (above threshold, ascending)."""
         if bins.size == 0:  # the usual noise-only frame
