@@ -65,20 +65,18 @@ def test_default_bench_reports_the_scene_targets(tmp_path):
         result = bench.acquire(3, out_path=tmp_path / "r.h5")
         bin_m = C / (2 * bench.config.waveform.bandwidth_hz)
         truth = [(t.range_m, t.velocity_mps, t.amplitude) for t in bench.config.mock.targets]
-        wf = bench.config.waveform
-        chirp_s = wf.samples_per_chirp / bench.config.timing.sample_rate_hz
-        f_c = wf.f_start_hz + wf.bandwidth_hz / 2
     assert result.ok and result.invalid_frames == 0
     found = result.targets_last_frame
     # Exactly the scene: no spurious detections (DAC spurs, sidelobes, mirrors).
     assert found.size == len(truth), found
-    # Frame 2 is centred 2.5 frame durations after t = 0. An FMCW beat also carries the
-    # Doppler shift 2 v f_c / c, which reads as a range offset v f_c T_chirp / B.
+    # Frame 2 is centred 2.5 frame durations after t = 0. The FMCW beat's Doppler shift
+    # 2 v f_c / c (a range offset v f_c T_chirp / B) is corrected with the measured velocity.
     t_mid = 2.5 * result.frame_duration_s
     for r0, v, amplitude in truth:
-        expected = r0 + v * t_mid + v * f_c * chirp_s / wf.bandwidth_hz
+        expected = r0 + v * t_mid
         k = int(np.argmin(np.abs(found["range_m"] - expected)))
-        assert abs(found["range_m"][k] - expected) < 0.25 * bin_m, (expected, found)
+        assert abs(found["range_m"][k] - expected) < 0.1 * bin_m, (expected, found)
+        assert abs(found["velocity_mps"][k] - v) < 0.1, (v, found)
         # power_db is the scalloping-corrected tone level in dB full scale: 20 log10(A).
         assert abs(found["power_db"][k] - 20 * np.log10(amplitude)) < 1.0, (amplitude, found)
 

@@ -113,7 +113,8 @@ def test_process_fmcw_from_chirp_parameters_finds_closed_form_ranges():
     assert targets.size == 2
     np.testing.assert_allclose(targets["range_m"], ranges, atol=0.05 * bin_m)
     np.testing.assert_allclose(targets["power_db"], 20 * np.log10(amps), atol=0.5)
-    assert np.isnan(targets["velocity_mps"]).all()
+    # fmcw_sawtooth measures velocity (Doppler over the chirps): these tones do not move.
+    np.testing.assert_allclose(targets["velocity_mps"], 0.0, atol=0.05)
 
 
 def test_process_fmcw_on_recorded_iq_agrees_with_the_live_processing(recordings):

@@ -49,8 +49,10 @@ def test_every_figure_has_units_and_a_title_naming_config_and_frame(recording):
             assert title.startswith("built-in default (recording.h5)"), title
             if name in ("range_profile", "iq"):
                 assert title.endswith("frame 1"), title
-        # today's methods measure range only: one panel (+ its colour bar), no NaN panels
-        assert [ax.get_ylabel() for ax in figs["targets"].axes] == ["range (m)", "power (dBFS)"]
+        # fmcw_sawtooth measures range and velocity, not azimuth: no panel of NaN values
+        labels = [ax.get_ylabel() for ax in figs["targets"].axes]
+        assert labels[:2] == ["range (m)", "radial velocity (m/s, + receding)"], labels
+        assert not any("azimuth" in label for label in labels), labels
 
 
 def test_targets_plot_adds_velocity_and_azimuth_when_measured(recording, tmp_path):
