@@ -46,6 +46,24 @@ def _config_key(key: str, source: str) -> Iterator[None]:
         raise ConfigError(f"{key} (in {source}): {exc}") from exc
 
 
+def preflight(cfg: BenchConfig) -> None:
+    """Checks that need more than the config text, run before any board is started or sent a byte.
+
+    :func:`hil.config.load_config` validates everything the file alone decides; in mock
+    mode this adds the simulated world's limits (:func:`hil.mockbench.check_scene`), which
+    ``hil.config`` cannot import. :meth:`Bench.open` and ``hil acquire`` call it first.
+
+    Raises
+    ------
+    ConfigError
+        Naming the key, the rule and the config file.
+    """
+    if cfg.bench.is_mock:
+        from hil.mockbench import check_scene
+
+        check_scene(cfg)
+
+
 def check_switch_settling(sched: Schedule, settle_time_s: float, *, source: str) -> None:
     """No sample may be taken before the RF switch has settled after changing element.
 
@@ -109,6 +127,7 @@ class Bench:
             ``progress(stage, done, total)`` during calibration and upload.
         """
         cfg = config if isinstance(config, BenchConfig) else load_config(config)
+        preflight(cfg)
         bench = cls(cfg)
         try:
             bench._connect()

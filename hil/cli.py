@@ -5,6 +5,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from drivers.errors import DeviceError
 from hil.errors import HilError, RecordingError
@@ -25,18 +26,26 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
 
     tqdm.monitor_interval = 0  # no monitor thread: bars here are updated from one loop
 
-    from hil.bench import Bench
+    from hil.bench import Bench, preflight
     from hil.config import load_config
     from hil.report import format_session
 
+    # Every check runs before any board is started and before the output is touched.
     cfg = load_config(args.config)
+    preflight(cfg)
     n_frames = args.frames if args.frames is not None else cfg.bench.frames
     out_dir = Path(args.out if args.out is not None else cfg.recording.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    where = "--out" if args.out is not None else f"recording.out_dir (in {cfg.source})"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RecordingError(f"{where} = {str(out_dir)!r} is a file, not a directory")
     out_path = out_dir / "recording.h5"
     if out_path.exists() and not args.overwrite:
         # Refuse before touching any board: nothing is lost, nothing half-done.
         raise RecordingError(f"{out_path} already exists; pass --overwrite to replace it or --out for another directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(f"{where} = {str(out_dir)!r}: cannot create the directory: {exc.strerror or exc}") from exc
     print(f"config: {cfg.source}  mode: {cfg.bench.mode}  frames: {n_frames}")
     bars: dict[str, tqdm] = {}
 
@@ -82,14 +91,32 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error (exit status 2), like every other refusal of ``hil``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _frame_count(text: str) -> int:
+    """``--frames``: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (frames to acquire, >= 1)") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1 (frames to acquire)")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hil", description="radar-hil bench driver and acquisition")
+    parser = _Parser(prog="hil", description="radar-hil bench driver and acquisition")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("acquire", help="run an acquisition session and record it")
     p.add_argument("config", nargs="?", help="bench config (TOML); default: the built-in mock bench")
-    p.add_argument("--frames", type=int, help="number of frames (default: bench.frames of the config)")
+    p.add_argument("--frames", type=_frame_count, help="number of frames, >= 1 (default: bench.frames of the config)")
     p.add_argument("--out", help="output directory for recording.h5 (default: recording.out_dir)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording.h5")
     p.set_defaults(func=_cmd_acquire)

@@ -5,8 +5,15 @@ from typing import Any
 
 from firmware_protocol.messages import BoardKind
 from hil.config import DEFAULT_LINK_KINDS
+from hil.config._reader import show
+from hil.errors import ConfigError
 from mocks.firmware.core import MockFirmware
+from mocks.rf import MAX_DELAY_S, SPEED_OF_LIGHT, RfModelError
 from mocks.serve import ServedBoard, serve
+
+#: Farthest initial target range the simulated world models, m: its longest two-way
+#: delay (``mocks.rf.MAX_DELAY_S``, the one source of this limit) times c / 2.
+MAX_TARGET_RANGE_M = MAX_DELAY_S * SPEED_OF_LIGHT / 2
 
 
 def start_selftest_boards() -> dict[str, ServedBoard]:
@@ -28,11 +35,30 @@ def start_selftest_boards() -> dict[str, ServedBoard]:
     return boards
 
 
+def check_scene(config: Any) -> None:
+    """Refuse a ``[mock]`` scene the simulated world cannot model, before any board starts.
+
+    ``hil.config`` cannot see the RF world's limits (``hil`` imports ``mocks`` only here),
+    so :func:`hil.bench.preflight` calls this right after the config is loaded.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``mock.targets[i].range_m``, the limit and the config file.
+    """
+    for i, target in enumerate(config.mock.targets):
+        if target.range_m > MAX_TARGET_RANGE_M:
+            raise ConfigError(
+                f"mock.targets[{i}].range_m = {show(target.range_m)} must be <= {MAX_TARGET_RANGE_M:.0f} m: the "
+                f"simulated world models two-way delays up to {MAX_DELAY_S:g} s (in {config.source})")
+
+
 def start_mock_bench(config: Any):
     """The full mock bench (boards on a shared tick, RF world) described by ``config.mock``."""
     from mocks.bench import MockBench, MockScene
     from mocks.rf import PointTarget
 
+    check_scene(config)
     m = config.mock
     scene = MockScene(
         targets=[PointTarget(t.range_m, t.velocity_mps, t.azimuth_deg, t.amplitude) for t in m.targets],
@@ -40,4 +66,8 @@ def start_mock_bench(config: Any):
         adc_bits=m.adc_bits, vco=dict(m.vco), realtime=m.realtime,
     )
     links = {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
-    return MockBench(scene, links)
+    try:
+        return MockBench(scene, links)
+    except RfModelError as exc:
+        # The world is built before any board is served: still nothing started.
+        raise ConfigError(f"[mock] (in {config.source}): the simulated world refuses the scene: {exc}") from exc

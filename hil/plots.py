@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hil.config import load_config_text  # noqa: E402
+from hil.errors import RecordingError  # noqa: E402
 from hil.methods import processing_plan  # noqa: E402
 from hil.recording import Recording, open_recording  # noqa: E402
 from hil.schedule import Schedule  # noqa: E402
@@ -104,6 +105,9 @@ def plot_recording(path: str | Path, *, frame: int = -1, out_dir: str | Path | N
     with open_recording(path) as rec:
         if rec.n_frames == 0:
             return []
+        if not -rec.n_frames <= frame < rec.n_frames:
+            raise RecordingError(f"frame = {frame} is out of range: {path} has {rec.n_frames} committed frames "
+                                 f"(0..{rec.n_frames - 1}, or -1 for the last)")
         return [
             plot_range_profile(rec, frame, out / f"{stem}_range_profile.png"),
             plot_targets_over_time(rec, out / f"{stem}_targets.png"),

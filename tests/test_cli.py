@@ -78,7 +78,8 @@ def test_plot_writes_pngs_and_offline_reprocessing_reproduces_the_targets(tmp_pa
 def test_missing_hardware_is_a_clear_error_naming_the_port(tmp_path, capsys):
     cfg = tmp_path / "hw.toml"
     cfg.write_text(
-        '[bench]\nmode = "hardware"\n[links]\nmodulator = "serial:///dev/radar-hil-no-such-port"\n'
+        # 4 KiB of samples every 50 ms fits the 92 kB/s of a 921600-baud serial link.
+        '[bench]\nmode = "hardware"\nframe_interval_s = 0.05\n[links]\nmodulator = "serial:///dev/radar-hil-no-such-port"\n'
         'switch = "serial:///dev/radar-hil-no-such-port2"\nadc = "serial:///dev/radar-hil-no-such-port3"\n'
         '[waveform]\nkind = "fmcw_sawtooth"\nf_start_hz = 76.2e9\nbandwidth_hz = 300e6\n'
         'samples_per_chirp = 256\nchirps = 4\n[calibration]\nmode = "linear"\n'

@@ -58,8 +58,9 @@ def test_damaged_stream_blocks_invalidate_only_their_frames(tmp_path, fault):
 def test_a_link_too_slow_for_the_adc_shows_as_device_overflow_not_silent_delay(tmp_path):
     # 2048 samples every 2.08 ms is ~3.9 MB/s; ISO-TP on the virtual CAN FD bus carries
     # ~2 MB/s here, so the board's FIFO overflows and it says so, as hardware would.
+    # Such a config is refused at load unless it opts in (test_bad_configs).
     cfg = config_with(
-        links={"adc": "can"}, waveform={"chirps": 8},
+        links={"adc": "can"}, waveform={"chirps": 8}, bench={"allow_overflow": True},
         mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET]},
         calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
     )

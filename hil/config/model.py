@@ -12,6 +12,7 @@ import tomli_w
 from hil.config._reader import plain, show
 from hil.config.calibration import CalibrationSection
 from hil.config.mock import MockSection
+from hil.config.rates import check_adc_rate
 from hil.config.sections import (
     ArraySection,
     BenchSection,
@@ -90,8 +91,9 @@ def check_consistency(cfg: BenchConfig) -> None:
     ConfigError
         If the waveform selects an element the array lacks, sweeps outside the
         calibrated span (table/linear mode) or the mock VCO's range (mock mode), a frame
-        is longer than ``bench.frame_interval_s``, or the processing does not fit the
-        chirp length.
+        is longer than ``bench.frame_interval_s``, the processing does not fit the
+        chirp length, or the ADC's sample data rate exceeds what its link carries
+        (unless ``bench.allow_overflow``; :mod:`hil.config.rates`).
     """
     plan = cfg.waveform.tick_plan()
     kind = cfg.waveform.kind
@@ -104,8 +106,19 @@ def check_consistency(cfg: BenchConfig) -> None:
                           f"{kind!r} ({plan.n_ticks} ticks / timing.sample_rate_hz = {show(frame_s)} s); "
                           "use 0 for back to back")
     _check_processing(cfg.processing, plan, kind)
+    _check_data_rate(cfg, plan)
     cfg.waveform.check_bench(positions_m=cfg.array.positions_m, sample_rate_hz=cfg.timing.sample_rate_hz,
                              source=str(cfg.source))
+
+
+def _check_data_rate(cfg: BenchConfig, plan: TickPlan) -> None:
+    over = check_adc_rate(cfg, samples_per_frame=int(plan.gate.sum()), ticks_per_frame=plan.n_ticks)
+    if over is not None:
+        rate, capacity = over
+        raise ConfigError(f"links.adc = {show(cfg.links.adc)}: the ADC sample data rate {rate} exceeds what the link "
+                          f"carries, {capacity}; the board would drop samples (OVERFLOW frames). Lower the rate "
+                          "(fewer samples per frame, a longer bench.frame_interval_s), use a faster link, or set "
+                          "bench.allow_overflow = true")
 
 
 def _check_elements(cfg: BenchConfig, plan: TickPlan, kind: str) -> None:

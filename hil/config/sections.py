@@ -64,13 +64,18 @@ class BenchSection(_Section):
         Default number of frames of ``hil acquire`` (>= 1).
     frame_interval_s : float
         Start-to-start frame interval, s; 0 runs frames back to back.
+    allow_overflow : bool
+        Accept a config whose ADC sample data rate exceeds what its link carries (the
+        board then drops samples and marks those frames OVERFLOW); false refuses it at
+        load (:mod:`hil.config.rates`).
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("mode", "frames", "frame_interval_s")
+    KEYS: ClassVar[tuple[str, ...]] = ("mode", "frames", "frame_interval_s", "allow_overflow")
 
     mode: str = "mock"
     frames: int = 20
     frame_interval_s: float = 0.0
+    allow_overflow: bool = False
 
     @classmethod
     def from_table(cls, data: Any) -> BenchSection:
@@ -78,7 +83,8 @@ class BenchSection(_Section):
         t = TableReader(data, "bench", cls.KEYS)
         return cls(mode=t.string("mode", cls.mode, choices=MODES),
                    frames=t.integer("frames", cls.frames, ge=1),
-                   frame_interval_s=t.number("frame_interval_s", cls.frame_interval_s, ge=0.0))
+                   frame_interval_s=t.number("frame_interval_s", cls.frame_interval_s, ge=0.0),
+                   allow_overflow=t.boolean("allow_overflow", cls.allow_overflow))
 
     @property
     def is_mock(self) -> bool:
