@@ -50,8 +50,11 @@ def preflight(cfg: BenchConfig) -> None:
     """Checks that need more than the config text, run before any board is started or sent a byte.
 
     :func:`hil.config.load_config` validates everything the file alone decides; in mock
-    mode this adds the simulated world's limits (:func:`hil.mockbench.check_scene`), which
-    ``hil.config`` cannot import. :meth:`Bench.open` and ``hil acquire`` call it first.
+    mode this adds the simulated world's limits (:func:`hil.mockbench.check_scene`) and the
+    mock boards' capabilities (:func:`hil.mockbench.check_boards`), which ``hil.config``
+    cannot import. :meth:`Bench.open` and ``hil acquire`` call it first. (On hardware the
+    boards' capabilities are known only from their INFO replies: the drivers check them
+    after HELLO/INFO, before any table is sent.)
 
     Raises
     ------
@@ -59,9 +62,10 @@ def preflight(cfg: BenchConfig) -> None:
         Naming the key, the rule and the config file.
     """
     if cfg.bench.is_mock:
-        from hil.mockbench import check_scene
+        from hil.mockbench import check_boards, check_scene
 
         check_scene(cfg)
+        check_boards(cfg)
 
 
 def check_switch_settling(sched: Schedule, settle_time_s: float, *, source: str) -> None:

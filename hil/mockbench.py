@@ -1,6 +1,7 @@
 """The bench factory's mock side: the one place in ``hil`` that starts mock boards."""
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 from firmware_protocol.messages import BoardKind
@@ -51,6 +52,62 @@ def check_scene(config: Any) -> None:
             raise ConfigError(
                 f"mock.targets[{i}].range_m = {show(target.range_m)} must be <= {MAX_TARGET_RANGE_M:.0f} m: the "
                 f"simulated world models two-way delays up to {MAX_DELAY_S:g} s (in {config.source})")
+
+
+def check_boards(config: Any) -> None:
+    """Refuse a config the mock boards' own capabilities (their INFO and HELLO) would refuse.
+
+    On hardware the drivers check the same limits against the boards' INFO replies once
+    connected, before any table is sent; on the mock bench the capabilities are known
+    before any board starts, so a bad config is refused before a byte goes out. The
+    limits are read from the mock firmware objects themselves (built, not served).
+
+    Raises
+    ------
+    ConfigError
+        Naming the config key, the value, the board's limit and the config file.
+    """
+    from drivers.boards.rf_switch import element_segments
+    from hil.bench import check_switch_settling
+    from mocks.boards.adc import MockAdcBoard
+    from mocks.boards.modulator import MockModulator
+    from mocks.boards.rf_switch import MockRfSwitch
+    from mocks.rf import VcoModel
+
+    m, src = config.mock, config.source
+    mod = MockModulator(VcoModel(ideal=m.ideal_vco, **dict(m.vco)))
+    sw = MockRfSwitch(len(config.array.positions))
+    adc = MockAdcBoard(lambda *a: None, bits=m.adc_bits)  # never played
+    mod_info, sw_info, adc_info = mod.on_info(None), sw.on_info(None), adc.on_info(None)
+    plan = config.waveform.tick_plan()
+    rate = config.timing.sample_rate_hz
+
+    def limit(key: str, value: float, lo: float, hi: float, what: str, unit: str = "") -> None:
+        if not lo <= value <= hi:
+            raise ConfigError(f"{key} = {value:g}{unit} is outside {what} {lo:g}..{hi:g}{unit} (in {src})")
+
+    limit("timing.sample_rate_hz", rate, adc_info.min_sample_rate_hz, adc_info.max_sample_rate_hz,
+          "the mock ADC board's sample rate range", " Hz")
+    limit("timing.sample_rate_hz", rate, 0.0, min(mod_info.max_tick_rate_hz, sw_info.max_tick_rate_hz),
+          "the mock modulator's and RF switch's tick rate range", " Hz")
+    n, kind = plan.n_ticks, config.waveform.kind
+    segments = element_segments(plan.element)
+    tables = (  # in the order Bench.open uploads them
+        ("waveform (modulator DAC table)", n, mod.tables.capacity, "mock modulator"),
+        ("waveform.elements (RF switch table)", segments.size if segments.size * 4 < n else n, sw.tables.capacity,
+         "mock RF switch"),
+        ("waveform (ADC gate table)", n, min(adc.tables.capacity, adc_info.max_ticks_per_frame), "mock ADC board"),
+    )
+    for key, entries, capacity, board in tables:
+        if entries > capacity:
+            raise ConfigError(f"{key} (in {src}): a {kind!r} frame of {n} ticks needs a table of {entries} entries, "
+                              f"board capacity is {capacity} ({board})")
+    if config.calibration.mode == "counter":
+        limit("calibration.gate_time_s", config.calibration.gate_time_s, mod_info.counter_gate_min_s,
+              mod_info.counter_gate_max_s, "the mock modulator's counter gate range", " s")
+    ticks = SimpleNamespace(element=plan.element, sample_mask=plan.gate, tick_period_s=1.0 / rate,
+                            gate_delay_s=config.timing.gate_delay_s)
+    check_switch_settling(ticks, sw_info.settle_time_s, source=str(src))  # type: ignore[arg-type]
 
 
 def start_mock_bench(config: Any):
