@@ -22,6 +22,11 @@ from hil.errors import RecordingError
 from hil.recording import format as fmt
 from hil.recording._append import Appender
 
+#: File format bounds: the HDF5 1.10 format, the oldest with SWMR, which the HDF5 1.10
+#: tools (h5dump, h5ls), MATLAB and HDFView open; "latest" under h5py's HDF5 2.0 writes
+#: objects they show as *ERROR* (docs/recording-format.md, "File format version").
+LIBVER = ("v110", "v110")
+
 _FRAME_COLUMNS = (
     # (dataset name under frames/, dtype)
     ("t0_s", "<f8"),
@@ -111,7 +116,7 @@ class RecordingWriter:
         self._closed = False
         tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
         try:
-            self._file = h5py.File(tmp, "w", libver="latest")
+            self._file = h5py.File(tmp, "w", libver=LIBVER)
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot create recording: {exc}") from exc
         try:
