@@ -1,4 +1,4 @@
-"""The ``hil`` command line: acquire, selftest, devices, info, plot."""
+"""The ``hil`` command line: acquire, selftest, devices, info, recover, plot."""
 from __future__ import annotations
 
 import argparse
@@ -80,6 +80,17 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from hil.recording import needs_recovery, recover_recording
+
+    if not needs_recovery(args.recording):
+        print(f"{args.recording}: opens in every HDF5 reader already; nothing to recover")
+        return 0
+    dest = recover_recording(args.recording, args.out, in_place=args.in_place, overwrite=args.overwrite)
+    print(f"{dest}: recovered from {args.recording}; opens in every HDF5 reader (h5py, h5dump, HDFView, MATLAB)")
+    return 0
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from hil.plots import plot_recording
 
@@ -131,6 +142,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="summarise a recording")
     p.add_argument("recording", help="path of a recording.h5")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("recover", help="make a crashed session's recording open in every HDF5 reader")
+    p.add_argument("recording", help="path of a recording.h5 left by a killed session")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--out", help="write the recovered file here (default: <name>.recovered.h5 beside it)")
+    where.add_argument("--in-place", action="store_true", help="replace the original once the copy is complete")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.set_defaults(func=_cmd_recover)
 
     p = sub.add_parser("plot", help="write PNG plots of a recording (range profile, targets, I/Q)")
     p.add_argument("recording", help="path of a recording.h5")

@@ -7,6 +7,7 @@ file is the writer process the SIGKILL test kills; the frame data comes from
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -193,6 +194,9 @@ def test_reader_ignores_a_frame_without_commit_marker(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------- crash safety
 def _child_main(path: str, seed: int, n_samples: int) -> None:
+    import hil
+
+    print("hil", hil.__file__, flush=True)  # which hil the child runs
     writer = RecordingWriter(path, **session_inputs(n_samples, seed))
     for i in range(100_000):  # bounded in case the parent dies without killing us
         writer.write_frame(**frame_data(seed, i, n_samples))
@@ -202,10 +206,15 @@ def _child_main(path: str, seed: int, n_samples: int) -> None:
 @pytest.mark.timeout(60)
 def test_sigkill_leaves_every_flushed_frame(tmp_path: Path) -> None:
     path, n_samples, wanted = tmp_path / "killed.h5", 1024, 5
+    root = Path(__file__).resolve().parents[1]
+    # The child must run the tree under test, not whatever hil is installed elsewhere.
     child = subprocess.Popen(
         [sys.executable, __file__, "--child", str(path), str(SEED), str(n_samples)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(root)})
     try:
+        first = child.stdout.readline().split(maxsplit=1)
+        assert first and first[0] == "hil", child.stderr.read()
+        assert Path(first[1].strip()).resolve() == root / "hil" / "__init__.py", f"child imported {first[1]}"
         reported = []
         while len(reported) < wanted:
             line = child.stdout.readline()

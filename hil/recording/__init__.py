@@ -11,6 +11,7 @@ from hil.recording.format import (
 )
 from hil.recording.provenance import git_revision, provenance
 from hil.recording.reader import IQFrames, RecordedSchedule, Recording, open_recording
+from hil.recording.recover import needs_recovery, recover_recording
 from hil.recording.summary import summarize
 from hil.recording.writer import RecordingWriter
 
@@ -27,7 +28,9 @@ __all__ = [
     "RecordingError",
     "RecordingWriter",
     "git_revision",
+    "needs_recovery",
     "open_recording",
     "provenance",
+    "recover_recording",
     "summarize",
 ]
