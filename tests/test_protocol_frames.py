@@ -134,3 +134,49 @@ def test_schema_hash_is_stable_and_sensitive():
 
     text = json.dumps(desc, separators=(",", ":"), sort_keys=True)
     assert int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") != h
+
+
+# ---------------------------------------------------------------- the payload-length limit
+def test_a_payload_of_exactly_the_limit_round_trips_and_one_byte_more_is_refused():
+    from firmware_protocol.errors import OversizeError
+    from firmware_protocol.frame import MAX_PAYLOAD
+
+    full = Frame(msg_id=0x0301, seq=9, payload=bytes(range(256)) * (MAX_PAYLOAD // 256) + b"\x07" * (MAX_PAYLOAD % 256))
+    assert len(full.payload) == MAX_PAYLOAD == 0xFFFF  # the 16-bit length field's maximum
+    raw = encode_frame(full)
+    assert decode_frame(raw) == full
+    assert StreamDecoder().feed(encode_stream(full)) == [full]
+    with pytest.raises(OversizeError, match=f"{MAX_PAYLOAD + 1} bytes exceeds"):
+        encode_frame(Frame(msg_id=0x0301, seq=9, payload=full.payload + b"\x00"))
+
+
+@pytest.mark.parametrize("limit", [1, 100, 1024])
+def test_a_smaller_payload_limit_accepts_exactly_the_limit_and_refuses_one_more(limit):
+    from firmware_protocol.errors import OversizeError
+
+    at = Frame(msg_id=2, seq=1, payload=b"\xa5" * limit)
+    over = Frame(msg_id=2, seq=2, payload=b"\xa5" * (limit + 1))
+    assert decode_frame(encode_frame(at), max_payload=limit) == at
+    with pytest.raises(OversizeError, match=f"length field {limit + 1} at offset 8 exceeds the maximum payload of {limit}"):
+        decode_frame(encode_frame(over), max_payload=limit)
+    dec = StreamDecoder(max_payload=limit)
+    assert dec.feed(encode_stream(at) + encode_stream(over) + encode_stream(at)) == [at, at]
+    assert dec.stats.error_count == 1
+
+
+def test_a_frame_of_the_longest_possible_encoding_decodes_when_it_arrives_in_pieces():
+    from cobs import cobs
+
+    from firmware_protocol.frame import OVERHEAD
+    from firmware_protocol.stream import cobs_max_encoded
+
+    limit = 1024
+    bound = cobs_max_encoded(limit + OVERHEAD)
+    # Some seq values make the frame's COBS encoding exactly as long as the bound allows.
+    frames = (Frame(msg_id=0x0101, seq=s, payload=b"\xa5" * limit, flags=0x01, node=1) for s in range(1, 300))
+    frame = next(f for f in frames if len(cobs.encode(encode_frame(f))) == bound)
+    wire = encode_stream(frame)
+    for cut in (1, len(wire) // 2, len(wire) - 2, len(wire) - 1):
+        dec = StreamDecoder(max_payload=limit)
+        assert dec.feed(wire[:cut]) + dec.feed(wire[cut:]) == [frame], cut
+        assert dec.stats.error_count == 0
