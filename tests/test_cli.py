@@ -12,14 +12,53 @@ from hil.recording import open_recording
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
+def _printed_ranges(out: str) -> list[float]:
+    """Ranges of the target table ``hil acquire`` prints for the last valid frame."""
+    lines = out.split("Targets of the last valid frame:\n", 1)[1].splitlines()
+    assert lines[0].split()[:3] == ["#", "range", "m"]
+    rows = []
+    for line in lines[1:]:
+        if not line.strip():
+            break
+        rows.append(float(line.split()[1]))
+    return rows
+
+
+def _expected_ranges(rec, frame: int) -> tuple[list[float], float]:
+    """Each scene target's range in ``frame``, and the range bin, from the closed form.
+
+    Range at the frame's mid-sample time, plus the range-Doppler coupling of a frequency
+    ramp: the Doppler shift 2 v f_c / c reads as a range offset v f_c / (df/dt).
+    """
+    from hil.config import load_config_text
+    from hil.constants import C
+
+    cfg = load_config_text(rec.config_toml)
+    labels = rec.schedule.labels
+    first = labels["chirp"] == labels["chirp"][0]
+    t, f = labels["t_s"][first], labels["freq_hz"][first]
+    slope = np.polyfit(t, f, 1)[0]  # Hz/s along one chirp or sweep
+    span = abs(f[-1] - f[0]) * f.size / (f.size - 1)
+    t_mid = rec.t0_s[frame] + labels["t_s"].mean()
+    f_c = labels["freq_hz"].mean()
+    expected = [tg.range_m + tg.velocity_mps * (t_mid + f_c / slope) for tg in cfg.mock.targets]
+    return expected, C / (2 * span)
+
+
 @pytest.mark.parametrize("name", ["fmcw.toml", "stepped.toml"])
-def test_examples_acquire_and_print_targets(tmp_path, capsys, name):
+def test_examples_acquire_and_print_the_scene_targets(tmp_path, capsys, name):
     assert main(["acquire", str(EXAMPLES / name), "--frames", "3", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "Targets of the last valid frame" in out and "invalid frames  0" in out
+    assert "invalid frames  0" in out
+    printed = _printed_ranges(out)
     with open_recording(tmp_path / "recording.h5") as rec:
         assert rec.n_frames == 3 and rec.closed_cleanly and rec.valid.all()
-        assert len(rec.targets_of(2)) >= 1
+        np.testing.assert_allclose(printed, rec.targets_of(2)["range_m"], atol=5e-4)  # table = recording
+        expected, bin_m = _expected_ranges(rec, 2)
+    # Every scene target, and nothing else, within a quarter range bin of its closed-form range.
+    assert len(printed) == len(expected), (printed, expected)
+    for r in expected:
+        assert min(abs(p - r) for p in printed) < 0.25 * bin_m, (r, printed, bin_m)
 
 
 def test_info_summarises_a_recording(tmp_path, capsys):
