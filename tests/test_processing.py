@@ -234,28 +234,38 @@ def reference_spectrum(schedule, iq, n_fft):
     return np.fft.fft(x * (w / w.sum()), n=n_fft, axis=-1)
 
 
-def reference_detections(plan, power):
-    """Straightforward float64 detection: CFAR by np.roll and sort, log-parabola through the
-    kernel's tables, pairwise sidelobe rejection in dB. Returns (range_m, power_db, threshold)."""
-    cfar, kernel, n_fft = plan.detector.cfar, plan.range_plan.kernel, plan.range_plan.n_fft
+def reference_threshold(plan, power):
+    """Straightforward float64 CFAR threshold: the plan's cells by np.roll, mean or sorted rank."""
+    cfar = plan.detector.cfar
     cells = np.stack([np.roll(power, -offset) for offset in cfar.offsets], axis=-1)  # power[k + offset]
     statistic = cells.mean(axis=-1) if cfar.rank is None else np.sort(cells, axis=-1)[:, cfar.rank - 1]
-    threshold = cfar.alpha * statistic
-    left, right = np.roll(power, 1), np.roll(power, -1)
-    bins = np.flatnonzero((power > threshold) & (power > left) & (power >= right))
-    a, b, c = (np.log(x[bins]) for x in (left, power, right))  # log power: the factor 2 cancels
-    delta = np.interp(0.5 * (a - c) / (a - 2 * b + c), kernel.p_grid, kernel.delta_grid)
-    bin_db = 10 * np.log10(power[bins])
-    level_db = bin_db - np.interp(delta, kernel.delta_grid, kernel.scallop_db_grid)
-    position = bins + delta
-    margin_db = plan.detector.sidelobe_margin_db
-    keep = []
-    for j in range(bins.size):
-        gap = np.abs((position - position[j] + n_fft / 2) % n_fft - n_fft / 2)
-        leak_db = level_db + 20 * np.log10(kernel.sidelobe_envelope(gap)) + margin_db
-        keep.append(not np.any((level_db > level_db[j]) & (bin_db[j] < leak_db)))
-    order = np.argsort(position[keep])
-    return position[keep][order] * plan.range_plan.bin_m, level_db[keep][order], threshold
+    return cfar.alpha * statistic
+
+
+def reference_peak(schedule, iq, near_bin, n_fft):
+    """Float64 peak of the chirp-integrated power spectrum, found on the windowed DTFT itself.
+
+    ``P(nu) = mean_chirps |sum_n w_n x_n exp(-j 2 pi nu n / n_fft)|^2 / (sum w)^2`` is
+    evaluated directly at continuous ``nu`` (in FFT bins) and maximised within one bin of
+    ``near_bin`` (bounded Brent search to 1e-9 bin). No interpolation table and no
+    scalloping correction of the implementation is used: at its maximum the DTFT has no
+    scalloping loss. Returns ``(nu, 10 log10 P(nu))``.
+    """
+    from scipy.optimize import minimize_scalar
+
+    key = schedule.index_in_chirp if np.all(schedule.ramp == 1) else schedule.freq_hz
+    order = np.lexsort((key, schedule.chirp))
+    x = iq.astype(np.complex128)[order].reshape(np.unique(schedule.chirp).size, -1)
+    n = x.shape[1]
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n) / n)  # periodic Hann, written out
+    xw = x * (w / w.sum())
+
+    def power(nu: float) -> float:
+        return float(np.mean(np.abs(xw @ np.exp(-2j * np.pi * nu * np.arange(n) / n_fft)) ** 2))
+
+    best = minimize_scalar(lambda nu: -power(nu), bounds=(near_bin - 1, near_bin + 1), method="bounded",
+                           options={"xatol": 1e-9})
+    return best.x, 10 * np.log10(power(best.x))
 
 
 REFERENCE_SCHEDULES = {**SCHEDULES, "bit_reversed": schedule_of(BitReversedSweep(76.3e9, 4e6, 64, sweeps=8,
@@ -267,9 +277,10 @@ REFERENCE_SCHEDULES = {**SCHEDULES, "bit_reversed": schedule_of(BitReversedSweep
 @pytest.mark.parametrize("cfar", ["os", "ca"])
 def test_single_precision_plan_matches_float64_reference(case, zero_pad, cfar):
     """The single-precision plan (gather, window, FFT, integration, screened CFAR, peak
-    interpolation) against the float64 reference above, on a reused plan (its buffers
-    hold the previous frame). Bounds: complex64 rounding of the spectrum (~1e-7 of its
-    peak); ranges to 1e-6 FFT bin and levels to 1e-3 dB."""
+    interpolation) against float64 references written here, on a reused plan (its buffers
+    hold the previous frame): the spectrum (numpy FFT, bound: complex64 rounding, ~1e-7 of
+    its peak), the CFAR threshold, and each target's range and level against the maximum
+    of the windowed DTFT evaluated directly (no table of the implementation)."""
     schedule = REFERENCE_SCHEDULES[case]
     n = 256 if case == "fmcw" else 64
     bin_m = FMCW_BIN if case == "fmcw" else STEPPED_BIN
@@ -285,11 +296,20 @@ def test_single_precision_plan_matches_float64_reference(case, zero_pad, cfar):
     profile = plan.last_profile
     np.testing.assert_allclose(profile.spectrum, spectrum, rtol=0, atol=1e-6 * np.abs(spectrum).max())
     np.testing.assert_allclose(profile.power, power, rtol=1e-5, atol=1e-7 * power.max())
-    range_m, power_db, threshold = reference_detections(plan, power)
-    np.testing.assert_allclose(profile.threshold, threshold, rtol=1e-5)
-    assert out.size == range_m.size >= (3 if cfar == "os" else 2), (out, range_m)  # CA: weak one masked
-    np.testing.assert_allclose(out["range_m"], range_m, rtol=0, atol=1e-6 * plan.range_plan.bin_m)
-    np.testing.assert_allclose(out["power_db"], power_db, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(profile.threshold, reference_threshold(plan, power), rtol=1e-5)
+    # Detections: exactly the scene's targets (CA's training cells mask the weak one).
+    nearest = [int(np.argmin([abs(r["range_m"] - t) for t, _ in truth])) for r in out]
+    assert len(set(nearest)) == out.size and set(nearest) >= ({0, 1, 2} if cfar == "os" else {0, 2}), out
+    for row, j in zip(out, nearest):
+        assert abs(row["range_m"] - truth[j][0]) < 0.05 * bin_m
+        k = row["range_m"] / plan.range_plan.bin_m
+        nu, level_db = reference_peak(schedule, iq, round(k), plan.range_plan.n_fft)
+        # Isolated targets: the interpolated peak is the DTFT's to 1e-3 bin and 5e-3 dB.
+        # The weak one, 5.5 bins from a 12 dB stronger one, sees that one's sidelobe bend
+        # the three bins the estimator uses: 1e-2 bin and 5e-2 dB (measured up to 8.5e-3
+        # bin and 3.4e-2 dB on these seeds).
+        tol_bin, tol_db = (1e-3, 5e-3) if truth[j][1] >= 0.05 else (1e-2, 5e-2)
+        assert abs(k - nu) < tol_bin and abs(row["power_db"] - level_db) < tol_db, (case, k, nu, row, level_db)
 
 
 @pytest.mark.parametrize("cfar", ["os", "ca"])
