@@ -363,3 +363,36 @@ def test_results_survive_the_next_frame():
     np.testing.assert_array_equal(profile.power, power)
     np.testing.assert_array_equal(profile.threshold, plan.detector.cfar.threshold(power))  # deferred, own power
     assert profile.spectrum is plan.last_profile.spectrum
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int16, np.bool_, object])
+def test_real_or_non_numeric_iq_is_refused_at_both_entry_points(dtype):
+    from hil.errors import InputError
+
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule)
+    real = np.ones(schedule.n_samples, dtype=dtype)
+    with pytest.raises(InputError, match=rf"frame 3: iq has dtype {np.dtype(dtype)}; expected complex"):
+        plan.process(real, 3)
+    with pytest.raises(InputError, match="expected complex I/Q"):
+        plan.range_plan.spectrum(real)
+    with pytest.raises(InputError, match="expected complex I/Q"):
+        plan.range_plan.spectrum(np.ones((2, schedule.n_samples), dtype=dtype))
+
+
+def test_iq_of_the_wrong_shape_is_refused_naming_the_shape():
+    from hil.errors import InputError
+
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule)
+    n = schedule.n_samples
+    for bad in (np.zeros((2, n), np.complex64), np.zeros(n + 1, np.complex64), np.complex64(1)):
+        with pytest.raises(InputError, match=r"iq has shape"):
+            plan.process(bad, 0)
+    with pytest.raises(InputError, match=rf"iq has shape \(3, {n - 1}\); the schedule has {n} samples"):
+        plan.range_plan.spectrum(np.zeros((3, n - 1), np.complex64))
+    # complex128 is accepted and gives the complex64 result.
+    rng = np.random.default_rng(5)
+    iq = synthesize(schedule, [(20.3 * FMCW_BIN, 0.1)], 1e-3, rng)
+    wide, narrow = plan.process(iq.astype(np.complex128), 0), plan.process(iq, 0)
+    assert wide.size == narrow.size == 1 and wide.tobytes() == narrow.tobytes()  # NaN fields: compare bytes

@@ -45,15 +45,35 @@ from numpy.typing import ArrayLike
 from scipy.signal import get_window
 
 from hil.constants import C
-from hil.errors import ConfigError
+from hil.errors import ConfigError, InputError
 from hil.schedule.types import Schedule
 
-__all__ = ["RangePlan", "WindowKernel"]
+__all__ = ["RangePlan", "WindowKernel", "check_iq"]
 
 _GRID_TOLERANCE = 0.05  # allowed deviation of a frequency from the uniform grid, in steps
 _NEIGHBOURS = np.array([-1, 0, 1])  # bins read around a peak by the sub-bin interpolation
 _TINY = np.finfo(np.float64).tiny
 _STENCIL = np.array([[1.0, 0.5], [-2.0, 0.0], [1.0, -0.5]])  # logs (a, b, c) -> (a - 2 b + c, (a - c) / 2)
+
+
+def check_iq(x: np.ndarray, n_samples: int, *, where: str = "iq", one_frame: bool = False) -> None:
+    """Refuse I/Q that is not complex or not ``n_samples`` long on its last axis.
+
+    Real samples would silently be read as I with Q = 0, which puts a mirror image of
+    every target at its negative beat frequency, 6 dB down on both.
+
+    Raises
+    ------
+    InputError
+        Naming ``where``, the dtype or shape found and what is expected.
+    """
+    if not np.issubdtype(x.dtype, np.complexfloating):
+        raise InputError(f"{where} has dtype {x.dtype}; expected complex I/Q samples (complex64 or complex128): "
+                         "real samples would be taken as I with Q = 0, mirroring every target 6 dB down")
+    if one_frame and x.ndim != 1:
+        raise InputError(f"{where} has shape {x.shape}, expected ({n_samples},) (one frame)")
+    if x.ndim == 0 or x.shape[-1] != n_samples:
+        raise InputError(f"{where} has shape {x.shape}; the schedule has {n_samples} samples per frame (last axis)")
 
 
 def _fit_slope(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -224,14 +244,15 @@ class RangePlan:
 
         Raises
         ------
+        InputError
+            If ``iq`` is not complex (real samples would read as I with Q = 0) or its last
+            axis does not hold the schedule's ``n_samples``.
         ConfigError
-            If the last axis does not hold the schedule's ``n_samples``, or ``out`` is not
-            a C-contiguous complex64 array of shape (n_chirps, n_fft) for a 1-D ``iq``.
+            If ``out`` is not a C-contiguous complex64 array of shape (n_chirps, n_fft)
+            for a 1-D ``iq``.
         """
         x = np.asarray(iq)
-        if x.ndim == 0 or x.shape[-1] != self.n_samples:
-            raise ConfigError(f"iq has shape {x.shape}; the schedule has {self.n_samples} samples per frame "
-                              "(last axis)")
+        check_iq(x, self.n_samples)
         if x.ndim > 1:
             if out is not None:
                 raise ConfigError(f"out= takes one frame; iq has shape {x.shape}")

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 
 from hil.errors import ConfigError
 from hil.processing.detect import Detector
-from hil.processing.range import RangePlan
+from hil.processing.range import RangePlan, check_iq
 from hil.schedule.types import Schedule
 
 __all__ = ["TARGET_DTYPE", "make_targets", "RangeProfile", "ProcessingPlan"]
@@ -140,10 +140,14 @@ class ProcessingPlan:
         numpy.ndarray of TARGET_DTYPE
             Detected targets, range ascending. :attr:`last_profile` holds the profile (its
             spectrum until the next call, its CFAR threshold computed on first access).
+
+        Raises
+        ------
+        InputError
+            If ``iq`` is not complex or not of shape ``(n_samples,)``.
         """
         x = np.asarray(iq)
-        if x.ndim != 1:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         spectrum = self.range_plan.spectrum(x, out=self._spectrum)
         power = self.detector.integrate(spectrum)
         found = self.detector.peaks(power)
