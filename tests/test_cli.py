@@ -105,6 +105,8 @@ def test_plot_writes_pngs_and_offline_reprocessing_reproduces_the_targets(tmp_pa
     assert main(["acquire", str(EXAMPLES / "fmcw.toml"), "--frames", "3", "--out", str(tmp_path)]) == 0
     rec_path = tmp_path / "recording.h5"
     assert main(["plot", str(rec_path), "--frame", "1", "--out", str(tmp_path / "plots")]) == 0
+    assert main(["plot", str(rec_path), "--frame", "3", "--out", str(tmp_path / "plots")]) == 2  # 3 frames: 0..2
+    assert "frame = 3 is out of range" in capsys.readouterr().err
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert [p.name for p in pngs] == ["recording_iq.png", "recording_range_profile.png", "recording_targets.png"]
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
