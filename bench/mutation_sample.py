@@ -78,9 +78,9 @@ def report() -> None:
             "order by s.module_path, s.start_pos_row").fetchall()
         counts: dict[str, int] = {}
         for module, row, op, outcome, worker, diff in rows:
-            key = outcome or "pending" if worker in (None, "normal") else worker
-            counts[key] = counts.get(key, 0) + 1
-            if outcome == "survived":
+            key = "pending" if worker is None else (outcome if worker.upper() == "NORMAL" else worker)
+            counts[key.lower()] = counts.get(key.lower(), 0) + 1
+            if (outcome or "").upper() == "SURVIVED":
                 print(f"--- {area} {module}:{row} {op}\n{diff}")
         summary[area] = counts
     print(json.dumps(summary))

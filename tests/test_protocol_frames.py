@@ -83,12 +83,46 @@ def test_decoder_drops_oversize_without_buffering_it():
     huge = encode_stream(Frame(msg_id=2, seq=1, payload=b"\x01" * 60000))
     small = make_frame(m.PingRequest(nonce=5), seq=3)
     out = []
+    bound = 1024 + 14 + (1024 + 14) // 254 + 1  # COBS bound of a 1024-byte payload frame, worked out here
     for i in range(0, len(huge), 512):
         out += dec.feed(huge[i : i + 512])
-        assert dec.buffered <= dec.max_encoded
+        assert dec.buffered <= bound
+        if i >= 2 * 512:  # refused as soon as it is provably too long, not at its delimiter
+            assert dec.stats.errors == {"oversize": 1}
     out += dec.feed(encode_stream(small))
     assert out == [small]
     assert dec.stats.errors == {"oversize": 1}
+    # Every byte of the oversize frame but its delimiter is counted as discarded, once.
+    assert dec.stats.discarded_bytes == len(huge) - 1
+    assert dec.stats.frames == 1 and dec.stats.bytes_in == len(huge) + len(encode_stream(small))
+
+
+def test_reset_forgets_a_partial_frame_and_decodes_the_next_one():
+    dec = StreamDecoder(max_payload=64)
+    good = Frame(msg_id=2, seq=4, payload=b"abc")
+    dec.feed(encode_stream(Frame(msg_id=2, seq=3, payload=b"x" * 50))[:20])  # cut mid-frame
+    dec.reset()
+    assert dec.buffered == 0 and dec.stats.discarded_bytes == 20
+    assert dec.feed(encode_stream(good)) == [good]
+    dec.feed(encode_stream(Frame(msg_id=2, seq=5, payload=b"y" * 200))[:150])  # oversize: now skipping
+    dec.reset()
+    assert dec.feed(encode_stream(good)) == [good] and dec.stats.frames == 2
+
+
+@pytest.mark.parametrize("flags", range(8))
+def test_frame_flag_properties_read_one_bit_each(flags):
+    frame = Frame(msg_id=2, seq=1, payload=b"", flags=flags)
+    assert (frame.is_response, frame.is_error, frame.is_stream) == (bool(flags & 1), bool(flags & 2), bool(flags & 4))
+    assert all(isinstance(v, bool) for v in (frame.is_response, frame.is_error, frame.is_stream))
+
+
+def test_frames_are_immutable_values():
+    import dataclasses
+
+    frame = Frame(msg_id=2, seq=1, payload=b"ab")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        frame.seq = 2  # type: ignore[misc]
+    assert {frame: 1}[Frame(msg_id=2, seq=1, payload=b"ab")] == 1  # equal frames hash equal
 
 
 def test_every_core_message_round_trips_with_defaults():
