@@ -152,3 +152,69 @@ def test_a_device_drop_is_charged_to_the_frames_whose_samples_it_covers():
     assert [f.valid for f in frames] == [False, False, False, True]
     np.testing.assert_array_equal(frames[2].iq[2:], iq[2, 2:])
     assert asm.lost_blocks == 0
+
+
+# ---------------------------------------------------------------- cases found by mutation testing
+def test_status_bits_are_the_recorded_contract():
+    # docs/recording-format.md, frames/status: readers of old recordings rely on these values.
+    assert [int(FrameStatus[n]) for n in ("NONE", "GAP", "OVERFLOW", "CLIPPING", "LINK_ERROR")] == [0, 1, 2, 4, 8]
+
+
+def test_a_stream_whose_first_blocks_are_lost_starts_with_the_frame_that_arrives():
+    blocks, iq = _blocks(3, np.random.default_rng(12))
+    frames, asm = _run([b for b in blocks if b.frame_index >= 1])
+    assert [f.index for f in frames] == [0, 1, 2] and [f.valid for f in frames] == [False, True, True]
+    assert frames[0].status == FrameStatus.GAP
+    np.testing.assert_array_equal(frames[1].iq, iq[1])
+
+
+def test_a_block_running_past_the_frame_end_is_a_gap_not_a_crash():
+    blocks, _ = _blocks(2, np.random.default_rng(13))
+    last = blocks[2]  # frame 0, samples 8..9
+    longer = _replace(last, sample_count=4, samples=last.samples * 2)  # samples 8..11 claimed for frame 0
+    frames, _ = _run(blocks[:2] + [longer] + blocks[3:])
+    assert not frames[0].valid and frames[0].status & FrameStatus.GAP
+    assert any("samples 8..12 (16 bytes) do not fit frame 0 of 10" in p for p in frames[0].problems), frames[0].problems
+    assert [f.index for f in frames] == [0, 1]  # and assembly goes on
+
+
+def test_link_loss_across_a_frame_boundary_is_never_reported_as_device_overflow():
+    # The last block of frame 0 and the first of frame 1 are lost on the link: both frames
+    # are GAP only, and no sample is said to be dropped by the device.
+    blocks, _ = _blocks(3, np.random.default_rng(14))
+    frames, asm = _run([b for b in blocks if b.block_counter not in (2, 3)])
+    assert [f.status for f in frames] == [FrameStatus.GAP, FrameStatus.GAP, FrameStatus.NONE]
+    assert [f.dropped_samples for f in frames[:2]] == [2, 4]  # missing samples, none announced as dropped
+    assert asm.lost_blocks == 2
+
+
+def test_a_wholly_lost_frame_the_device_partly_dropped_is_gap_and_overflow():
+    # Frame 1's blocks are lost on the link; the next block announces 3 dropped samples
+    # (17..19, the tail of frame 1): frame 1 is both GAP (link) and OVERFLOW (device).
+    blocks, _ = _blocks(3, np.random.default_rng(15))
+    after = blocks[6]  # frame 2, samples 20..23
+    kept = blocks[:3] + [_replace(after, dropped=3, status=int(after.status) | StreamStatus.OVERFLOW)] + blocks[7:]
+    frames, _ = _run([_replace(b, block_counter=i) for i, b in enumerate(kept)])
+    assert frames[1].index == 1 and frames[1].status == FrameStatus.GAP | FrameStatus.OVERFLOW
+
+
+def test_a_link_error_flags_the_frame_in_progress_only():
+    blocks, _ = _blocks(2, np.random.default_rng(16))
+    asm = FrameAssembler(N)
+    asm.mark_link_error("before any block")  # nothing in progress: nothing to flag
+    out = asm.add(blocks[0])
+    asm.mark_link_error("CRC error while frame 0 arrived")
+    for b in blocks[1:]:
+        out += asm.add(b)
+    assert out[0].status == FrameStatus.LINK_ERROR and out[0].valid  # every sample still arrived
+    assert out[0].problems == ["CRC error while frame 0 arrived"] and out[1].status == FrameStatus.NONE
+
+
+def test_a_block_claiming_a_frame_it_starts_before_is_a_gap():
+    # A (firmware-bug) block says frame 1 but starts at sample 9, one before frame 1 begins.
+    blocks, _ = _blocks(2, np.random.default_rng(17))
+    first = blocks[3]  # frame 1, samples 10..13
+    early = _replace(first, first_sample_index=9)
+    frames, _ = _run(blocks[:3] + [early] + blocks[4:])
+    assert frames[0].valid and not frames[1].valid
+    assert any("samples -1..3 (16 bytes) do not fit frame 1 of 10" in p for p in frames[1].problems), frames[1].problems
