@@ -396,3 +396,32 @@ def test_iq_of_the_wrong_shape_is_refused_naming_the_shape():
     iq = synthesize(schedule, [(20.3 * FMCW_BIN, 0.1)], 1e-3, rng)
     wide, narrow = plan.process(iq.astype(np.complex128), 0), plan.process(iq, 0)
     assert wide.size == narrow.size == 1 and wide.tobytes() == narrow.tobytes()  # NaN fields: compare bytes
+
+
+# ---------------------------------------------------------------- cases found by mutation testing
+@pytest.mark.parametrize("method", ["wrong", "OS", "", "zz"])
+def test_an_unknown_cfar_method_is_refused(method):
+    with pytest.raises(ConfigError, match=rf"cfar = {method!r} must be 'os' or 'ca'"):
+        ProcessingPlan(SCHEDULES["stepped"], cfar=method)
+
+
+def test_a_cfar_window_wider_than_half_the_profile_names_its_reach():
+    # 64 bins: guard 2 + 1 + 15 x 2 = 33 bins each side, more than 32.
+    with pytest.raises(ConfigError, match=r"reach 33 bins each side, more than half the 64-bin profile"):
+        ProcessingPlan(SCHEDULES["stepped"], guard_cells=2, train_cells=16, train_spacing=2)
+
+
+def test_a_target_in_the_last_bin_of_a_circular_profile_is_found():
+    # A stepped sweep's range axis wraps: 62.8 bins of 64 is a real range, its peak bin 63.
+    schedule = SCHEDULES["stepped"]
+    plan = ProcessingPlan(schedule)
+    rng = np.random.default_rng(21)
+    out = plan.process(synthesize(schedule, [(62.8 * STEPPED_BIN, 0.1)], sigma_for(40.0, 0.1, 64), rng), 0)
+    assert out.size == 1 and abs(out["range_m"][0] - 62.8 * STEPPED_BIN) < 0.01 * STEPPED_BIN, out
+
+
+def test_a_zero_dimensional_iq_is_refused_by_the_spectrum():
+    from hil.errors import InputError
+
+    with pytest.raises(InputError, match=r"iq has shape \(\); the schedule has 512 samples"):
+        ProcessingPlan(SCHEDULES["stepped"]).range_plan.spectrum(np.complex64(1))
