@@ -420,3 +420,39 @@ def test_a_target_passing_the_radar_stops_echoing_instead_of_failing():
     crossing = int(1.0 / 100.0 / 1e-6)  # sample index where the range reaches 0
     assert np.all(np.abs(iq[: crossing - 10]) > 0.4)
     assert np.all(iq[crossing + 10 :] == 0)
+
+
+# ---------------------------------------------------------------- cases found by mutation testing
+def test_settling_time_is_the_closed_form_of_the_second_order_envelope():
+    # |step error| <= exp(-zeta w_n t) / sqrt(1 - zeta^2): below rel_tol after
+    # t = ln(1 / (rel_tol sqrt(1 - zeta^2))) / (zeta w_n).
+    zeta, f_n = 0.45, 3.0e6
+    vco = VcoModel(damping=zeta, natural_freq_hz=f_n)
+    expected = math.log(1.0 / (1e-3 * math.sqrt(1 - zeta**2))) / (zeta * 2 * math.pi * f_n)
+    assert vco.settling_time_s(1e-3) == pytest.approx(expected, rel=1e-12)
+    assert VcoModel(ideal=True).settling_time_s(1e-3) == 0.0
+
+
+@pytest.mark.parametrize("damping", [0.0, -0.5, 1.0])
+def test_a_vco_that_is_not_underdamped_is_refused(damping):
+    with pytest.raises(RfModelError, match="damping"):
+        VcoModel(damping=damping)
+
+
+@pytest.mark.parametrize("code", [-1, 65536, 70000])
+def test_dac_codes_outside_the_dac_are_refused_naming_the_code(code):
+    with pytest.raises(RfModelError, match=rf"DAC code {code} outside 0..65535"):
+        VcoModel().static_frequency(np.array([0, code, 5]))
+
+
+def test_adc_resolution_beyond_the_wire_format_is_refused():
+    from mocks.rf import quantize_ci16
+
+    with pytest.raises(RfModelError, match="bits=17"):
+        quantize_ci16(np.zeros(4, complex), 17)
+
+
+def test_tick_tables_need_a_one_dimensional_code_table():
+    for bad in (np.uint16(3), np.zeros((2, 2), np.uint16), np.zeros(0, np.uint16)):
+        with pytest.raises(RfModelError, match="TickTables.dac_code must be non-empty 1-D"):
+            TickTables(1e-6, bad, np.zeros(np.size(bad), np.uint8), np.ones(np.size(bad), bool), 0.5e-6)

@@ -113,7 +113,7 @@ class VcoModel:
         if c.size and (not np.all(np.isfinite(c)) or c.min() < 0 or c.max() > self.max_code):
             bad = c[(~np.isfinite(c)) | (c < 0) | (c > self.max_code)].flat[0]
             raise RfModelError(
-                f"{where}: DAC code {bad!r} outside 0..{self.max_code} "
+                f"{where}: DAC code {bad.item()!r} outside 0..{self.max_code} "
                 f"(dac_bits={self.dac_bits})")
         return c.astype(np.float64)
 
