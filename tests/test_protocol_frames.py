@@ -214,3 +214,12 @@ def test_a_frame_of_the_longest_possible_encoding_decodes_when_it_arrives_in_pie
         dec = StreamDecoder(max_payload=limit)
         assert dec.feed(wire[:cut]) + dec.feed(wire[cut:]) == [frame], cut
         assert dec.stats.error_count == 0
+    for size in (1, 7, 300):  # many pieces: the partial frame grows across feeds
+        dec = StreamDecoder(max_payload=limit)
+        assert sum((dec.feed(wire[i : i + size]) for i in range(0, len(wire), size)), []) == [frame], size
+
+
+def test_a_length_field_that_disagrees_with_the_frame_names_both_sizes():
+    raw = encode_frame(Frame(msg_id=2, seq=1, payload=b"abcd"))
+    with pytest.raises(FrameLengthError, match=r"length field 4 at offset 8 needs 18 bytes, frame has 17"):
+        decode_frame(raw[:12] + raw[13:])
