@@ -105,7 +105,11 @@ def test_a_killed_recording_recovered_opens_in_plain_h5py_with_every_frame(kille
     with open_recording(fixed) as rec, open_recording(out) as rec_orig:
         assert rec.n_frames == rec_orig.n_frames
         assert "recovered_utc" in rec.provenance
-    assert_dumps_with_hdf5_tools(fixed)
+
+
+def test_a_killed_recording_recovered_dumps_with_the_hdf5_tools(killed, tmp_path):
+    out, _ = killed
+    assert_dumps_with_hdf5_tools(recover_recording(out, tmp_path / "fixed.h5"))
 
 
 def test_hil_recover_in_place_and_refusals(killed, tmp_path, capsys):
