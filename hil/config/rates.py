@@ -25,9 +25,10 @@ The capacities are upper bounds, so a refused config really cannot fit:
     bit times per frame.
 
 * mock links (``bench.mode = "mock"``): what the physical-layer stand-ins carried in
-  ``bench/link_capacity.py`` on the project's 2-core VM (``docs/configuration.md``),
-  rounded down: a pty 38 MB/s, the pyusb backend 300 MB/s, ISO-TP on python-can's
-  virtual CAN FD bus 2.0 MB/s. An unpaced mock run (``mock.realtime = false``) has no
+  ``bench/link_capacity.py`` on the project's 2-core VM at load average 1.5
+  (``docs/configuration.md`` also gives a run under more load), rounded down: a pty
+  38 MB/s, the pyusb backend 300 MB/s, ISO-TP on python-can's virtual CAN FD bus
+  2.0 MB/s. An unpaced mock run (``mock.realtime = false``) has no
   sample clock to fall behind: the board waits for the link, so it is not checked.
 """
 from __future__ import annotations
