@@ -425,3 +425,22 @@ def test_a_zero_dimensional_iq_is_refused_by_the_spectrum():
 
     with pytest.raises(InputError, match=r"iq has shape \(\); the schedule has 512 samples"):
         ProcessingPlan(SCHEDULES["stepped"]).range_plan.spectrum(np.complex64(1))
+
+
+@pytest.mark.parametrize("gap_bins", [5, 8])
+def test_a_peak_is_taken_as_a_sidelobe_exactly_within_the_6_db_margin(gap_bins):
+    """The rule of the sidelobe screen, at its boundary: a weaker peak whose power is below
+    a stronger peak's sidelobe envelope (the window kernel's, at their distance) plus the
+    margin (6 dB by default) is not reported; 0.15 dB either side of the margin decides."""
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule)
+    plan.process(synthesize(schedule, [(20.0 * FMCW_BIN, 0.5)], 1e-6, np.random.default_rng(1)), 0)
+    base = plan.last_profile.power.astype(np.float64)
+    envelope = plan.range_plan.kernel.sidelobe_envelope(gap_bins) ** 2 * base[20]  # the strong peak's leak
+    k = 20 + gap_bins
+    for above_db, reported in ((5.85, False), (6.15, True)):
+        power = base.copy()
+        power[k] = envelope * 10 ** (above_db / 10)
+        power[k - 1] = power[k + 1] = 0.3 * power[k]  # a symmetric local maximum: no sub-bin offset
+        found = plan.detector.peaks(power).range_m / FMCW_BIN
+        assert np.min(np.abs(found - 20)) < 0.01 and (np.min(np.abs(found - k)) < 0.01) == reported, (above_db, found)
