@@ -13,7 +13,7 @@ tree (it mutates files in place, and cosmic-ray restores them after each mutant)
     python bench/mutation_sample.py report
 
 ``report`` prints each surviving mutant (file, line, operator, diff) and, on its last
-line, one JSON object with per-area counts. Needs ``pip install cosmic-ray`` (8.x).
+line, one JSON object with per-area counts. Needs cosmic-ray 8.x: ``pip install -e ".[mutation]"``.
 """
 from __future__ import annotations
 
