@@ -12,6 +12,7 @@ import subprocess
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from test_recording import SEED, frame_data, write_session
@@ -31,11 +32,25 @@ def run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(args, capture_output=True, text=True, timeout=60)
 
 
-def datasets(path: Path) -> list[str]:
-    names: list[str] = []
+#: Datasets larger than this are dumped as a subset (the first 64 values of the first row):
+#: printing a whole 32768-sample I/Q frame as text takes seconds and shows nothing more.
+SUBSET_ABOVE = 100_000
+
+
+def datasets(path: Path) -> dict[str, tuple[int, ...]]:
+    """Every dataset of the file and its shape."""
+    found: dict[str, tuple[int, ...]] = {}
     with h5py.File(path, "r", swmr=True) as f:
-        f.visititems(lambda name, obj: names.append("/" + name) if isinstance(obj, h5py.Dataset) else None)
-    return sorted(names)
+        f.visititems(lambda name, obj: found.__setitem__("/" + name, obj.shape) if isinstance(obj, h5py.Dataset)
+                     else None)
+    return found
+
+
+def dump_args(name: str, shape: tuple[int, ...]) -> list[str]:
+    if not shape or int(np.prod(shape)) <= SUBSET_ABOVE:
+        return ["-d", name]
+    count = [1] * (len(shape) - 1) + [min(64, shape[-1])]
+    return ["-d", name, "-s", ",".join("0" * len(shape)), "-c", ",".join(map(str, count))]
 
 
 def assert_dumps_with_hdf5_tools(path: Path) -> None:
@@ -46,12 +61,12 @@ def assert_dumps_with_hdf5_tools(path: Path) -> None:
     assert listing.returncode == 0 and "ERROR" not in listing.stdout + listing.stderr, listing.stdout
     listed = {line.split()[0] for line in listing.stdout.splitlines() if " Dataset " in line}
     assert listed == set(names)
-    for name in names:
-        dump = run(tool("h5dump"), "-d", name, str(path))
+    for name, shape in names.items():
+        dump = run(tool("h5dump"), *dump_args(name, shape), str(path))
         assert dump.returncode == 0 and "ERROR" not in dump.stdout + dump.stderr, (name, dump.stderr)
         assert "DATA {" in dump.stdout, name
-    whole = run(tool("h5dump"), str(path))
-    assert whole.returncode == 0 and "ERROR" not in whole.stdout + whole.stderr
+    header = run(tool("h5dump"), "-H", str(path))  # the whole file's structure, every object
+    assert header.returncode == 0 and "ERROR" not in header.stdout + header.stderr
 
 
 def test_every_dataset_of_a_recording_dumps_with_the_hdf5_1_10_tools(tmp_path: Path) -> None:
