@@ -32,6 +32,10 @@ AREAS = {
     "processing": (["hil/processing/detect.py", "hil/processing/range.py"], "tests/test_processing.py"),
     "rf": (["mocks/rf/synth.py", "mocks/rf/vco.py", "mocks/rf/trajectory.py", "mocks/rf/adc.py"],
            "tests/test_rf_world.py"),
+    # second round
+    "schema": (["firmware_protocol/codec.py", "firmware_protocol/schema.py"],
+               "tests/test_protocol_frames.py tests/test_vectors.py"),
+    "targets": (["hil/processing/targets.py"], "tests/test_processing.py"),
 }
 OUT = Path("mutation")
 
@@ -43,10 +47,10 @@ def _config(area: str) -> str:
             "[cosmic-ray.distributor]\nname = \"local\"\n")
 
 
-def init(per_area: int, seed: int) -> None:
+def init(per_area: int, seed: int, areas: list[str]) -> None:
     OUT.mkdir(exist_ok=True)
     rng = random.Random(seed)
-    for area in AREAS:
+    for area in areas:
         cfg, db = OUT / f"{area}.toml", OUT / f"{area}.sqlite"
         cfg.write_text(_config(area))
         db.unlink(missing_ok=True)
@@ -91,8 +95,10 @@ def main() -> None:
     parser.add_argument("command", choices=("init", "report"))
     parser.add_argument("--per-area", type=int, default=120)
     parser.add_argument("--seed", type=int, default=9)
+    parser.add_argument("--areas", default="protocol,assembly,processing,rf",
+                        help=f"comma-separated, of: {', '.join(AREAS)}")
     args = parser.parse_args()
-    init(args.per_area, args.seed) if args.command == "init" else report()
+    init(args.per_area, args.seed, args.areas.split(",")) if args.command == "init" else report()
 
 
 if __name__ == "__main__":
