@@ -444,3 +444,22 @@ def test_a_peak_is_taken_as_a_sidelobe_exactly_within_the_6_db_margin(gap_bins):
         power[k - 1] = power[k + 1] = 0.3 * power[k]  # a symmetric local maximum: no sub-bin offset
         found = plan.detector.peaks(power).range_m / FMCW_BIN
         assert np.min(np.abs(found - 20)) < 0.01 and (np.min(np.abs(found - k)) < 0.01) == reported, (above_db, found)
+
+
+def test_target_rows_carry_what_a_method_measures_and_nan_for_the_rest():
+    from hil.processing import make_targets
+
+    full = make_targets(4, [10.0, 20.0], [-3.0, -9.0], velocity_mps=[1.5, -2.0], azimuth_deg=[12.0, -7.0])
+    assert full.dtype == TARGET_DTYPE and list(full["frame"]) == [4, 4]
+    assert list(full["velocity_mps"]) == [1.5, -2.0] and list(full["azimuth_deg"]) == [12.0, -7.0]
+    assert list(full["range_m"]) == [10.0, 20.0] and list(full["power_db"]) == [-3.0, -9.0]
+    bare = make_targets(5, [30.0], [-1.0])
+    assert np.isnan(bare["velocity_mps"]).all() and np.isnan(bare["azimuth_deg"]).all()
+
+
+def test_profile_levels_in_db_are_ten_log10_of_the_powers():
+    plan = ProcessingPlan(SCHEDULES["stepped"])
+    plan.process(synthesize(SCHEDULES["stepped"], [(12.4 * STEPPED_BIN, 0.2)], 1e-3, np.random.default_rng(8)), 0)
+    profile = plan.last_profile
+    np.testing.assert_allclose(10 ** (profile.power_db / 10), profile.power, rtol=1e-12)
+    np.testing.assert_allclose(10 ** (profile.threshold_db / 10), profile.threshold, rtol=1e-12)
