@@ -223,3 +223,55 @@ def test_a_length_field_that_disagrees_with_the_frame_names_both_sizes():
     raw = encode_frame(Frame(msg_id=2, seq=1, payload=b"abcd"))
     with pytest.raises(FrameLengthError, match=r"length field 4 at offset 8 needs 18 bytes, frame has 17"):
         decode_frame(raw[:12] + raw[13:])
+
+
+# ---------------------------------------------------------------- payload schema, found by mutation testing
+def test_an_older_payload_ending_on_any_field_boundary_decodes_with_defaults_for_the_rest():
+    from firmware_protocol.boards import AdcConfigRequest, BoardMsgId
+
+    spec = lookup(BoardMsgId.ADC_CONFIG, Direction.REQUEST)
+    body = AdcConfigRequest(sample_rate_hz=1e6, gate_delay_s=6e-7, ticks_per_frame=33280, frame_interval_s=0.05,
+                            block_samples=8192, sample_format=1)
+    full = encode_payload(body)
+    names = ["sample_rate_hz", "gate_delay_s", "ticks_per_frame", "frame_interval_s", "block_samples",
+             "sample_format"]
+    sizes = [8, 8, 4, 8, 4, 1]
+    assert len(full) == sum(sizes)
+    default = AdcConfigRequest()
+    ends = [sum(sizes[:k]) for k in range(len(sizes) + 1)]
+    for k, end in enumerate(ends):
+        got = decode_payload(spec, full[:end])
+        expected = {n: getattr(body if i < k else default, n) for i, n in enumerate(names)}
+        assert {n: getattr(got, n) for n in names} == expected, end
+    for end in sorted(set(range(len(full))) - set(ends)):  # inside a field: refused, naming it
+        with pytest.raises(ProtocolError, match=f"payload ends at offset {end} inside the field"):
+            decode_payload(spec, full[:end])
+
+
+def test_an_older_payload_ending_before_a_variable_length_field_decodes_with_defaults():
+    spec = lookup(m.MsgId.PING, Direction.RESPONSE)
+    full = encode_payload(m.PingResponse(nonce=9, data=b"xy", uptime_s=1.5))
+    assert decode_payload(spec, full[:4]) == m.PingResponse(nonce=9)
+    with pytest.raises(ProtocolError, match="inside the length at offset 4"):
+        decode_payload(spec, full[:5])
+
+
+def test_values_that_do_not_fit_their_wire_field_are_schema_errors():
+    from firmware_protocol.errors import SchemaError
+
+    with pytest.raises(SchemaError, match="PING: cannot encode"):
+        encode_payload(m.PingRequest(nonce=2**32))
+    with pytest.raises(SchemaError, match="PING: cannot encode"):
+        encode_payload(m.PingRequest(nonce=-1))
+    limit = (1 << 16) - 1  # u16 length prefix of a text field
+    nak = decode_body(make_frame(m.Nak(code=1, text="a" * limit), seq=1, error=True))
+    assert nak.text == "a" * limit
+    with pytest.raises(SchemaError, match=f"NAK.text: {limit + 1} bytes exceed the {limit}-byte field limit"):
+        encode_payload(m.Nak(code=1, text="a" * (limit + 1)))
+
+
+def test_an_error_frame_carries_its_direction_flag_and_the_error_flag():
+    ok = make_frame(m.PingResponse(nonce=1), seq=3)
+    err = make_frame(m.PingResponse(nonce=1), seq=3, error=True)
+    assert ok.is_response and not ok.is_error
+    assert err.is_response and err.is_error and not err.is_stream
