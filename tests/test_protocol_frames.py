@@ -275,3 +275,23 @@ def test_an_error_frame_carries_its_direction_flag_and_the_error_flag():
     err = make_frame(m.PingResponse(nonce=1), seq=3, error=True)
     assert ok.is_response and not ok.is_error
     assert err.is_response and err.is_error and not err.is_stream
+
+
+def test_schema_errors_name_the_offsets():
+    spec = lookup(m.MsgId.PING, Direction.REQUEST)
+    with pytest.raises(ProtocolError, match=r"PING.data: length 100 at offset 4 runs past the payload end \(13\)"):
+        decode_payload(spec, struct.pack("<II", 1, 100) + b"short")
+    nak = encode_payload(m.Nak(code=1, detail=2, text="abcd"))
+    bad = nak[:-2] + b"\xff" + nak[-1:]  # third character of the text is not UTF-8
+    with pytest.raises(ProtocolError, match=rf"NAK.text: invalid UTF-8 at offset {len(nak) - 2}"):
+        decode_payload(lookup(m.MsgId.NAK, Direction.RESPONSE), bad)
+
+
+def test_schema_hash_is_the_documented_digest_of_the_canonical_description():
+    import hashlib
+    import json
+
+    from firmware_protocol.schema import schema_description
+
+    text = json.dumps(schema_description(), separators=(",", ":"), sort_keys=True)
+    assert schema_hash() == int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
