@@ -1,10 +1,11 @@
-"""The ``hil`` command line: acquire, selftest, devices, info, plot, can-decode, config, process, report, calibrate."""
+"""The ``hil`` command line: acquire, selftest, devices, info, recover, plot, can-decode, config, process, report, calibrate."""
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from drivers.errors import DeviceError
 from hil.commands import add_set_option
@@ -29,18 +30,26 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
 
     tqdm.monitor_interval = 0  # no monitor thread: bars here are updated from one loop
 
-    from hil.bench import Bench
+    from hil.bench import Bench, preflight
     from hil.config import load_config
     from hil.report import format_session
 
+    # Every check runs before any board is started and before the output is touched.
     cfg = load_config(args.config, overrides=args.set)
+    preflight(cfg)
     n_frames = args.frames if args.frames is not None else cfg.bench.frames
     out_dir = Path(args.out if args.out is not None else cfg.recording.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    where = "--out" if args.out is not None else f"recording.out_dir (in {cfg.source})"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RecordingError(f"{where} = {str(out_dir)!r} is a file, not a directory")
     out_path = out_dir / "recording.h5"
     if out_path.exists() and not args.overwrite:
         # Refuse before touching any board: nothing is lost, nothing half-done.
         raise RecordingError(f"{out_path} already exists; pass --overwrite to replace it or --out for another directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(f"{where} = {str(out_dir)!r}: cannot create the directory: {exc.strerror or exc}") from exc
     print(f"config: {cfg.source}  mode: {cfg.bench.mode}  frames: {n_frames}")
     bars: dict[str, tqdm] = {}
 
@@ -80,6 +89,17 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from hil.recording import needs_recovery, recover_recording
+
+    if not needs_recovery(args.recording):
+        print(f"{args.recording}: opens in every HDF5 reader already; nothing to recover")
+        return 0
+    dest = recover_recording(args.recording, args.out, in_place=args.in_place, overwrite=args.overwrite)
+    print(f"{dest}: recovered from {args.recording}; opens in every HDF5 reader (h5py, h5dump, HDFView, MATLAB)")
+    return 0
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from hil.plots import plot_recording
 
@@ -89,6 +109,24 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     if not paths:
         print(f"{args.recording}: no committed frames to plot")
     return 0
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error (exit status 2), like every other refusal of ``hil``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _frame_count(text: str) -> int:
+    """``--frames``: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (frames to acquire, >= 1)") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1 (frames to acquire)")
+    return value
 
 
 # -- hil can-decode (CAN object-list output, docs/can-output.md) -------------------------
@@ -135,13 +173,13 @@ def _add_calibrate(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hil", description="radar-hil bench driver and acquisition")
+    parser = _Parser(prog="hil", description="radar-hil bench driver and acquisition")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("acquire", help="run an acquisition session and record it")
     p.add_argument("config", nargs="?", help="bench config (TOML); default: the built-in mock bench")
-    p.add_argument("--frames", type=int, help="number of frames (default: bench.frames of the config)")
+    p.add_argument("--frames", type=_frame_count, help="number of frames, >= 1 (default: bench.frames of the config)")
     p.add_argument("--out", help="output directory for recording.h5 (default: recording.out_dir)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording.h5")
     p.add_argument("--plot", action="store_true", help="write the recording's PNG plots (hil plot) at the end of the run")
@@ -158,6 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="summarise a recording")
     p.add_argument("recording", help="path of a recording.h5")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("recover", help="make a crashed session's recording open in every HDF5 reader")
+    p.add_argument("recording", help="path of a recording.h5 left by a killed session")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--out", help="write the recovered file here (default: <name>.recovered.h5 beside it)")
+    where.add_argument("--in-place", action="store_true", help="replace the original once the copy is complete")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.set_defaults(func=_cmd_recover)
 
     p = sub.add_parser("plot", help="write PNG plots of a recording (range profile, targets, I/Q, V-f calibration)")
     p.add_argument("recording", help="path of a recording.h5")

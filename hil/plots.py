@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from hil.config import load_config_text  # noqa: E402
-from hil.errors import ConfigError  # noqa: E402
+from hil.errors import ConfigError, RecordingError  # noqa: E402
 from hil.methods import processing_plan  # noqa: E402
 from hil.offline import schedule_of  # noqa: E402
 from hil.recording import Recording, open_recording  # noqa: E402
@@ -258,6 +258,9 @@ def plot_recording(path: str | Path, *, frame: int = -1, out_dir: str | Path | N
     out = Path(out_dir) if out_dir is not None else path.parent
     out.mkdir(parents=True, exist_ok=True)
     with open_recording(path) as rec:
+        if rec.n_frames and not -rec.n_frames <= frame < rec.n_frames:
+            raise RecordingError(f"frame = {frame} is out of range: {path} has {rec.n_frames} committed frames "
+                                 f"(0..{rec.n_frames - 1}, or -1 for the last)")
         written = []
         for name, fig in figures(rec, frame).items():
             target = out / f"{path.stem}_{name}.png"

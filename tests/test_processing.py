@@ -234,28 +234,38 @@ def reference_spectrum(schedule, iq, n_fft):
     return np.fft.fft(x * (w / w.sum()), n=n_fft, axis=-1)
 
 
-def reference_detections(plan, power):
-    """Straightforward float64 detection: CFAR by np.roll and sort, log-parabola through the
-    kernel's tables, pairwise sidelobe rejection in dB. Returns (range_m, power_db, threshold)."""
-    cfar, kernel, n_fft = plan.detector.cfar, plan.range_plan.kernel, plan.range_plan.n_fft
+def reference_threshold(plan, power):
+    """Straightforward float64 CFAR threshold: the plan's cells by np.roll, mean or sorted rank."""
+    cfar = plan.detector.cfar
     cells = np.stack([np.roll(power, -offset) for offset in cfar.offsets], axis=-1)  # power[k + offset]
     statistic = cells.mean(axis=-1) if cfar.rank is None else np.sort(cells, axis=-1)[:, cfar.rank - 1]
-    threshold = cfar.alpha * statistic
-    left, right = np.roll(power, 1), np.roll(power, -1)
-    bins = np.flatnonzero((power > threshold) & (power > left) & (power >= right))
-    a, b, c = (np.log(x[bins]) for x in (left, power, right))  # log power: the factor 2 cancels
-    delta = np.interp(0.5 * (a - c) / (a - 2 * b + c), kernel.p_grid, kernel.delta_grid)
-    bin_db = 10 * np.log10(power[bins])
-    level_db = bin_db - np.interp(delta, kernel.delta_grid, kernel.scallop_db_grid)
-    position = bins + delta
-    margin_db = plan.detector.sidelobe_margin_db
-    keep = []
-    for j in range(bins.size):
-        gap = np.abs((position - position[j] + n_fft / 2) % n_fft - n_fft / 2)
-        leak_db = level_db + 20 * np.log10(kernel.sidelobe_envelope(gap)) + margin_db
-        keep.append(not np.any((level_db > level_db[j]) & (bin_db[j] < leak_db)))
-    order = np.argsort(position[keep])
-    return position[keep][order] * plan.range_plan.bin_m, level_db[keep][order], threshold
+    return cfar.alpha * statistic
+
+
+def reference_peak(schedule, iq, near_bin, n_fft):
+    """Float64 peak of the chirp-integrated power spectrum, found on the windowed DTFT itself.
+
+    ``P(nu) = mean_chirps |sum_n w_n x_n exp(-j 2 pi nu n / n_fft)|^2 / (sum w)^2`` is
+    evaluated directly at continuous ``nu`` (in FFT bins) and maximised within one bin of
+    ``near_bin`` (bounded Brent search to 1e-9 bin). No interpolation table and no
+    scalloping correction of the implementation is used: at its maximum the DTFT has no
+    scalloping loss. Returns ``(nu, 10 log10 P(nu))``.
+    """
+    from scipy.optimize import minimize_scalar
+
+    key = schedule.index_in_chirp if np.all(schedule.ramp == 1) else schedule.freq_hz
+    order = np.lexsort((key, schedule.chirp))
+    x = iq.astype(np.complex128)[order].reshape(np.unique(schedule.chirp).size, -1)
+    n = x.shape[1]
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n) / n)  # periodic Hann, written out
+    xw = x * (w / w.sum())
+
+    def power(nu: float) -> float:
+        return float(np.mean(np.abs(xw @ np.exp(-2j * np.pi * nu * np.arange(n) / n_fft)) ** 2))
+
+    best = minimize_scalar(lambda nu: -power(nu), bounds=(near_bin - 1, near_bin + 1), method="bounded",
+                           options={"xatol": 1e-9})
+    return best.x, 10 * np.log10(power(best.x))
 
 
 REFERENCE_SCHEDULES = {**SCHEDULES, "bit_reversed": schedule_of(BitReversedSweep(76.3e9, 4e6, 64, sweeps=8,
@@ -267,9 +277,10 @@ REFERENCE_SCHEDULES = {**SCHEDULES, "bit_reversed": schedule_of(BitReversedSweep
 @pytest.mark.parametrize("cfar", ["os", "ca"])
 def test_single_precision_plan_matches_float64_reference(case, zero_pad, cfar):
     """The single-precision plan (gather, window, FFT, integration, screened CFAR, peak
-    interpolation) against the float64 reference above, on a reused plan (its buffers
-    hold the previous frame). Bounds: complex64 rounding of the spectrum (~1e-7 of its
-    peak); ranges to 1e-6 FFT bin and levels to 1e-3 dB."""
+    interpolation) against float64 references written here, on a reused plan (its buffers
+    hold the previous frame): the spectrum (numpy FFT, bound: complex64 rounding, ~1e-7 of
+    its peak), the CFAR threshold, and each target's range and level against the maximum
+    of the windowed DTFT evaluated directly (no table of the implementation)."""
     schedule = REFERENCE_SCHEDULES[case]
     n = 256 if case == "fmcw" else 64
     bin_m = FMCW_BIN if case == "fmcw" else STEPPED_BIN
@@ -285,11 +296,20 @@ def test_single_precision_plan_matches_float64_reference(case, zero_pad, cfar):
     profile = plan.last_profile
     np.testing.assert_allclose(profile.spectrum, spectrum, rtol=0, atol=1e-6 * np.abs(spectrum).max())
     np.testing.assert_allclose(profile.power, power, rtol=1e-5, atol=1e-7 * power.max())
-    range_m, power_db, threshold = reference_detections(plan, power)
-    np.testing.assert_allclose(profile.threshold, threshold, rtol=1e-5)
-    assert out.size == range_m.size >= (3 if cfar == "os" else 2), (out, range_m)  # CA: weak one masked
-    np.testing.assert_allclose(out["range_m"], range_m, rtol=0, atol=1e-6 * plan.range_plan.bin_m)
-    np.testing.assert_allclose(out["power_db"], power_db, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(profile.threshold, reference_threshold(plan, power), rtol=1e-5)
+    # Detections: exactly the scene's targets (CA's training cells mask the weak one).
+    nearest = [int(np.argmin([abs(r["range_m"] - t) for t, _ in truth])) for r in out]
+    assert len(set(nearest)) == out.size and set(nearest) >= ({0, 1, 2} if cfar == "os" else {0, 2}), out
+    for row, j in zip(out, nearest):
+        assert abs(row["range_m"] - truth[j][0]) < 0.05 * bin_m
+        k = row["range_m"] / plan.range_plan.bin_m
+        nu, level_db = reference_peak(schedule, iq, round(k), plan.range_plan.n_fft)
+        # Isolated targets: the interpolated peak is the DTFT's to 1e-3 bin and 5e-3 dB.
+        # The weak one, 5.5 bins from a 12 dB stronger one, sees that one's sidelobe bend
+        # the three bins the estimator uses: 1e-2 bin and 5e-2 dB (measured up to 8.5e-3
+        # bin and 3.4e-2 dB on these seeds).
+        tol_bin, tol_db = (1e-3, 5e-3) if truth[j][1] >= 0.05 else (1e-2, 5e-2)
+        assert abs(k - nu) < tol_bin and abs(row["power_db"] - level_db) < tol_db, (case, k, nu, row, level_db)
 
 
 @pytest.mark.parametrize("cfar", ["os", "ca"])
@@ -343,3 +363,111 @@ def test_results_survive_the_next_frame():
     np.testing.assert_array_equal(profile.power, power)
     np.testing.assert_array_equal(profile.threshold, plan.detector.cfar.threshold(power))  # deferred, own power
     assert profile.spectrum is plan.last_profile.spectrum
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int16, np.bool_, object])
+def test_real_or_non_numeric_iq_is_refused_at_both_entry_points(dtype):
+    from hil.errors import InputError
+
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule)
+    real = np.ones(schedule.n_samples, dtype=dtype)
+    with pytest.raises(InputError, match=rf"frame 3: iq has dtype {np.dtype(dtype)}; expected complex"):
+        plan.process(real, 3)
+    with pytest.raises(InputError, match="expected complex I/Q"):
+        plan.range_plan.spectrum(real)
+    with pytest.raises(InputError, match="expected complex I/Q"):
+        plan.range_plan.spectrum(np.ones((2, schedule.n_samples), dtype=dtype))
+
+
+def test_iq_of_the_wrong_shape_is_refused_naming_the_shape():
+    from hil.errors import InputError
+
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule)
+    n = schedule.n_samples
+    for bad in (np.zeros((2, n), np.complex64), np.zeros(n + 1, np.complex64), np.complex64(1)):
+        with pytest.raises(InputError, match=r"iq has shape"):
+            plan.process(bad, 0)
+    with pytest.raises(InputError, match=rf"iq has shape \(3, {n - 1}\); the schedule has {n} samples"):
+        plan.range_plan.spectrum(np.zeros((3, n - 1), np.complex64))
+    # complex128 is accepted and gives the complex64 result.
+    rng = np.random.default_rng(5)
+    iq = synthesize(schedule, [(20.3 * FMCW_BIN, 0.1)], 1e-3, rng)
+    wide, narrow = plan.process(iq.astype(np.complex128), 0), plan.process(iq, 0)
+    assert wide.size == narrow.size == 1 and wide.tobytes() == narrow.tobytes()  # NaN fields: compare bytes
+
+
+# ---------------------------------------------------------------- cases found by mutation testing
+@pytest.mark.parametrize("method", ["wrong", "OS", "", "zz"])
+def test_an_unknown_cfar_method_is_refused(method):
+    with pytest.raises(ConfigError, match=rf"cfar = {method!r} must be 'os' or 'ca'"):
+        ProcessingPlan(SCHEDULES["stepped"], cfar=method)
+
+
+def test_a_cfar_window_wider_than_half_the_profile_names_its_reach():
+    # 64 bins: guard 2 + 1 + 15 x 2 = 33 bins each side, more than 32.
+    with pytest.raises(ConfigError, match=r"reach 33 bins each side, more than half the 64-bin profile"):
+        ProcessingPlan(SCHEDULES["stepped"], guard_cells=2, train_cells=16, train_spacing=2)
+
+
+def test_a_target_in_the_last_bin_of_a_circular_profile_is_found():
+    # A stepped sweep's range axis wraps: 62.8 bins of 64 is a real range, its peak bin 63.
+    schedule = SCHEDULES["stepped"]
+    plan = ProcessingPlan(schedule)
+    rng = np.random.default_rng(21)
+    out = plan.process(synthesize(schedule, [(62.8 * STEPPED_BIN, 0.1)], sigma_for(40.0, 0.1, 64), rng), 0)
+    assert out.size == 1 and abs(out["range_m"][0] - 62.8 * STEPPED_BIN) < 0.01 * STEPPED_BIN, out
+
+
+def test_a_zero_dimensional_iq_is_refused_by_the_spectrum():
+    from hil.errors import InputError
+
+    with pytest.raises(InputError, match=r"iq has shape \(\); the schedule has 512 samples"):
+        ProcessingPlan(SCHEDULES["stepped"]).range_plan.spectrum(np.complex64(1))
+
+
+@pytest.mark.parametrize("gap_bins", [5, 8])
+def test_a_peak_is_taken_as_a_sidelobe_exactly_within_the_6_db_margin(gap_bins):
+    """The rule of the sidelobe screen, at its boundary: a weaker peak whose power is below
+    a stronger peak's sidelobe envelope (the window kernel's, at their distance) plus the
+    margin (6 dB by default) is not reported; 0.15 dB either side of the margin decides."""
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule)
+    plan.process(synthesize(schedule, [(20.0 * FMCW_BIN, 0.5)], 1e-6, np.random.default_rng(1)), 0)
+    base = plan.last_profile.power.astype(np.float64)
+    # The strong peak's leak at the gap: the window's sidelobe envelope plus the spurs of the
+    # schedule's DAC-quantised frequency grid (A 2 pi tau G[gap], hil.processing.spurs).
+    from hil.constants import C
+    from hil.processing.spurs import grid_spur_spectrum
+
+    rp = plan.range_plan
+    g = grid_spur_spectrum(rp.processing_freq_hz, rp.window, rp.n_fft, spread=max(1, int(round(rp.zero_pad))))
+    spur = g[gap_bins] * 2 * np.pi * (2 * 20 * rp.bin_m / C)
+    envelope = (plan.range_plan.kernel.sidelobe_envelope(gap_bins) ** 2 + spur**2) * base[20]
+    k = 20 + gap_bins
+    for above_db, reported in ((5.85, False), (6.15, True)):
+        power = base.copy()
+        power[k] = envelope * 10 ** (above_db / 10)
+        power[k - 1] = power[k + 1] = 0.3 * power[k]  # a symmetric local maximum: no sub-bin offset
+        found = plan.detector.peaks(power).range_m / FMCW_BIN
+        assert np.min(np.abs(found - 20)) < 0.01 and (np.min(np.abs(found - k)) < 0.01) == reported, (above_db, found)
+
+
+def test_target_rows_carry_what_a_method_measures_and_nan_for_the_rest():
+    from hil.processing import make_targets
+
+    full = make_targets(4, [10.0, 20.0], [-3.0, -9.0], velocity_mps=[1.5, -2.0], azimuth_deg=[12.0, -7.0])
+    assert full.dtype == TARGET_DTYPE and list(full["frame"]) == [4, 4]
+    assert list(full["velocity_mps"]) == [1.5, -2.0] and list(full["azimuth_deg"]) == [12.0, -7.0]
+    assert list(full["range_m"]) == [10.0, 20.0] and list(full["power_db"]) == [-3.0, -9.0]
+    bare = make_targets(5, [30.0], [-1.0])
+    assert np.isnan(bare["velocity_mps"]).all() and np.isnan(bare["azimuth_deg"]).all()
+
+
+def test_profile_levels_in_db_are_ten_log10_of_the_powers():
+    plan = ProcessingPlan(SCHEDULES["stepped"])
+    plan.process(synthesize(SCHEDULES["stepped"], [(12.4 * STEPPED_BIN, 0.2)], 1e-3, np.random.default_rng(8)), 0)
+    profile = plan.last_profile
+    np.testing.assert_allclose(10 ** (profile.power_db / 10), profile.power, rtol=1e-12)
+    np.testing.assert_allclose(10 ** (profile.threshold_db / 10), profile.threshold, rtol=1e-12)

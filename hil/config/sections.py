@@ -70,15 +70,21 @@ class BenchSection(_Section):
     reconnect_s : float
         How long the session keeps trying to reconnect a lost board (with backoff) before
         it stops with an error, s; 0 = stop at once.
+    allow_overflow : bool
+        Accept a config whose ADC sample data rate exceeds what its link carries (the
+        board then drops samples and marks those frames OVERFLOW); false refuses it at
+        load (:mod:`hil.config.rates`).
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("mode", "frames", "frame_interval_s", "stall_timeout_s", "reconnect_s")
+    KEYS: ClassVar[tuple[str, ...]] = ("mode", "frames", "frame_interval_s", "stall_timeout_s", "reconnect_s",
+                                       "allow_overflow")
 
     mode: str = "mock"
     frames: int = 20
     frame_interval_s: float = 0.0
     stall_timeout_s: float = 2.0
     reconnect_s: float = 10.0
+    allow_overflow: bool = False
 
     @classmethod
     def from_table(cls, data: Any) -> BenchSection:
@@ -88,7 +94,8 @@ class BenchSection(_Section):
                    frames=t.integer("frames", cls.frames, ge=1),
                    frame_interval_s=t.number("frame_interval_s", cls.frame_interval_s, ge=0.0),
                    stall_timeout_s=t.number("stall_timeout_s", cls.stall_timeout_s, gt=0.0, le=600.0),
-                   reconnect_s=t.number("reconnect_s", cls.reconnect_s, ge=0.0, le=3600.0))
+                   reconnect_s=t.number("reconnect_s", cls.reconnect_s, ge=0.0, le=3600.0),
+                   allow_overflow=t.boolean("allow_overflow", cls.allow_overflow))
 
     @property
     def is_mock(self) -> bool:
