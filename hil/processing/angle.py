@@ -1,0 +1,253 @@
+"""Array DSP of the switched-array radar (US 7,928,897 B2): directional spectra, velocity
+candidates and true azimuth, as plain array functions.
+
+Angles are handled through their sines, ``u = sin(theta)``: the mode vector, the peaks
+and the velocity relation are linear in ``u``, and the *apparent* direction of a moving
+target seen through a switched array may lie outside ``[-1, 1]`` (US 7,928,897, FIG. 8).
+
+Mode vector (Expression A, conventions of ``docs/conventions.md``: azimuth positive to the
+left, positions positive to the left, ``s_m = s_0 exp(-j 2 pi x_m sin(theta) / lambda)``)::
+
+    a_m(u) = exp(-j 2 pi x_m u / lambda)
+
+Spectra of a covariance ``R`` (Beamformer and Capon), both normalised so that a single
+source of power ``p`` in white noise ``sigma^2`` peaks at ``p + sigma^2 / M``::
+
+    P_BF(u) = a^H R a / M^2,        P_Capon(u) = 1 / (a^H R^-1 a)
+
+Velocity (Eq. 1) and true azimuth (Eq. 12) from the apparent sines ``u1``, ``u2`` of the
+two measurement phases (switching intervals ``T1`` and ``T2 = T1 + dt``, spacing ``d``)::
+
+    V = d (u1 - u2) / (2 dt) + n lambda / (2 dt)
+    sin(theta) = u1 + 2 V T1 / d + n lambda / d
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.optimize import minimize_scalar
+
+from hil.errors import ConfigError
+
+__all__ = [
+    "mode_vectors",
+    "sample_covariance",
+    "beamformer_spectrum",
+    "capon_spectrum",
+    "directional_spectrum",
+    "spectrum_peaks",
+    "refine_peak",
+    "velocity_candidates",
+    "select_velocity",
+    "true_azimuth_candidates",
+    "select_true_azimuth",
+    "virtual_to_real_sine",
+    "SPECTRA",
+]
+
+SPECTRA = ("capon", "beamformer")
+"""Names of the directional spectra :func:`directional_spectrum` computes."""
+
+
+def mode_vectors(u: ArrayLike, positions_m: ArrayLike, wavelength_m: float) -> np.ndarray:
+    """Mode vectors ``a(u)`` of Expression A at the sines ``u``.
+
+    Parameters
+    ----------
+    u : array_like, shape (n_u,)
+        Direction sines (any real values: apparent directions may exceed 1).
+    positions_m : array_like, shape (M,)
+        Element positions along the array axis, m (positive to the left).
+    wavelength_m : float
+        Wavelength, m.
+
+    Returns
+    -------
+    numpy.ndarray of complex128, shape (n_u, M)
+        ``exp(-j 2 pi x_m u / lambda)``.
+    """
+    u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+    x = np.asarray(positions_m, dtype=np.float64)
+    return np.exp(-2j * np.pi / float(wavelength_m) * np.multiply.outer(u, x))
+
+
+def sample_covariance(snapshots: ArrayLike, *, loading: float = 0.0) -> np.ndarray:
+    """Sample covariance of array snapshots with diagonal loading.
+
+    ``R = (1/K) sum_k x_k x_k^H + loading * (tr R0 / M) I``: the loading is a fraction of
+    the mean eigenvalue, so ``R`` stays invertible (condition number at most
+    ``1 + M / loading``) however few snapshots there are.
+
+    Parameters
+    ----------
+    snapshots : array_like of complex, shape (K, M)
+        One array snapshot per row.
+    loading : float, optional
+        Diagonal loading as a fraction of ``tr(R) / M``, >= 0. Default 0.
+
+    Returns
+    -------
+    numpy.ndarray of complex128, shape (M, M)
+    """
+    x = np.asarray(snapshots, dtype=np.complex128)
+    if x.ndim != 2 or x.shape[0] < 1:
+        raise ConfigError(f"snapshots must be a (K, M) array with K >= 1, got shape {x.shape}")
+    if not loading >= 0.0:
+        raise ConfigError(f"loading = {loading!r} must be >= 0")
+    r = x.T @ x.conj() / x.shape[0]
+    if loading:
+        r = r + (loading * np.trace(r).real / r.shape[0]) * np.eye(r.shape[0])
+    return r
+
+
+def beamformer_spectrum(cov: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """Beamformer (Bartlett) spectrum ``a^H R a / M^2`` for each row ``a`` of ``modes``."""
+    m = modes.shape[-1]
+    return np.einsum("ui,ij,uj->u", modes.conj(), cov, modes).real / (m * m)
+
+
+def capon_spectrum(cov: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """Capon (MVDR) spectrum ``1 / (a^H R^-1 a)`` for each row ``a`` of ``modes``.
+
+    ``cov`` must be well conditioned (see :func:`sample_covariance`'s loading).
+    """
+    inv = np.linalg.inv(cov)
+    q = np.einsum("ui,ij,uj->u", modes.conj(), inv, modes).real
+    return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
+
+
+def directional_spectrum(kind: str, cov: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """``"capon"`` or ``"beamformer"`` spectrum of ``cov`` at the mode vectors ``modes``."""
+    if kind == "capon":
+        return capon_spectrum(cov, modes)
+    if kind == "beamformer":
+        return beamformer_spectrum(cov, modes)
+    raise ConfigError(f"spectrum = {kind!r} must be one of {list(SPECTRA)}")
+
+
+def spectrum_peaks(spectrum: ArrayLike, *, periodic: bool, max_peaks: int | None = None,
+                   min_relative: float = 0.0) -> np.ndarray:
+    """Indices of the local maxima of a spectrum, strongest first.
+
+    Parameters
+    ----------
+    spectrum : array_like, shape (n,)
+        Spectrum on a grid.
+    periodic : bool
+        Whether the grid covers exactly one period (first and last points neighbours).
+    max_peaks : int, optional
+        Keep at most this many.
+    min_relative : float, optional
+        Drop peaks below this fraction of the strongest. Default 0.
+    """
+    p = np.asarray(spectrum, dtype=np.float64)
+    if periodic:
+        left, right = np.roll(p, 1), np.roll(p, -1)
+    else:
+        left = np.concatenate(([-np.inf], p[:-1]))
+        right = np.concatenate((p[1:], [-np.inf]))
+    idx = np.flatnonzero((p > left) & (p >= right))
+    idx = idx[np.argsort(p[idx])[::-1]]
+    if idx.size and min_relative > 0.0:
+        idx = idx[p[idx] >= min_relative * p[idx[0]]]
+    return idx if max_peaks is None else idx[:max_peaks]
+
+
+def refine_peak(fun, u0: float, half_width: float, *, lo: float = -math.inf, hi: float = math.inf,
+                xatol: float = 1e-7) -> tuple[float, float]:
+    """Maximise a continuous spectrum ``fun(u)`` near a grid peak (bounded Brent search).
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(u: float) -> float``.
+    u0 : float
+        Grid peak.
+    half_width : float
+        Search ``[u0 - half_width, u0 + half_width]`` (one grid step is enough).
+    lo, hi : float, optional
+        Hard limits of the search.
+    xatol : float, optional
+        Absolute tolerance on ``u``. Default 1e-7.
+
+    Returns
+    -------
+    (u, level) : tuple of float
+    """
+    a, b = max(u0 - half_width, lo), min(u0 + half_width, hi)
+    if not b > a:
+        return float(u0), float(fun(u0))
+    res = minimize_scalar(lambda v: -fun(v), bounds=(a, b), method="bounded", options={"xatol": xatol})
+    u = float(res.x)
+    level = -float(res.fun)
+    base = float(fun(u0))
+    return (u, level) if level >= base else (float(u0), base)
+
+
+def velocity_candidates(u1: ArrayLike, u2: ArrayLike, *, spacing_m: float, delta_t_s: float,
+                        wavelength_m: float, n: ArrayLike = 0) -> np.ndarray:
+    """Velocity candidates of Eq. 1, ``d (u1 - u2) / (2 dt) + n lambda / (2 dt)``, m/s.
+
+    Parameters
+    ----------
+    u1, u2 : array_like
+        Apparent direction sines of the first and second measurement phase.
+    spacing_m : float
+        Element spacing ``d`` (the greatest common divisor of the spacings), m.
+    delta_t_s : float
+        ``dt = T2 - T1``, s (non-zero).
+    wavelength_m : float
+        Wavelength, m.
+    n : array_like of int, optional
+        Candidate indices (broadcast against ``u1 - u2``). Default 0.
+    """
+    diff = np.asarray(u1, dtype=np.float64) - np.asarray(u2, dtype=np.float64)
+    return spacing_m * diff / (2.0 * delta_t_s) + np.asarray(n) * wavelength_m / (2.0 * delta_t_s)
+
+
+def select_velocity(u1: ArrayLike, u2: ArrayLike, *, spacing_m: float, delta_t_s: float, wavelength_m: float,
+                    v_min_mps: float, v_max_mps: float) -> np.ndarray:
+    """The candidate of Eq. 1 inside ``[v_min, v_max]`` (claims 3, 11).
+
+    With ``dt < lambda / (2 |v_max - v_min|)`` (Eq. 9) there is at most one. Where there is
+    none (noise at the edge of the interval) the candidate closest to the interval is
+    returned.
+    """
+    period = wavelength_m / (2.0 * delta_t_s)
+    v0 = velocity_candidates(u1, u2, spacing_m=spacing_m, delta_t_s=delta_t_s, wavelength_m=wavelength_m)
+    centre = 0.5 * (v_min_mps + v_max_mps)
+    return v0 + np.round((centre - v0) / period) * period
+
+
+def true_azimuth_candidates(u1: ArrayLike, velocity_mps: ArrayLike, *, interval_s: float, spacing_m: float,
+                            wavelength_m: float, n: ArrayLike = 0) -> np.ndarray:
+    """Candidates of ``sin(theta)`` of Eq. 12: ``u1 + 2 V T1 / d + n lambda / d``."""
+    u1 = np.asarray(u1, dtype=np.float64)
+    v = np.asarray(velocity_mps, dtype=np.float64)
+    return u1 + 2.0 * v * interval_s / spacing_m + np.asarray(n) * wavelength_m / spacing_m
+
+
+def select_true_azimuth(u1: ArrayLike, velocity_mps: ArrayLike, *, interval_s: float, spacing_m: float,
+                        wavelength_m: float, azimuth_min_deg: float, azimuth_max_deg: float) -> np.ndarray:
+    """True azimuth, degrees: the candidate of Eq. 12 inside ``[theta_min, theta_max]``.
+
+    With ``d < lambda / |sin theta_max - sin theta_min|`` (Eq. 14) there is at most one;
+    where there is none the one closest to the interval's centre (in sine) is taken.
+    """
+    period = wavelength_m / spacing_m
+    s0 = true_azimuth_candidates(u1, velocity_mps, interval_s=interval_s, spacing_m=spacing_m,
+                                 wavelength_m=wavelength_m)
+    lo, hi = math.sin(math.radians(azimuth_min_deg)), math.sin(math.radians(azimuth_max_deg))
+    s = s0 + np.round((0.5 * (lo + hi) - s0) / period) * period
+    return np.degrees(np.arcsin(np.clip(s, -1.0, 1.0)))
+
+
+def virtual_to_real_sine(u_virtual: ArrayLike, *, spacing_m: float, virtual_spacing_m: float) -> np.ndarray:
+    """Expression B: ``sin(theta) = (d' / d) sin(theta')`` (claims 9, 15).
+
+    The result is the apparent sine seen by the real array; it may exceed 1 in magnitude,
+    which is why the spectrum is computed with the virtual spacing ``d'`` in the first place.
+    """
+    return np.asarray(u_virtual, dtype=np.float64) * (virtual_spacing_m / spacing_m)
