@@ -57,7 +57,7 @@ def test_spectra_peak_at_the_source_and_read_its_power(kind):
     grid = np.linspace(-0.5, 0.5, 721, endpoint=False) * LAM / (1.46 * LAM)  # one period lambda/d
     spec = angle.directional_spectrum(kind, cov, angle.mode_vectors(grid, x, LAM))
     top = angle.spectrum_peaks(spec, periodic=True, max_peaks=1)[0]
-    fun = lambda u: angle.directional_spectrum(kind, cov, angle.mode_vectors([u], x, LAM))[0]  # noqa: E731
+    fun = lambda u: angle.directional_spectrum(kind, cov, angle.mode_vectors(u, x, LAM))  # noqa: E731
     u, level = angle.refine_peak(fun, grid[top], grid[1] - grid[0])
     assert u == pytest.approx(u0, abs=2e-4)
     # loading 1% of tr/M adds ~ 0.01 (p + s2) / M to the noise floor seen by Capon

@@ -77,4 +77,4 @@ def processing_plan(schedule: Schedule, **options: Any) -> FramePlan:
 
 
 # Every method module registers itself on import; keep this list sorted.
-from hil.methods import fmcw_sawtooth, stepped  # noqa: E402,F401
+from hil.methods import fmcw_sawtooth, stepped, two_phase  # noqa: E402,F401

@@ -27,7 +27,6 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import minimize_scalar
 
 from hil.errors import ConfigError
 
@@ -155,35 +154,45 @@ def spectrum_peaks(spectrum: ArrayLike, *, periodic: bool, max_peaks: int | None
     return idx if max_peaks is None else idx[:max_peaks]
 
 
-def refine_peak(fun, u0: float, half_width: float, *, lo: float = -math.inf, hi: float = math.inf,
-                xatol: float = 1e-7) -> tuple[float, float]:
-    """Maximise a continuous spectrum ``fun(u)`` near a grid peak (bounded Brent search).
+def refine_peak(fun, u0: float, step: float, *, zooms: int = 3, points: int = 9) -> tuple[float, float]:
+    """Maximise a spectrum near a grid peak by repeated zooming and a final parabola.
+
+    Each zoom evaluates ``fun`` on ``points`` sines across ``+-step`` around the current
+    best and shrinks ``step`` by ``(points - 1) / 2``; the last three points around the
+    best give a parabolic vertex. Vectorised (one call of ``fun`` per zoom), so cheap for
+    small arrays; the residual error is far below a grid step (``step / 4^zooms``-ish
+    spacing before the parabola).
 
     Parameters
     ----------
     fun : callable
-        ``fun(u: float) -> float``.
+        ``fun(u: ndarray) -> ndarray``: the spectrum at the sines ``u``.
     u0 : float
-        Grid peak.
-    half_width : float
-        Search ``[u0 - half_width, u0 + half_width]`` (one grid step is enough).
-    lo, hi : float, optional
-        Hard limits of the search.
-    xatol : float, optional
-        Absolute tolerance on ``u``. Default 1e-7.
+        The grid peak.
+    step : float
+        The grid step around ``u0``.
+    zooms, points : int, optional
+        Zoom stages and points per stage (odd). Defaults 3 and 9.
 
     Returns
     -------
     (u, level) : tuple of float
     """
-    a, b = max(u0 - half_width, lo), min(u0 + half_width, hi)
-    if not b > a:
-        return float(u0), float(fun(u0))
-    res = minimize_scalar(lambda v: -fun(v), bounds=(a, b), method="bounded", options={"xatol": xatol})
-    u = float(res.x)
-    level = -float(res.fun)
-    base = float(fun(u0))
-    return (u, level) if level >= base else (float(u0), base)
+    u, h = float(u0), float(step)
+    for _ in range(zooms):
+        grid = u + np.linspace(-h, h, points)
+        vals = np.asarray(fun(grid), dtype=np.float64)
+        k = int(np.argmax(vals))
+        k = min(max(k, 1), points - 2)
+        u = float(grid[k])
+        h = 2.0 * h / (points - 1)
+        a, b, c = vals[k - 1], vals[k], vals[k + 1]
+    curv = a - 2.0 * b + c
+    offset = 0.5 * (a - c) / curv if curv < 0 else 0.0
+    offset = min(max(offset, -1.0), 1.0)
+    u_best = u + offset * h
+    level = b - 0.25 * (a - c) * offset
+    return float(u_best), float(level)
 
 
 def velocity_candidates(u1: ArrayLike, u2: ArrayLike, *, spacing_m: float, delta_t_s: float,

@@ -1,0 +1,299 @@
+"""Processing of the ``two_phase`` kind (US 7,928,897 B2): frame I/Q -> range, velocity,
+true azimuth, power.
+
+Per frame:
+
+1. **Range spectra** of every ramp (Hann window by default, divided by its sum). Down
+   ramps have a negative beat, so their bin axis is reversed (bin ``k`` <- ``-k``): a
+   stationary target then sits in the same bin on both.
+2. **Detection** on the up ramps' non-coherent integration (CFAR of :mod:`hil.processing.detect`).
+3. **Snapshots** at each detected (sub-bin) beat: the windowed DTFT of every ramp at that
+   frequency, arranged per phase as ``(cycles, M)`` array snapshots.
+4. **Directional spectra** per phase (Beamformer or Capon, ``waveform.spectrum``) from the
+   loaded sample covariance (``waveform.diagonal_loading`` of ``tr R / M``), over the
+   computing array's sines ``|u'| <= sin(theta_cal)`` (or the virtual array's, Expression B
+   back to the real apparent sine), peaks refined by zooming.
+5. **Pairing** of phase-1 and phase-2 peaks by level (5th embodiment), **velocity** from
+   Eq. 1 (the candidate in ``[v_min, v_max]``).
+6. **Down ramp**: the same target sits ``2 f_D / df_bin`` bins lower (``f_D = 2 V / lambda``);
+   its peak is looked up there, its snapshots join the covariance (second pass), and
+   the range is the mean of the up and down positions (the Doppler cancels). Without a
+   down peak the range is the up beat corrected with ``f_D`` from Eq. 1.
+7. **True azimuth** from Eq. 12 (the candidate in ``[theta_min, theta_max]``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.fft
+from numpy.typing import ArrayLike
+from scipy.signal import get_window
+
+from hil.constants import C
+from hil.errors import ConfigError
+from hil.processing import angle
+from hil.processing.detect import Detector
+from hil.processing.range import WindowKernel
+from hil.processing.targets import RangeProfile, make_targets
+from hil.schedule.types import Schedule
+from hil.schedule.waveforms import waveform_from_dict
+
+__all__ = ["TwoPhasePlan", "PhasePeak"]
+
+_MIN_RELATIVE = 0.1  # spectrum peaks below this fraction of a phase's strongest are not targets
+_DOWN_SEARCH_BINS = 1.5  # half-width of the down-ramp peak search, unpadded bins
+_DOWN_MIN_LEVEL = 0.1  # a down peak must reach this fraction of the up peak's power
+
+
+@dataclass(frozen=True)
+class _RampAxis:
+    """What :class:`~hil.processing.detect.Detector` reads of a range plan."""
+
+    n_fft: int
+    n_chirps: int
+    zero_pad: float
+    kernel: WindowKernel
+    bin_m: float
+
+
+@dataclass(frozen=True)
+class PhasePeak:
+    """One peak of a phase's directional spectrum: apparent sine (real array) and level."""
+
+    u: float
+    level: float
+
+
+class TwoPhasePlan:
+    """Frame I/Q -> target rows for a ``two_phase`` schedule.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        Compiled from a :class:`~hil.methods.two_phase.TwoPhaseSwitched` waveform.
+    window : str or tuple, optional
+        Range window (scipy.signal name). Default ``"hann"``.
+    n_fft : int, optional
+        Range FFT length (zero padding). Default: twice the samples per ramp.
+    **detector_options :
+        Passed to :class:`~hil.processing.detect.Detector`.
+
+    Attributes
+    ----------
+    last_profile : RangeProfile
+        The up ramps' range processing of the last frame (plots).
+    last_spectra : list of dict
+        Per target of the last frame: the grid sines and the two phases' spectra.
+    """
+
+    def __init__(self, schedule: Schedule, *, window: str | tuple = "hann", n_fft: int | None = None,
+                 **detector_options: Any) -> None:
+        self.schedule = schedule
+        self.waveform = w = waveform_from_dict(schedule.waveform)
+        where = f"processing of waveform {w.kind!r}"
+        n = w.samples_per_ramp
+        order = np.lexsort((schedule.index_in_chirp, schedule.chirp))
+        if order.size % n:
+            raise ConfigError(f"{where}: {order.size} samples are not whole ramps of {n}")
+        idx = order.reshape(-1, n)
+        first = idx[:, 0]
+        ramp, phase = schedule.ramp[first], schedule.phase[first]
+        self.n_elements = m = len(w.active_elements)
+        self._up, self._dn = idx[ramp == 1], idx[ramp == -1]
+        self._phase_up, self._phase_dn = phase[ramp == 1], phase[ramp == -1]
+        for p in (1, 2):
+            elems = schedule.sample_element[self._up[self._phase_up == p, 0]]
+            if elems.size != w.cycles * m or np.any(elems.reshape(w.cycles, m) != np.asarray(w.active_elements)):
+                raise ConfigError(f"{where}: phase {p} does not switch the pattern {list(w.active_elements)} "
+                                  f"{w.cycles} times")
+        self.tick_s = schedule.tick_period_s
+        self.interval_s = w.interval_ticks * self.tick_s
+        self.delta_t_s = w.delta_ticks * self.tick_s
+        self.wavelength_m = w.wavelength_m
+        t = schedule.t_s[self._up]
+        f = schedule.freq_hz[self._up]
+        tc = t - t.mean(axis=1, keepdims=True)
+        self.slope_hz_per_s = float(np.mean(np.sum(tc * (f - f.mean(axis=1, keepdims=True)), axis=1)
+                                            / np.sum(tc * tc, axis=1)))
+        self.n_fft = int(2 * n if n_fft is None else n_fft)
+        if self.n_fft < n:
+            raise ConfigError(f"{where}: n_fft = {n_fft!r} must be >= samples_per_ramp ({n})")
+        win = np.asarray(get_window(window, n, fftbins=True), dtype=np.float64)
+        self._window = (win / win.sum()).astype(np.float32)
+        self.bin_hz = 1.0 / (self.n_fft * self.tick_s)  # ramps sample every tick
+        self.bin_m = C * self.bin_hz / (2.0 * self.slope_hz_per_s)
+        self.range_m = np.arange(self.n_fft) * self.bin_m
+        self.kernel = WindowKernel(win, self.n_fft)
+        axis = _RampAxis(self.n_fft, int(self._up.shape[0]), self.n_fft / n, self.kernel, self.bin_m)
+        self.detector = Detector(axis, **detector_options)  # type: ignore[arg-type]
+        self._reverse = (-np.arange(self.n_fft)) % self.n_fft
+        self._n = np.arange(n)
+        # computing array (real or virtual spacing), relative to the first pattern entry
+        self.calc_positions_m = np.asarray(w.active_slots, dtype=np.float64) * w.calc_spacing_m
+        self.search_sine = w.search_sine()
+        period = self.wavelength_m / w.calc_spacing_m
+        self.periodic = bool(abs(2 * self.search_sine - period) < 1e-9 * period)
+        g = w.grid_points
+        if self.periodic:
+            self.grid = -self.search_sine + 2 * self.search_sine * np.arange(g) / g
+        else:
+            self.grid = np.linspace(-self.search_sine, self.search_sine, g)
+        self.grid_step = float(self.grid[1] - self.grid[0])
+        self.last_profile: RangeProfile | None = None
+        self.last_spectra: list[dict[str, np.ndarray]] = []
+
+    # -- array DSP of one range cell ---------------------------------------------------
+    def _spectrum_fn(self, cov: np.ndarray):
+        kind = self.waveform.spectrum
+        if kind == "capon":
+            inv = np.linalg.inv(cov)
+
+            def fun(u: np.ndarray) -> np.ndarray:
+                a = angle.mode_vectors(u, self.calc_positions_m, self.wavelength_m)
+                return 1.0 / np.einsum("ui,ij,uj->u", a.conj(), inv, a).real
+        else:
+            def fun(u: np.ndarray) -> np.ndarray:
+                a = angle.mode_vectors(u, self.calc_positions_m, self.wavelength_m)
+                return angle.beamformer_spectrum(cov, a)
+        return fun
+
+    def phase_peaks(self, snapshots: np.ndarray, *, near: float | None = None) -> tuple[list[PhasePeak], np.ndarray]:
+        """Peaks of one phase's directional spectrum, strongest first (or the one nearest ``near``).
+
+        Parameters
+        ----------
+        snapshots : numpy.ndarray, shape (K, M)
+            Array snapshots of one phase at one beat frequency.
+        near : float, optional
+            Return only the peak closest to this apparent sine (second pass).
+
+        Returns
+        -------
+        peaks : list of PhasePeak
+            Apparent sines of the real array (Expression B applied for a virtual spacing).
+        spectrum : numpy.ndarray
+            The spectrum on :attr:`grid`.
+        """
+        w = self.waveform
+        cov = angle.sample_covariance(snapshots, loading=w.diagonal_loading)
+        fun = self._spectrum_fn(cov)
+        spec = fun(self.grid)
+        if not self.periodic:  # the ends of a bounded grid are not peaks (FIG. 8(B): lost peak)
+            spec_for_peaks = spec.copy()
+            spec_for_peaks[[0, -1]] = -np.inf
+        else:
+            spec_for_peaks = spec
+        idx = angle.spectrum_peaks(spec_for_peaks, periodic=self.periodic, max_peaks=w.max_peaks,
+                                   min_relative=_MIN_RELATIVE)
+        if near is not None and idx.size:
+            u_calc_near = near * w.element_spacing_m / w.calc_spacing_m
+            dist = np.abs(self.grid[idx] - u_calc_near)
+            if self.periodic:
+                dist = np.minimum(dist, 2 * self.search_sine - dist)
+            idx = idx[[int(np.argmin(dist))]]
+        peaks = []
+        for i in idx:
+            u, level = angle.refine_peak(fun, float(self.grid[i]), self.grid_step)
+            if self.periodic:  # fold back into the period
+                u = (u + self.search_sine) % (2 * self.search_sine) - self.search_sine
+            elif abs(u) > self.search_sine:
+                continue
+            u_real = float(angle.virtual_to_real_sine(u, spacing_m=w.element_spacing_m,
+                                                      virtual_spacing_m=w.calc_spacing_m))
+            peaks.append(PhasePeak(u_real, level))
+        return peaks, spec
+
+    def _snapshots(self, windowed: np.ndarray, position: float, sign: float) -> np.ndarray:
+        """Windowed DTFT of each ramp at ``sign * position`` FFT bins."""
+        return windowed @ np.exp(-2j * np.pi * sign * position * self._n / self.n_fft)
+
+    def _per_phase(self, snaps: np.ndarray, phases: np.ndarray, p: int) -> np.ndarray:
+        return snaps[phases == p].reshape(self.waveform.cycles, self.n_elements)
+
+    def velocity(self, u1: float, u2: float) -> float:
+        """Eq. 1: the candidate in ``[v_min, v_max]``, m/s."""
+        w = self.waveform
+        return float(angle.select_velocity(u1, u2, spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
+                                           wavelength_m=self.wavelength_m, v_min_mps=w.v_min_mps,
+                                           v_max_mps=w.v_max_mps))
+
+    def true_azimuth_deg(self, u1: float, v: float) -> float:
+        """Eq. 12: the candidate in ``[theta_min, theta_max]``, degrees."""
+        w = self.waveform
+        return float(angle.select_true_azimuth(u1, v, interval_s=self.interval_s, spacing_m=w.element_spacing_m,
+                                               wavelength_m=self.wavelength_m, azimuth_min_deg=w.azimuth_min_deg,
+                                               azimuth_max_deg=w.azimuth_max_deg))
+
+    def _down_position(self, power_dn: np.ndarray, predicted: float, up_power: float) -> float | None:
+        """Sub-bin position of the down-ramp peak near ``predicted`` (FFT bins), or None."""
+        reach = _DOWN_SEARCH_BINS * self.n_fft / self.waveform.samples_per_ramp
+        lo, hi = int(np.floor(predicted - reach)), int(np.ceil(predicted + reach))
+        cells = np.arange(lo, hi + 1)
+        vals = power_dn[cells % self.n_fft]
+        k = int(np.argmax(vals))
+        if k in (0, cells.size - 1) or vals[k] < _DOWN_MIN_LEVEL * up_power:
+            return None
+        b = int(cells[k] % self.n_fft)
+        delta, _ = self.kernel.sub_bin(power_dn, np.array([b]))
+        return float(cells[k] + delta[0])
+
+    # -- one frame -----------------------------------------------------------------------
+    def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
+        """Target rows (:data:`~hil.processing.TARGET_DTYPE`) of one frame: range, velocity,
+        true azimuth, power (the phase-1 spectrum peak, dB full scale)."""
+        x = np.asarray(iq)
+        if x.ndim != 1 or x.size != self.schedule.n_samples:
+            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        x = x.astype(np.complex64, copy=False)
+        wu = x[self._up] * self._window
+        wd = x[self._dn] * self._window
+        spec_up = scipy.fft.fft(wu, n=self.n_fft, axis=-1, workers=1)
+        power_up = self.detector.integrate(spec_up)
+        power_dn = self.detector.integrate(scipy.fft.fft(wd, n=self.n_fft, axis=-1, workers=1))[self._reverse]
+        found = self.detector.peaks(power_up)
+        self.last_profile = RangeProfile(int(frame_index), self.range_m, spec_up, power_up,
+                                         self.detector.cfar.threshold)
+        self.last_spectra = []
+        rows = []
+        keep = np.ones(found.bin.size, dtype=bool)
+        if self.waveform.dynamic_range_db and found.bin.size:
+            keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
+        for b, delta in zip(found.bin[keep], found.delta[keep]):
+            rows.extend(self._cell(wu, wd, power_dn, float(b + delta), float(power_up[b])))
+        if not rows:
+            return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
+        r, v, az, pw = (np.array(c) for c in zip(*rows))
+        order = np.argsort(r, kind="stable")
+        return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
+
+    def _cell(self, wu: np.ndarray, wd: np.ndarray, power_dn: np.ndarray, pos_up: float,
+              up_power: float) -> list[tuple[float, float, float, float]]:
+        """Targets of one detected up-ramp beat (several when several targets share the range)."""
+        snaps = self._snapshots(wu, pos_up, 1.0)
+        s1, s2 = (self._per_phase(snaps, self._phase_up, p) for p in (1, 2))
+        peaks1, spec1 = self.phase_peaks(s1)
+        peaks2, spec2 = self.phase_peaks(s2)
+        self.last_spectra.append({"sine": self.grid, "phase1": spec1, "phase2": spec2})
+        if not peaks1 or not peaks2:  # no direction (e.g. the peak lost of FIG. 8(B))
+            return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
+        out = []
+        for p1, p2 in zip(peaks1, peaks2):  # strongest with strongest: pairing by level
+            u1, u2 = p1.u, p2.u
+            v = self.velocity(u1, u2)
+            doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz
+            pos_dn = self._down_position(power_dn, pos_up - 2.0 * doppler_bins, up_power) if self._dn.size else None
+            if pos_dn is None:
+                range_m = (pos_up - doppler_bins) * self.bin_m
+            else:
+                range_m = 0.5 * (pos_up + pos_dn) * self.bin_m
+                d = self._snapshots(wd, pos_dn, -1.0)
+                d1, d2 = (self._per_phase(d, self._phase_dn, p) for p in (1, 2))
+                q1, _ = self.phase_peaks(np.vstack([s1, d1]), near=u1)
+                q2, _ = self.phase_peaks(np.vstack([s2, d2]), near=u2)
+                if q1 and q2:
+                    u1, u2 = q1[0].u, q2[0].u
+                    v = self.velocity(u1, u2)
+            out.append((float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(p1.level, 1e-30))))
+        return out
