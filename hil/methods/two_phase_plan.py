@@ -207,7 +207,8 @@ class TwoPhasePlan:
 
     def _snapshots(self, windowed: np.ndarray, position: float, sign: float) -> np.ndarray:
         """Windowed DTFT of each ramp at ``sign * position`` FFT bins."""
-        return windowed @ np.exp(-2j * np.pi * sign * position * self._n / self.n_fft)
+        kernel = np.exp((-2j * np.pi * sign * position / self.n_fft) * self._n).astype(np.complex64)
+        return windowed @ kernel
 
     def _per_phase(self, snaps: np.ndarray, phases: np.ndarray, p: int) -> np.ndarray:
         return snaps[phases == p].reshape(self.waveform.cycles, self.n_elements)
