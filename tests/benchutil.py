@@ -1,9 +1,13 @@
-"""Helpers for tests that run the whole mock bench from a modified default config."""
+"""Helpers for tests that run the whole mock bench from a modified FMCW bench config.
+
+The base is ``tests/data/fmcw_bench.toml`` (the FMCW sawtooth bench that was the built-in
+default before the two_phase kind became it), so these tests keep an explicit config.
+"""
 from __future__ import annotations
 
 import copy
 import tomllib
-from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import tomli_w
@@ -11,13 +15,16 @@ import tomli_w
 from hil.config import load_config_text
 
 
+FMCW_BENCH = Path(__file__).resolve().parent / "data" / "fmcw_bench.toml"
+
+
 def default_config_dict() -> dict[str, Any]:
-    text = resources.files("hil").joinpath("defaults/default.toml").read_text()
-    return tomllib.loads(text)
+    """The FMCW bench config (``tests/data/fmcw_bench.toml``) as a dict."""
+    return tomllib.loads(FMCW_BENCH.read_text())
 
 
 def config_with(**sections: dict[str, Any]):
-    """The default config with whole sections or single keys replaced.
+    """The FMCW bench config with whole sections or single keys replaced.
 
     ``config_with(mock={"noise_rms": 0.0}, links={...})`` merges keys into a section;
     a list value (``targets``) replaces the list.

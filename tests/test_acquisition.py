@@ -2,11 +2,15 @@
 into a recording, checked against closed forms."""
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
+import tomli_w
 
-from benchutil import config_with
+from benchutil import FMCW_BENCH, config_with
 from hil.bench import Bench
+from hil.config import default_config_path, load_config_text
 from hil.constants import C
 from hil.recording import open_recording
 
@@ -59,8 +63,30 @@ def test_recorded_iq_matches_the_closed_form_beat_phase(tmp_path, target):
                 np.diff(rec.t0_s), rec.schedule.attrs["tick_period_s"] * rec.schedule.ticks["dac_code"].size)
 
 
-def test_default_bench_reports_the_scene_targets(tmp_path):
-    with Bench.open(None) as bench:
+def test_default_bench_reports_the_scene_velocities_and_true_azimuths(tmp_path):
+    """The built-in default (two_phase, the seed's parameters) end to end: range at the
+    frame centre, velocity (Eq. 1) and true azimuth (Eq. 12) of every scene target."""
+    d = tomllib.loads(default_config_path().read_text(encoding="utf-8"))
+    d["mock"]["realtime"] = False  # unpaced: the outcome must not depend on the machine's load
+    with Bench.open(load_config_text(tomli_w.dumps(d), source="<default, unpaced>")) as bench:
+        assert bench.config.waveform.kind == "two_phase"
+        result = bench.acquire(3, out_path=tmp_path / "r.h5")
+        truth = [(t.range_m, t.velocity_mps, t.azimuth_deg) for t in bench.config.mock.targets]
+    assert result.ok and result.invalid_frames == 0
+    rows = result.targets_last_frame
+    assert rows.size == len(truth), rows
+    t_mid = 2.5 * result.frame_duration_s
+    for r0, v, az in truth:
+        row = rows[np.argmin(np.abs(rows["range_m"] - (r0 + v * t_mid)))]
+        assert row["range_m"] == pytest.approx(r0 + v * t_mid, abs=0.1)
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.1)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)
+
+
+def test_fmcw_bench_reports_the_scene_targets(tmp_path):
+    d = tomllib.loads(FMCW_BENCH.read_text())
+    d["mock"]["realtime"] = False  # unpaced: the outcome must not depend on the machine's load
+    with Bench.open(load_config_text(tomli_w.dumps(d), source=str(FMCW_BENCH))) as bench:
         result = bench.acquire(3, out_path=tmp_path / "r.h5")
         bin_m = C / (2 * bench.config.waveform.bandwidth_hz)
         truth = [(t.range_m, t.velocity_mps) for t in bench.config.mock.targets]

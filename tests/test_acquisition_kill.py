@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchutil import FMCW_BENCH
 from hil.recording import open_recording
 
 CHILD = textwrap.dedent(
@@ -17,8 +18,8 @@ CHILD = textwrap.dedent(
     import sys
     from hil.bench import Bench
 
-    out = sys.argv[1]
-    with Bench.open(None) as bench:
+    out, config = sys.argv[1], sys.argv[2]
+    with Bench.open(config) as bench:
         def report(frame, targets):
             # on_frame runs after the frame was written and flushed
             print(frame.index, float(abs(frame.iq).sum()), flush=True)
@@ -29,8 +30,11 @@ CHILD = textwrap.dedent(
 
 def test_sigkill_mid_acquisition_keeps_every_flushed_frame(tmp_path: Path):
     out = tmp_path / "killed.h5"
+    # the FMCW bench, unpaced: every frame valid whatever the machine's load
+    config = tmp_path / "bench.toml"
+    config.write_text(FMCW_BENCH.read_text().replace("[mock]\n", "[mock]\nrealtime = false\n", 1))
     child = subprocess.Popen(
-        [sys.executable, "-c", CHILD, str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [sys.executable, "-c", CHILD, str(out), str(config)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         cwd=tmp_path, env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     reported: dict[int, float] = {}

@@ -63,21 +63,24 @@ def error_of(text: str, source: str = "bad.toml") -> str:
 # -- the shipped configs ------------------------------------------------------------------
 
 def test_builtin_default_is_the_documented_mock_bench():
+    """The seed's two-phase switched-array radar (US 7,928,897 B2) on the mock bench."""
     cfg = load_config()
     assert cfg.source == "<built-in default>"
     assert cfg.bench.mode == "mock" and cfg.bench.frames == 20
     assert dict(cfg.links.as_dict()) == {"modulator": "serial", "switch": "can", "adc": "usb"}
     assert cfg.timing.sample_rate_hz == 1e6 and cfg.timing.gate_delay_s == pytest.approx(0.6e-6, rel=1e-12)
-    # 4 elements at half a wavelength at 76.5 GHz, from 0 to the left
-    half_lambda = C / 76.5e9 / 2
-    np.testing.assert_allclose(cfg.array.positions_m, half_lambda * np.arange(4), rtol=1e-12, atol=0)
+    # 5 elements at d = 1.46 lambda at 76.5 GHz, from 0 to the left
+    lam = C / 76.5e9
+    np.testing.assert_allclose(cfg.array.positions_m, 1.46 * lam * np.arange(5), rtol=1e-6, atol=0)
     wf = cfg.waveform
-    assert isinstance(wf, FmcwSawtooth)
-    assert (wf.f_start_hz, wf.bandwidth_hz, wf.samples_per_chirp, wf.chirps) == (76.2e9, 300e6, 256, 128)
-    assert wf.flyback_ticks > 0 and wf.elements == (0, 1, 2, 3)
+    assert wf.kind == "two_phase" and wf.wavelength_m == pytest.approx(lam, rel=1e-12)
+    assert (wf.interval_ticks, wf.delta_ticks) == (1000, 50)  # T1 = 1 ms, T2 = 1.05 ms at 1 MHz
+    assert wf.element_spacing_m == pytest.approx(1.46 * lam, rel=1e-6) and wf.elements == (0, 1, 2, 3, 4)
+    assert (wf.azimuth_min_deg, wf.azimuth_max_deg) == (-20.0, 20.0)
+    assert (wf.v_min_mps * 3.6, wf.v_max_mps * 3.6) == (pytest.approx(-40.0), pytest.approx(100.0))
     assert cfg.calibration.mode == "counter"
     assert cfg.mock.noise_rms == 0.001
-    assert [(t.range_m, t.velocity_mps) for t in cfg.mock.targets] == [(15.0, 0.0), (32.0, -5.0)]
+    assert [(t.range_m, t.azimuth_deg) for t in cfg.mock.targets] == [(20.0, 5.0), (45.0, -12.0), (70.0, 15.0)]
 
 
 def test_default_config_path_is_package_data_and_loads_the_same():
@@ -131,6 +134,7 @@ def test_mock_defaults_match_the_mock_models():
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: "default" if p is None else p.name)
 def test_shipped_configs_find_their_targets_through_the_mock_world(path):
     """Schedule, simulated world and processing built from the config report every target."""
+    from hil.methods import processing_plan
     from hil.processing import ProcessingPlan
     from hil.schedule import compile_schedule
     from hil.vf_table import VfTable
@@ -147,6 +151,17 @@ def test_shipped_configs_find_their_targets_through_the_mock_world(path):
                     adc_bits=cfg.mock.adc_bits, seed=cfg.mock.seed)
     frame = world.synthesize_frame(TickTables(sched.tick_period_s, sched.dac_code, sched.element,
                                               sched.sample_mask, sched.gate_delay_s), 0.0)
+    if cfg.waveform.kind == "two_phase":  # velocity and true azimuth too (US 7,928,897 B2)
+        found = processing_plan(sched, **cfg.processing.plan_options()).process(frame.iq, 0)
+        assert found.size == len(cfg.mock.targets)
+        t_mid = sched.t_s.mean()  # the up and down beats' mean: no range-Doppler coupling
+        for tgt in cfg.mock.targets:
+            row = found[np.argmin(np.abs(found["range_m"] - tgt.range_m))]
+            assert row["range_m"] == pytest.approx(tgt.range_m + tgt.velocity_mps * t_mid, abs=0.1)
+            assert row["velocity_mps"] == pytest.approx(tgt.velocity_mps, abs=0.1)
+            assert row["azimuth_deg"] == pytest.approx(tgt.azimuth_deg, abs=0.3)
+            assert row["power_db"] == pytest.approx(20 * np.log10(tgt.amplitude), abs=1.0)
+        return
     plan = ProcessingPlan(sched, **cfg.processing.plan_options())
     found = plan.process(frame.iq, 0)
     assert found.size == len(cfg.mock.targets)

@@ -129,7 +129,11 @@ class TwoPhasePlan:
         axis = _RampAxis(self.n_fft, int(self._up.shape[0]), self.n_fft / n, self.kernel, self.bin_m)
         self.detector = Detector(axis, **detector_options)  # type: ignore[arg-type]
         self._reverse = (-np.arange(self.n_fft)) % self.n_fft
-        self._n = np.arange(n)
+        self._n_centred = np.arange(n) - n / 2  # the periodic window's centre of symmetry
+        self._t_up = schedule.t_s[self._up[:, 0]]
+        self._t_dn = schedule.t_s[self._dn[:, 0]] if self._dn.size else np.zeros(0)
+        self._t_ref = float(self._t_up.mean())  # the detection's centroid in time
+        self._migration_bins_per_mps_s = 2.0 * self.slope_hz_per_s / C / self.bin_hz
         # computing array (real or virtual spacing), relative to the first pattern entry
         self.calc_positions_m = np.asarray(w.active_slots, dtype=np.float64) * w.calc_spacing_m
         self.search_sine = w.search_sine()
@@ -141,74 +145,98 @@ class TwoPhasePlan:
         else:
             self.grid = np.linspace(-self.search_sine, self.search_sine, g)
         self.grid_step = float(self.grid[1] - self.grid[0])
+        self._modes = angle.mode_vectors(self.grid, self.calc_positions_m, self.wavelength_m)
         self.last_profile: RangeProfile | None = None
         self.last_spectra: list[dict[str, np.ndarray]] = []
 
     # -- array DSP of one range cell ---------------------------------------------------
-    def _spectrum_fn(self, cov: np.ndarray):
-        kind = self.waveform.spectrum
-        if kind == "capon":
-            inv = np.linalg.inv(cov)
+    def _covs(self, *phase_snapshots: np.ndarray) -> np.ndarray:
+        return np.stack([angle.sample_covariance(x, loading=self.waveform.diagonal_loading)
+                         for x in phase_snapshots])
 
-            def fun(u: np.ndarray) -> np.ndarray:
-                a = angle.mode_vectors(u, self.calc_positions_m, self.wavelength_m)
-                return 1.0 / np.einsum("ui,ij,uj->u", a.conj(), inv, a).real
-        else:
-            def fun(u: np.ndarray) -> np.ndarray:
-                a = angle.mode_vectors(u, self.calc_positions_m, self.wavelength_m)
-                return angle.beamformer_spectrum(cov, a)
-        return fun
+    def _to_real(self, u_calc: np.ndarray) -> np.ndarray:
+        """Apparent sines of the real array from the computing array's (Expression B)."""
+        w = self.waveform
+        return angle.virtual_to_real_sine(u_calc, spacing_m=w.element_spacing_m, virtual_spacing_m=w.calc_spacing_m)
 
-    def phase_peaks(self, snapshots: np.ndarray, *, near: float | None = None) -> tuple[list[PhasePeak], np.ndarray]:
-        """Peaks of one phase's directional spectrum, strongest first (or the one nearest ``near``).
+    def _fold(self, u: np.ndarray) -> np.ndarray:
+        if not self.periodic:
+            return u
+        return (u + self.search_sine) % (2 * self.search_sine) - self.search_sine
+
+    def phase_peaks(self, s1: np.ndarray, s2: np.ndarray) -> tuple[list[list[PhasePeak]], np.ndarray]:
+        """Peaks of both phases' directional spectra, strongest first.
 
         Parameters
         ----------
-        snapshots : numpy.ndarray, shape (K, M)
-            Array snapshots of one phase at one beat frequency.
-        near : float, optional
-            Return only the peak closest to this apparent sine (second pass).
+        s1, s2 : numpy.ndarray, shape (K, M)
+            Array snapshots of phase 1 and phase 2 at one beat frequency.
 
         Returns
         -------
-        peaks : list of PhasePeak
-            Apparent sines of the real array (Expression B applied for a virtual spacing).
-        spectrum : numpy.ndarray
-            The spectrum on :attr:`grid`.
+        peaks : [list of PhasePeak, list of PhasePeak]
+            Per phase; sines are apparent sines of the real array (Expression B applied
+            for a virtual spacing). A peak at the end of a bounded grid is no peak (the
+            lost peak of FIG. 8(B)).
+        spectra : numpy.ndarray, shape (2, grid_points)
+            The spectra on :attr:`grid`.
         """
         w = self.waveform
-        cov = angle.sample_covariance(snapshots, loading=w.diagonal_loading)
-        fun = self._spectrum_fn(cov)
-        spec = fun(self.grid)
-        if not self.periodic:  # the ends of a bounded grid are not peaks (FIG. 8(B): lost peak)
-            spec_for_peaks = spec.copy()
-            spec_for_peaks[[0, -1]] = -np.inf
-        else:
-            spec_for_peaks = spec
-        idx = angle.spectrum_peaks(spec_for_peaks, periodic=self.periodic, max_peaks=w.max_peaks,
-                                   min_relative=_MIN_RELATIVE)
-        if near is not None and idx.size:
-            u_calc_near = near * w.element_spacing_m / w.calc_spacing_m
-            dist = np.abs(self.grid[idx] - u_calc_near)
-            if self.periodic:
-                dist = np.minimum(dist, 2 * self.search_sine - dist)
-            idx = idx[[int(np.argmin(dist))]]
-        peaks = []
-        for i in idx:
-            u, level = angle.refine_peak(fun, float(self.grid[i]), self.grid_step)
-            if self.periodic:  # fold back into the period
-                u = (u + self.search_sine) % (2 * self.search_sine) - self.search_sine
-            elif abs(u) > self.search_sine:
-                continue
-            u_real = float(angle.virtual_to_real_sine(u, spacing_m=w.element_spacing_m,
-                                                      virtual_spacing_m=w.calc_spacing_m))
-            peaks.append(PhasePeak(u_real, level))
-        return peaks, spec
+        covs = self._covs(s1, s2)
+        spectra = angle.batch_spectra(w.spectrum, covs, self._modes)
+        which, starts = [], []
+        for p in (0, 1):
+            spec = spectra[p]
+            if not self.periodic:
+                spec = spec.copy()
+                spec[[0, -1]] = -np.inf
+            idx = angle.spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
+                                       min_relative=_MIN_RELATIVE)
+            which.extend([p] * idx.size)
+            starts.extend(self.grid[idx])
+        peaks: list[list[PhasePeak]] = [[], []]
+        if starts:
+            u, level = angle.refine_peaks(w.spectrum, covs[which], starts, self.grid_step,
+                                          positions_m=self.calc_positions_m, wavelength_m=self.wavelength_m)
+            inside = np.ones(u.size, dtype=bool) if self.periodic else np.abs(u) <= self.search_sine
+            u_real = self._to_real(self._fold(u))
+            for p, ur, lv, ok in zip(which, u_real, level, inside):
+                if ok:
+                    peaks[p].append(PhasePeak(float(ur), float(lv)))
+        return peaks, spectra
 
-    def _snapshots(self, windowed: np.ndarray, position: float, sign: float) -> np.ndarray:
-        """Windowed DTFT of each ramp at ``sign * position`` FFT bins."""
-        kernel = np.exp((-2j * np.pi * sign * position / self.n_fft) * self._n).astype(np.complex64)
-        return windowed @ kernel
+    def refine_pair(self, m1: np.ndarray, m2: np.ndarray, u1: float, u2: float) -> tuple[float, float, float]:
+        """Second pass: both phases' peaks refined near ``u1``, ``u2`` on new snapshots.
+
+        Returns the refined apparent sines and the phase-1 level.
+        """
+        w = self.waveform
+        to_calc = w.element_spacing_m / w.calc_spacing_m
+        u, level = angle.refine_peaks(w.spectrum, self._covs(m1, m2), [u1 * to_calc, u2 * to_calc],
+                                      self.grid_step, positions_m=self.calc_positions_m,
+                                      wavelength_m=self.wavelength_m)
+        ur = self._to_real(self._fold(u))
+        return float(ur[0]), float(ur[1]), float(level[0])
+
+    def _snapshots(self, windowed: np.ndarray, position: float, sign: float, ramp_t: np.ndarray,
+                   velocity: float = 0.0) -> np.ndarray:
+        """Windowed DTFT of each ramp at ``sign * position`` FFT bins (position at ``t_ref``).
+
+        With ``velocity`` the position follows the target's range over the frame (range
+        migration: the beat moves ``2 v S / c`` Hz/s, both ramps the same way on the reversed
+        down axis). The phase is referred to the window's centre, so a small frequency
+        error leaves the element phases alone.
+        """
+        pos = position + velocity * self._migration_bins_per_mps_s * (ramp_t - self._t_ref)
+        cycles = np.multiply.outer(sign * pos / self.n_fft, self._n_centred)
+        cycles -= np.round(cycles)  # whole cycles off in float64, then single precision is enough
+        phi = (2.0 * np.pi) * cycles.astype(np.float32)
+        kernel = np.empty(phi.shape, dtype=np.complex64)  # exp(-j phi) from float32 cos and sin
+        np.cos(phi, out=kernel.real)
+        np.sin(phi, out=kernel.imag)
+        np.negative(kernel.imag, out=kernel.imag)
+        kernel *= windowed
+        return kernel.sum(axis=1)
 
     def _per_phase(self, snaps: np.ndarray, phases: np.ndarray, p: int) -> np.ndarray:
         return snaps[phases == p].reshape(self.waveform.cycles, self.n_elements)
@@ -272,11 +300,10 @@ class TwoPhasePlan:
     def _cell(self, wu: np.ndarray, wd: np.ndarray, power_dn: np.ndarray, pos_up: float,
               up_power: float) -> list[tuple[float, float, float, float]]:
         """Targets of one detected up-ramp beat (several when several targets share the range)."""
-        snaps = self._snapshots(wu, pos_up, 1.0)
+        snaps = self._snapshots(wu, pos_up, 1.0, self._t_up)
         s1, s2 = (self._per_phase(snaps, self._phase_up, p) for p in (1, 2))
-        peaks1, spec1 = self.phase_peaks(s1)
-        peaks2, spec2 = self.phase_peaks(s2)
-        self.last_spectra.append({"sine": self.grid, "phase1": spec1, "phase2": spec2})
+        (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
+        self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
         if not peaks1 or not peaks2:  # no direction (e.g. the peak lost of FIG. 8(B))
             return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
         out = []
@@ -285,16 +312,17 @@ class TwoPhasePlan:
             v = self.velocity(u1, u2)
             doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz
             pos_dn = self._down_position(power_dn, pos_up - 2.0 * doppler_bins, up_power) if self._dn.size else None
+            # second pass: snapshots that follow the range migration at v, down ramps joined
+            m = self._snapshots(wu, pos_up, 1.0, self._t_up, v)
+            m1, m2 = (self._per_phase(m, self._phase_up, p) for p in (1, 2))
             if pos_dn is None:
                 range_m = (pos_up - doppler_bins) * self.bin_m
             else:
                 range_m = 0.5 * (pos_up + pos_dn) * self.bin_m
-                d = self._snapshots(wd, pos_dn, -1.0)
+                d = self._snapshots(wd, pos_dn, -1.0, self._t_dn, v)
                 d1, d2 = (self._per_phase(d, self._phase_dn, p) for p in (1, 2))
-                q1, _ = self.phase_peaks(np.vstack([s1, d1]), near=u1)
-                q2, _ = self.phase_peaks(np.vstack([s2, d2]), near=u2)
-                if q1 and q2:
-                    u1, u2 = q1[0].u, q2[0].u
-                    v = self.velocity(u1, u2)
-            out.append((float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(p1.level, 1e-30))))
+                m1, m2 = np.vstack([m1, d1]), np.vstack([m2, d2])
+            u1, u2, level = self.refine_pair(m1, m2, u1, u2)
+            v = self.velocity(u1, u2)
+            out.append((float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(level, 1e-30))))
         return out

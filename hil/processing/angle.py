@@ -38,6 +38,8 @@ __all__ = [
     "directional_spectrum",
     "spectrum_peaks",
     "refine_peak",
+    "batch_spectra",
+    "refine_peaks",
     "velocity_candidates",
     "select_velocity",
     "true_azimuth_candidates",
@@ -260,3 +262,65 @@ def virtual_to_real_sine(u_virtual: ArrayLike, *, spacing_m: float, virtual_spac
     which is why the spectrum is computed with the virtual spacing ``d'`` in the first place.
     """
     return np.asarray(u_virtual, dtype=np.float64) * (virtual_spacing_m / spacing_m)
+
+
+def batch_spectra(kind: str, covs: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """Spectra of several covariances on one grid (or on one grid each).
+
+    Parameters
+    ----------
+    kind : {"capon", "beamformer"}
+    covs : numpy.ndarray, shape (P, M, M)
+        Covariances (well conditioned for Capon).
+    modes : numpy.ndarray, shape (G, M) or (P, G, M)
+        Mode vectors: one grid for all, or one grid per covariance.
+
+    Returns
+    -------
+    numpy.ndarray, shape (P, G)
+    """
+    if kind not in SPECTRA:
+        raise ConfigError(f"spectrum = {kind!r} must be one of {list(SPECTRA)}")
+    mats = np.linalg.inv(covs) if kind == "capon" else covs
+    # a^H A a for every mode vector: (conj(a) @ A) * a summed over elements (matmul, no einsum)
+    left = np.matmul(modes.conj(), mats)  # (P, G, M), broadcasting one grid over P
+    q = (left * modes).sum(axis=-1).real
+    if kind == "capon":
+        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
+    return q / (modes.shape[-1] ** 2)
+
+
+def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, positions_m: ArrayLike,
+                 wavelength_m: float, zooms: int = 3, points: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`refine_peak` for several peaks at once, peak ``q`` on the spectrum of ``covs[q]``.
+
+    Parameters
+    ----------
+    kind : {"capon", "beamformer"}
+    covs : numpy.ndarray, shape (Q, M, M)
+    u0 : array_like, shape (Q,)
+        Starting sines (grid peaks).
+    step : float
+        Half-width of the first zoom.
+    positions_m, wavelength_m :
+        The array of the mode vectors.
+
+    Returns
+    -------
+    (u, level) : numpy.ndarray, shape (Q,) each
+    """
+    u = np.array(u0, dtype=np.float64, ndmin=1)
+    offsets = np.linspace(-1.0, 1.0, points)
+    h = float(step)
+    rows = np.arange(u.size)
+    for _ in range(zooms):
+        grid = u[:, None] + h * offsets
+        vals = batch_spectra(kind, covs, mode_vectors(grid.ravel(), positions_m, wavelength_m)
+                             .reshape(u.size, points, -1))
+        k = np.clip(np.argmax(vals, axis=1), 1, points - 2)
+        u = grid[rows, k]
+        h = 2.0 * h / (points - 1)
+        a, b, c = vals[rows, k - 1], vals[rows, k], vals[rows, k + 1]
+    curv = a - 2.0 * b + c
+    offset = np.clip(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0), -1.0, 1.0)
+    return u + offset * h, b - 0.25 * (a - c) * offset
