@@ -184,7 +184,8 @@ class TwoPhasePlan:
         w = self.waveform
         covs = self._covs(s1, s2)
         spectra = angle.batch_spectra(w.spectrum, covs, self._modes)
-        which, starts = [], []
+        which, where = [], []
+        g = self.grid.size
         for p in (0, 1):
             spec = spectra[p]
             if not self.periodic:
@@ -193,16 +194,14 @@ class TwoPhasePlan:
             idx = angle.spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
                                        min_relative=_MIN_RELATIVE)
             which.extend([p] * idx.size)
-            starts.extend(self.grid[idx])
+            where.extend(int(i) for i in idx)
         peaks: list[list[PhasePeak]] = [[], []]
-        if starts:
-            u, level = angle.refine_peaks(w.spectrum, covs[which], starts, self.grid_step,
-                                          positions_m=self.calc_positions_m, wavelength_m=self.wavelength_m)
-            inside = np.ones(u.size, dtype=bool) if self.periodic else np.abs(u) <= self.search_sine
-            u_real = self._to_real(self._fold(u))
-            for p, ur, lv, ok in zip(which, u_real, level, inside):
-                if ok:
-                    peaks[p].append(PhasePeak(float(ur), float(lv)))
+        for p, i in zip(which, where):  # parabolic vertex on the grid: enough to pair and to
+            a, b, c = spectra[p, (i - 1) % g], spectra[p, i], spectra[p, (i + 1) % g]  # seed pass 2
+            curv = a - 2.0 * b + c
+            off = min(max(0.5 * (a - c) / curv, -0.5), 0.5) if curv < 0 else 0.0
+            u = float(self._fold(np.array([self.grid[i] + off * self.grid_step]))[0])
+            peaks[p].append(PhasePeak(float(self._to_real(u)), float(b - 0.25 * (a - c) * off)))
         return peaks, spectra
 
     def refine_pair(self, m1: np.ndarray, m2: np.ndarray, u1: float, u2: float) -> tuple[float, float, float]:
@@ -290,17 +289,18 @@ class TwoPhasePlan:
         if self.waveform.dynamic_range_db and found.bin.size:
             keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
         for b, delta in zip(found.bin[keep], found.delta[keep]):
-            rows.extend(self._cell(wu, wd, power_dn, float(b + delta), float(power_up[b])))
+            rows.extend(self._cell(wu, wd, spec_up, power_dn, float(b + delta), float(power_up[b])))
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
         r, v, az, pw = (np.array(c) for c in zip(*rows))
         order = np.argsort(r, kind="stable")
         return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
 
-    def _cell(self, wu: np.ndarray, wd: np.ndarray, power_dn: np.ndarray, pos_up: float,
+    def _cell(self, wu: np.ndarray, wd: np.ndarray, spec_up: np.ndarray, power_dn: np.ndarray, pos_up: float,
               up_power: float) -> list[tuple[float, float, float, float]]:
         """Targets of one detected up-ramp beat (several when several targets share the range)."""
-        snaps = self._snapshots(wu, pos_up, 1.0, self._t_up)
+        # first pass: the FFT bin nearest the beat (its offset is common to all ramps)
+        snaps = spec_up[:, int(round(pos_up)) % self.n_fft]
         s1, s2 = (self._per_phase(snaps, self._phase_up, p) for p in (1, 2))
         (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
         self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
