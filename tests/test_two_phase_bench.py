@@ -64,3 +64,13 @@ def test_hil_acquire_prints_velocity_and_azimuth(tmp_path, capsys):
     got = sorted((float(line.split()[2]), float(line.split()[3])) for line in table)
     want = [(-8.33, -12.0), (8.33, 5.0), (22.22, 15.0)]  # the scene's v (m/s) and azimuth (deg)
     np.testing.assert_allclose(got, want, atol=0.21)
+
+
+@pytest.mark.parametrize("name, v_tol", [("two_phase.toml", 0.3), ("two_phase_wide.toml", 1.0),
+                                         ("two_phase_unequal.toml", 0.3), ("two_phase_virtual.toml", 0.3)])
+def test_each_example_reports_its_scene(name, v_tol):
+    d = example(name)
+    with Bench.open(load_config_text(tomli_w.dumps(d), source=name)) as bench:
+        result = bench.acquire(2)
+    assert result.ok and result.invalid_frames == 0
+    check(result.targets_last_frame, d["mock"]["targets"], 1.5 * result.frame_duration_s, v_tol=v_tol * KMH)

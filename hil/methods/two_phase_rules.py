@@ -42,9 +42,9 @@ def check_two_phase(w, *, positions_m: np.ndarray, sample_rate_hz: float) -> Non
         i = int(bad[0])
         raise ConfigError(
             f"waveform.slots = {list(w.slots)} with waveform.element_spacing_m = {d!r} m: pattern entry {i} "
-            f"(element {elems[i]}) sits {x[i]!r} m from element {elems[0]} in array.positions_m, but the rule "
+            f"(element {elems[i]}) sits {float(x[i])!r} m from element {elems[0]} in array.positions_m, but the rule "
             f"x_i - x_0 = slots[i] * d (claims 7, 16: switching intervals in the proportions of the spacings) "
-            f"wants {want[i]!r} m")
+            f"wants {float(want[i])!r} m")
     dt = w.delta_ticks / float(sample_rate_hz)
     dt_max = lam / (2.0 * w.speed_span_mps)
     if not dt < dt_max:

@@ -1,0 +1,98 @@
+"""Embodiments of US 7,928,897 B2 as fields of the two_phase kind, each against the same
+scene without the feature: wide velocity span (Eq. 9), unequal spacing (FIG. 12, claims 7,
+16), virtual spacing (FIG. 8-9, Expression B, claims 9, 15), high-speed mode (FIG. 7)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from two_phase_world import KMH, LAM, frames, run, seed_waveform
+from hil.methods import processing_plan
+
+D = 1.46 * LAM
+
+
+def row_near(rows, r):
+    return rows[np.argmin(np.abs(rows["range_m"] - r))]
+
+
+def test_wide_velocity_span_needs_the_short_dt():
+    """-190 and +150 km/h: dt = 17 us (Eq. 9 for +-200 km/h) measures them; the seed's
+    dt = 50 us with its -40..100 km/h range aliases them by multiples of 141 km/h."""
+    targets = [(15.0, -190 * KMH, 8.0, 0.1), (40.0, 150 * KMH, -15.0, 0.05)]
+    pos = np.arange(5) * D
+    wide = run(seed_waveform(delta_ticks=17, v_min_mps=-200 * KMH, v_max_mps=200 * KMH), targets, pos)
+    narrow = run(seed_waveform(), targets, pos)
+    for r, v, az, _ in targets:
+        got = row_near(wide, r)
+        assert got["velocity_mps"] == pytest.approx(v, abs=1.0 * KMH)
+        assert got["azimuth_deg"] == pytest.approx(az, abs=0.5)
+        assert abs(row_near(narrow, r)["velocity_mps"] - v) > 100 * KMH  # aliased
+
+
+UNEQUAL = np.array([0, 2, 4, 7, 10]) * D
+
+
+def test_unequal_spacing_with_proportional_intervals():
+    """2d, 2d, 3d, 3d switched at 2T, 2T, 3T, 3T with the mode vector at the real positions:
+    correct; switched at equal intervals as if equally spaced: wrong azimuths."""
+    targets = [(25.0, 60 * KMH, -6.0, 0.1), (50.0, -30 * KMH, 11.0, 0.05)]
+    good = run(seed_waveform(slots=[0, 2, 4, 7, 10]), targets, UNEQUAL)
+    for r, v, az, _ in targets:
+        row = row_near(good, r)
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)
+    # equal intervals and the equal-spacing mode vector on the unequal array: the velocity
+    # term is still linear in the switching order, the direction term is not, so the
+    # azimuth comes out wrong
+    naive = run(seed_waveform(), targets, UNEQUAL)
+    errors = [abs(row_near(naive, r)["azimuth_deg"] - az) for r, _, az, _ in targets]
+    assert not (np.array(errors) < 1.0).any(), naive
+
+
+def test_unequal_spacing_sharpens_the_spectrum_peak():
+    """The wider aperture (10 d instead of 4 d) narrows the beamformer peak (3rd embodiment)."""
+    widths = {}
+    for name, slots, pos in (("equal", [0, 1, 2, 3, 4], np.arange(5) * D), ("unequal", [0, 2, 4, 7, 10], UNEQUAL)):
+        sched, iq = frames(seed_waveform(slots=slots, spectrum="beamformer"), [(20.0, 0.0, 3.0, 0.1)], pos)
+        plan = processing_plan(sched, min_range_m=2.0)
+        plan.process(iq[0], 0)
+        spec = plan.last_spectra[0]["phase1"]
+        widths[name] = np.count_nonzero(spec > 0.5 * spec.max())
+    assert widths["unequal"] < 0.6 * widths["equal"]
+
+
+VIRTUAL_D = 0.4 * LAM
+
+
+@pytest.mark.parametrize("v_kmh, lost_without", [(2.0, False), (4.0, True)])
+def test_virtual_spacing_keeps_the_peak_of_fig8(v_kmh, lost_without):
+    """d = 0.4 lambda, target at 5 deg: at 2 km/h (FIG. 8(A)) the real-angle spectrum has its
+    peak, at 4 km/h (FIG. 8(B)) it has none; with d' = 0.8 lambda (FIG. 9(B)) both are found
+    and mapped back by Expression B."""
+    targets = [(20.0, v_kmh * KMH, 5.0, 0.1)]
+    pos = np.arange(5) * VIRTUAL_D
+    kw = dict(element_spacing_m=VIRTUAL_D)
+    with_virtual = run(seed_waveform(virtual_spacing_m=2 * VIRTUAL_D, **kw), targets, pos)
+    assert with_virtual.size == 1
+    assert with_virtual["velocity_mps"][0] == pytest.approx(v_kmh * KMH, abs=0.3 * KMH)
+    assert with_virtual["azimuth_deg"][0] == pytest.approx(5.0, abs=0.5)
+    without = run(seed_waveform(**kw), targets, pos)  # the rules would refuse this config
+    right = (np.abs(without["velocity_mps"] - v_kmh * KMH) < 0.3 * KMH) & (np.abs(without["azimuth_deg"] - 5.0) < 0.5)
+    if lost_without:  # no peak where the target is: what is left are side maxima, none right
+        assert not right.any(), without
+    else:
+        assert without.size == 1 and right.all(), without
+
+
+def test_high_speed_mode_switches_a_subset_for_a_shorter_frame():
+    """FIG. 7: three of five elements, 3/5 of the frame, velocity and azimuth still measured."""
+    targets = [(30.0, 45 * KMH, -7.0, 0.1)]
+    pos = np.arange(5) * D
+    normal, fast = seed_waveform(cycles=2), seed_waveform(cycles=2, high_speed=3)
+    assert fast.tick_plan().n_ticks == pytest.approx(0.6 * normal.tick_plan().n_ticks)
+    assert set(fast.tick_plan().element) == {0, 1, 2}
+    rows = {name: run(w, targets, pos) for name, w in (("normal", normal), ("fast", fast))}
+    for got in rows.values():
+        assert got["velocity_mps"][0] == pytest.approx(45 * KMH, abs=0.5 * KMH)
+        assert got["azimuth_deg"][0] == pytest.approx(-7.0, abs=0.5)
