@@ -96,3 +96,47 @@ def test_high_speed_mode_switches_a_subset_for_a_shorter_frame():
     for got in rows.values():
         assert got["velocity_mps"][0] == pytest.approx(45 * KMH, abs=0.5 * KMH)
         assert got["azimuth_deg"][0] == pytest.approx(-7.0, abs=0.5)
+
+
+# Two targets in one range cell (5th embodiment, FIG. 13): different azimuths and
+# velocities. Up beat S tau + f_D: B sits where its up beat equals A's, 0.545 m farther for
+# 30 km/h less (range-Doppler coupling). The azimuths are chosen so that the two apparent
+# directions are 0.27 apart in both phases (with 5 elements, peaks closer than the
+# beamwidth lambda / (M d) = 0.14 in sine merge whatever the method).
+SAME_CELL = {
+    "fig13": [(30.0, 20 * KMH, 17.0, 0.1), (30.545, -10 * KMH, -17.2, 0.04)],
+    "fig13-swapped-levels": [(30.0, 20 * KMH, 17.0, 0.04), (30.545, -10 * KMH, -17.2, 0.1)],
+}
+
+
+@pytest.mark.parametrize("scene", SAME_CELL)
+def test_several_targets_in_one_range_cell_are_paired_by_level(scene):
+    """Capon on 6 cycles (6 snapshots per phase in the first pass: two sources need more
+    than one; the targets' Doppler difference decorrelates them from cycle to cycle)."""
+    targets = SAME_CELL[scene]
+    rows = run(seed_waveform(cycles=6), targets, np.arange(5) * D)
+    assert rows.size == 2, rows
+    for r, v, az, amp in targets:
+        row = rows[np.argmin(np.abs(rows["azimuth_deg"] - az))]
+        assert row["range_m"] == pytest.approx(r + v * 61.5e-3 / 2, abs=0.3), rows
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.5 * KMH), rows
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.5), rows
+        assert row["power_db"] == pytest.approx(20 * np.log10(amp), abs=1.5), rows
+
+
+def test_pairing_follows_level_and_shape_within_eq18():
+    from hil.processing.angle import pair_peaks
+
+    kw = dict(spacing_m=D, delta_t_s=50e-6, wavelength_m=LAM, v_min_mps=-40 * KMH, v_max_mps=100 * KMH)
+    # phase 2 lists the same two targets in the other order: the levels pair them back
+    u1, u2 = [0.10, -0.20], [-0.25, 0.05]  # each pair's difference gives ~ +14 m/s
+    pairs = pair_peaks(u1, [1.0, 0.1], [1.0, 1.0], u2, [0.1, 0.98], [1.0, 1.0], **kw)
+    assert pairs == [(0, 1), (1, 0)]
+    # Eq. 18: a partner whose velocity candidates all miss [v_min, v_max] is not admissible.
+    # At the Eq. 9 limit (dt = 50 us) the inadmissible band is only 0.3 m/s wide; with a
+    # shorter dt = 20 us the candidates are 98 m/s apart and most differences are excluded.
+    kw["delta_t_s"] = 20e-6
+    v_out = 0.5 * (100 * KMH + (-40 * KMH + LAM / (2 * 20e-6)))  # between v_max and the next candidate
+    du = v_out * 2 * 20e-6 / D
+    assert pair_peaks([0.1], [1.0], [1.0], [0.1 - du], [1.0], [1.0], **kw) == []
+    assert pair_peaks([0.1], [1.0], [1.0], [0.1 - 10 * 2 * 20e-6 / D], [1.0], [1.0], **kw) == [(0, 0)]

@@ -42,7 +42,10 @@ from hil.schedule.waveforms import waveform_from_dict
 
 __all__ = ["TwoPhasePlan", "PhasePeak"]
 
-_MIN_RELATIVE = 0.1  # spectrum peaks below this fraction of a phase's strongest are not targets
+# Spectrum peaks below this fraction of a phase's strongest are not targets. Capon's side
+# maxima are deep (~ -25 dB) but it depresses a weak source next to a strong one (a 0.4
+# amplitude ratio reads -11 dB); the beamformer's sidelobes are at -12 dB (5-element ULA).
+_MIN_RELATIVE = {"capon": 0.03, "beamformer": 0.1}
 _DOWN_SEARCH_BINS = 1.5  # half-width of the down-ramp peak search, unpadded bins
 _DOWN_MIN_LEVEL = 0.1  # a down peak must reach this fraction of the up peak's power
 
@@ -60,10 +63,12 @@ class _RampAxis:
 
 @dataclass(frozen=True)
 class PhasePeak:
-    """One peak of a phase's directional spectrum: apparent sine (real array) and level."""
+    """One peak of a phase's directional spectrum: apparent sine (real array), level and
+    width (``sqrt(level / |curvature|)`` on the computing array's sine axis: its shape)."""
 
     u: float
     level: float
+    width: float = float("nan")
 
 
 class TwoPhasePlan:
@@ -192,7 +197,7 @@ class TwoPhasePlan:
                 spec = spec.copy()
                 spec[[0, -1]] = -np.inf
             idx = angle.spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
-                                       min_relative=_MIN_RELATIVE)
+                                       min_relative=_MIN_RELATIVE[w.spectrum])
             which.extend([p] * idx.size)
             where.extend(int(i) for i in idx)
         peaks: list[list[PhasePeak]] = [[], []]
@@ -201,7 +206,9 @@ class TwoPhasePlan:
             curv = a - 2.0 * b + c
             off = min(max(0.5 * (a - c) / curv, -0.5), 0.5) if curv < 0 else 0.0
             u = float(self._fold(np.array([self.grid[i] + off * self.grid_step]))[0])
-            peaks[p].append(PhasePeak(float(self._to_real(u)), float(b - 0.25 * (a - c) * off)))
+            level = float(b - 0.25 * (a - c) * off)
+            width = self.grid_step * float(np.sqrt(max(level, 0.0) / -curv)) if curv < 0 else 10 * self.grid_step
+            peaks[p].append(PhasePeak(float(self._to_real(u)), level, width))
         return peaks, spectra
 
     def refine_pair(self, m1: np.ndarray, m2: np.ndarray, u1: float, u2: float) -> tuple[float, float, float]:
@@ -307,8 +314,16 @@ class TwoPhasePlan:
         if not peaks1 or not peaks2:  # no direction (e.g. the peak lost of FIG. 8(B))
             return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
         out = []
-        for p1, p2 in zip(peaks1, peaks2):  # strongest with strongest: pairing by level
-            u1, u2 = p1.u, p2.u
+        w = self.waveform
+        pairs = angle.pair_peaks([p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
+                                 [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
+                                 spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
+                                 wavelength_m=self.wavelength_m, v_min_mps=w.v_min_mps, v_max_mps=w.v_max_mps)
+        if not pairs:
+            return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
+        for i, j in pairs:  # pairing by level and shape within Eq. 18's window
+            p1 = peaks1[i]
+            u1, u2 = p1.u, peaks2[j].u
             v = self.velocity(u1, u2)
             doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz
             pos_dn = self._down_position(power_dn, pos_up - 2.0 * doppler_bins, up_power) if self._dn.size else None

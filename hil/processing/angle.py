@@ -40,6 +40,7 @@ __all__ = [
     "refine_peak",
     "batch_spectra",
     "refine_peaks",
+    "pair_peaks",
     "velocity_candidates",
     "select_velocity",
     "true_azimuth_candidates",
@@ -324,3 +325,50 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
     curv = a - 2.0 * b + c
     offset = np.clip(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0), -1.0, 1.0)
     return u + offset * h, b - 0.25 * (a - c) * offset
+
+
+def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLike, level2: ArrayLike,
+               width2: ArrayLike, *, spacing_m: float, delta_t_s: float, wavelength_m: float, v_min_mps: float,
+               v_max_mps: float, shape_weight_db: float = 6.0) -> list[tuple[int, int]]:
+    """Pair the peaks of the two phases' spectra (5th embodiment, FIG. 13, Eq. 18).
+
+    One target gives peaks of about the same level and shape in both phases, so the pairs
+    minimise ``sum |L1 - L2| (dB) + shape_weight_db |W1 - W2| / mean(W)`` (one-to-one,
+    :func:`scipy.optimize.linear_sum_assignment`). A pair is admissible only if its
+    ``sin theta2`` lies in Eq. 18's window ``sin theta1 - 2 dt [v_max, v_min] / d`` (modulo
+    ``lambda / d``), i.e. one of its Eq. 1 candidates is inside ``[v_min, v_max]``.
+
+    Parameters
+    ----------
+    u1, level1, width1 : array_like, shape (P1,)
+        Phase-1 peaks: apparent sines, levels (linear power), widths (any unit).
+    u2, level2, width2 : array_like, shape (P2,)
+        Phase-2 peaks.
+    spacing_m, delta_t_s, wavelength_m, v_min_mps, v_max_mps :
+        As for :func:`select_velocity`.
+    shape_weight_db : float, optional
+        Cost, in dB of level mismatch, of a 100 % width mismatch. Default 6.
+
+    Returns
+    -------
+    list of (i, j)
+        Index pairs, phase-1 strongest first.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    u1, l1, w1 = (np.asarray(a, dtype=np.float64) for a in (u1, level1, width1))
+    u2, l2, w2 = (np.asarray(a, dtype=np.float64) for a in (u2, level2, width2))
+    if u1.size == 0 or u2.size == 0:
+        return []
+    db1, db2 = 10 * np.log10(np.maximum(l1, 1e-300)), 10 * np.log10(np.maximum(l2, 1e-300))
+    cost = np.abs(db1[:, None] - db2[None, :])
+    cost += shape_weight_db * np.abs(w1[:, None] - w2[None, :]) / (0.5 * (w1[:, None] + w2[None, :]) + 1e-300)
+    v = select_velocity(u1[:, None], u2[None, :], spacing_m=spacing_m, delta_t_s=delta_t_s,
+                        wavelength_m=wavelength_m, v_min_mps=v_min_mps, v_max_mps=v_max_mps)
+    span = v_max_mps - v_min_mps
+    ok = (v >= v_min_mps - 0.05 * span) & (v <= v_max_mps + 0.05 * span)  # Eq. 18, a little slack for noise
+    ok &= np.isfinite(cost)
+    big = 1e6
+    rows, cols = linear_sum_assignment(np.where(ok & np.isfinite(cost), cost, big))
+    pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if ok[i, j]]
+    return sorted(pairs, key=lambda ij: -l1[ij[0]])
