@@ -140,3 +140,33 @@ def test_pairing_follows_level_and_shape_within_eq18():
     du = v_out * 2 * 20e-6 / D
     assert pair_peaks([0.1], [1.0], [1.0], [0.1 - du], [1.0], [1.0], **kw) == []
     assert pair_peaks([0.1], [1.0], [1.0], [0.1 - 10 * 2 * 20e-6 / D], [1.0], [1.0], **kw) == [(0, 0)]
+
+
+def test_fig14_sawtooth_sections_range_corrected_with_eq1():
+    """FIG. 14: up ramps only, phases differing in the unmodulated length; range from the up
+    beat minus the Doppler of the Eq. 1 velocity (without the correction 80 km/h would
+    read 0.53 m off)."""
+    w = seed_waveform(shape="sawtooth", cycles=2)
+    plan = w.tick_plan()
+    assert set(plan.ramp[plan.gate]) == {1} and plan.gate.sum() == 2 * 2 * 5 * 256
+    targets = [(35.0, 80 * KMH, -12.0, 0.1), (12.0, -30 * KMH, 6.0, 0.05)]
+    rows = run(w, targets, np.arange(5) * D)
+    assert rows.size == 2
+    t_mid = plan.n_ticks * 1e-6 / 2
+    for r, v, az, _ in targets:
+        row = row_near(rows, r)
+        assert row["range_m"] == pytest.approx(r + v * t_mid, abs=0.1)
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)
+
+
+def test_fig15_no_unmodulated_sections_in_phase_one():
+    """FIG. 15: T1 = the section itself (settle + up + down), unmodulated time only in phase 2."""
+    w = seed_waveform(interval_ticks=4 + 512, delta_ticks=50, cycles=2)
+    plan = w.tick_plan()
+    phase1 = plan.phase == 1
+    assert np.count_nonzero(phase1 & ~plan.gate) == 2 * 5 * 4  # only the settle ticks
+    assert np.count_nonzero((plan.phase == 2) & ~plan.gate) == 2 * 5 * (4 + 50)
+    rows = run(w, [(22.0, 45 * KMH, 9.0, 0.1)], np.arange(5) * D)
+    assert rows["velocity_mps"][0] == pytest.approx(45 * KMH, abs=0.3 * KMH)
+    assert rows["azimuth_deg"][0] == pytest.approx(9.0, abs=0.3)

@@ -25,8 +25,9 @@ from hil.schedule.waveforms import Waveform, register_waveform
 
 __all__ = ["TwoPhaseSwitched", "SHAPES"]
 
-SHAPES = ("triangle",)
-"""Modulated-section shapes: ``"triangle"`` = an up ramp then a down ramp (FIG. 2)."""
+SHAPES = ("triangle", "sawtooth")
+"""Modulated-section shapes: ``"triangle"`` = an up ramp then a down ramp (FIG. 2);
+``"sawtooth"`` = an up ramp only (FIG. 14)."""
 
 _KMH = 1.0 / 3.6
 
@@ -68,8 +69,9 @@ class TwoPhaseSwitched(Waveform):
         Pattern repetitions per phase (snapshots of the covariance). Default 1.
     settle_ticks : int
         Gated-off ticks at each section start. Default 4.
-    shape : {"triangle"}
-        Modulated-section shape.
+    shape : {"triangle", "sawtooth"}
+        Modulated-section shape: up and down ramp (FIG. 2), or up ramp only (FIG. 14; the
+        range is then the up beat corrected with the Doppler of Eq. 1).
     v_min_mps, v_max_mps : float
         Velocity range of the targets, m/s (default -40 .. +100 km/h).
     azimuth_min_deg, azimuth_max_deg : float
@@ -163,11 +165,11 @@ class TwoPhaseSwitched(Waveform):
             raise self._fail("high_speed", 1, "needs at least 2 elements (0 = normal mode, all)")
         used = self.active_slots
         gap = int(np.diff(used).min())
-        section = self.settle_ticks + 2 * self.samples_per_ramp
+        section = self.section_ticks
         if section > gap * self.interval_ticks:
             raise self._fail("interval_ticks", self.interval_ticks,
-                             f"the modulated section (settle_ticks + 2 samples_per_ramp = {section} ticks) must "
-                             f"fit in the shortest switching interval ({gap} x interval_ticks)")
+                             f"the modulated section (settle_ticks + {self.ramps_per_section} samples_per_ramp = "
+                             f"{section} ticks) must fit in the shortest switching interval ({gap} x interval_ticks)")
 
     def _slots(self) -> None:
         if not self.slots:
@@ -181,6 +183,16 @@ class TwoPhaseSwitched(Waveform):
         object.__setattr__(self, "slots", tuple(int(s) for s in value))
 
     # -- derived quantities the processing and the rules use -------------------------
+    @property
+    def ramps_per_section(self) -> int:
+        """2 for a triangle, 1 for a sawtooth."""
+        return 2 if self.shape == "triangle" else 1
+
+    @property
+    def section_ticks(self) -> int:
+        """Length of a modulated section, ticks (settle + ramps)."""
+        return self.settle_ticks + self.ramps_per_section * self.samples_per_ramp
+
     @property
     def active_elements(self) -> tuple[int, ...]:
         """Elements switched in this run (all, or the first ``high_speed`` in FIG. 7's mode)."""
@@ -228,12 +240,17 @@ class TwoPhaseSwitched(Waveform):
                     phase[s:] = p
                     chirp[s:] = k
                     a = s + settle
-                    freq[a:a + n], freq[a + n:a + 2 * n] = up, down
-                    gate[a:a + 2 * n] = True
-                    ramp[a:a + n], ramp[a + n:a + 2 * n] = 1, -1
-                    chirp[a + n:] = k + 1
-                    index[a:a + n] = index[a + n:a + 2 * n] = np.arange(n)
-                    k += 2
+                    freq[a:a + n] = up
+                    gate[a:a + n] = True
+                    ramp[a:a + n] = 1
+                    index[a:a + n] = np.arange(n)
+                    if self.shape == "triangle":
+                        freq[a + n:a + 2 * n] = down
+                        gate[a + n:a + 2 * n] = True
+                        ramp[a + n:a + 2 * n] = -1
+                        chirp[a + n:] = k + 1
+                        index[a + n:a + 2 * n] = np.arange(n)
+                    k += self.ramps_per_section
                 start += span * period
         return TickPlan(freq_hz=freq, element=element, gate=gate, phase=phase, chirp=chirp, ramp=ramp,
                         index_in_chirp=index)

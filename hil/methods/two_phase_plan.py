@@ -286,7 +286,10 @@ class TwoPhasePlan:
         wd = x[self._dn] * self._window
         spec_up = scipy.fft.fft(wu, n=self.n_fft, axis=-1, workers=1)
         power_up = self.detector.integrate(spec_up)
-        power_dn = self.detector.integrate(scipy.fft.fft(wd, n=self.n_fft, axis=-1, workers=1))[self._reverse]
+        if self._dn.size:
+            power_dn = self.detector.integrate(scipy.fft.fft(wd, n=self.n_fft, axis=-1, workers=1))[self._reverse]
+        else:  # sawtooth sections (FIG. 14): no down ramps
+            power_dn = np.zeros(self.n_fft)
         found = self.detector.peaks(power_up)
         self.last_profile = RangeProfile(int(frame_index), self.range_m, spec_up, power_up,
                                          self.detector.cfar.threshold)
