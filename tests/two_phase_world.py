@@ -17,6 +17,7 @@ from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
 
 LAM = C / 76.5e9
 KMH = 1 / 3.6
+D_SEED = 1.46 * LAM
 SAMPLE_RATE = 1e6
 GATE = 0.6e-6
 
