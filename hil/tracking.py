@@ -53,6 +53,7 @@ Everything is deterministic: the same rows and times give the same IDs.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -116,7 +117,7 @@ class Track:
     @property
     def velocity_mps(self) -> float:
         """Filtered radial velocity (m/s, + receding); NaN if never measured."""
-        return self.range_rate_mps if self.velocity_measured else float("nan")
+        return self.range_rate_mps if self.velocity_measured else math.nan
 
 
 class Tracker:
@@ -255,13 +256,15 @@ class Tracker:
                     taken.append(b)
             free_rows = np.delete(free_rows, taken)
 
+        # per-row arithmetic on Python floats (numpy scalars are several times slower)
+        rl, vl, azl, pl = r.tolist(), v.tolist(), az.tolist(), p.tolist()
         survivors: list[Track] = []
         for i, trk in enumerate(self._tracks):
             j = assigned.get(i)
             if j is None:
                 self._miss(trk)
             else:
-                self._hit(trk, r[j], v[j], az[j], p[j], t_s)
+                self._hit(trk, rl[j], vl[j], azl[j], pl[j], t_s)
                 ids[j] = trk.id
             if self._alive(trk):
                 survivors.append(trk)
@@ -269,15 +272,14 @@ class Tracker:
                 self._free.append(trk.id)
         self._tracks = survivors
 
-        for j in free_rows:  # row order = deterministic birth order
+        for j in free_rows.tolist():  # row order = deterministic birth order
             if not self._free:
                 self.untracked += 1
                 continue
-            trk = Track(id=self._free.popleft(), range_m=float(r[j]),
-                        range_rate_mps=float(v[j]) if np.isfinite(v[j]) else 0.0,
-                        azimuth_deg=float(az[j]), azimuth_rate_dps=0.0 if np.isfinite(az[j]) else float("nan"),
-                        velocity_measured=bool(np.isfinite(v[j])), power_db=float(p[j]),
-                        _last_hit_t_s=t_s, _last_hit_range_m=float(r[j]))
+            v_ok, az_ok = math.isfinite(vl[j]), math.isfinite(azl[j])
+            trk = Track(id=self._free.popleft(), range_m=rl[j], range_rate_mps=vl[j] if v_ok else 0.0,
+                        azimuth_deg=azl[j], azimuth_rate_dps=0.0 if az_ok else math.nan,
+                        velocity_measured=v_ok, power_db=pl[j], _last_hit_t_s=t_s, _last_hit_range_m=rl[j])
             trk.confirmed = self.confirm_m == 1
             self._tracks.append(trk)
             ids[j] = trk.id
@@ -288,7 +290,7 @@ class Tracker:
     @staticmethod
     def _predict(trk: Track, dt: float) -> None:
         trk.range_m += trk.range_rate_mps * dt
-        if np.isfinite(trk.azimuth_deg):
+        if math.isfinite(trk.azimuth_deg):
             trk.azimuth_deg += trk.azimuth_rate_dps * dt
 
     def _rate_unknown(self, trk: Track) -> bool:
@@ -319,14 +321,14 @@ class Tracker:
             trk.range_m += self.alpha * res
             if dt > 0:
                 trk.range_rate_mps += self.beta / dt * res
-        if np.isfinite(v):
+        if math.isfinite(v):
             if trk.velocity_measured:
                 trk.range_rate_mps += self.alpha_velocity * (v - trk.range_rate_mps)
             else:
                 trk.range_rate_mps = v
                 trk.velocity_measured = True
-        if np.isfinite(az):
-            if np.isfinite(trk.azimuth_deg):
+        if math.isfinite(az):
+            if math.isfinite(trk.azimuth_deg):
                 res = az - trk.azimuth_deg
                 trk.azimuth_deg += self.alpha_azimuth * res
                 if dt > 0:
