@@ -247,12 +247,12 @@ class TwoPhasePlan:
     def _per_phase(self, snaps: np.ndarray, phases: np.ndarray, p: int) -> np.ndarray:
         return snaps[phases == p].reshape(self.waveform.cycles, self.n_elements)
 
-    def velocity(self, u1: float, u2: float) -> float:
-        """Eq. 1: the candidate in ``[v_min, v_max]``, m/s."""
+    def velocity(self, u1: float, u2: float, window: tuple[float, float] | None = None) -> float:
+        """Eq. 1: the candidate in ``window`` (default ``[v_min, v_max]``), m/s."""
         w = self.waveform
+        lo, hi = (w.v_min_mps, w.v_max_mps) if window is None else window
         return float(angle.select_velocity(u1, u2, spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
-                                           wavelength_m=self.wavelength_m, v_min_mps=w.v_min_mps,
-                                           v_max_mps=w.v_max_mps))
+                                           wavelength_m=self.wavelength_m, v_min_mps=lo, v_max_mps=hi))
 
     def true_azimuth_deg(self, u1: float, v: float) -> float:
         """Eq. 12: the candidate in ``[theta_min, theta_max]``, degrees."""
@@ -275,9 +275,21 @@ class TwoPhasePlan:
         return float(cells[k] + delta[0])
 
     # -- one frame -----------------------------------------------------------------------
-    def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
+    def process(self, iq: ArrayLike, frame_index: int, *, velocity_window=None) -> np.ndarray:
         """Target rows (:data:`~hil.processing.TARGET_DTYPE`) of one frame: range, velocity,
-        true azimuth, power (the phase-1 spectrum peak, dB full scale)."""
+        true azimuth, power (the phase-1 spectrum peak, dB full scale).
+
+        Parameters
+        ----------
+        iq : array_like, shape (n_samples,)
+        frame_index : int
+        velocity_window : callable, optional
+            ``velocity_window(range_m) -> (v_lo, v_hi)`` or ``None``: the velocity interval
+            of the Eq. 1 candidate for a target near ``range_m`` (claims 4, 12: from a
+            track, ``[V_prv - beta tau, V_prv + alpha tau]``), ``None`` where there is no
+            such prior, which leaves the velocity (and true azimuth) of that detection NaN.
+            Default: ``[v_min, v_max]`` of the waveform for every detection.
+        """
         x = np.asarray(iq)
         if x.ndim != 1 or x.size != self.schedule.n_samples:
             raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
@@ -299,7 +311,11 @@ class TwoPhasePlan:
         if self.waveform.dynamic_range_db and found.bin.size:
             keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
         for b, delta in zip(found.bin[keep], found.delta[keep]):
-            rows.extend(self._cell(wu, wd, spec_up, power_dn, float(b + delta), float(power_up[b])))
+            pos = float(b + delta)
+            window = (self.waveform.v_min_mps, self.waveform.v_max_mps)
+            if velocity_window is not None:
+                window = velocity_window(pos * self.bin_m)
+            rows.extend(self._cell(wu, wd, spec_up, power_dn, pos, float(power_up[b]), window))
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
         r, v, az, pw = (np.array(c) for c in zip(*rows))
@@ -307,27 +323,27 @@ class TwoPhasePlan:
         return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
 
     def _cell(self, wu: np.ndarray, wd: np.ndarray, spec_up: np.ndarray, power_dn: np.ndarray, pos_up: float,
-              up_power: float) -> list[tuple[float, float, float, float]]:
+              up_power: float, window: tuple[float, float] | None) -> list[tuple[float, float, float, float]]:
         """Targets of one detected up-ramp beat (several when several targets share the range)."""
         # first pass: the FFT bin nearest the beat (its offset is common to all ramps)
         snaps = spec_up[:, int(round(pos_up)) % self.n_fft]
         s1, s2 = (self._per_phase(snaps, self._phase_up, p) for p in (1, 2))
         (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
         self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
-        if not peaks1 or not peaks2:  # no direction (e.g. the peak lost of FIG. 8(B))
+        if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
             return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
         out = []
         w = self.waveform
         pairs = angle.pair_peaks([p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
                                  [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
                                  spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
-                                 wavelength_m=self.wavelength_m, v_min_mps=w.v_min_mps, v_max_mps=w.v_max_mps)
+                                 wavelength_m=self.wavelength_m, v_min_mps=window[0], v_max_mps=window[1])
         if not pairs:
             return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
         for i, j in pairs:  # pairing by level and shape within Eq. 18's window
             p1 = peaks1[i]
             u1, u2 = p1.u, peaks2[j].u
-            v = self.velocity(u1, u2)
+            v = self.velocity(u1, u2, window)
             doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz
             pos_dn = self._down_position(power_dn, pos_up - 2.0 * doppler_bins, up_power) if self._dn.size else None
             # second pass: snapshots that follow the range migration at v, down ramps joined
@@ -341,6 +357,6 @@ class TwoPhasePlan:
                 d1, d2 = (self._per_phase(d, self._phase_dn, p) for p in (1, 2))
                 m1, m2 = np.vstack([m1, d1]), np.vstack([m2, d2])
             u1, u2, level = self.refine_pair(m1, m2, u1, u2)
-            v = self.velocity(u1, u2)
+            v = self.velocity(u1, u2, window)
             out.append((float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(level, 1e-30))))
         return out

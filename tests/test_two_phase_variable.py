@@ -1,0 +1,69 @@
+"""Variable dt with tracking (US 7,928,897 B2, claims 4 and 12): once tracked, the largest
+preloaded dt within Eq. 9's second form; the velocity and azimuth errors shrink with it."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.errors import ConfigError
+from hil.methods.two_phase_variable import VariableDeltaT
+from hil.schedule import compile_schedule
+from mocks.rf import TickTables
+from two_phase_world import D_SEED, KMH, make_world, seed_waveform
+
+TARGETS = [(25.0, 40 * KMH, 6.0, 0.05), (70.0, -20 * KMH, -12.0, 0.05)]
+
+
+def play(deltas, frames, *, noise=0.03):
+    world, vf = make_world(TARGETS, np.arange(5) * D_SEED, noise_rms=noise, seed=3)
+    scheds = [compile_schedule(seed_waveform(cycles=4, delta_ticks=dt), vf_table=vf, sample_rate_hz=1e6,
+                               gate_delay_s=0.6e-6) for dt in deltas]
+    ctl = VariableDeltaT(scheds, min_range_m=2.0)
+    t0, log = 0.0, []
+    for k in range(frames):
+        s = scheds[ctl.current]
+        t_mid = t0 + s.t_s.mean()
+        choice = ctl.process(world.synthesize_frame(
+            TickTables(s.tick_period_s, s.dac_code, s.element, s.sample_mask, s.gate_delay_s), t0).iq, k, t_mid)
+        t0 += s.frame_duration_s
+        errs = []
+        for r0, v0, az0, _ in TARGETS:
+            row = choice.rows[np.argmin(np.abs(choice.rows["range_m"] - (r0 + v0 * t_mid)))]
+            errs.append((row["velocity_mps"] - v0, row["azimuth_deg"] - az0))
+        log.append((choice.delta_t_s, np.array(errs)))
+    return ctl, log
+
+
+def test_tracked_targets_get_the_large_dt_and_its_accuracy():
+    ctl, tracked = play((50, 250, 1000), 8)
+    _, fixed = play((50,), 8)
+    dts = [round(dt * 1e6) for dt, _ in tracked]  # us
+    assert dts[:2] == [50, 50] and set(dts[2:]) == {1000}  # confirmed after 2 frames (2 of 3)
+    # limit: lambda / (2 x 15 m/s^2 x 60 ms) = 2.2 ms, so 1 ms is admissible
+    assert ctl.dt_limit_s(60e-3) == pytest.approx(ctl.wavelength_m / (2 * 15 * 60e-3))
+    big = np.concatenate([e for dt, e in tracked if round(dt * 1e6) == 1000])
+    base = np.concatenate([e for _, e in fixed])
+    assert np.all(np.abs(big[:, 0]) < 0.05)  # no candidate ambiguity: they are 1.96 m/s apart
+    rms = lambda a: float(np.sqrt(np.mean(a ** 2)))  # noqa: E731
+    assert rms(big[:, 0]) < rms(base[:, 0]) / 8  # dt 20 times larger (expected gain 20)
+    assert rms(big[:, 1]) < rms(base[:, 1]) / 5  # true azimuth (expected gain ~13)
+
+
+def test_detection_without_a_track_is_ambiguous_and_brings_back_the_base_dt():
+    ctl, log = play((50, 1000), 3)
+    assert ctl.current == 1
+    ctl.tracker.reset()  # as if the targets were new: no velocity window at dt = 1 ms
+    world, vf = make_world(TARGETS, np.arange(5) * D_SEED, noise_rms=0.03, seed=4)
+    s = ctl.plans[1].schedule
+    iq = world.synthesize_frame(TickTables(s.tick_period_s, s.dac_code, s.element, s.sample_mask,
+                                           s.gate_delay_s), 0.0).iq
+    choice = ctl.process(iq, 3, 10.0)
+    assert choice.schedule_index == 1 and np.isnan(choice.rows["velocity_mps"]).all()
+    assert ctl.current == 0
+
+
+def test_first_schedule_must_cover_the_velocity_range():
+    world, vf = make_world([], [0.0])
+    s = compile_schedule(seed_waveform(delta_ticks=60), vf_table=vf, sample_rate_hz=1e6, gate_delay_s=0.6e-6)
+    with pytest.raises(ConfigError, match="Eq. 9"):
+        VariableDeltaT([s])
