@@ -170,3 +170,24 @@ def test_fig15_no_unmodulated_sections_in_phase_one():
     rows = run(w, [(22.0, 45 * KMH, 9.0, 0.1)], np.arange(5) * D)
     assert rows["velocity_mps"][0] == pytest.approx(45 * KMH, abs=0.3 * KMH)
     assert rows["azimuth_deg"][0] == pytest.approx(9.0, abs=0.3)
+
+
+@pytest.mark.parametrize("side", ["tx", "both"])
+def test_switched_transmit_elements(side):
+    """The transmission antenna as the array (end of the description): TX-side switching
+    (5 TX, 1 RX: with the TX fixed the RX positions are all 0 and nothing could be
+    measured) or both sides (2 TX x 3 RX = 6 phase centres 0..5 d). Only x_tx + x_rx
+    matters, so the same processing measures velocity and true azimuth."""
+    if side == "tx":
+        rx, tx = np.zeros(5), np.arange(5) * D
+    else:  # pair m = (TX m // 3, RX m % 3): TX at 0, 3d; RX at 0, d, 2d
+        m = np.arange(6)
+        rx, tx = (m % 3) * D, (m // 3) * 3 * D
+    targets = [(28.0, 55 * KMH, -9.0, 0.1), (60.0, -15 * KMH, 14.0, 0.05)]
+    w = seed_waveform(elements=list(range(rx.size)), cycles=2)
+    rows = run(w, targets, rx, tx_positions=tx)
+    assert rows.size == 2
+    for r, v, az, _ in targets:
+        row = row_near(rows, r)
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)

@@ -30,9 +30,10 @@ def seed_waveform(**overrides):
     return waveform_from_dict(d)
 
 
-def make_world(targets, positions, *, noise_rms=1e-3, seed=1, ideal_vco=False):
+def make_world(targets, positions, *, noise_rms=1e-3, seed=1, ideal_vco=False, tx_positions=None):
     vco = VcoModel(ideal=ideal_vco)
-    world = RfWorld(targets=[PointTarget(*t) for t in targets], array=ArrayGeometry(np.asarray(positions, float)),
+    geometry = ArrayGeometry(np.asarray(positions, float), tx_positions_m=tx_positions)
+    world = RfWorld(targets=[PointTarget(*t) for t in targets], array=geometry,
                     vco=vco, noise_rms=noise_rms, adc_bits=12, seed=seed)
     codes = np.linspace(0, vco.max_code, 257).round()
     vf = VfTable(codes, vco.static_frequency(codes))

@@ -66,7 +66,7 @@ class PointTarget:
 
 @dataclass(frozen=True, eq=False)
 class ArrayGeometry:
-    """Receive element positions of a linear array and the single TX element.
+    """Element positions of a linear array: what the RF switch selects, on either side.
 
     Parameters
     ----------
@@ -74,19 +74,41 @@ class ArrayGeometry:
         Receive element positions along the array axis, m, positive to the left. Element
         ``m`` of the RF switch is ``positions_m[m]``; spacing need not be equal.
     tx_position_m : float
-        TX element position on the same axis, m (conventions: 0).
+        TX element position on the same axis, m (conventions: 0), when the TX is one fixed
+        element.
+    tx_positions_m : array_like of float, shape (n_elements,), optional
+        Switched transmission (US 7,928,897, "the transmission antenna may be the array
+        antenna"): switch element ``m`` transmits from ``tx_positions_m[m]`` and receives
+        on ``positions_m[m]``. TX-side switching: ``positions_m`` all equal (one RX
+        element), ``tx_positions_m`` the TX array; both sides: one entry per (TX, RX)
+        combination. Replaces ``tx_position_m``.
 
     Notes
     -----
-    Far field, plane wave: the two-way delay to element ``m`` is
-    ``(2 R - (x_tx + x_m) sin(theta)) / c``, which is the conventions' formula for
-    ``x_tx = 0``.
+    Far field, plane wave: the two-way delay for switch element ``m`` is
+    ``(2 R - (x_tx[m] + x_rx[m]) sin(theta)) / c``, which is the conventions' formula for
+    ``x_tx = 0``: only the sum of the two positions (the phase centre) matters.
     """
 
     positions_m: np.ndarray
     tx_position_m: float = 0.0
+    tx_positions_m: np.ndarray | None = None
+
+    @property
+    def phase_centres_m(self) -> np.ndarray:
+        """``x_tx[m] + x_rx[m]`` of each switch element, m."""
+        if self.tx_positions_m is None:
+            return self.positions_m + self.tx_position_m
+        return self.positions_m + self.tx_positions_m
 
     def __post_init__(self) -> None:
+        if self.tx_positions_m is not None:
+            tx = np.array(self.tx_positions_m, dtype=np.float64).reshape(-1)
+            if tx.size != np.size(self.positions_m) or not np.all(np.isfinite(tx)):
+                raise RfModelError(f"ArrayGeometry.tx_positions_m={tx!r} needs one finite position per "
+                                   f"element of positions_m ({np.size(self.positions_m)})")
+            tx.setflags(write=False)
+            object.__setattr__(self, "tx_positions_m", tx)
         pos = np.array(self.positions_m, dtype=np.float64).reshape(-1)
         if pos.size == 0:
             raise RfModelError("ArrayGeometry.positions_m is empty; need at least one element")

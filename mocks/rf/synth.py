@@ -7,7 +7,8 @@ the transmitted and the delayed signal (``docs/conventions.md``, I/Q convention)
     tau(t) = (2 R(t) - (x_tx + x_m) sin(theta)) / c,
 
 with ``f`` the VCO's actual trajectory (:mod:`mocks.rf.vco`), ``x_m`` the element the RF
-switch selects at that tick and ``R(t) = R0 + v t`` at the sample instant. Thermal noise,
+switch selects at that tick (``x_tx`` the TX element, switched too when the geometry has
+``tx_positions_m``) and ``R(t) = R0 + v t`` at the sample instant. Thermal noise,
 an optional interferer, quantisation and clipping follow. The VCO state and the noise
 stream carry over from frame to frame. Formulas: ``docs/simulation.md``.
 """
@@ -265,7 +266,7 @@ class RfWorld:
         """
         ticks = tables.sample_ticks
         t_loc = tables.sample_times_s()
-        x_sum = self.array.positions_m[tables.element[ticks]] + self.array.tx_position_m
+        x_sum = self.array.phase_centres_m[tables.element[ticks]]
         out = np.zeros(t_loc.size, dtype=np.complex128)
         if not self.targets or t_loc.size == 0:
             return out
