@@ -103,3 +103,17 @@ def test_reported_azimuth_is_the_true_one_not_theta1():
     theta1 = np.degrees(np.arcsin(spec["sine"][np.argmax(spec["phase1"])]))
     theta2 = np.degrees(np.arcsin(spec["sine"][np.argmax(spec["phase2"])]))
     assert theta1 == pytest.approx(-5.0, abs=0.6) and theta2 == pytest.approx(-13.5, abs=0.6)
+
+
+def test_targets_whose_up_beats_merge_are_found_on_the_down_ramps():
+    """50.2 m at +85 km/h and 54.1 m at -30 km/h: range-Doppler coupling puts both up beats
+    near 53.5 m (one detection, the weaker target's apparent directions too close to the
+    stronger's), but their down beats are 7 m apart; the down-ramp pass finds the second."""
+    targets = [(50.21, 85.3 * KMH, 13.0, 0.053), (54.13, -29.9 * KMH, -4.6, 0.1)]
+    rows = run(seed_waveform(cycles=6), targets, POS5)
+    assert rows.size == 2, rows
+    for r, v, az, _ in targets:
+        row = rows[np.argmin(np.abs(rows["range_m"] - (r + v * 61.5e-3 / 2)))]
+        assert row["range_m"] == pytest.approx(r + v * 61.5e-3 / 2, abs=0.15)
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)

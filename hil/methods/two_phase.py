@@ -92,7 +92,7 @@ class TwoPhaseSwitched(Waveform):
     dynamic_range_db : float
         Range detections more than this below the frame's strongest are dropped (the
         chain's spur-free dynamic range: DAC frequency steps and the ADC leave spurs
-        50-60 dB below a target on the mock bench); 0 = keep all. Default 45.
+        45-60 dB below a target on the mock bench); 0 = keep all. Default 40.
     high_speed : int
         High-speed mode (FIG. 7): switch only the first ``high_speed`` pattern entries; 0
         (default) = normal mode, all entries.
@@ -121,7 +121,7 @@ class TwoPhaseSwitched(Waveform):
     virtual_spacing_m: float = 0.0
     max_peaks: int = 3
     search_limit_deg: float = 0.0
-    dynamic_range_db: float = 45.0
+    dynamic_range_db: float = 40.0
     high_speed: int = 0
 
     def __post_init__(self) -> None:

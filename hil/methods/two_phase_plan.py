@@ -62,6 +62,19 @@ class _RampAxis:
 
 
 @dataclass(frozen=True)
+class _Ramps:
+    """One ramp direction of a frame: windowed samples, range spectra (down ramps on the
+    reversed axis), their non-coherent power, phase labels, start times, beat sign."""
+
+    windowed: np.ndarray
+    spectrum: np.ndarray
+    power: np.ndarray
+    phases: np.ndarray
+    times: np.ndarray
+    sign: float
+
+
+@dataclass(frozen=True)
 class PhasePeak:
     """One peak of a phase's directional spectrum: apparent sine (real array), level and
     width (``sqrt(level / |curvature|)`` on the computing array's sine axis: its shape)."""
@@ -139,6 +152,7 @@ class TwoPhasePlan:
         self._t_dn = schedule.t_s[self._dn[:, 0]] if self._dn.size else np.zeros(0)
         self._t_ref = float(self._t_up.mean())  # the detection's centroid in time
         self._migration_bins_per_mps_s = 2.0 * self.slope_hz_per_s / C / self.bin_hz
+        self._same_bins = _DOWN_SEARCH_BINS * self.n_fft / n  # a down beat this close is already explained
         # computing array (real or virtual spacing), relative to the first pattern entry
         self.calc_positions_m = np.asarray(w.active_slots, dtype=np.float64) * w.calc_spacing_m
         self.search_sine = w.search_sine()
@@ -261,19 +275,6 @@ class TwoPhasePlan:
                                                wavelength_m=self.wavelength_m, azimuth_min_deg=w.azimuth_min_deg,
                                                azimuth_max_deg=w.azimuth_max_deg))
 
-    def _down_position(self, power_dn: np.ndarray, predicted: float, up_power: float) -> float | None:
-        """Sub-bin position of the down-ramp peak near ``predicted`` (FFT bins), or None."""
-        reach = _DOWN_SEARCH_BINS * self.n_fft / self.waveform.samples_per_ramp
-        lo, hi = int(np.floor(predicted - reach)), int(np.ceil(predicted + reach))
-        cells = np.arange(lo, hi + 1)
-        vals = power_dn[cells % self.n_fft]
-        k = int(np.argmax(vals))
-        if k in (0, cells.size - 1) or vals[k] < _DOWN_MIN_LEVEL * up_power:
-            return None
-        b = int(cells[k] % self.n_fft)
-        delta, _ = self.kernel.sub_bin(power_dn, np.array([b]))
-        return float(cells[k] + delta[0])
-
     # -- one frame -----------------------------------------------------------------------
     def process(self, iq: ArrayLike, frame_index: int, *, velocity_window=None) -> np.ndarray:
         """Target rows (:data:`~hil.processing.TARGET_DTYPE`) of one frame: range, velocity,
@@ -294,69 +295,99 @@ class TwoPhasePlan:
         if x.ndim != 1 or x.size != self.schedule.n_samples:
             raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
         x = x.astype(np.complex64, copy=False)
-        wu = x[self._up] * self._window
-        wd = x[self._dn] * self._window
-        spec_up = scipy.fft.fft(wu, n=self.n_fft, axis=-1, workers=1)
-        power_up = self.detector.integrate(spec_up)
-        if self._dn.size:
-            power_dn = self.detector.integrate(scipy.fft.fft(wd, n=self.n_fft, axis=-1, workers=1))[self._reverse]
-        else:  # sawtooth sections (FIG. 14): no down ramps
-            power_dn = np.zeros(self.n_fft)
-        found = self.detector.peaks(power_up)
-        self.last_profile = RangeProfile(int(frame_index), self.range_m, spec_up, power_up,
+        up = self._side(x, self._up, self._phase_up, self._t_up, 1.0)
+        dn = self._side(x, self._dn, self._phase_dn, self._t_dn, -1.0) if self._dn.size else None
+        self.last_profile = RangeProfile(int(frame_index), self.range_m, up.spectrum, up.power,
                                          self.detector.cfar.threshold)
         self.last_spectra = []
-        rows = []
-        keep = np.ones(found.bin.size, dtype=bool)
-        if self.waveform.dynamic_range_db and found.bin.size:
-            keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
-        for b, delta in zip(found.bin[keep], found.delta[keep]):
-            pos = float(b + delta)
-            window = (self.waveform.v_min_mps, self.waveform.v_max_mps)
-            if velocity_window is not None:
-                window = velocity_window(pos * self.bin_m)
-            rows.extend(self._cell(wu, wd, spec_up, power_dn, pos, float(power_up[b]), window))
+        rows: list[tuple[float, float, float, float]] = []
+        used: list[tuple[float, float]] = []  # (up position, down position) of each target
+        # up ramps first; then down-ramp beats no up-ramp target explains (two targets whose
+        # up beats merge have separate down beats, their Doppler shifts being opposite)
+        for primary, other in ((up, dn), (dn, up)) if dn is not None else ((up, None),):
+            found = self.detector.peaks(primary.power)
+            keep = np.ones(found.bin.size, dtype=bool)
+            if self.waveform.dynamic_range_db and found.bin.size:
+                keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
+            for b, delta in zip(found.bin[keep], found.delta[keep]):
+                pos = float(b + delta)
+                if primary is dn and any(abs(pos - d) < self._same_bins for _, d in used if d is not None):
+                    continue
+                window = (self.waveform.v_min_mps, self.waveform.v_max_mps)
+                if velocity_window is not None:
+                    window = velocity_window(pos * self.bin_m)
+                for row, positions in self._cell(primary, other, pos, float(primary.power[b]), window):
+                    if primary is dn and self._duplicate(row, rows):
+                        continue
+                    rows.append(row)
+                    used.append(positions if primary is up else positions[::-1])
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
         r, v, az, pw = (np.array(c) for c in zip(*rows))
         order = np.argsort(r, kind="stable")
         return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
 
-    def _cell(self, wu: np.ndarray, wd: np.ndarray, spec_up: np.ndarray, power_dn: np.ndarray, pos_up: float,
-              up_power: float, window: tuple[float, float] | None) -> list[tuple[float, float, float, float]]:
-        """Targets of one detected up-ramp beat (several when several targets share the range)."""
+    def _side(self, x: np.ndarray, idx: np.ndarray, phases: np.ndarray, times: np.ndarray, sign: float) -> _Ramps:
+        windowed = x[idx] * self._window
+        spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
+        if sign < 0:  # down ramps: negative beat, bin k <- -k
+            spectrum = spectrum[:, self._reverse]
+        return _Ramps(windowed, spectrum, self.detector.integrate(spectrum), phases, times, sign)
+
+    @staticmethod
+    def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
+        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or np.isnan(row[1])) for r in rows)
+
+    def _other_position(self, other: _Ramps, predicted: float, level: float) -> float | None:
+        """Sub-bin position of the other ramps' peak near ``predicted`` (FFT bins), or None."""
+        reach = _DOWN_SEARCH_BINS * self.n_fft / self.waveform.samples_per_ramp
+        lo, hi = int(np.floor(predicted - reach)), int(np.ceil(predicted + reach))
+        cells = np.arange(lo, hi + 1)
+        vals = other.power[cells % self.n_fft]
+        k = int(np.argmax(vals))
+        if k in (0, cells.size - 1) or vals[k] < _DOWN_MIN_LEVEL * level:
+            return None
+        delta, _ = self.kernel.sub_bin(other.power, np.array([int(cells[k] % self.n_fft)]))
+        return float(cells[k] + delta[0])
+
+    def _cell(self, primary: _Ramps, other: _Ramps | None, pos: float, level: float,
+              window: tuple[float, float] | None) -> list[tuple[tuple[float, float, float, float], tuple]]:
+        """Targets of one detected beat of the ``primary`` ramps (several when several
+        targets share the range cell), each with (primary, other) positions in FFT bins."""
         # first pass: the FFT bin nearest the beat (its offset is common to all ramps)
-        snaps = spec_up[:, int(round(pos_up)) % self.n_fft]
-        s1, s2 = (self._per_phase(snaps, self._phase_up, p) for p in (1, 2))
+        snaps = primary.spectrum[:, int(round(pos)) % self.n_fft]
+        s1, s2 = (self._per_phase(snaps, primary.phases, p) for p in (1, 2))
         (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
         self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
+        nothing = [((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))]
         if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
-            return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
-        out = []
+            return nothing
         w = self.waveform
         pairs = angle.pair_peaks([p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
                                  [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
                                  spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
                                  wavelength_m=self.wavelength_m, v_min_mps=window[0], v_max_mps=window[1])
         if not pairs:
-            return [(pos_up * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(up_power))]
+            return nothing
+        out = []
         for i, j in pairs:  # pairing by level and shape within Eq. 18's window
-            p1 = peaks1[i]
-            u1, u2 = p1.u, peaks2[j].u
+            u1, u2 = peaks1[i].u, peaks2[j].u
             v = self.velocity(u1, u2, window)
-            doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz
-            pos_dn = self._down_position(power_dn, pos_up - 2.0 * doppler_bins, up_power) if self._dn.size else None
-            # second pass: snapshots that follow the range migration at v, down ramps joined
-            m = self._snapshots(wu, pos_up, 1.0, self._t_up, v)
-            m1, m2 = (self._per_phase(m, self._phase_up, p) for p in (1, 2))
-            if pos_dn is None:
-                range_m = (pos_up - doppler_bins) * self.bin_m
+            # up beat S tau + f_D, reversed down beat S tau - f_D
+            doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz * primary.sign
+            pos_other = None if other is None else self._other_position(other, pos - 2.0 * doppler_bins, level)
+            # second pass: snapshots that follow the range migration at v, the other ramps joined
+            m = self._snapshots(primary.windowed, pos, primary.sign, primary.times, v)
+            m1, m2 = (self._per_phase(m, primary.phases, p) for p in (1, 2))
+            if pos_other is None:
+                range_m = (pos - doppler_bins) * self.bin_m
             else:
-                range_m = 0.5 * (pos_up + pos_dn) * self.bin_m
-                d = self._snapshots(wd, pos_dn, -1.0, self._t_dn, v)
-                d1, d2 = (self._per_phase(d, self._phase_dn, p) for p in (1, 2))
+                range_m = 0.5 * (pos + pos_other) * self.bin_m
+                d = self._snapshots(other.windowed, pos_other, other.sign, other.times, v)
+                d1, d2 = (self._per_phase(d, other.phases, p) for p in (1, 2))
                 m1, m2 = np.vstack([m1, d1]), np.vstack([m2, d2])
-            u1, u2, level = self.refine_pair(m1, m2, u1, u2)
+            u1, u2, lv = self.refine_pair(m1, m2, u1, u2)
             v = self.velocity(u1, u2, window)
-            out.append((float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(level, 1e-30))))
+            row = (float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(lv, 1e-30)))
+            out.append((row, (pos, pos_other)))
         return out
