@@ -191,3 +191,28 @@ def test_switched_transmit_elements(side):
         row = row_near(rows, r)
         assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
         assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)
+
+
+def test_fig16_two_sawtooth_sections_per_cycle_with_a_growing_gap():
+    """FIG. 16: per transmission cycle (one element) two up ramps, the first of phase 1, the
+    second of phase 2; the gap grows by dt from element to element, so phase 2's ramps are
+    T1 + dt apart while phase 1's are T1 apart."""
+    w = seed_waveform(shape="sawtooth_pair", cycles=3)
+    plan = w.tick_plan()
+    assert plan.n_ticks == 3 * 5 * 1000
+    g = plan.gate
+    starts = np.flatnonzero(np.diff(np.concatenate(([0], g.astype(int)))) == 1)
+    ph = plan.phase[starts]
+    np.testing.assert_array_equal(ph, np.tile([1, 2], 15))
+    np.testing.assert_array_equal(np.diff(starts[ph == 1])[:4], 1000)
+    np.testing.assert_array_equal(np.diff(starts[ph == 2])[:4], 1050)
+    assert np.all(plan.element[starts[0::2]] == plan.element[starts[1::2]])  # same element, same cycle
+    targets = [(30.0, 60 * KMH, -8.0, 0.1), (55.0, -25 * KMH, 13.0, 0.05)]
+    rows = run(w, targets, np.arange(5) * D)
+    assert rows.size == 2
+    t_mid = plan.n_ticks * 1e-6 / 2
+    for r, v, az, _ in targets:
+        row = row_near(rows, r)
+        assert row["range_m"] == pytest.approx(r + v * t_mid, abs=0.1)
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)

@@ -25,9 +25,11 @@ from hil.schedule.waveforms import Waveform, register_waveform
 
 __all__ = ["TwoPhaseSwitched", "SHAPES"]
 
-SHAPES = ("triangle", "sawtooth")
+SHAPES = ("triangle", "sawtooth", "sawtooth_pair")
 """Modulated-section shapes: ``"triangle"`` = an up ramp then a down ramp (FIG. 2);
-``"sawtooth"`` = an up ramp only (FIG. 14)."""
+``"sawtooth"`` = an up ramp only (FIG. 14); ``"sawtooth_pair"`` = two up ramps per
+transmission cycle, the first of phase 1, the second of phase 2 after a gap growing by
+``dt`` from cycle to cycle (FIG. 16)."""
 
 _KMH = 1.0 / 3.6
 
@@ -37,7 +39,8 @@ _KMH = 1.0 / 3.6
 class TwoPhaseSwitched(Waveform):
     """Two measurement phases of element switching at intervals ``T1`` and ``T2 = T1 + dt``.
 
-    A frame is phase 1 then phase 2. Each phase repeats the switching pattern ``cycles``
+    A frame is phase 1 then phase 2 (FIG. 16's ``"sawtooth_pair"``: interleaved, see
+    ``shape``). Each phase repeats the switching pattern ``cycles``
     times; pattern entry ``i`` (element ``elements[i]``) gets one *modulated section*
     starting ``slots[i] * T`` after its cycle start (``T = T1`` in phase 1, ``T2`` in phase
     2; a cycle lasts ``(slots[-1] + 1) * T``). The element is switched at the section
@@ -69,9 +72,13 @@ class TwoPhaseSwitched(Waveform):
         Pattern repetitions per phase (snapshots of the covariance). Default 1.
     settle_ticks : int
         Gated-off ticks at each section start. Default 4.
-    shape : {"triangle", "sawtooth"}
+    shape : {"triangle", "sawtooth", "sawtooth_pair"}
         Modulated-section shape: up and down ramp (FIG. 2), or up ramp only (FIG. 14; the
-        range is then the up beat corrected with the Doppler of Eq. 1).
+        range is then the up beat corrected with the Doppler of Eq. 1), or two up ramps per
+        transmission cycle (FIG. 16): entry ``i``'s first ramp (phase 1) at ``slots[i] T1``,
+        its second (phase 2) ``settle_ticks`` after the first ends plus ``slots[i] dt``, so
+        the second ramps follow each other at ``T1 + dt``; the frame holds one run of
+        ``cycles`` transmission cycles, not two phases one after the other.
     v_min_mps, v_max_mps : float
         Velocity range of the targets, m/s (default -40 .. +100 km/h).
     azimuth_min_deg, azimuth_max_deg : float
@@ -185,12 +192,15 @@ class TwoPhaseSwitched(Waveform):
     # -- derived quantities the processing and the rules use -------------------------
     @property
     def ramps_per_section(self) -> int:
-        """2 for a triangle, 1 for a sawtooth."""
+        """Ramps of one phase per pattern entry and cycle: 2 for a triangle, 1 otherwise."""
         return 2 if self.shape == "triangle" else 1
 
     @property
     def section_ticks(self) -> int:
-        """Length of a modulated section, ticks (settle + ramps)."""
+        """Length of a modulated section, ticks (settle + ramps; FIG. 16: both ramps and the
+        largest gap)."""
+        if self.shape == "sawtooth_pair":
+            return 2 * (self.settle_ticks + self.samples_per_ramp) + self.active_slots[-1] * self.delta_ticks
         return self.settle_ticks + self.ramps_per_section * self.samples_per_ramp
 
     @property
@@ -220,6 +230,9 @@ class TwoPhaseSwitched(Waveform):
         elements = np.asarray(self.active_elements)
         span = int(slots[-1]) + 1
         periods = [self.interval_ticks, self.interval_ticks + self.delta_ticks]
+        pair = self.shape == "sawtooth_pair"
+        if pair:  # one run of transmission cycles at T1 holds both phases (FIG. 16)
+            periods = [self.interval_ticks]
         total = sum(self.cycles * span * p for p in periods)
         f0, step = self.f_start_hz, self.bandwidth_hz / n
         freq = np.full(total, f0)
@@ -244,6 +257,15 @@ class TwoPhaseSwitched(Waveform):
                     gate[a:a + n] = True
                     ramp[a:a + n] = 1
                     index[a:a + n] = np.arange(n)
+                    if pair:  # the phase-2 ramp, after a gap of settle + slot * dt
+                        b = a + n + settle + int(slot) * self.delta_ticks
+                        phase[a + n:] = 2
+                        chirp[a + n:] = k + 1
+                        freq[b:b + n] = up
+                        gate[b:b + n] = True
+                        ramp[b:b + n] = 1
+                        index[b:b + n] = np.arange(n)
+                        k += 1
                     if self.shape == "triangle":
                         freq[a + n:a + 2 * n] = down
                         gate[a + n:a + 2 * n] = True
