@@ -216,3 +216,23 @@ def test_fig16_two_sawtooth_sections_per_cycle_with_a_growing_gap():
         assert row["range_m"] == pytest.approx(r + v * t_mid, abs=0.1)
         assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
         assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)
+
+
+def test_fig17_rising_and_falling_sections_as_the_two_phases():
+    """FIG. 17: up ramp = phase 1, down ramp = phase 2 after a gap at the top that grows by dt
+    per cycle; the down beat is found where the Eq. 1 velocity puts it."""
+    w = seed_waveform(shape="triangle_gap", cycles=3)
+    plan = w.tick_plan()
+    g = plan.gate
+    assert set(plan.ramp[g & (plan.phase == 1)]) == {1} and set(plan.ramp[g & (plan.phase == 2)]) == {-1}
+    starts = np.flatnonzero(np.diff(np.concatenate(([0], g.astype(int)))) == 1)
+    np.testing.assert_array_equal(np.diff(starts[plan.phase[starts] == 2])[:4], 1050)
+    targets = [(30.0, 60 * KMH, -8.0, 0.1), (55.0, -25 * KMH, 13.0, 0.05)]
+    rows = run(w, targets, np.arange(5) * D)
+    assert rows.size == 2, rows
+    t_mid = plan.n_ticks * 1e-6 / 2
+    for r, v, az, _ in targets:
+        row = row_near(rows, r)
+        assert row["range_m"] == pytest.approx(r + v * t_mid, abs=0.15)
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.3 * KMH)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.3)

@@ -25,11 +25,13 @@ from hil.schedule.waveforms import Waveform, register_waveform
 
 __all__ = ["TwoPhaseSwitched", "SHAPES"]
 
-SHAPES = ("triangle", "sawtooth", "sawtooth_pair")
+SHAPES = ("triangle", "sawtooth", "sawtooth_pair", "triangle_gap")
 """Modulated-section shapes: ``"triangle"`` = an up ramp then a down ramp (FIG. 2);
 ``"sawtooth"`` = an up ramp only (FIG. 14); ``"sawtooth_pair"`` = two up ramps per
 transmission cycle, the first of phase 1, the second of phase 2 after a gap growing by
-``dt`` from cycle to cycle (FIG. 16)."""
+``dt`` from cycle to cycle (FIG. 16); ``"triangle_gap"`` = an up ramp (phase 1), an
+unmodulated gap at the top growing by ``dt`` from cycle to cycle, a down ramp (phase 2)
+(FIG. 17)."""
 
 _KMH = 1.0 / 3.6
 
@@ -78,7 +80,9 @@ class TwoPhaseSwitched(Waveform):
         transmission cycle (FIG. 16): entry ``i``'s first ramp (phase 1) at ``slots[i] T1``,
         its second (phase 2) ``settle_ticks`` after the first ends plus ``slots[i] dt``, so
         the second ramps follow each other at ``T1 + dt``; the frame holds one run of
-        ``cycles`` transmission cycles, not two phases one after the other.
+        ``cycles`` transmission cycles, not two phases one after the other. Or
+        ``"triangle_gap"`` (FIG. 17): the same timing with the up ramp as phase 1 and a
+        down ramp as phase 2, the gap held at the top frequency.
     v_min_mps, v_max_mps : float
         Velocity range of the targets, m/s (default -40 .. +100 km/h).
     azimuth_min_deg, azimuth_max_deg : float
@@ -199,7 +203,7 @@ class TwoPhaseSwitched(Waveform):
     def section_ticks(self) -> int:
         """Length of a modulated section, ticks (settle + ramps; FIG. 16: both ramps and the
         largest gap)."""
-        if self.shape == "sawtooth_pair":
+        if self.shape in ("sawtooth_pair", "triangle_gap"):
             return 2 * (self.settle_ticks + self.samples_per_ramp) + self.active_slots[-1] * self.delta_ticks
         return self.settle_ticks + self.ramps_per_section * self.samples_per_ramp
 
@@ -230,7 +234,8 @@ class TwoPhaseSwitched(Waveform):
         elements = np.asarray(self.active_elements)
         span = int(slots[-1]) + 1
         periods = [self.interval_ticks, self.interval_ticks + self.delta_ticks]
-        pair = self.shape == "sawtooth_pair"
+        pair = self.shape in ("sawtooth_pair", "triangle_gap")
+        top = self.shape == "triangle_gap"
         if pair:  # one run of transmission cycles at T1 holds both phases (FIG. 16)
             periods = [self.interval_ticks]
         total = sum(self.cycles * span * p for p in periods)
@@ -261,9 +266,14 @@ class TwoPhaseSwitched(Waveform):
                         b = a + n + settle + int(slot) * self.delta_ticks
                         phase[a + n:] = 2
                         chirp[a + n:] = k + 1
-                        freq[b:b + n] = up
+                        if top:  # FIG. 17: hold the top, then ramp down
+                            freq[a + n:b] = f0 + n * step
+                            freq[b:b + n] = down
+                            ramp[b:b + n] = -1
+                        else:
+                            freq[b:b + n] = up
+                            ramp[b:b + n] = 1
                         gate[b:b + n] = True
-                        ramp[b:b + n] = 1
                         index[b:b + n] = np.arange(n)
                         k += 1
                     if self.shape == "triangle":

@@ -121,8 +121,11 @@ class TwoPhasePlan:
         self.n_elements = m = len(w.active_elements)
         self._up, self._dn = idx[ramp == 1], idx[ramp == -1]
         self._phase_up, self._phase_dn = phase[ramp == 1], phase[ramp == -1]
+        # FIG. 17: phase 1 on the up ramps, phase 2 on the down ramps
+        self.split = w.shape == "triangle_gap"
         for p in (1, 2):
-            elems = schedule.sample_element[self._up[self._phase_up == p, 0]]
+            ramps, phases = (self._dn, self._phase_dn) if self.split and p == 2 else (self._up, self._phase_up)
+            elems = schedule.sample_element[ramps[phases == p, 0]]
             if elems.size != w.cycles * m or np.any(elems.reshape(w.cycles, m) != np.asarray(w.active_elements)):
                 raise ConfigError(f"{where}: phase {p} does not switch the pattern {list(w.active_elements)} "
                                   f"{w.cycles} times")
@@ -304,7 +307,8 @@ class TwoPhasePlan:
         used: list[tuple[float, float]] = []  # (up position, down position) of each target
         # up ramps first; then down-ramp beats no up-ramp target explains (two targets whose
         # up beats merge have separate down beats, their Doppler shifts being opposite)
-        for primary, other in ((up, dn), (dn, up)) if dn is not None else ((up, None),):
+        passes = ((up, dn), (dn, up)) if dn is not None and not self.split else ((up, dn),)
+        for primary, other in passes:
             found = self.detector.peaks(primary.power)
             keep = np.ones(found.bin.size, dtype=bool)
             if self.waveform.dynamic_range_db and found.bin.size:
@@ -316,7 +320,8 @@ class TwoPhasePlan:
                 window = (self.waveform.v_min_mps, self.waveform.v_max_mps)
                 if velocity_window is not None:
                     window = velocity_window(pos * self.bin_m)
-                for row, positions in self._cell(primary, other, pos, float(primary.power[b]), window):
+                cell = self._cell_split if self.split else self._cell
+                for row, positions in cell(primary, other, pos, float(primary.power[b]), window):
                     if primary is dn and self._duplicate(row, rows):
                         continue
                     rows.append(row)
@@ -391,3 +396,45 @@ class TwoPhasePlan:
             row = (float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(lv, 1e-30)))
             out.append((row, (pos, pos_other)))
         return out
+
+    def _cell_split(self, up: _Ramps, dn: _Ramps, pos: float, level: float,
+                    window: tuple[float, float] | None) -> list[tuple[tuple[float, float, float, float], tuple]]:
+        """FIG. 17: phase 1 on the up ramps at ``pos``, phase 2 on the down ramps at a
+        position the velocity decides. Every down peak within the velocity range's Doppler
+        span is tried; a pair is kept when its Eq. 1 velocity puts the down beat where it was
+        taken (``pos - 2 f_D / df_bin``)."""
+        nothing = [((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))]
+        if window is None:
+            return nothing
+        w = self.waveform
+        s1 = self._per_phase(up.spectrum[:, int(round(pos)) % self.n_fft], up.phases, 1)
+        to_bins = 2.0 / self.wavelength_m / self.bin_hz
+        lo, hi = pos - 2.0 * window[1] * to_bins, pos - 2.0 * window[0] * to_bins
+        cells = np.arange(int(np.floor(lo)) - 1, int(np.ceil(hi)) + 2)
+        vals = dn.power[cells % self.n_fft]
+        peak = (vals[1:-1] > vals[:-2]) & (vals[1:-1] >= vals[2:]) & (vals[1:-1] >= _DOWN_MIN_LEVEL * level)
+        tolerance = _DOWN_SEARCH_BINS * self.n_fft / w.samples_per_ramp
+        out = []
+        for c in cells[1:-1][peak]:
+            delta, _ = self.kernel.sub_bin(dn.power, np.array([int(c % self.n_fft)]))
+            pos_dn = float(c + delta[0])
+            s2 = self._per_phase(dn.spectrum[:, int(round(pos_dn)) % self.n_fft], dn.phases, 2)
+            (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
+            self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
+            pairs = angle.pair_peaks([p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
+                                     [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
+                                     spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
+                                     wavelength_m=self.wavelength_m, v_min_mps=window[0], v_max_mps=window[1])
+            for i, j in pairs:
+                u1, u2 = peaks1[i].u, peaks2[j].u
+                v = self.velocity(u1, u2, window)
+                if abs(pos - 2.0 * v * to_bins - pos_dn) > tolerance:
+                    continue  # this down peak belongs to another velocity
+                m1 = self._per_phase(self._snapshots(up.windowed, pos, 1.0, up.times, v), up.phases, 1)
+                m2 = self._per_phase(self._snapshots(dn.windowed, pos_dn, -1.0, dn.times, v), dn.phases, 2)
+                u1, u2, lv = self.refine_pair(m1, m2, u1, u2)
+                v = self.velocity(u1, u2, window)
+                row = (float(0.5 * (pos + pos_dn) * self.bin_m), v, self.true_azimuth_deg(u1, v),
+                       10.0 * np.log10(max(lv, 1e-30)))
+                out.append((row, (pos, pos_dn)))
+        return out or nothing
