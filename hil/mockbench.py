@@ -36,7 +36,7 @@ def start_mock_bench(config: Any):
     m = config.mock
     scene = MockScene(
         targets=[PointTarget(t.range_m, t.velocity_mps, t.azimuth_deg, t.amplitude) for t in m.targets],
-        positions_m=config.array.positions_m, seed=m.seed, noise_rms=m.noise_rms, ideal_vco=m.ideal_vco,
+        positions_m=config.array.positions_m, tx_positions_m=config.array.tx_positions_m, seed=m.seed, noise_rms=m.noise_rms, ideal_vco=m.ideal_vco,
         adc_bits=m.adc_bits, vco=dict(m.vco), realtime=m.realtime,
     )
     links = {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}

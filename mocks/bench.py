@@ -33,6 +33,7 @@ class MockScene:
     adc_bits: int = 12
     vco: Mapping[str, Any] | None = None
     realtime: bool = True  #: stream each frame once its ticks have passed on the wall clock
+    tx_positions_m: np.ndarray | None = None  #: switched TX element per switch element (None: fixed TX)
 
 
 class MockBench:
@@ -54,7 +55,8 @@ class MockBench:
         vco_kwargs = dict(scene.vco or {})
         self.vco = VcoModel(ideal=scene.ideal_vco, **vco_kwargs)
         self.world = RfWorld(
-            targets=list(scene.targets), array=ArrayGeometry(np.asarray(scene.positions_m, dtype=float)),
+            targets=list(scene.targets),
+            array=ArrayGeometry(np.asarray(scene.positions_m, dtype=float), tx_positions_m=scene.tx_positions_m),
             vco=self.vco, noise_rms=scene.noise_rms, adc_bits=scene.adc_bits, seed=scene.seed,
         )
         self.modulator = MockModulator(self.vco, seed=scene.seed)

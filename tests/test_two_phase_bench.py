@@ -74,3 +74,34 @@ def test_each_example_reports_its_scene(name, v_tol):
         result = bench.acquire(2)
     assert result.ok and result.invalid_frames == 0
     check(result.targets_last_frame, d["mock"]["targets"], 1.5 * result.frame_duration_s, v_tol=v_tol * KMH)
+
+
+@pytest.mark.parametrize("side", ["tx", "both"])
+def test_transmit_side_switching_from_the_config(side):
+    """[array] tx_positions_m: the switch selects the TX element (one RX at 0) or a (TX, RX)
+    pair (2 TX x 3 RX); the rules check the phase centres x_tx + x_rx."""
+    d = example("two_phase.toml")
+    spacing = d["array"].pop("spacing_m")
+    n = d["array"].pop("n_elements")
+    if side == "tx":
+        d["array"].update(positions_m=[0.0] * n, tx_positions_m=[i * spacing for i in range(n)])
+    else:
+        d["array"].update(positions_m=[(m % 3) * spacing for m in range(6)],
+                          tx_positions_m=[(m // 3) * 3 * spacing for m in range(6)])
+        d["waveform"]["elements"] = list(range(6))
+    d["waveform"]["cycles"] = 4
+    cfg = load_config_text(tomli_w.dumps(d), source=f"<two_phase {side}>")
+    np.testing.assert_allclose(cfg.array.phase_centres_m, np.arange(len(d["array"]["positions_m"])) * spacing)
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(2)
+    assert result.ok and result.invalid_frames == 0
+    check(result.targets_last_frame, d["mock"]["targets"], 1.5 * result.frame_duration_s)
+
+
+def test_transmit_positions_must_match_the_switch_elements():
+    from hil.errors import ConfigError
+
+    d = example("two_phase.toml")
+    d["array"]["tx_positions_m"] = [0.0, 0.001]
+    with pytest.raises(ConfigError, match="array.tx_positions_m has 2 entries"):
+        load_config_text(tomli_w.dumps(d))

@@ -104,7 +104,7 @@ def check_consistency(cfg: BenchConfig) -> None:
                           f"{kind!r} ({plan.n_ticks} ticks / timing.sample_rate_hz = {show(frame_s)} s); "
                           "use 0 for back to back")
     _check_processing(cfg.processing, plan, kind)
-    cfg.waveform.check_bench(positions_m=cfg.array.positions_m, sample_rate_hz=cfg.timing.sample_rate_hz,
+    cfg.waveform.check_bench(positions_m=cfg.array.phase_centres_m, sample_rate_hz=cfg.timing.sample_rate_hz,
                              source=str(cfg.source))
 
 

@@ -179,17 +179,23 @@ class ArraySection:
     """``[array]``: receive element positions along the array axis (+ = left), m.
 
     Written either as ``positions_m = [...]`` or as ``spacing_m`` and ``n_elements``
-    (equal spacing from 0); the resolved form is always ``positions_m``.
+    (equal spacing from 0); the resolved form is always ``positions_m``. With
+    ``tx_positions_m`` the RF switch selects the transmit element too (transmit-side or
+    both-side switching, US 7,928,897): switch element ``m`` transmits from
+    ``tx_positions_m[m]`` and receives on ``positions_m[m]``.
 
     Attributes
     ----------
     positions : tuple of float
-        Position of element ``m`` of the RF switch, m (distinct, finite).
+        Receive position of element ``m`` of the RF switch, m (finite).
+    tx_positions : tuple of float or None
+        Transmit position of element ``m``, m; ``None``: one fixed TX element at 0.
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("positions_m", "spacing_m", "n_elements")
+    KEYS: ClassVar[tuple[str, ...]] = ("positions_m", "spacing_m", "n_elements", "tx_positions_m")
 
     positions: tuple[float, ...] = (0.0,)
+    tx_positions: tuple[float, ...] | None = None
 
     @classmethod
     def from_table(cls, data: Any) -> ArraySection:
@@ -198,20 +204,28 @@ class ArraySection:
         equal = t.has("spacing_m") or t.has("n_elements")
         if equal and t.has("positions_m"):
             raise ConfigError("array.positions_m and array.spacing_m/array.n_elements are alternatives; give one")
+        tx = t.numbers("tx_positions_m", None)
         if equal:
             spacing = t.number("spacing_m", gt=0.0)
             n = t.integer("n_elements", ge=1, le=_MAX_ELEMENTS)
-            return cls(tuple(i * spacing for i in range(n)))
-        positions = t.numbers("positions_m", cls.positions)
+            positions = tuple(i * spacing for i in range(n))
+        else:
+            positions = t.numbers("positions_m", cls.positions)
         if len(positions) > _MAX_ELEMENTS:
             raise ConfigError(f"array.positions_m has {len(positions)} elements; the switch selects at most "
                               f"{_MAX_ELEMENTS}")
-        for i, x in enumerate(positions):
-            if x in positions[:i]:
-                j = positions.index(x)
-                raise ConfigError(f"array.positions_m[{i}] = {show(x)} m repeats array.positions_m[{j}]; "
+        if tx is not None and len(tx) != len(positions):
+            raise ConfigError(f"array.tx_positions_m has {len(tx)} entries, array.positions_m {len(positions)}: "
+                              "one transmit position per switch element")
+        # what must differ is the phase centre x_tx + x_rx of each switch element
+        centres = positions if tx is None else tuple(a + b for a, b in zip(positions, tx))
+        what = "array.positions_m" if tx is None else "array.positions_m + array.tx_positions_m"
+        for i, x in enumerate(centres):
+            if x in centres[:i]:
+                j = centres.index(x)
+                raise ConfigError(f"{what}[{i}] = {show(x)} m repeats {what}[{j}]; "
                                   "element positions must be distinct")
-        return cls(positions)
+        return cls(positions, tx)
 
     @property
     def positions_m(self) -> np.ndarray:
@@ -222,12 +236,31 @@ class ArraySection:
 
     @property
     def n_elements(self) -> int:
-        """Number of receive elements."""
+        """Number of elements the RF switch selects."""
         return len(self.positions)
+
+    @property
+    def tx_positions_m(self) -> np.ndarray | None:
+        """Transmit positions as a read-only float64 array, m, or ``None`` (fixed TX at 0)."""
+        if self.tx_positions is None:
+            return None
+        arr = np.array(self.tx_positions, dtype=np.float64)
+        arr.flags.writeable = False
+        return arr
+
+    @property
+    def phase_centres_m(self) -> np.ndarray:
+        """``x_tx + x_rx`` of each switch element, m: what the far-field phase depends on."""
+        arr = self.positions_m if self.tx_positions is None else self.positions_m + self.tx_positions_m
+        arr.flags.writeable = False
+        return arr
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved table (``positions_m`` form)."""
-        return {"positions_m": list(self.positions)}
+        out: dict[str, Any] = {"positions_m": list(self.positions)}
+        if self.tx_positions is not None:
+            out["tx_positions_m"] = list(self.tx_positions)
+        return out
 
 
 @dataclass(frozen=True)
