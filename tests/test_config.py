@@ -24,11 +24,12 @@ from hil.config import (
 )
 from hil.constants import C
 from hil.errors import ConfigError
-from hil.schedule import FmcwSawtooth, SteppedSweep
+from hil.schedule import SteppedSweep
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = [ROOT / "examples" / "fmcw.toml", ROOT / "examples" / "stepped.toml"]
-SHIPPED = [None, *EXAMPLES]
+TWO_PHASE_EXAMPLES = sorted((ROOT / "examples").glob("two_phase*.toml"))
+SHIPPED = [None, *EXAMPLES, *TWO_PHASE_EXAMPLES]
 
 WAVEFORM = """
 [waveform]

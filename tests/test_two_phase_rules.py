@@ -51,3 +51,12 @@ def test_rules_are_at_their_limits():
     d["waveform"]["azimuth_max_deg"] = 20.1  # d = 1.46 lambda needs |sin| span < 1/1.46
     with pytest.raises(ConfigError, match="waveform.element_spacing_m"):
         load_config_text(tomli_w.dumps(d))
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "examples").glob("two_phase*.toml")), ids=lambda p: p.stem)
+def test_two_phase_configs_round_trip_through_to_toml(path):
+    from hil.config import load_config_text
+
+    cfg = load_config(path)
+    again = load_config_text(cfg.to_toml())
+    assert again == cfg and again.waveform == cfg.waveform
