@@ -40,8 +40,8 @@ def _ncorr(a, b):
 def test_recorded_iq_matches_the_closed_form_beat_phase(tmp_path, target):
     # Ideal VCO: linear 76..77 GHz, which the linear V-f table describes exactly, so the
     # recorded freq_hz is the transmitted frequency (the counter's +-1 count would not be).
-    cfg = config_with(
-        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [target]},
+    cfg = config_with(  # unpaced: three suites at once on two cores must not drop frames here
+        mock={"noise_rms": 0.0, "ideal_vco": True, "targets": [target], "realtime": False},
         calibration={"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9},
     )
     with Bench.open(cfg) as bench:
