@@ -1,8 +1,9 @@
 """Plots of a recording (matplotlib, files only: no display needed at the bench PC).
 
 ``hil plot RECORDING`` writes PNGs next to the recording: the range profile of one frame
-with its CFAR threshold and detections, the targets over time, and one frame's I/Q with
-the commanded frequency. The profile is recomputed from the recorded I/Q and schedule
+with its CFAR threshold and detections, the targets over time, one frame's I/Q with
+the commanded frequency, and, for methods with directional spectra (``two_phase``), the
+two measurement phases' spectra of each detected range cell. The profile is recomputed from the recorded I/Q and schedule
 (offline reprocessing), so it shows exactly what the processing saw.
 """
 from __future__ import annotations
@@ -95,6 +96,28 @@ def plot_frame_iq(rec: Recording, frame: int, path: Path) -> Path:
     return path
 
 
+def plot_directional_spectra(rec: Recording, frame: int, path: Path) -> Path | None:
+    """The two phases' directional spectra of each range cell of one frame (two_phase), or
+    ``None`` for a method without them."""
+    plan = reprocess(rec, frame)
+    spectra = getattr(plan, "last_spectra", None)
+    if not spectra:
+        return None
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for i, cell in enumerate(spectra[:4]):
+        for name, ls in (("phase1", "-"), ("phase2", "--")):
+            ax.plot(cell["sine"], 10 * np.log10(np.maximum(cell[name], 1e-30)), ls=ls, lw=1,
+                    color=f"C{i}", label=f"cell {i}, {name.replace('phase', 'phase ')}")
+    ax.set(xlabel="apparent sin(theta) of the computing array", ylabel="spectrum (dBFS)",
+           title=f"{rec.path.name}: directional spectra, frame {frame % rec.n_frames}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_recording(path: str | Path, *, frame: int = -1, out_dir: str | Path | None = None) -> list[Path]:
     """Write the recording's plots as PNG files; returns their paths."""
     path = Path(path)
@@ -104,8 +127,10 @@ def plot_recording(path: str | Path, *, frame: int = -1, out_dir: str | Path | N
     with open_recording(path) as rec:
         if rec.n_frames == 0:
             return []
-        return [
+        paths = [
             plot_range_profile(rec, frame, out / f"{stem}_range_profile.png"),
             plot_targets_over_time(rec, out / f"{stem}_targets.png"),
             plot_frame_iq(rec, frame, out / f"{stem}_iq.png"),
         ]
+        spectra = plot_directional_spectra(rec, frame, out / f"{stem}_spectra.png")
+        return paths + ([spectra] if spectra is not None else [])

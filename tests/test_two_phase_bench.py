@@ -105,3 +105,21 @@ def test_transmit_positions_must_match_the_switch_elements():
     d["array"]["tx_positions_m"] = [0.0, 0.001]
     with pytest.raises(ConfigError, match="array.tx_positions_m has 2 entries"):
         load_config_text(tomli_w.dumps(d))
+
+
+def test_hil_plot_draws_the_two_phases_spectra(tmp_path, capsys):
+    cfg = tmp_path / "two_phase.toml"
+    cfg.write_text(tomli_w.dumps(example("two_phase.toml")))
+    assert main(["acquire", str(cfg), "--frames", "1", "--out", str(tmp_path)]) == 0
+    assert main(["plot", str(tmp_path / "recording.h5")]) == 0
+    png = tmp_path / "recording_spectra.png"
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # offline reprocessing (by the recorded kind) gives the online rows, velocity and azimuth too
+    from hil.plots import reprocess
+    from hil.recording import open_recording
+
+    with open_recording(tmp_path / "recording.h5") as rec:
+        again = reprocess(rec, 0).process(np.asarray(rec.iq[0]), 0)
+        online = rec.targets_of(0)
+        for field in ("range_m", "velocity_mps", "azimuth_deg", "power_db"):
+            np.testing.assert_array_equal(again[field], online[field])
