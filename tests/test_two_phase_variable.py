@@ -67,3 +67,35 @@ def test_first_schedule_must_cover_the_velocity_range():
     s = compile_schedule(seed_waveform(delta_ticks=60), vf_table=vf, sample_rate_hz=1e6, gate_delay_s=0.6e-6)
     with pytest.raises(ConfigError, match="Eq. 9"):
         VariableDeltaT([s])
+
+
+def test_ambiguous_pairing_narrows_dt_then_tracking_widens_it():
+    """5th embodiment: two equal-level targets in one range cell (FIG. 13 geometry): at the
+    base dt level and shape cannot pair the peaks (the cell reports no velocity and is
+    flagged), the next frame uses the next shorter dt; once both are confirmed tracks the
+    largest dt measures both."""
+    targets = [(30.0, 20 * KMH, 17.0, 0.07), (30.545, -10 * KMH, -17.2, 0.07)]
+    world, vf = make_world(targets, np.arange(5) * D_SEED, noise_rms=0.003, seed=3)
+    scheds = [compile_schedule(seed_waveform(cycles=4, delta_ticks=dt), vf_table=vf, sample_rate_hz=1e6,
+                               gate_delay_s=0.6e-6) for dt in (12, 25, 50, 1000)]
+    ctl = VariableDeltaT(scheds, base=2, min_range_m=2.0)
+    t0, used, last = 0.0, [], None
+    for k in range(7):
+        s = scheds[ctl.current]
+        t_mid = t0 + s.t_s.mean()
+        choice = ctl.process(world.synthesize_frame(
+            TickTables(s.tick_period_s, s.dac_code, s.element, s.sample_mask, s.gate_delay_s), t0).iq, k, t_mid)
+        t0 += s.frame_duration_s
+        used.append(round(choice.delta_t_s * 1e6))
+        if k == 0:
+            assert ctl.plans[2].last_ambiguous
+            cell = choice.rows[np.isnan(choice.rows["velocity_mps"])]
+            assert cell.size >= 1  # the ambiguous cell claims no velocity
+        last = (choice.rows, t_mid)
+    assert used[0] == 50 and used[1] == 25 and used[-1] == 1000
+    rows, t_mid = last
+    assert rows.size == 2
+    for r, v, az, _ in targets:
+        row = rows[np.argmin(np.abs(rows["azimuth_deg"] - az))]
+        assert row["velocity_mps"] == pytest.approx(v, abs=0.05)
+        assert row["azimuth_deg"] == pytest.approx(az, abs=0.2)

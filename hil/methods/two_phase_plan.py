@@ -48,6 +48,7 @@ __all__ = ["TwoPhasePlan", "PhasePeak"]
 _MIN_RELATIVE = {"capon": 0.03, "beamformer": 0.1}
 _DOWN_SEARCH_BINS = 1.5  # half-width of the down-ramp peak search, unpadded bins
 _DOWN_MIN_LEVEL = 0.1  # a down peak must reach this fraction of the up peak's power
+_AMBIGUITY_DB = 3.0  # pairings whose level/shape costs differ by less are ambiguous (Eq. 18, 5th embodiment)
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,10 @@ class TwoPhasePlan:
         The up ramps' range processing of the last frame (plots).
     last_spectra : list of dict
         Per target of the last frame: the grid sines and the two phases' spectra.
+    last_ambiguous : bool
+        Whether a range cell of the last frame had peaks that level and shape could not
+        pair (two admissible partners within 3 dB of cost): a shorter ``dt`` would narrow
+        Eq. 18's window (:mod:`hil.methods.two_phase_variable`).
     """
 
     def __init__(self, schedule: Schedule, *, window: str | tuple = "hann", n_fft: int | None = None,
@@ -170,6 +175,7 @@ class TwoPhasePlan:
         self._modes = angle.mode_vectors(self.grid, self.calc_positions_m, self.wavelength_m)
         self.last_profile: RangeProfile | None = None
         self.last_spectra: list[dict[str, np.ndarray]] = []
+        self.last_ambiguous = False
 
     # -- array DSP of one range cell ---------------------------------------------------
     def _covs(self, *phase_snapshots: np.ndarray) -> np.ndarray:
@@ -303,6 +309,7 @@ class TwoPhasePlan:
         self.last_profile = RangeProfile(int(frame_index), self.range_m, up.spectrum, up.power,
                                          self.detector.cfar.threshold)
         self.last_spectra = []
+        self.last_ambiguous = False
         rows: list[tuple[float, float, float, float]] = []
         used: list[tuple[float, float]] = []  # (up position, down position) of each target
         # up ramps first; then down-ramp beats no up-ramp target explains (two targets whose
@@ -368,11 +375,13 @@ class TwoPhasePlan:
         if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
             return nothing
         w = self.waveform
-        pairs = angle.pair_peaks([p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
-                                 [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
-                                 spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
-                                 wavelength_m=self.wavelength_m, v_min_mps=window[0], v_max_mps=window[1])
-        if not pairs:
+        pairs, ambiguous = angle.pair_peaks(
+            [p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
+            [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
+            spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s, wavelength_m=self.wavelength_m,
+            v_min_mps=window[0], v_max_mps=window[1], ambiguity_db=_AMBIGUITY_DB)
+        self.last_ambiguous |= ambiguous
+        if not pairs or ambiguous:  # level and shape cannot pair them: claim no velocity (narrow dt)
             return nothing
         out = []
         for i, j in pairs:  # pairing by level and shape within Eq. 18's window
@@ -421,10 +430,12 @@ class TwoPhasePlan:
             s2 = self._per_phase(dn.spectrum[:, int(round(pos_dn)) % self.n_fft], dn.phases, 2)
             (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
             self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
-            pairs = angle.pair_peaks([p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
-                                     [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
-                                     spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
-                                     wavelength_m=self.wavelength_m, v_min_mps=window[0], v_max_mps=window[1])
+            pairs, ambiguous = angle.pair_peaks(
+                [p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
+                [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
+                spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s, wavelength_m=self.wavelength_m,
+                v_min_mps=window[0], v_max_mps=window[1], ambiguity_db=_AMBIGUITY_DB)
+            self.last_ambiguous |= ambiguous
             for i, j in pairs:
                 u1, u2 = peaks1[i].u, peaks2[j].u
                 v = self.velocity(u1, u2, window)

@@ -16,7 +16,9 @@ and the largest preloaded ``dt`` below that is chosen: the velocity error falls 
 ``1 / dt`` and the true azimuth's (``sin theta = (T2 u1 - T1 u2) / dt``) as well. In such a
 frame each detection takes its Eq. 1 candidate inside its own track's window; a detection
 near no track gets no velocity (NaN: ambiguous at that ``dt``) and the next frame goes
-back to the first schedule.
+back to the base schedule. When level and shape cannot pair a range cell's peaks
+(``TwoPhasePlan.last_ambiguous``), the next frame uses the next shorter ``dt`` (5th
+embodiment, Eq. 18: the window of admissible ``sin theta2`` shrinks with ``dt``).
 
 Not built: selecting the preloaded tables on the boards frame by frame (the host side here
 picks the schedule; ``bench/variable_dt_000.py`` plays the chosen tables in the RF world).
@@ -54,8 +56,13 @@ class VariableDeltaT:
     Parameters
     ----------
     schedules : sequence of Schedule
-        ``two_phase`` schedules of one array and pattern, ``dt`` increasing; the first must
-        cover the waveform's ``[v_min, v_max]`` (Eq. 9).
+        ``two_phase`` schedules of one array and pattern, ``dt`` increasing.
+    base : int
+        Index of the schedule used while targets are not tracked; its ``dt`` must cover the
+        waveform's ``[v_min, v_max]`` (Eq. 9). Schedules before it have shorter ``dt``s,
+        used one after the other while a range cell's pairing is ambiguous (5th
+        embodiment: narrowing ``dt`` until one ``theta2`` candidate remains in Eq. 18's
+        window); those after it are for tracked targets.
     accel_mps2, decel_mps2 : float
         ``alpha`` and ``beta`` of Eq. 9, m/s^2 (defaults 5 and 10, the patent's vehicle).
     gate_m : float
@@ -66,8 +73,9 @@ class VariableDeltaT:
         ``[processing]`` options for every schedule's plan.
     """
 
-    def __init__(self, schedules: Sequence[Schedule], *, accel_mps2: float = 5.0, decel_mps2: float = 10.0,
-                 gate_m: float = 2.0, tracker: Tracker | None = None, **plan_options: Any) -> None:
+    def __init__(self, schedules: Sequence[Schedule], *, base: int = 0, accel_mps2: float = 5.0,
+                 decel_mps2: float = 10.0, gate_m: float = 2.0, tracker: Tracker | None = None,
+                 **plan_options: Any) -> None:
         if not schedules:
             raise ConfigError("VariableDeltaT needs at least one schedule")
         self.plans = [processing_plan(s, **plan_options) for s in schedules]
@@ -77,18 +85,21 @@ class VariableDeltaT:
         dts = [p.delta_t_s for p in self.plans]
         if any(b <= a for a, b in zip(dts, dts[1:])):
             raise ConfigError(f"schedules must have increasing dt, got {dts}")
-        base = self.plans[0].waveform
-        self.wavelength_m = base.wavelength_m
-        if not dts[0] < self.wavelength_m / (2 * base.speed_span_mps):
-            raise ConfigError(f"the first schedule's dt = {dts[0]!r} s must satisfy Eq. 9 for "
-                              f"[v_min, v_max] = [{base.v_min_mps!r}, {base.v_max_mps!r}] m/s")
+        if not 0 <= base < len(self.plans):
+            raise ConfigError(f"base = {base!r} must index one of the {len(self.plans)} schedules")
+        self.base = int(base)
+        wf = self.plans[self.base].waveform
+        self.wavelength_m = wf.wavelength_m
+        if not dts[self.base] < self.wavelength_m / (2 * wf.speed_span_mps):
+            raise ConfigError(f"the base schedule's dt = {dts[self.base]!r} s must satisfy Eq. 9 for "
+                              f"[v_min, v_max] = [{wf.v_min_mps!r}, {wf.v_max_mps!r}] m/s")
         if not (accel_mps2 >= 0 and decel_mps2 >= 0 and accel_mps2 + decel_mps2 > 0):
             raise ConfigError(f"accel_mps2 = {accel_mps2!r} and decel_mps2 = {decel_mps2!r} must be >= 0, "
                               "not both 0")
         self.accel_mps2, self.decel_mps2 = float(accel_mps2), float(decel_mps2)
         self.gate_m = float(gate_m)
-        self.tracker = tracker or Tracker(max_speed_mps=max(abs(base.v_min_mps), abs(base.v_max_mps)))
-        self.current = 0
+        self.tracker = tracker or Tracker(max_speed_mps=max(abs(wf.v_min_mps), abs(wf.v_max_mps)))
+        self.current = self.base
         self._t_prev: float | None = None
 
     def dt_limit_s(self, tau_s: float) -> float:
@@ -118,25 +129,30 @@ class VariableDeltaT:
         index = self.current
         plan = self.plans[index]
         windows: dict[int, tuple[float, float]] = {}
-        if index == 0:
+        if index <= self.base:
             rows = plan.process(iq, frame_index)
         else:
             tau = t_s - (self._t_prev if self._t_prev is not None else t_s)
             rows = plan.process(iq, frame_index, velocity_window=self._window_fn(tau, windows))
         ids = self.tracker.update(rows, t_s)
         self._t_prev = t_s
-        self.current = self._next(rows, ids)
+        self.current = self._next(rows, ids, bool(getattr(plan, "last_ambiguous", False)))
         return FrameChoice(index, plan.delta_t_s, rows, ids, windows)
 
-    def _next(self, rows: np.ndarray, ids: np.ndarray) -> int:
-        """The largest admissible ``dt`` when every detection is a confirmed, measured track."""
+    def _next(self, rows: np.ndarray, ids: np.ndarray, ambiguous: bool) -> int:
+        """Narrower ``dt`` after an ambiguous pairing (5th embodiment: until one theta2
+        candidate remains); the largest admissible ``dt`` once every detection is a
+        confirmed, measured track; else the base (or the narrower ``dt`` already in use)."""
+        if ambiguous:
+            return max(self.current - 1, 0) if self.current <= self.base else self.base
+        hold = self.current if self.current < self.base else self.base
         if rows.size == 0 or np.isnan(rows["velocity_mps"]).any() or np.any(ids < 0):
-            return 0
+            return hold
         for i in ids:
             t = self.tracker.track(int(i))
             if t is None or not t.confirmed or not np.isfinite(t.velocity_mps):
-                return 0
-        choice = 0
+                return hold
+        choice = self.base
         for k, p in enumerate(self.plans):
             tau = p.schedule.frame_duration_s  # back-to-back frames: the next interval
             if p.delta_t_s < self.dt_limit_s(tau):

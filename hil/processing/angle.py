@@ -329,7 +329,7 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
 
 def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLike, level2: ArrayLike,
                width2: ArrayLike, *, spacing_m: float, delta_t_s: float, wavelength_m: float, v_min_mps: float,
-               v_max_mps: float, shape_weight_db: float = 6.0) -> list[tuple[int, int]]:
+               v_max_mps: float, shape_weight_db: float = 6.0, ambiguity_db: float | None = None):
     """Pair the peaks of the two phases' spectra (5th embodiment, FIG. 13, Eq. 18).
 
     One target gives peaks of about the same level and shape in both phases, so the pairs
@@ -348,11 +348,15 @@ def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLik
         As for :func:`select_velocity`.
     shape_weight_db : float, optional
         Cost, in dB of level mismatch, of a 100 % width mismatch. Default 6.
+    ambiguity_db : float, optional
+        If given, also return whether the pairing is ambiguous: some phase-1 peak has two
+        or more admissible partners whose costs are within ``ambiguity_db`` of each other
+        (level and shape cannot tell them apart; a shorter ``dt`` narrows Eq. 18's window).
 
     Returns
     -------
     list of (i, j)
-        Index pairs, phase-1 strongest first.
+        Index pairs, phase-1 strongest first; with ``ambiguity_db``, ``(pairs, ambiguous)``.
     """
     from scipy.optimize import linear_sum_assignment
 
@@ -370,5 +374,11 @@ def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLik
     ok &= np.isfinite(cost)
     big = 1e6
     rows, cols = linear_sum_assignment(np.where(ok & np.isfinite(cost), cost, big))
-    pairs = [(int(i), int(j)) for i, j in zip(rows, cols) if ok[i, j]]
-    return sorted(pairs, key=lambda ij: -l1[ij[0]])
+    pairs = sorted([(int(i), int(j)) for i, j in zip(rows, cols) if ok[i, j]], key=lambda ij: -l1[ij[0]])
+    if ambiguity_db is None:
+        return pairs
+    ambiguous = False
+    for i in range(u1.size):
+        c = np.sort(cost[i][ok[i]])
+        ambiguous |= bool(c.size >= 2 and c[1] - c[0] < ambiguity_db)
+    return pairs, ambiguous
