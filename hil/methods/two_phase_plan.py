@@ -179,8 +179,14 @@ class TwoPhasePlan:
 
     # -- array DSP of one range cell ---------------------------------------------------
     def _covs(self, *phase_snapshots: np.ndarray) -> np.ndarray:
-        return np.stack([angle.sample_covariance(x, loading=self.waveform.diagonal_loading)
-                         for x in phase_snapshots])
+        """Loaded sample covariances (:func:`hil.processing.angle.sample_covariance`), stacked."""
+        x = np.stack(phase_snapshots).astype(np.complex128)  # (P, K, M), same K in both phases
+        r = np.matmul(x.transpose(0, 2, 1), x.conj()) / x.shape[1]
+        loading = self.waveform.diagonal_loading
+        if loading:
+            diag = np.einsum("pii->pi", r)
+            diag += (loading * np.trace(r, axis1=1, axis2=2).real / r.shape[1])[:, None]
+        return r
 
     def _to_real(self, u_calc: np.ndarray) -> np.ndarray:
         """Apparent sines of the real array from the computing array's (Expression B)."""
@@ -241,9 +247,11 @@ class TwoPhasePlan:
         """
         w = self.waveform
         to_calc = w.element_spacing_m / w.calc_spacing_m
+        # two zooms of 9 points end at 1/16 of a grid step: the parabola there is exact to
+        # ~1e-6 in sine even for a sharp Capon peak (bench/accuracy_000.py: at the bound)
         u, level = angle.refine_peaks(w.spectrum, self._covs(m1, m2), [u1 * to_calc, u2 * to_calc],
                                       self.grid_step, positions_m=self.calc_positions_m,
-                                      wavelength_m=self.wavelength_m)
+                                      wavelength_m=self.wavelength_m, zooms=2)
         ur = self._to_real(self._fold(u))
         return float(ur[0]), float(ur[1]), float(level[0])
 

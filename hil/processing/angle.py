@@ -145,12 +145,9 @@ def spectrum_peaks(spectrum: ArrayLike, *, periodic: bool, max_peaks: int | None
         Drop peaks below this fraction of the strongest. Default 0.
     """
     p = np.asarray(spectrum, dtype=np.float64)
-    if periodic:
-        left, right = np.roll(p, 1), np.roll(p, -1)
-    else:
-        left = np.concatenate(([-np.inf], p[:-1]))
-        right = np.concatenate((p[1:], [-np.inf]))
-    idx = np.flatnonzero((p > left) & (p >= right))
+    edge = p[-1:] if periodic else [-np.inf]
+    ring = np.concatenate((edge, p, p[:1] if periodic else [-np.inf]))
+    idx = np.flatnonzero((p > ring[:-2]) & (p >= ring[2:]))
     idx = idx[np.argsort(p[idx])[::-1]]
     if idx.size and min_relative > 0.0:
         idx = idx[p[idx] >= min_relative * p[idx[0]]]
@@ -318,12 +315,13 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
         grid = u[:, None] + h * offsets
         vals = batch_spectra(kind, covs, mode_vectors(grid.ravel(), positions_m, wavelength_m)
                              .reshape(u.size, points, -1))
-        k = np.clip(np.argmax(vals, axis=1), 1, points - 2)
+        k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
         u = grid[rows, k]
         h = 2.0 * h / (points - 1)
         a, b, c = vals[rows, k - 1], vals[rows, k], vals[rows, k + 1]
     curv = a - 2.0 * b + c
-    offset = np.clip(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0), -1.0, 1.0)
+    offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0),
+                                   -1.0), 1.0)
     return u + offset * h, b - 0.25 * (a - c) * offset
 
 
