@@ -8,6 +8,8 @@
 * ``*_targets.png``: the targets' range against time, and their radial velocity and
   azimuth where the method measures them (not NaN), coloured by power;
 * ``*_iq.png``: one frame's first chirp/sweep, I and Q with the commanded frequency;
+* ``*_spectra.png`` (methods with directional spectra, ``two_phase``): the two
+  measurement phases' spectra of each detected range cell;
 * ``*_calibration.png`` (when the recording holds a V-f calibration): the measured
   points and the interpolated characteristic, its deviation from a straight line, and the
   leave-one-out residual of the interpolation.
@@ -252,6 +254,28 @@ def plot_calibration(rec: Recording, path: Path) -> Path | None:
     return _to_file(fig_calibration(rec), path)
 
 
+def plot_directional_spectra(rec: Recording, frame: int, path: Path) -> Path | None:
+    """The two phases' directional spectra of each range cell of one frame (two_phase), or
+    ``None`` for a method without them."""
+    plan = reprocess(rec, frame)
+    spectra = getattr(plan, "last_spectra", None)
+    if not spectra:
+        return None
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for i, cell in enumerate(spectra[:4]):
+        for name, ls in (("phase1", "-"), ("phase2", "--")):
+            ax.plot(cell["sine"], 10 * np.log10(np.maximum(cell[name], 1e-30)), ls=ls, lw=1,
+                    color=f"C{i}", label=f"cell {i}, {name.replace('phase', 'phase ')}")
+    ax.set(xlabel="apparent sin(theta) of the computing array", ylabel="spectrum (dBFS)",
+           title=f"{rec.path.name}: directional spectra, frame {frame % rec.n_frames}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_recording(path: str | Path, *, frame: int = -1, out_dir: str | Path | None = None) -> list[Path]:
     """Write the recording's plots as PNG files ``<stem>_<name>.png``; returns their paths."""
     path = Path(path)
@@ -266,4 +290,5 @@ def plot_recording(path: str | Path, *, frame: int = -1, out_dir: str | Path | N
             target = out / f"{path.stem}_{name}.png"
             save_figure(fig, target)
             written.append(target)
-        return written
+        spectra = plot_directional_spectra(rec, frame, out / f"{path.stem}_spectra.png")
+        return written + ([spectra] if spectra is not None else [])

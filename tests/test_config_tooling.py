@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from benchutil import FMCW_BENCH
+
 from hil import derived
 from hil.cli import main
 from hil.config import load_config, load_config_text
@@ -20,14 +22,14 @@ REL = 1e-12  # closed forms and the tick-plan derivation agree to rounding
 
 # -- overrides ---------------------------------------------------------------------
 def test_set_overrides_dotted_keys_with_toml_values():
-    cfg = load_config(overrides=["mock.noise_rms=0.01", "bench.frames=5", "processing.window=hamming",
+    cfg = load_config(str(FMCW_BENCH), overrides=["mock.noise_rms=0.01", "bench.frames=5", "processing.window=hamming",
                                  'recording.out_dir="runs/x y"', "mock.targets[1].range_m=40",
                                  "waveform.elements=[0, 1]", "mock.realtime=false"])
     assert cfg.mock.noise_rms == 0.01 and cfg.bench.frames == 5 and cfg.processing.window == "hamming"
     assert cfg.recording.out_dir == "runs/x y" and cfg.mock.targets[1].range_m == 40.0
     assert cfg.waveform.elements == (0, 1) and cfg.mock.realtime is False
     # the default writes [array] as spacing_m/n_elements; positions_m replaces that form
-    cfg = load_config(overrides=["array.positions_m=[0.0, 0.002, 0.005, 0.009]"])
+    cfg = load_config(str(FMCW_BENCH), overrides=["array.positions_m=[0.0, 0.002, 0.005, 0.009]"])
     assert cfg.array.positions == (0.0, 0.002, 0.005, 0.009)
     # a table the file lacks is created; the recorded config carries the override
     cfg = load_config(str(EXAMPLES / "stepped.toml"), overrides=["processing.n_fft=512"])
@@ -63,12 +65,14 @@ def test_cli_set_error_is_exit_2_without_traceback(tmp_path, capsys):
 
 def test_acquire_applies_set_to_the_built_in_default(tmp_path, capsys):
     assert main(["acquire", "--frames", "1", "--out", str(tmp_path), "--set", "mock.realtime=false",
-                 "--set", "mock.noise_rms=0.01", "--set", "waveform.chirps=8"]) == 0
+                 "--set", "mock.noise_rms=0.01", "--set", "waveform.cycles=2"]) == 0
     from hil.recording import open_recording
 
     with open_recording(tmp_path / "recording.h5") as rec:
         cfg = load_config_text(rec.config_toml)
-        assert cfg.mock.noise_rms == 0.01 and cfg.waveform.chirps == 8 and rec.n_samples == 8 * 256
+        assert cfg.mock.noise_rms == 0.01 and cfg.waveform.cycles == 2
+        # two_phase: 2 phases x 2 cycles x 5 elements x (up + down ramp of samples_per_ramp)
+        assert rec.n_samples == 2 * 2 * 5 * 2 * cfg.waveform.samples_per_ramp
 
 
 # -- hil config --------------------------------------------------------------------
@@ -142,7 +146,7 @@ def test_derived_quantities_match_closed_forms(config):
 def test_default_figures_by_hand():
     # docs: 256 x 1.171875 MHz = 300 MHz -> 0.4997 m; 128 x 260 ticks at 1 MHz = 33.28 ms;
     # 4 elements x 260 us = 1.04 ms -> lambda / (4 T_rep) = 3.9266 mm / 4.16 ms = 0.944 m/s
-    cfg = load_config()
+    cfg = load_config(str(FMCW_BENCH))  # the FMCW bench that was the built-in default
     assert derived.range_resolution_m(cfg) == pytest.approx(0.49965, abs=1e-5)
     assert derived.frame_duration_s(cfg) == pytest.approx(33.28e-3)
     assert derived.unambiguous_velocity_mps(cfg) == pytest.approx(0.9439, abs=1e-4)

@@ -8,6 +8,8 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
+from benchutil import FMCW_BENCH
+
 from hil.cli import main
 from hil.recording import FrameStatus, RecordingWriter, open_recording
 
@@ -47,7 +49,7 @@ def _parse(text: str) -> _Collect:
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    assert main(["acquire", "--frames", "3", "--out", str(out), "--set", "mock.realtime=false",
+    assert main(["acquire", str(FMCW_BENCH), "--frames", "3", "--out", str(out), "--set", "mock.realtime=false",
                  "--set", "waveform.chirps=16"]) == 0
     return out / "recording.h5"
 
@@ -70,7 +72,7 @@ def test_report_is_self_contained_html_with_the_plots_embedded(recording, capsys
             if key in attrs:
                 assert attrs[key].startswith("data:"), (tag, attrs[key][:40])
     body = " ".join(doc.text)
-    for expected in ("built-in default", "range resolution", "0.4997 m", "mock ADC board", "ADC-0001",
+    for expected in ("fmcw_bench.toml", "range resolution", "0.4997 m", "mock ADC board", "ADC-0001",
                      "frames committed", "None recorded", 'kind = "fmcw_sawtooth"', "Targets of frame 2"):
         assert expected in body, expected
 

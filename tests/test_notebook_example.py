@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from benchutil import FMCW_BENCH
+
 NOTEBOOK = Path(__file__).resolve().parents[1] / "examples" / "notebook.py"
 PUBLIC = {"hil.bench", "hil.config", "hil.derived", "hil.offline", "hil.plots", "hil.recording", "hil.report"}
 
@@ -24,7 +26,7 @@ def test_notebook_uses_only_the_public_api():
 
 def test_notebook_runs_acquires_processes_and_plots(tmp_path):
     proc = subprocess.run(
-        [sys.executable, str(NOTEBOOK), "--frames", "2", "--unpaced", "--out", str(tmp_path),
+        [sys.executable, str(NOTEBOOK), "--config", str(FMCW_BENCH), "--frames", "2", "--unpaced", "--out", str(tmp_path),
          "--set", "waveform.chirps=16"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout

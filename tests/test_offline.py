@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchutil import FMCW_BENCH
+
 from hil.batch import output_names
 from hil.cli import main
 from hil.constants import C
@@ -25,7 +27,7 @@ FAST = ["--set", "mock.realtime=false"]
 def recordings(tmp_path_factory):
     """Two small recordings of different methods (FMCW default, stepped example)."""
     root = tmp_path_factory.mktemp("recs")
-    assert main(["acquire", "--frames", "4", "--out", str(root / "fmcw"), *FAST, "--set", "waveform.chirps=16"]) == 0
+    assert main(["acquire", str(FMCW_BENCH), "--frames", "4", "--out", str(root / "fmcw"), *FAST, "--set", "waveform.chirps=16"]) == 0
     assert main(["acquire", str(EXAMPLES / "stepped.toml"), "--frames", "3", "--out", str(root / "stepped"),
                  *FAST]) == 0
     return [root / "fmcw" / "recording.h5", root / "stepped" / "recording.h5"]

@@ -6,6 +6,8 @@ import re
 import numpy as np
 import pytest
 
+from benchutil import FMCW_BENCH
+
 from hil.cli import main
 from hil.plots import calibration_residuals, figures
 from hil.recording import RecordingWriter, open_recording
@@ -17,7 +19,7 @@ UNIT = re.compile(r"\((m|s|dBFS|GHz|MHz|kHz|us|full scale|m/s, \+ receding|deg, 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     out = tmp_path_factory.mktemp("plots")
-    assert main(["acquire", "--frames", "3", "--out", str(out), "--plot", "--set", "mock.realtime=false",
+    assert main(["acquire", str(FMCW_BENCH), "--frames", "3", "--out", str(out), "--plot", "--set", "mock.realtime=false",
                  "--set", "waveform.chirps=16"]) == 0
     return out / "recording.h5"
 
@@ -46,7 +48,7 @@ def test_every_figure_has_units_and_a_title_naming_config_and_frame(recording):
         for name, fig in figs.items():
             _labelled(fig)
             title = fig.axes[0].get_title()
-            assert title.startswith("built-in default (recording.h5)"), title
+            assert title.startswith("fmcw_bench.toml (recording.h5)"), title
             if name in ("range_profile", "iq"):
                 assert title.endswith("frame 1"), title
         # fmcw_sawtooth measures range and velocity, not azimuth: no panel of NaN values

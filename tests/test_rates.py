@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import pytest
 
+from benchutil import FMCW_BENCH
+
 from hil.config import load_config
 from hil.config.rates import adc_data_rate, link_capacity
 
 
-def test_the_default_bench_rate_is_4_bytes_per_sample_over_one_frame():
-    cfg = load_config()
+def test_the_fmcw_bench_rate_is_4_bytes_per_sample_over_one_frame():
+    cfg = load_config(str(FMCW_BENCH))  # the FMCW bench that was the built-in default
     plan = cfg.waveform.tick_plan()
     rate = adc_data_rate(samples_per_frame=int(plan.gate.sum()), ticks_per_frame=plan.n_ticks,
                          sample_rate_hz=cfg.timing.sample_rate_hz, frame_interval_s=0.0)

@@ -17,16 +17,15 @@ from hil.config import load_config_text
 from hil.methods import METHODS
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-KINDS = {"fmcw_sawtooth": None, "stepped": "stepped.toml", "stepped_seed": "stepped_seed.toml",
+KINDS = {"fmcw_sawtooth": None, "two_phase": "two_phase.toml", "stepped": "stepped.toml", "stepped_seed": "stepped_seed.toml",
          "pn_stepped": "pn_stepped.toml", "bitreversed": "bitreversed.toml", "band_hop": "band_hop.toml",
          "two_period": "two_period.toml", "fmcw_pattern": "fmcw_pattern.toml",
          "dual_cw": "dual_cw.toml", "dual_cw_random": "dual_cw_random.toml"}
 
 
 def _single_target_config(example: str | None, range_m: float):
-    if example is None:
-        from importlib import resources
-        text = resources.files("hil").joinpath("defaults/default.toml").read_text()
+    if example is None:  # the FMCW sawtooth bench (the built-in default before two_phase)
+        text = (Path(__file__).resolve().parent / "data" / "fmcw_bench.toml").read_text()
     else:
         text = (EXAMPLES / example).read_text()
     d = tomllib.loads(text)

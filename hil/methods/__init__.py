@@ -87,4 +87,5 @@ from hil.methods import (  # noqa: E402,F401
     pn_stepped,
     stepped,
     two_period,
+    two_phase,
 )

@@ -1,0 +1,459 @@
+"""Processing of the ``two_phase`` kind (US 7,928,897 B2): frame I/Q -> range, velocity,
+true azimuth, power.
+
+Per frame:
+
+1. **Range spectra** of every ramp (Hann window by default, divided by its sum). Down
+   ramps have a negative beat, so their bin axis is reversed (bin ``k`` <- ``-k``): a
+   stationary target then sits in the same bin on both.
+2. **Detection** on the up ramps' non-coherent integration (CFAR of :mod:`hil.processing.detect`).
+3. **Snapshots** at each detected (sub-bin) beat: the windowed DTFT of every ramp at that
+   frequency, arranged per phase as ``(cycles, M)`` array snapshots.
+4. **Directional spectra** per phase (Beamformer or Capon, ``waveform.spectrum``) from the
+   loaded sample covariance (``waveform.diagonal_loading`` of ``tr R / M``), over the
+   computing array's sines ``|u'| <= sin(theta_cal)`` (or the virtual array's, Expression B
+   back to the real apparent sine), peaks refined by zooming.
+5. **Pairing** of phase-1 and phase-2 peaks by level (5th embodiment), **velocity** from
+   Eq. 1 (the candidate in ``[v_min, v_max]``).
+6. **Down ramp**: the same target sits ``2 f_D / df_bin`` bins lower (``f_D = 2 V / lambda``);
+   its peak is looked up there, its snapshots join the covariance (second pass), and
+   the range is the mean of the up and down positions (the Doppler cancels). Without a
+   down peak the range is the up beat corrected with ``f_D`` from Eq. 1.
+7. **True azimuth** from Eq. 12 (the candidate in ``[theta_min, theta_max]``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.fft
+from numpy.typing import ArrayLike
+from scipy.signal import get_window
+
+from hil.constants import C
+from hil.errors import ConfigError
+from hil.processing import angle
+from hil.processing.detect import Detector
+from hil.processing.range import WindowKernel
+from hil.processing.targets import RangeProfile, make_targets
+from hil.schedule.types import Schedule
+from hil.schedule.waveforms import waveform_from_dict
+
+__all__ = ["TwoPhasePlan", "PhasePeak"]
+
+# Spectrum peaks below this fraction of a phase's strongest are not targets. Capon's side
+# maxima are deep (~ -25 dB) but it depresses a weak source next to a strong one (a 0.4
+# amplitude ratio reads -11 dB); the beamformer's sidelobes are at -12 dB (5-element ULA).
+_MIN_RELATIVE = {"capon": 0.03, "beamformer": 0.1}
+_DOWN_SEARCH_BINS = 1.5  # half-width of the down-ramp peak search, unpadded bins
+_DOWN_MIN_LEVEL = 0.1  # a down peak must reach this fraction of the up peak's power
+_AMBIGUITY_DB = 3.0  # pairings whose level/shape costs differ by less are ambiguous (Eq. 18, 5th embodiment)
+
+
+@dataclass(frozen=True)
+class _RampAxis:
+    """What :class:`~hil.processing.detect.Detector` reads of a range plan."""
+
+    n_fft: int
+    n_chirps: int
+    zero_pad: float
+    kernel: WindowKernel
+    bin_m: float
+
+
+@dataclass(frozen=True)
+class _Ramps:
+    """One ramp direction of a frame: windowed samples, range spectra (down ramps on the
+    reversed axis), their non-coherent power, phase labels, start times, beat sign."""
+
+    windowed: np.ndarray
+    spectrum: np.ndarray
+    power: np.ndarray
+    phases: np.ndarray
+    times: np.ndarray
+    sign: float
+
+
+@dataclass(frozen=True)
+class PhasePeak:
+    """One peak of a phase's directional spectrum: apparent sine (real array), level and
+    width (``sqrt(level / |curvature|)`` on the computing array's sine axis: its shape)."""
+
+    u: float
+    level: float
+    width: float = float("nan")
+
+
+class TwoPhasePlan:
+    """Frame I/Q -> target rows for a ``two_phase`` schedule.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        Compiled from a :class:`~hil.methods.two_phase.TwoPhaseSwitched` waveform.
+    window : str or tuple, optional
+        Range window (scipy.signal name). Default ``"hann"``.
+    n_fft : int, optional
+        Range FFT length (zero padding). Default: twice the samples per ramp.
+    **detector_options :
+        Passed to :class:`~hil.processing.detect.Detector`.
+
+    Attributes
+    ----------
+    last_profile : RangeProfile
+        The up ramps' range processing of the last frame (plots).
+    last_spectra : list of dict
+        Per target of the last frame: the grid sines and the two phases' spectra.
+    last_ambiguous : bool
+        Whether a range cell of the last frame had peaks that level and shape could not
+        pair (two admissible partners within 3 dB of cost): a shorter ``dt`` would narrow
+        Eq. 18's window (:mod:`hil.methods.two_phase_variable`).
+    """
+
+    def __init__(self, schedule: Schedule, *, window: str | tuple = "hann", n_fft: int | None = None,
+                 **detector_options: Any) -> None:
+        self.schedule = schedule
+        self.waveform = w = waveform_from_dict(schedule.waveform)
+        where = f"processing of waveform {w.kind!r}"
+        n = w.samples_per_ramp
+        order = np.lexsort((schedule.index_in_chirp, schedule.chirp))
+        if order.size % n:
+            raise ConfigError(f"{where}: {order.size} samples are not whole ramps of {n}")
+        idx = order.reshape(-1, n)
+        first = idx[:, 0]
+        ramp, phase = schedule.ramp[first], schedule.phase[first]
+        self.n_elements = m = len(w.active_elements)
+        self._up, self._dn = idx[ramp == 1], idx[ramp == -1]
+        self._phase_up, self._phase_dn = phase[ramp == 1], phase[ramp == -1]
+        # FIG. 17: phase 1 on the up ramps, phase 2 on the down ramps
+        self.split = w.shape == "triangle_gap"
+        for p in (1, 2):
+            ramps, phases = (self._dn, self._phase_dn) if self.split and p == 2 else (self._up, self._phase_up)
+            elems = schedule.sample_element[ramps[phases == p, 0]]
+            if elems.size != w.cycles * m or np.any(elems.reshape(w.cycles, m) != np.asarray(w.active_elements)):
+                raise ConfigError(f"{where}: phase {p} does not switch the pattern {list(w.active_elements)} "
+                                  f"{w.cycles} times")
+        self.tick_s = schedule.tick_period_s
+        self.interval_s = w.interval_ticks * self.tick_s
+        self.delta_t_s = w.delta_ticks * self.tick_s
+        self.wavelength_m = w.wavelength_m
+        t = schedule.t_s[self._up]
+        f = schedule.freq_hz[self._up]
+        tc = t - t.mean(axis=1, keepdims=True)
+        self.slope_hz_per_s = float(np.mean(np.sum(tc * (f - f.mean(axis=1, keepdims=True)), axis=1)
+                                            / np.sum(tc * tc, axis=1)))
+        self.n_fft = int(2 * n if n_fft is None else n_fft)
+        if self.n_fft < n:
+            raise ConfigError(f"{where}: n_fft = {n_fft!r} must be >= samples_per_ramp ({n})")
+        win = np.asarray(get_window(window, n, fftbins=True), dtype=np.float64)
+        self._window = (win / win.sum()).astype(np.float32)
+        self.bin_hz = 1.0 / (self.n_fft * self.tick_s)  # ramps sample every tick
+        self.bin_m = C * self.bin_hz / (2.0 * self.slope_hz_per_s)
+        self.range_m = np.arange(self.n_fft) * self.bin_m
+        self.kernel = WindowKernel(win, self.n_fft)
+        axis = _RampAxis(self.n_fft, int(self._up.shape[0]), self.n_fft / n, self.kernel, self.bin_m)
+        self.detector = Detector(axis, **detector_options)  # type: ignore[arg-type]
+        self._reverse = (-np.arange(self.n_fft)) % self.n_fft
+        self._n_centred = np.arange(n) - n / 2  # the periodic window's centre of symmetry
+        self._t_up = schedule.t_s[self._up[:, 0]]
+        self._t_dn = schedule.t_s[self._dn[:, 0]] if self._dn.size else np.zeros(0)
+        self._t_ref = float(self._t_up.mean())  # the detection's centroid in time
+        self._migration_bins_per_mps_s = 2.0 * self.slope_hz_per_s / C / self.bin_hz
+        self._same_bins = _DOWN_SEARCH_BINS * self.n_fft / n  # a down beat this close is already explained
+        # computing array (real or virtual spacing), relative to the first pattern entry
+        self.calc_positions_m = np.asarray(w.active_slots, dtype=np.float64) * w.calc_spacing_m
+        self.search_sine = w.search_sine()
+        period = self.wavelength_m / w.calc_spacing_m
+        self.periodic = bool(abs(2 * self.search_sine - period) < 1e-9 * period)
+        g = w.grid_points
+        if self.periodic:
+            self.grid = -self.search_sine + 2 * self.search_sine * np.arange(g) / g
+        else:
+            self.grid = np.linspace(-self.search_sine, self.search_sine, g)
+        self.grid_step = float(self.grid[1] - self.grid[0])
+        self._modes = angle.mode_vectors(self.grid, self.calc_positions_m, self.wavelength_m)
+        self.last_profile: RangeProfile | None = None
+        self.last_spectra: list[dict[str, np.ndarray]] = []
+        self.last_ambiguous = False
+
+    # -- array DSP of one range cell ---------------------------------------------------
+    def _covs(self, *phase_snapshots: np.ndarray) -> np.ndarray:
+        """Loaded sample covariances (:func:`hil.processing.angle.sample_covariance`), stacked."""
+        x = np.stack(phase_snapshots).astype(np.complex128)  # (P, K, M), same K in both phases
+        r = np.matmul(x.transpose(0, 2, 1), x.conj()) / x.shape[1]
+        loading = self.waveform.diagonal_loading
+        if loading:
+            diag = np.einsum("pii->pi", r)
+            diag += (loading * np.trace(r, axis1=1, axis2=2).real / r.shape[1])[:, None]
+        return r
+
+    def _to_real(self, u_calc: np.ndarray) -> np.ndarray:
+        """Apparent sines of the real array from the computing array's (Expression B)."""
+        w = self.waveform
+        return angle.virtual_to_real_sine(u_calc, spacing_m=w.element_spacing_m, virtual_spacing_m=w.calc_spacing_m)
+
+    def _fold(self, u: np.ndarray) -> np.ndarray:
+        if not self.periodic:
+            return u
+        return (u + self.search_sine) % (2 * self.search_sine) - self.search_sine
+
+    def phase_peaks(self, s1: np.ndarray, s2: np.ndarray) -> tuple[list[list[PhasePeak]], np.ndarray]:
+        """Peaks of both phases' directional spectra, strongest first.
+
+        Parameters
+        ----------
+        s1, s2 : numpy.ndarray, shape (K, M)
+            Array snapshots of phase 1 and phase 2 at one beat frequency.
+
+        Returns
+        -------
+        peaks : [list of PhasePeak, list of PhasePeak]
+            Per phase; sines are apparent sines of the real array (Expression B applied
+            for a virtual spacing). A peak at the end of a bounded grid is no peak (the
+            lost peak of FIG. 8(B)).
+        spectra : numpy.ndarray, shape (2, grid_points)
+            The spectra on :attr:`grid`.
+        """
+        w = self.waveform
+        covs = self._covs(s1, s2)
+        spectra = angle.batch_spectra(w.spectrum, covs, self._modes)
+        which, where = [], []
+        g = self.grid.size
+        for p in (0, 1):
+            spec = spectra[p]
+            if not self.periodic:
+                spec = spec.copy()
+                spec[[0, -1]] = -np.inf
+            idx = angle.spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
+                                       min_relative=_MIN_RELATIVE[w.spectrum])
+            which.extend([p] * idx.size)
+            where.extend(int(i) for i in idx)
+        peaks: list[list[PhasePeak]] = [[], []]
+        for p, i in zip(which, where):  # parabolic vertex on the grid: enough to pair and to
+            a, b, c = spectra[p, (i - 1) % g], spectra[p, i], spectra[p, (i + 1) % g]  # seed pass 2
+            curv = a - 2.0 * b + c
+            off = min(max(0.5 * (a - c) / curv, -0.5), 0.5) if curv < 0 else 0.0
+            u = float(self._fold(np.array([self.grid[i] + off * self.grid_step]))[0])
+            level = float(b - 0.25 * (a - c) * off)
+            width = self.grid_step * float(np.sqrt(max(level, 0.0) / -curv)) if curv < 0 else 10 * self.grid_step
+            peaks[p].append(PhasePeak(float(self._to_real(u)), level, width))
+        return peaks, spectra
+
+    def refine_pair(self, m1: np.ndarray, m2: np.ndarray, u1: float, u2: float) -> tuple[float, float, float]:
+        """Second pass: both phases' peaks refined near ``u1``, ``u2`` on new snapshots.
+
+        Returns the refined apparent sines and the phase-1 level.
+        """
+        w = self.waveform
+        to_calc = w.element_spacing_m / w.calc_spacing_m
+        # two zooms of 9 points end at 1/16 of a grid step: the parabola there is exact to
+        # ~1e-6 in sine even for a sharp Capon peak (bench/accuracy_000.py: at the bound)
+        u, level = angle.refine_peaks(w.spectrum, self._covs(m1, m2), [u1 * to_calc, u2 * to_calc],
+                                      self.grid_step, positions_m=self.calc_positions_m,
+                                      wavelength_m=self.wavelength_m, zooms=2)
+        ur = self._to_real(self._fold(u))
+        return float(ur[0]), float(ur[1]), float(level[0])
+
+    def _snapshots(self, windowed: np.ndarray, position: float, sign: float, ramp_t: np.ndarray,
+                   velocity: float = 0.0) -> np.ndarray:
+        """Windowed DTFT of each ramp at ``sign * position`` FFT bins (position at ``t_ref``).
+
+        With ``velocity`` the position follows the target's range over the frame (range
+        migration: the beat moves ``2 v S / c`` Hz/s, both ramps the same way on the reversed
+        down axis). The phase is referred to the window's centre, so a small frequency
+        error leaves the element phases alone.
+        """
+        pos = position + velocity * self._migration_bins_per_mps_s * (ramp_t - self._t_ref)
+        cycles = np.multiply.outer(sign * pos / self.n_fft, self._n_centred)
+        cycles -= np.round(cycles)  # whole cycles off in float64, then single precision is enough
+        phi = (2.0 * np.pi) * cycles.astype(np.float32)
+        kernel = np.empty(phi.shape, dtype=np.complex64)  # exp(-j phi) from float32 cos and sin
+        np.cos(phi, out=kernel.real)
+        np.sin(phi, out=kernel.imag)
+        np.negative(kernel.imag, out=kernel.imag)
+        kernel *= windowed
+        return kernel.sum(axis=1)
+
+    def _per_phase(self, snaps: np.ndarray, phases: np.ndarray, p: int) -> np.ndarray:
+        return snaps[phases == p].reshape(self.waveform.cycles, self.n_elements)
+
+    def velocity(self, u1: float, u2: float, window: tuple[float, float] | None = None) -> float:
+        """Eq. 1: the candidate in ``window`` (default ``[v_min, v_max]``), m/s."""
+        w = self.waveform
+        lo, hi = (w.v_min_mps, w.v_max_mps) if window is None else window
+        return float(angle.select_velocity(u1, u2, spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
+                                           wavelength_m=self.wavelength_m, v_min_mps=lo, v_max_mps=hi))
+
+    def true_azimuth_deg(self, u1: float, v: float) -> float:
+        """Eq. 12: the candidate in ``[theta_min, theta_max]``, degrees."""
+        w = self.waveform
+        return float(angle.select_true_azimuth(u1, v, interval_s=self.interval_s, spacing_m=w.element_spacing_m,
+                                               wavelength_m=self.wavelength_m, azimuth_min_deg=w.azimuth_min_deg,
+                                               azimuth_max_deg=w.azimuth_max_deg))
+
+    # -- one frame -----------------------------------------------------------------------
+    def process(self, iq: ArrayLike, frame_index: int, *, velocity_window=None) -> np.ndarray:
+        """Target rows (:data:`~hil.processing.TARGET_DTYPE`) of one frame: range, velocity,
+        true azimuth, power (the phase-1 spectrum peak, dB full scale).
+
+        Parameters
+        ----------
+        iq : array_like, shape (n_samples,)
+        frame_index : int
+        velocity_window : callable, optional
+            ``velocity_window(range_m) -> (v_lo, v_hi)`` or ``None``: the velocity interval
+            of the Eq. 1 candidate for a target near ``range_m`` (claims 4, 12: from a
+            track, ``[V_prv - beta tau, V_prv + alpha tau]``), ``None`` where there is no
+            such prior, which leaves the velocity (and true azimuth) of that detection NaN.
+            Default: ``[v_min, v_max]`` of the waveform for every detection.
+        """
+        x = np.asarray(iq)
+        if x.ndim != 1 or x.size != self.schedule.n_samples:
+            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        x = x.astype(np.complex64, copy=False)
+        up = self._side(x, self._up, self._phase_up, self._t_up, 1.0)
+        dn = self._side(x, self._dn, self._phase_dn, self._t_dn, -1.0) if self._dn.size else None
+        self.last_profile = RangeProfile(int(frame_index), self.range_m, up.spectrum, up.power,
+                                         self.detector.cfar.threshold)
+        self.last_spectra = []
+        self.last_ambiguous = False
+        rows: list[tuple[float, float, float, float]] = []
+        used: list[tuple[float, float]] = []  # (up position, down position) of each target
+        # up ramps first; then down-ramp beats no up-ramp target explains (two targets whose
+        # up beats merge have separate down beats, their Doppler shifts being opposite)
+        passes = ((up, dn), (dn, up)) if dn is not None and not self.split else ((up, dn),)
+        for primary, other in passes:
+            found = self.detector.peaks(primary.power)
+            keep = np.ones(found.bin.size, dtype=bool)
+            if self.waveform.dynamic_range_db and found.bin.size:
+                keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
+            for b, delta in zip(found.bin[keep], found.delta[keep]):
+                pos = float(b + delta)
+                if primary is dn and any(abs(pos - d) < self._same_bins for _, d in used if d is not None):
+                    continue
+                window = (self.waveform.v_min_mps, self.waveform.v_max_mps)
+                if velocity_window is not None:
+                    window = velocity_window(pos * self.bin_m)
+                cell = self._cell_split if self.split else self._cell
+                for row, positions in cell(primary, other, pos, float(primary.power[b]), window):
+                    if primary is dn and self._duplicate(row, rows):
+                        continue
+                    rows.append(row)
+                    used.append(positions if primary is up else positions[::-1])
+        if not rows:
+            return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
+        r, v, az, pw = (np.array(c) for c in zip(*rows))
+        order = np.argsort(r, kind="stable")
+        return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
+
+    def _side(self, x: np.ndarray, idx: np.ndarray, phases: np.ndarray, times: np.ndarray, sign: float) -> _Ramps:
+        windowed = x[idx] * self._window
+        spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
+        if sign < 0:  # down ramps: negative beat, bin k <- -k
+            spectrum = spectrum[:, self._reverse]
+        return _Ramps(windowed, spectrum, self.detector.integrate(spectrum), phases, times, sign)
+
+    @staticmethod
+    def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
+        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or np.isnan(row[1])) for r in rows)
+
+    def _other_position(self, other: _Ramps, predicted: float, level: float) -> float | None:
+        """Sub-bin position of the other ramps' peak near ``predicted`` (FFT bins), or None."""
+        reach = _DOWN_SEARCH_BINS * self.n_fft / self.waveform.samples_per_ramp
+        lo, hi = int(np.floor(predicted - reach)), int(np.ceil(predicted + reach))
+        cells = np.arange(lo, hi + 1)
+        vals = other.power[cells % self.n_fft]
+        k = int(np.argmax(vals))
+        if k in (0, cells.size - 1) or vals[k] < _DOWN_MIN_LEVEL * level:
+            return None
+        delta, _ = self.kernel.sub_bin(other.power, np.array([int(cells[k] % self.n_fft)]))
+        return float(cells[k] + delta[0])
+
+    def _cell(self, primary: _Ramps, other: _Ramps | None, pos: float, level: float,
+              window: tuple[float, float] | None) -> list[tuple[tuple[float, float, float, float], tuple]]:
+        """Targets of one detected beat of the ``primary`` ramps (several when several
+        targets share the range cell), each with (primary, other) positions in FFT bins."""
+        # first pass: the FFT bin nearest the beat (its offset is common to all ramps)
+        snaps = primary.spectrum[:, int(round(pos)) % self.n_fft]
+        s1, s2 = (self._per_phase(snaps, primary.phases, p) for p in (1, 2))
+        (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
+        self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
+        nothing = [((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))]
+        if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
+            return nothing
+        w = self.waveform
+        pairs, ambiguous = angle.pair_peaks(
+            [p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
+            [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
+            spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s, wavelength_m=self.wavelength_m,
+            v_min_mps=window[0], v_max_mps=window[1], ambiguity_db=_AMBIGUITY_DB)
+        self.last_ambiguous |= ambiguous
+        if not pairs or ambiguous:  # level and shape cannot pair them: claim no velocity (narrow dt)
+            return nothing
+        out = []
+        for i, j in pairs:  # pairing by level and shape within Eq. 18's window
+            u1, u2 = peaks1[i].u, peaks2[j].u
+            v = self.velocity(u1, u2, window)
+            # up beat S tau + f_D, reversed down beat S tau - f_D
+            doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz * primary.sign
+            pos_other = None if other is None else self._other_position(other, pos - 2.0 * doppler_bins, level)
+            # second pass: snapshots that follow the range migration at v, the other ramps joined
+            m = self._snapshots(primary.windowed, pos, primary.sign, primary.times, v)
+            m1, m2 = (self._per_phase(m, primary.phases, p) for p in (1, 2))
+            if pos_other is None:
+                range_m = (pos - doppler_bins) * self.bin_m
+            else:
+                range_m = 0.5 * (pos + pos_other) * self.bin_m
+                d = self._snapshots(other.windowed, pos_other, other.sign, other.times, v)
+                d1, d2 = (self._per_phase(d, other.phases, p) for p in (1, 2))
+                m1, m2 = np.vstack([m1, d1]), np.vstack([m2, d2])
+            u1, u2, lv = self.refine_pair(m1, m2, u1, u2)
+            v = self.velocity(u1, u2, window)
+            row = (float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(lv, 1e-30)))
+            out.append((row, (pos, pos_other)))
+        return out
+
+    def _cell_split(self, up: _Ramps, dn: _Ramps, pos: float, level: float,
+                    window: tuple[float, float] | None) -> list[tuple[tuple[float, float, float, float], tuple]]:
+        """FIG. 17: phase 1 on the up ramps at ``pos``, phase 2 on the down ramps at a
+        position the velocity decides. Every down peak within the velocity range's Doppler
+        span is tried; a pair is kept when its Eq. 1 velocity puts the down beat where it was
+        taken (``pos - 2 f_D / df_bin``)."""
+        nothing = [((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))]
+        if window is None:
+            return nothing
+        w = self.waveform
+        s1 = self._per_phase(up.spectrum[:, int(round(pos)) % self.n_fft], up.phases, 1)
+        to_bins = 2.0 / self.wavelength_m / self.bin_hz
+        lo, hi = pos - 2.0 * window[1] * to_bins, pos - 2.0 * window[0] * to_bins
+        cells = np.arange(int(np.floor(lo)) - 1, int(np.ceil(hi)) + 2)
+        vals = dn.power[cells % self.n_fft]
+        peak = (vals[1:-1] > vals[:-2]) & (vals[1:-1] >= vals[2:]) & (vals[1:-1] >= _DOWN_MIN_LEVEL * level)
+        tolerance = _DOWN_SEARCH_BINS * self.n_fft / w.samples_per_ramp
+        out = []
+        for c in cells[1:-1][peak]:
+            delta, _ = self.kernel.sub_bin(dn.power, np.array([int(c % self.n_fft)]))
+            pos_dn = float(c + delta[0])
+            s2 = self._per_phase(dn.spectrum[:, int(round(pos_dn)) % self.n_fft], dn.phases, 2)
+            (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
+            self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
+            pairs, ambiguous = angle.pair_peaks(
+                [p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
+                [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
+                spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s, wavelength_m=self.wavelength_m,
+                v_min_mps=window[0], v_max_mps=window[1], ambiguity_db=_AMBIGUITY_DB)
+            self.last_ambiguous |= ambiguous
+            for i, j in pairs:
+                u1, u2 = peaks1[i].u, peaks2[j].u
+                v = self.velocity(u1, u2, window)
+                if abs(pos - 2.0 * v * to_bins - pos_dn) > tolerance:
+                    continue  # this down peak belongs to another velocity
+                m1 = self._per_phase(self._snapshots(up.windowed, pos, 1.0, up.times, v), up.phases, 1)
+                m2 = self._per_phase(self._snapshots(dn.windowed, pos_dn, -1.0, dn.times, v), dn.phases, 2)
+                u1, u2, lv = self.refine_pair(m1, m2, u1, u2)
+                v = self.velocity(u1, u2, window)
+                row = (float(0.5 * (pos + pos_dn) * self.bin_m), v, self.true_azimuth_deg(u1, v),
+                       10.0 * np.log10(max(lv, 1e-30)))
+                out.append((row, (pos, pos_dn)))
+        return out or nothing
