@@ -91,12 +91,21 @@ class FrameAssembler:
     ----------
     n_samples : int
         Samples per frame (gate openings in the frame's tick table).
+    n_frames : int, optional
+        Frames in the run, when known. A block naming a frame past the run (other than
+        the end-of-run block, ``frame_index == n_frames``) is impossible: it is ignored
+        and counted in :attr:`bad_blocks` instead of making the assembler report every
+        frame up to it as lost (a 32-bit ``frame_index`` would take hours and all memory).
     """
 
-    def __init__(self, n_samples: int) -> None:
+    def __init__(self, n_samples: int, n_frames: int | None = None) -> None:
         if n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        if n_frames is not None and n_frames < 0:
+            raise ValueError(f"n_frames must be >= 0, got {n_frames}")
         self.n_samples = n_samples
+        self.n_frames = n_frames
+        self.bad_blocks = 0  #: blocks refused because they name a frame past the run
         self.next_block: int | None = None
         self.next_sample: int | None = None  # first_sample_index the next block should carry
         self.next_frame = 0  # first frame not yet emitted
@@ -108,6 +117,11 @@ class FrameAssembler:
     def add(self, block: StreamBlock) -> list[AcquiredFrame]:
         """Take one block; return the frames it completed (including skipped, invalid ones)."""
         out: list[AcquiredFrame] = []
+        if self.n_frames is not None and block.frame_index >= self.n_frames + (block.sample_count == 0):
+            self.bad_blocks += 1  # its counter is not taken: the next block shows it as lost
+            self.mark_link_error(f"block {block.block_counter} names frame {block.frame_index},"
+                                 f" past the run's {self.n_frames} frames: ignored")
+            return out
         lost = 0
         if self.next_block is not None:
             delta = _counter_delta(block.block_counter, self.next_block)

@@ -136,7 +136,7 @@ class ADCBoard(Board):
         board's state; a board in FAULT raises :class:`DeviceError` at once. If the link
         fails, its error is raised.
         """
-        assembler = FrameAssembler(n_samples)
+        assembler = FrameAssembler(n_samples, n_frames)
         emitted = 0
         errors_seen = self.client.channel.stats.error_count
         interval = self.config.frame_interval_s if self.config is not None else 0.0
