@@ -8,7 +8,8 @@ drops bytes (``FaultyByteEnd``). After every step it checks against a model of t
 kept by the test:
 
 * every command runs on the board at most once per sequence number, and exactly once when
-  the host got an answer; a retry is answered from the replay cache;
+  the host got an answer; a retry is answered from the replay cache (HELLO, which starts a
+  session, runs on every attempt by design: docs/protocol.md 7);
 * a silent board gives :class:`LinkTimeoutError` naming the link URL and the command, and
   runs nothing; the client is usable again once the board speaks;
 * a refused command is a :class:`NakError` with the code the board's rules give;
@@ -73,7 +74,8 @@ class CountingSwitch(MockRfSwitch):
         return super().handle_frame(frame)
 
     def _execute(self, frame):
-        self.executed_seqs.append(frame.seq)
+        if frame.msg_id != MsgId.HELLO:  # HELLO starts a session: always executed (docs/protocol.md 7)
+            self.executed_seqs.append(frame.seq)
         return super()._execute(frame)
 
 
@@ -93,11 +95,12 @@ class ClientMachine(RuleBasedStateMachine):
         self.served.runner.wrap_end(wrap)
         self.client = Client(open_link(self.served.url, **self.served.open_kwargs), timeout=TIMEOUT_S, retries=RETRIES)
         self.client.connect()
+        self._quiesce()  # a HELLO retried on a loaded machine runs again, by design
         # The model: what the board must hold, as far as the host can know.
         self.state = DeviceState.IDLE
         self.selected = 0
         self.committed: dict[int, bytes] = {}
-        self.executions = 1  # HELLO
+        self.executions = self.fw.counters["requests"]  # HELLO, once or more
         self.silent_left = 0
         self.timeouts = 0
 
@@ -114,6 +117,7 @@ class ClientMachine(RuleBasedStateMachine):
         must raise LinkTimeoutError after its attempts, having run nothing.
         """
         fw, client = self.fw, self.client
+        self._quiesce()
         executed, replays, retries = len(fw.executed_seqs), fw.counters["replays"], client.stats.retries
         seen = fw.seen
         t0 = time.monotonic()
@@ -126,9 +130,7 @@ class ClientMachine(RuleBasedStateMachine):
             assert self.served.url in text and "no response to" in text and "seq" in text, text
             self.timeouts += 1
             # Let the board take in every attempt before it wakes up, so none runs late.
-            deadline = time.monotonic() + SLACK_S
-            while fw.seen < seen + SILENT_RETRIES + 1 and time.monotonic() < deadline:
-                time.sleep(0.005)
+            self._quiesce()
             assert fw.seen == seen + SILENT_RETRIES + 1, "the host sent more or fewer attempts than it should"
             self.silent_left -= 1
             fw.faults.silent = bool(self.silent_left)
@@ -150,6 +152,17 @@ class ClientMachine(RuleBasedStateMachine):
         assert client.stats.retries - retries >= drops
         self.executions += n_requests
         return result
+
+    def _quiesce(self) -> None:
+        """Wait until the board has taken in every frame the host sent.
+
+        A retry sent just before its answer arrived reaches the board after the step; it
+        must not meet the next step's faults (it would use up a dropped response).
+        """
+        deadline = time.monotonic() + SLACK_S
+        while self.fw.seen < self.client.stats.requests + self.client.stats.retries:
+            assert time.monotonic() < deadline, "the board never received frames the host sent"
+            time.sleep(0.002)
 
     def _expect_nak(self, result, code: NakCode) -> None:
         assert isinstance(result, NakError), f"expected a {code.name} NAK, got {result!r}"
@@ -285,7 +298,6 @@ class ClientMachine(RuleBasedStateMachine):
     def each_sequence_number_runs_at_most_once(self):
         seqs = self.fw.executed_seqs
         assert len(seqs) == len(set(seqs)), f"a sequence number ran twice: {sorted(seqs)}"
-        assert self.fw.executed[MsgId.HELLO] == 1
 
     @invariant()
     def board_holds_what_the_host_committed(self):
