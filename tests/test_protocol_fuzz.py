@@ -196,13 +196,15 @@ def test_decode_frame_refuses_exactly_what_the_header_rules_refuse(raw, max_payl
     else:
         assert kind is None, f"accepted a frame the rules refuse as {kind!r}"
         assert encode_frame(frame) == raw  # decoding is the inverse of encoding
-    # The same bytes on a stream link: the frame, or exactly one error of that kind.
+    # The same bytes on a stream link: the frame, or exactly one error of that kind (or
+    # "oversize" if the encoded chunk is longer than any acceptable frame's).
     dec = StreamDecoder(max_payload=max_payload)
-    out = dec.feed(cobs.encode(raw) + b"\x00")
+    wire = cobs.encode(raw)
+    out = dec.feed(wire + b"\x00")
     if kind is None:
         assert out == [decode_frame(raw, max_payload=max_payload)] and dec.stats.error_count == 0
     else:
-        assert out == [] and dec.stats.errors == {kind: 1}
+        assert out == [] and dec.stats.errors == {"oversize" if len(wire) > dec.max_encoded else kind: 1}
 
 
 def test_a_payload_of_exactly_the_limit_decodes_and_one_more_byte_is_refused():
