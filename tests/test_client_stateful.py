@@ -308,6 +308,13 @@ class ClientMachine(RuleBasedStateMachine):
         assert self.fw.state == self.state and self.fw.selected_table == self.selected
 
     @invariant()
+    def decoder_errors_follow_the_damage_done(self):
+        # Each flipped bit or dropped byte spoils at most the frame it hit and, by making
+        # or eating a delimiter, one neighbour; an undamaged link shows no error at all.
+        damage = self.faulty.flipped_bits + self.faulty.dropped_bytes
+        assert self.client.channel.stats.error_count <= 2 * damage
+
+    @invariant()
     def client_counts_its_timeouts_and_stays_alive(self):
         assert self.client.stats.timeouts == self.timeouts
         assert self.client.failure is None
