@@ -127,6 +127,13 @@ class Client:
         return self.channel.url
 
     @property
+    def who(self) -> str:
+        """The board and its link, for messages: ``mock ADC board (serial ADC-0001) at usb://...``."""
+        if self.hello is None:
+            return self.url
+        return f"{self.hello.board_name or 'board'} (serial {self.hello.serial}) at {self.url}"
+
+    @property
     def max_payload(self) -> int:
         """Largest payload both the link and the board accept (after HELLO)."""
         limit = self.channel.max_payload
@@ -254,7 +261,7 @@ class Client:
                 self._raise_if_dead()
                 self.stats.timeouts += 1
                 raise LinkTimeoutError(
-                    f"{self.url}: no response to {req.name} (seq {req.seq}) after {retries + 1} attempt(s)"
+                    f"{self.who}: no response to {req.name} (seq {req.seq}) after {retries + 1} attempt(s)"
                     f" of {timeout:g} s"
                 )
         finally:

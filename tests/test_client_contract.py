@@ -116,7 +116,9 @@ def test_timeout_when_the_board_is_silent(board):
     served.firmware.faults.silent = True
     with pytest.raises(LinkTimeoutError, match=r"no response to STATUS .* after 2 attempt\(s\) of 0.1 s") as info:
         client.request(StatusRequest(), timeout=0.1, retries=1)
-    assert served.url in str(info.value)
+    # It names the board (from HELLO), its link and the command.
+    assert served.url in str(info.value) and f"serial {served.firmware.serial}" in str(info.value)
+    assert served.firmware.board_name in str(info.value)
     served.firmware.faults.silent = False
     assert client.request(PingRequest(nonce=1)).nonce == 1  # the link is still usable
 

@@ -58,6 +58,7 @@ class MockAdcBoard(MockFirmware):
         self._dropped_pending = 0  # samples lost in the FIFO, announced by the next block
         self._run: threading.Thread | None = None
         self._abort = threading.Event()
+        self._answered = threading.Event()  # the TRIGGER response has gone out
         self.handlers.update({
             BoardMsgId.ADC_INFO: self.on_info,
             BoardMsgId.ADC_CONFIG: self.on_config,
@@ -132,10 +133,15 @@ class MockAdcBoard(MockFirmware):
             raise NakReply(NakCode.OUT_OF_RANGE, 1, "TRIGGER needs n_frames >= 1")
         self.state = DeviceState.RUNNING
         self._abort.clear()
+        self._answered.clear()
         first = self.frame_index
         self._run = threading.Thread(target=self._acquire, args=(req.n_frames,), name="mock ADC run", daemon=True)
         self._run.start()
         return TriggerResponse(state=int(self.state), first_frame=first)
+
+    def response_sent(self, frame: Any) -> None:
+        if frame.msg_id == MsgId.TRIGGER:
+            self._answered.set()
 
     def on_abort(self, req: Any) -> Any:
         self.stop_run()
@@ -157,6 +163,9 @@ class MockAdcBoard(MockFirmware):
         tick = 1.0 / cfg.sample_rate_hz
         interval = cfg.frame_interval_s or mask.size * tick
         duration = mask.size * tick
+        # The board answers TRIGGER before its first block (if the answer was lost, it
+        # starts anyway after a moment), so a host never finds its answer behind the stream.
+        self._answered.wait(0.5)
         wall0 = time.monotonic() - self.next_frame_s  # wall-clock time of simulated t = 0
         try:
             for _ in range(n_frames):

@@ -170,6 +170,10 @@ class MockFirmware:
             text = f"internal error in msg_id 0x{frame.msg_id:04x} handler: {type(exc).__name__}: {exc}"
             return nak_frame(frame, Nak(code=int(NakCode.INTERNAL), detail=frame.msg_id, text=text[:500]))
 
+    def response_sent(self, frame: Frame) -> None:
+        """Called by the runner once a response has gone out (boards that must answer
+        before they act, like the ADC's TRIGGER, override it)."""
+
     def send_stream(self, body: Any, *, seq: int) -> None:
         """Send an unsolicited stream body to the host."""
         self.transmit(make_frame(body, seq=seq))

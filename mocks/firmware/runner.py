@@ -119,6 +119,7 @@ class BoardRunner:
                 response = self.firmware.handle_frame(frame)
                 if response is not None:
                     self.transmit(response)
+                    self.firmware.response_sent(response)
 
     def stop(self) -> None:
         """Stop serving and close the device end."""
