@@ -36,3 +36,20 @@ def test_an_adc_unplugged_and_replugged_mid_run_completes_the_run(tmp_path, adc_
             rows = rec.targets_of(int(k))
             assert np.min(np.abs(rows["range_m"] - TARGET["range_m"])) < 0.5, (k, rows)
         assert rec.valid[-4:].all()  # the resumed part of the run is intact
+
+
+def test_hil_acquire_completes_a_run_across_an_unplug_and_reports_the_outage(tmp_path, capsys):
+    from benchutil import FMCW_BENCH
+    from hil.cli import main
+
+    out = tmp_path / "run"
+    assert main(["acquire", str(FMCW_BENCH), "--frames", "10", "--out", str(out), "--set", "mock.realtime=false",
+                 "--set", "waveform.chirps=8", "--set", "bench.stall_timeout_s=0.3",
+                 "--set", "mock.faults.adc.unplug_after_frames=4", "--set", "mock.faults.adc.replug_after_s=0.3"]) == 0
+    printed = capsys.readouterr().out
+    assert "reconnects      1" in printed and "adc link_lost x1" in printed and "adc reconnected x1" in printed
+    with open_recording(out / "recording.h5") as rec:
+        assert rec.n_frames == 10 and rec.closed_cleanly
+        assert {e["kind"] for e in rec.events} >= {b"link_lost", b"reconnected"}
+    assert main(["info", str(out / "recording.h5")]) == 0
+    assert "adc link_lost x1" in capsys.readouterr().out
