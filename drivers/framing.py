@@ -23,6 +23,7 @@ class FrameChannel:
         self.link = link
         self.stats = DecoderStats()
         self._write_lock = threading.Lock()
+        self._warned = False  # the first bad frame has been logged as a warning
         if isinstance(link, ByteLink):
             self._decoder: StreamDecoder | None = StreamDecoder(on_error=self._log_error)
             self.stats = self._decoder.stats
@@ -36,7 +37,11 @@ class FrameChannel:
         return self.link.url
 
     def _log_error(self, exc: ProtocolError) -> None:
-        log.warning("%s: discarded a bad frame: %s", self.link.url, exc)
+        # Every bad frame is counted (stats); only the first is worth a warning, a noisy
+        # link would otherwise flood the log.
+        first, self._warned = not self._warned, True
+        log.log(logging.WARNING if first else logging.DEBUG, "%s: discarded a bad frame%s: %s", self.link.url,
+                "" if not first else " (further ones are counted, logged at debug level)", exc)
 
     def send(self, frame: Frame) -> None:
         """Send one frame."""
