@@ -231,6 +231,9 @@ def _finish(session: _Session) -> None:
             counts = _add_counts(dict(session.prior_counts.get(name, {})), fault_counts(board))
             result.fault_counts[name] = counts
             result.link_errors[name] = counts["corrupted_detected"]
+            if any(counts.get(k) for k in ("corrupted_detected", "retries", "timeouts", "late_responses")):
+                detail = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
+                session.event(name, "link_counts", detail)  # the session's totals, in the recording too
         adc = bench.adc
         session.timing["link_decode"] = session.decode_s + (adc.decode_s if adc is not None else 0.0)
         result.timing_s = session.timing

@@ -51,6 +51,9 @@ def test_injected_faults_are_all_detected_and_only_damaged_frames_are_invalid(tm
     # Stream blocks carry seq = block_counter & 0xFFFF; frame k has blocks k*b .. k*b + b - 1.
     damaged_frames = {seq // blocks_per_frame for seq in damaged_blocks}
     with open_recording(tmp_path / "r.h5") as rec:
+        # The session's link totals are in the recording's events (and so in hil info).
+        counts = {e["board"].decode(): e["detail"].decode() for e in rec.events if e["kind"] == b"link_counts"}
+        assert f"corrupted_detected {result.fault_counts['adc']['corrupted_detected']}" in counts["adc"], counts
         for k in range(rec.n_frames):
             if k in damaged_frames:
                 assert not rec.valid[k], f"frame {k} had a damaged block but is valid"

@@ -99,6 +99,7 @@ def summarize(path: str | os.PathLike[str]) -> str:
             f"{int(np.sum(rec.dropped_samples))} dropped samples ({_status_counts(rec.status)})",
             f"Targets: {rec.targets.size} rows",
             "Fault events: " + event_counts((e["board"].decode(), e["kind"].decode()) for e in rec.events),
+            *(f"  {e['board'].decode()} link: {e['detail'].decode()}" for e in rec.events if e["kind"] == b"link_counts"),
             *_target_table(rec),
             f"File size: {_size(rec.file_size)}",
         ]
