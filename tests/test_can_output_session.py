@@ -47,6 +47,15 @@ def test_hil_acquire_writes_can_blf_that_decodes_to_the_recording(tmp_path, caps
         want = sorted(np.where(np.isnan(rows["azimuth_deg"]), 1.0, np.cos(np.deg2rad(rows["azimuth_deg"])))
                       * rows["range_m"])
         np.testing.assert_allclose(got, want, atol=0.1 + 1e-6)   # 0.2 m quantisation
+        # The default (two_phase) measures velocity and azimuth: every field of the mapping
+        # DistLat = R sin(az), VrelLong = v cos(az), VrelLat = v sin(az), left positive.
+        assert np.isfinite(rows["velocity_mps"]).all() and np.isfinite(rows["azimuth_deg"]).all()
+        for row in rows:
+            az = np.deg2rad(row["azimuth_deg"])
+            obj = min(c.objects, key=lambda o: abs(o["Obj_DistLong"] - row["range_m"] * np.cos(az)))
+            assert obj["Obj_DistLat"] == pytest.approx(row["range_m"] * np.sin(az), abs=0.1 + 1e-6)
+            assert obj["Obj_VrelLong"] == pytest.approx(row["velocity_mps"] * np.cos(az), abs=0.125 + 1e-6)
+            assert obj["Obj_VrelLat"] == pytest.approx(row["velocity_mps"] * np.sin(az), abs=0.125 + 1e-6)
         ids = [o["Obj_ID"] for o in c.objects]
         assert len(set(ids)) == len(ids) and all(0 <= i <= 255 for i in ids)
 
