@@ -373,3 +373,13 @@ def test_hardware_mode_rejects_bad_link_urls(url, expected):
 def test_hardware_mode_requires_every_link():
     text = HARDWARE_LINKS.replace('adc = "usb://1209:4d03?serial=SN1"\n', "") + WAVEFORM
     assert "links.adc is missing: hardware mode needs the adc board's link URL" in error_of(text)
+
+
+def test_fault_keys_and_defaults_match_the_mock_injector():
+    # hil.config.faults mirrors mocks.phy.link_faults.LinkFaults (hil may not import mocks).
+    from hil.config.faults import BoardFaults
+    from mocks.phy.link_faults import LinkFaults
+
+    ours = {f.name: f.default for f in dataclasses.fields(BoardFaults)}
+    theirs = {f.name: f.default for f in dataclasses.fields(LinkFaults) if f.name != "seed"}
+    assert ours == theirs
