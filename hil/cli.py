@@ -1,4 +1,4 @@
-"""The ``hil`` command line: acquire, selftest, devices, info, plot, can-decode, config, process, report."""
+"""The ``hil`` command line: acquire, selftest, devices, info, plot, can-decode, config, process, report, mock."""
 from __future__ import annotations
 
 import argparse
@@ -9,6 +9,7 @@ from pathlib import Path
 from drivers.errors import DeviceError
 from hil.commands import add_set_option
 from hil.commands import config as config_command
+from hil.commands import mock as mock_command
 from hil.commands import process as process_command
 from hil.commands import report as report_command
 from hil.errors import HilError, RecordingError
@@ -142,6 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_can_decode(sub)
     # Commands in their own modules (hil/commands/): one line each here.
     config_command.add_parser(sub)
+    mock_command.add_parser(sub)
     process_command.add_parser(sub)
     report_command.add_parser(sub)
     return parser

@@ -13,3 +13,7 @@ class ConfigError(HilError, ValueError):
 
 class RecordingError(HilError, OSError):
     """A session recording cannot be written or read as asked."""
+
+
+class MockServerError(HilError, OSError):
+    """The mock bench server (``hil mock serve``) cannot start or stopped answering."""

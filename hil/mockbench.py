@@ -28,8 +28,12 @@ def start_selftest_boards() -> dict[str, ServedBoard]:
     return boards
 
 
-def start_mock_bench(config: Any):
-    """The full mock bench (boards on a shared tick, RF world) described by ``config.mock``."""
+def start_mock_bench(config: Any, *, kinds: dict[str, str] | None = None, ports: dict[str, int] | None = None):
+    """The full mock bench (boards on a shared tick, RF world) described by ``config.mock``.
+
+    ``kinds`` (board -> link kind) replaces ``config.links`` (``hil mock serve`` puts every
+    board on "tcp"); ``ports`` gives "tcp" boards their port on 127.0.0.1 (default: free ports).
+    """
     from mocks.bench import MockBench, MockScene
     from mocks.rf import PointTarget
 
@@ -40,5 +44,5 @@ def start_mock_bench(config: Any):
         adc_bits=m.adc_bits, vco=dict(m.vco), realtime=m.realtime,
         faults={name: f.as_dict() for name, f in m.faults.items() if f.enabled},
     )
-    links = {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
-    return MockBench(scene, links)
+    links = kinds or {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
+    return MockBench(scene, links, ports=ports)

@@ -49,11 +49,13 @@ class MockBench:
     ----------
     scene : MockScene
     links : mapping
-        Board name -> link kind ("serial", "usb", "can"); the usual assignment is
+        Board name -> link kind ("serial", "usb", "can", "tcp"); the usual assignment is
         modulator on serial, switch on CAN, ADC board on USB.
+    ports : mapping, optional
+        Board name -> TCP port on 127.0.0.1 for a "tcp" link (default 0: a free port).
     """
 
-    def __init__(self, scene: MockScene, links: Mapping[str, str]) -> None:
+    def __init__(self, scene: MockScene, links: Mapping[str, str], *, ports: Mapping[str, int] | None = None) -> None:
         for name in BOARD_NAMES:
             if links.get(name) not in LINK_KINDS:
                 raise ValueError(f"mock link for {name} is {links.get(name)!r}; expected one of {', '.join(LINK_KINDS)}")
@@ -78,7 +80,8 @@ class MockBench:
         can_channel = unique_can_channel("mock-bench")
         try:
             for name, fw in (("modulator", self.modulator), ("switch", self.switch), ("adc", self.adc)):
-                board = serve(fw, links[name], role=name, usb_backend=usb_backend, can_channel=can_channel)
+                board = serve(fw, links[name], role=name, usb_backend=usb_backend, can_channel=can_channel,
+                              port=(ports or {}).get(name, 0))
                 usb_backend = board.open_kwargs.get("usb_backend", usb_backend)
                 self.served[name] = board
         except BaseException:

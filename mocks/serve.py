@@ -1,7 +1,8 @@
 """Put a mock firmware on a link of a given kind and hand out what a host needs to open it.
 
 This is the only place that knows how each physical-layer stand-in is made: a pty for
-serial, a pyusb backend object for USB, a python-can virtual bus channel for CAN.
+serial, a pyusb backend object for USB, a python-can virtual bus channel for CAN, a
+loopback TCP port for "tcp" (pyserial's ``socket://`` URL: reachable from other processes).
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from typing import Any
 from mocks.firmware.core import MockFirmware
 from mocks.firmware.runner import BoardRunner
 
-LINK_KINDS = ("serial", "usb", "can")
+LINK_KINDS = ("serial", "usb", "can", "tcp")
 
 #: pid.codes test VID and the PIDs of the three mock boards (docs/protocol.md, "USB").
 MOCK_VID = 0x1209
@@ -56,11 +57,13 @@ def serve(
     usb_backend: Any = None,
     can_channel: str | None = None,
     can_fd: bool = True,
+    port: int = 0,
 ) -> ServedBoard:
-    """Start serving ``firmware`` on a fresh ``kind`` link ("serial", "usb" or "can").
+    """Start serving ``firmware`` on a fresh ``kind`` link ("serial", "usb", "can" or "tcp").
 
     For USB a :class:`~mocks.phy.usb_backend.MockUsbBackend` may be shared by several
-    boards (pass it in); for CAN several boards may share one virtual channel.
+    boards (pass it in); for CAN several boards may share one virtual channel; for TCP
+    ``port`` is the port on 127.0.0.1 (0: a free one).
     """
     if kind == "serial":
         from mocks.phy.pty_end import PtyDeviceEnd
@@ -87,4 +90,10 @@ def serve(
         url = f"can://virtual/{channel}?tx=0x{host_tx:x}&rx=0x{host_rx:x}&fd={int(can_fd)}"
         runner = BoardRunner(firmware, end, url=url).start()
         return ServedBoard(url, kind, firmware, runner, extra=end)
+    if kind == "tcp":
+        from mocks.phy.tcp_end import TcpDeviceEnd
+
+        end = TcpDeviceEnd(port)
+        runner = BoardRunner(firmware, end, url=end.url).start()
+        return ServedBoard(end.url, kind, firmware, runner, extra=end)
     raise ValueError(f"unknown link kind {kind!r}; expected one of {', '.join(LINK_KINDS)}")

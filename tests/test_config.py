@@ -344,7 +344,7 @@ def test_hardware_mode_takes_the_three_link_urls():
 
 @pytest.mark.parametrize("url, expected", [
     ("/dev/ttyACM0", "links.modulator = '/dev/ttyACM0' is not a link URL"),
-    ("http://host/x", "links.modulator = 'http://host/x' has scheme 'http'; expected one of serial, usb, can"),
+    ("http://host/x", "links.modulator = 'http://host/x' has scheme 'http'; expected one of serial, usb, can, socket"),
     ("serial://", "links.modulator = 'serial://' names no device"),
     ("serial", "links.modulator = 'serial' is not a link URL"),
 ])

@@ -6,7 +6,12 @@ URL                                                        link
 ``serial:///dev/ttyACM0?baud=921600``                      :class:`SerialLink` (pyserial)
 ``usb://1209:0001?serial=SN123&interface=0``               :class:`UsbLink` (pyusb)
 ``can://socketcan/can0?tx=0x600&rx=0x601&fd=1``            :class:`CanIsotpLink` (python-can + ISO-TP)
+``socket://127.0.0.1:40123``                               :class:`SerialLink` on pyserial's TCP handler
 =========================================================  ==========================
+
+``socket://HOST:PORT`` is pyserial's own URL (a serial-over-TCP adapter, or
+``hil mock serve``), passed to pyserial unchanged; ``serial://socket://HOST:PORT`` is the
+same link.
 
 Backends and buses are passed in, never reached for globally: ``open_link(url,
 usb_backend=...)`` selects a pyusb backend object (the mock bench passes its own), and
@@ -37,7 +42,7 @@ def _int(value: str, what: str, url: str) -> int:
 def parse_link_url(url: str) -> tuple[str, str, dict[str, str]]:
     """Split a link URL into ``(scheme, target, params)``; params are the query, last wins."""
     if "://" not in url:
-        raise LinkUrlError(f"link URL {url!r} has no scheme (expected serial://, usb:// or can://)")
+        raise LinkUrlError(f"link URL {url!r} has no scheme (expected serial://, usb://, can:// or socket://)")
     scheme, rest = url.split("://", 1)
     target, _, query = rest.partition("?")
     params = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()}
@@ -58,7 +63,7 @@ def open_link(url: str, *, usb_backend: Any = None, can_bus: Any = None) -> Byte
     Parameters
     ----------
     url : str
-        ``serial://``, ``usb://`` or ``can://`` URL (see the module docstring).
+        ``serial://``, ``usb://``, ``can://`` or ``socket://`` URL (see the module docstring).
     usb_backend : usb.backend.IBackend, optional
         pyusb backend used to find USB devices (default: pyusb's own choice, i.e. libusb).
     can_bus : can.BusABC, optional
@@ -83,6 +88,11 @@ def open_link(url: str, *, usb_backend: Any = None, can_bus: Any = None) -> Byte
             baudrate=_int(params.get("baud", "921600"), "baud", url),
             rtscts=params.get("rtscts", "0") == "1",
         )
+    if scheme == "socket":
+        from drivers.links.serial_link import SerialLink
+
+        # pyserial parses its own URL (host, port, ?logging=) and names what is wrong
+        return SerialLink(url, port=url)
     if scheme == "usb":
         from drivers.links.usb import UsbLink
 
@@ -125,4 +135,4 @@ def open_link(url: str, *, usb_backend: Any = None, can_bus: Any = None) -> Byte
             max_packet=_int(params.get("max_packet", "8192"), "max_packet", url),
             bus=can_bus,
         )
-    raise LinkUrlError(f"unknown link scheme {scheme!r} in {url!r} (expected serial, usb or can)")
+    raise LinkUrlError(f"unknown link scheme {scheme!r} in {url!r} (expected serial, usb, can or socket)")

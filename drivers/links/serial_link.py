@@ -2,6 +2,7 @@
 
 URL: ``serial:///dev/ttyACM0?baud=921600`` (any path pyserial opens, or a pyserial URL such
 as ``serial://loop://``). Parameters: ``baud`` (default 921600), ``rtscts`` (0/1).
+pyserial's TCP handler is reached as ``socket://HOST:PORT`` (or ``serial://socket://HOST:PORT``).
 """
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import serial
 
 from drivers.errors import DeviceNotFoundError, LinkError
 from drivers.links.base import ByteLink
+
+_SOCKET_CHUNK = 1 << 18  # bytes read at most per call after the first on a socket:// port
 
 
 class SerialLink(ByteLink):
@@ -32,6 +35,7 @@ class SerialLink(ByteLink):
             )
         except (serial.SerialException, ValueError) as exc:
             raise DeviceNotFoundError(f"cannot open serial port {port!r} for {url}: {exc}") from exc
+        self._is_socket = port.lower().startswith("socket://")
 
     def _write(self, data: bytes) -> None:
         try:
@@ -47,6 +51,11 @@ class SerialLink(ByteLink):
             first = self._port.read(1)  # blocks up to the timeout for the first byte
             if not first:
                 return b""
+            if self._is_socket:
+                # pyserial's socket handler reports in_waiting as 0 or 1 (select readiness):
+                # read what the socket holds with a zero timeout instead
+                self._port.timeout = 0
+                return first + self._port.read(_SOCKET_CHUNK)
             waiting = self._port.in_waiting
             return first + self._port.read(waiting) if waiting else first
         except (serial.SerialException, OSError, TypeError) as exc:

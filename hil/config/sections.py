@@ -24,6 +24,7 @@ __all__ = [
     "MODES",
     "BOARDS",
     "LINK_KINDS",
+    "LINK_SCHEMES",
     "DEFAULT_LINK_KINDS",
     "COMPRESSIONS",
     "BenchSection",
@@ -36,7 +37,8 @@ __all__ = [
 
 MODES = ("mock", "hardware")
 BOARDS = ("modulator", "switch", "adc")
-LINK_KINDS = ("serial", "usb", "can")
+LINK_KINDS = ("serial", "usb", "can", "tcp")  #: mock mode: what a mock board is served on
+LINK_SCHEMES = ("serial", "usb", "can", "socket")  #: hardware mode: URL schemes of drivers.links
 DEFAULT_LINK_KINDS: Mapping[str, str] = {"modulator": "serial", "switch": "can", "adc": "usb"}
 COMPRESSIONS = ("none", "gzip", "lzf")
 
@@ -100,10 +102,10 @@ class BenchSection(_Section):
 class LinksSection(_Section):
     """``[links]``: how each board is reached.
 
-    In mock mode each value is a link kind (``"serial"``, ``"usb"`` or ``"can"``) the
-    mock board is served on; in hardware mode it is the board's link URL
+    In mock mode each value is a link kind (``"serial"``, ``"usb"``, ``"can"`` or
+    ``"tcp"``) the mock board is served on; in hardware mode it is the board's link URL
     (``serial:///dev/ttyACM0?baud=921600``, ``usb://1209:4d03?serial=SN1``,
-    ``can://socketcan/can0?tx=0x610&rx=0x611``).
+    ``can://socketcan/can0?tx=0x610&rx=0x611``, ``socket://127.0.0.1:40123``).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = BOARDS
@@ -133,8 +135,8 @@ class LinksSection(_Section):
                 scheme, target, _ = parse_link_url(url)
             except LinkError as exc:
                 raise t.fail(board, url, f"is not a link URL: {exc}") from exc
-            if scheme not in LINK_KINDS:
-                raise t.fail(board, url, f"has scheme {scheme!r}; expected one of {', '.join(LINK_KINDS)}")
+            if scheme not in LINK_SCHEMES:
+                raise t.fail(board, url, f"has scheme {scheme!r}; expected one of {', '.join(LINK_SCHEMES)}")
             if not target:
                 raise t.fail(board, url, f"names no device after {scheme}://")
         return cls(**values)
