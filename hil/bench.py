@@ -1,8 +1,9 @@
 """A bench opened from a config: boards connected, calibrated, tables uploaded, armed.
 
 ``Bench.open(config)`` works the same for the mock bench and for hardware: in mock mode
-it first starts the mock boards (:mod:`hil.mockbench`) and then opens their link URLs
-through the very same drivers.
+it first starts the mock boards (:mod:`hil.mockbench`, or with ``[mock] process =
+"separate"`` a server process of their own, :mod:`hil.mockprocess`) and then opens their
+link URLs through the very same drivers.
 """
 from __future__ import annotations
 
@@ -131,7 +132,11 @@ class Bench:
 
     def _connect(self) -> None:
         cfg = self.config
-        if cfg.bench.mode == "mock":
+        if cfg.bench.mode == "mock" and cfg.mock.process == "separate":
+            from hil.mockprocess import MockServerProcess
+
+            self.mock = MockServerProcess(cfg)  # every board on socket://127.0.0.1:PORT
+        elif cfg.bench.mode == "mock":
             from hil.mockbench import start_mock_bench
 
             self.mock = start_mock_bench(cfg)

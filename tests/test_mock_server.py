@@ -2,10 +2,12 @@
 mock mode with the simulation in a child process (``[mock] process = "separate"``)."""
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,10 +18,12 @@ from benchutil import config_with, default_config_dict
 from drivers.client import Client
 from drivers.links import open_link
 from firmware_protocol.messages import BoardKind, PingRequest
+from hil.bench import Bench
 from hil.cli import main
 from hil.config import load_config
 from hil.constants import C
 from hil.errors import MockServerError
+from hil.mockprocess import MockServerProcess
 from hil.mockserver import MockServer, read_board_urls
 from hil.recording import open_recording
 from mocks.firmware.core import MockFirmware
@@ -147,3 +151,53 @@ def test_hil_mock_serve_acquires_across_processes_as_a_hardware_bench(tmp_path, 
             _, err = proc.communicate()
     assert status == 0, err.decode()
     assert b"Traceback" not in err, err.decode()
+
+
+# --------------------------------------------------------------------------- [mock] process = "separate"
+def test_separate_mode_runs_the_boards_in_a_child_process(tmp_path):
+    cfg = config_with(mock={"process": "separate"})
+    with Bench.open(cfg) as bench:
+        server = bench.mock
+        assert isinstance(server, MockServerProcess) and server.pid != os.getpid() and server.running
+        assert {board.url for board in bench.boards.values()} == set(server.urls.values())
+        result = bench.acquire(3, out_path=tmp_path / "r.h5")
+    assert result.ok and result.frames == 3 and result.invalid_frames == 0
+    _assert_scene_found(cfg, result.targets_last_frame, 2, result.frame_duration_s)
+    assert server.returncode == 0  # closing the bench stopped the child cleanly
+
+
+_ORPHAN_PARENT = """
+import sys, time
+from benchutil import config_with
+from hil.mockprocess import MockServerProcess
+server = MockServerProcess(config_with())
+print(server.pid, flush=True)
+time.sleep(120)
+"""
+
+
+def _exited(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+    return state in ("Z", "X")  # a zombie has exited; its reaper is not ours
+
+
+def test_the_mock_server_does_not_outlive_a_killed_parent():
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
+    parent = subprocess.Popen([sys.executable, "-c", _ORPHAN_PARENT], stdout=subprocess.PIPE, cwd=ROOT, env=env)
+    try:
+        line = parent.stdout.readline()
+        assert line.strip(), "the parent did not start its mock server"
+        child = int(line)
+        assert not _exited(child)
+    finally:
+        parent.kill()  # SIGKILL: no clean-up code of the parent runs
+        parent.communicate()
+    deadline = time.monotonic() + 15.0
+    while not _exited(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if not _exited(child):
+        os.kill(child, signal.SIGKILL)
+        pytest.fail(f"mock server {child} still running 15 s after its parent was killed")

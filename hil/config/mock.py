@@ -15,7 +15,10 @@ from typing import Any, ClassVar
 from hil.config._reader import TableReader, plain
 from hil.config.faults import BoardFaults, read_faults
 
-__all__ = ["VCO_DEFAULTS", "MockTarget", "MockSection"]
+__all__ = ["VCO_DEFAULTS", "MOCK_PROCESSES", "MockTarget", "MockSection"]
+
+#: ``[mock] process``: the mock boards in the host's process, or in a server process of their own.
+MOCK_PROCESSES = ("inline", "separate")
 
 VCO_DEFAULTS: Mapping[str, float] = MappingProxyType({
     "f_min_hz": 76.0e9,
@@ -82,10 +85,14 @@ class MockSection:
         Point reflectors of the scene (may be empty).
     faults : Mapping[str, BoardFaults]
         ``[mock.faults.<board>]``: seeded link faults per board (absent = none).
+    process : {"inline", "separate"}
+        Where the mock boards and the RF world run: threads of the host's process, or a
+        ``hil mock serve`` child process whose boards are all reached over TCP
+        (``socket://`` URLs, whatever ``[links]`` says).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "realtime", "vco",
-                                            "targets", "faults")
+                                            "targets", "faults", "process")
 
     seed: int = 1
     noise_rms: float = 1e-3
@@ -95,6 +102,7 @@ class MockSection:
     vco: Mapping[str, float] = field(default_factory=lambda: MappingProxyType(dict(VCO_DEFAULTS)))
     targets: tuple[MockTarget, ...] = ()
     faults: Mapping[str, BoardFaults] = field(default_factory=lambda: MappingProxyType({}))
+    process: str = "inline"
 
     @classmethod
     def from_table(cls, data: Any) -> MockSection:
@@ -108,7 +116,8 @@ class MockSection:
                    realtime=t.boolean("realtime", cls.realtime),
                    vco=_vco(t.table("vco", VCO_DEFAULTS)),
                    targets=targets,
-                   faults=read_faults(t))
+                   faults=read_faults(t),
+                   process=t.string("process", cls.process, choices=MOCK_PROCESSES))
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved table (VCO defaults filled in, targets as an array of tables)."""
