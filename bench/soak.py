@@ -64,7 +64,7 @@ def soak_config(n_frames: int):
     d["calibration"] = {"mode": "linear", "f_min_hz": 76.0e9, "f_max_hz": 77.0e9}
     d["timing"]["block_samples"] = 512
     d["bench"].update({"stall_timeout_s": 0.5, "reconnect_s": 10.0})
-    d["mock"].update({"realtime": False, "noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET], "faults": {
+    d["mock"].update({"process": "inline", "realtime": False, "noise_rms": 0.0, "ideal_vco": True, "targets": [TARGET], "faults": {
         "adc": {**ADC_FAULTS, "unplug_after_frames": max(1, n_frames // 2), "replug_after_s": 0.3},
         "modulator": FOLLOWER_FAULTS, "switch": FOLLOWER_FAULTS}})
     return load_config_text(tomli_w.dumps(d), source="bench/soak.py")

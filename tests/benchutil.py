@@ -25,9 +25,14 @@ def config_with(**sections: dict[str, Any]):
     The mock runs unpaced (``mock.realtime = false``) unless the caller sets it: a test of
     content must not depend on how fast the machine is. Tests of real-time behaviour pass
     ``mock={"realtime": True}`` and control their own load.
+
+    The mock bench runs inline (``mock.process = "inline"``, not the default "separate")
+    unless the caller sets it: on the ``[links]`` kinds (pty, USB backend, CAN virtual bus),
+    with ``bench.mock`` the in-process :class:`~mocks.bench.MockBench` tests reach into.
     """
     d = copy.deepcopy(default_config_dict())
     d.setdefault("mock", {})["realtime"] = False
+    d["mock"]["process"] = "inline"
     for name, values in sections.items():
         d.setdefault(name, {})
         d[name].update(values)

@@ -18,7 +18,7 @@ from hil.config.faults import BoardFaults, read_faults
 __all__ = ["VCO_DEFAULTS", "MOCK_PROCESSES", "MockTarget", "MockSection"]
 
 #: ``[mock] process``: the mock boards in the host's process, or in a server process of their own.
-MOCK_PROCESSES = ("inline", "separate")
+MOCK_PROCESSES = ("separate", "inline")
 
 VCO_DEFAULTS: Mapping[str, float] = MappingProxyType({
     "f_min_hz": 76.0e9,
@@ -85,10 +85,10 @@ class MockSection:
         Point reflectors of the scene (may be empty).
     faults : Mapping[str, BoardFaults]
         ``[mock.faults.<board>]``: seeded link faults per board (absent = none).
-    process : {"inline", "separate"}
-        Where the mock boards and the RF world run: threads of the host's process, or a
-        ``hil mock serve`` child process whose boards are all reached over TCP
-        (``socket://`` URLs, whatever ``[links]`` says).
+    process : {"separate", "inline"}
+        Where the mock boards and the RF world run: a ``hil mock serve`` child process
+        whose boards are all reached over TCP (``socket://`` URLs, whatever ``[links]``
+        says; the default), or threads of the host's process on the ``[links]`` kinds.
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "realtime", "vco",
@@ -102,7 +102,7 @@ class MockSection:
     vco: Mapping[str, float] = field(default_factory=lambda: MappingProxyType(dict(VCO_DEFAULTS)))
     targets: tuple[MockTarget, ...] = ()
     faults: Mapping[str, BoardFaults] = field(default_factory=lambda: MappingProxyType({}))
-    process: str = "inline"
+    process: str = "separate"
 
     @classmethod
     def from_table(cls, data: Any) -> MockSection:
