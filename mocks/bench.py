@@ -130,6 +130,8 @@ class MockBench:
             # (a pty and ISO-TP deliver what is in flight anyway).
             board.extra.wait_in_drained(timeout_s=1.0)
             board.extra.unplug()
+        if board.kind == "tcp":
+            board.extra.unplug()  # the connection drops, as when a serial-over-TCP adapter loses power
         if replug_after_s > 0:
             timer = threading.Timer(replug_after_s, self.replug, args=(name,))
             timer.daemon = True
@@ -144,7 +146,7 @@ class MockBench:
         self._unplugged.discard(name)
         board = self.served[name]
         log.info("mock bench: %s plugged back in (%s)", name, board.url)
-        if board.kind == "usb":
+        if board.kind in ("usb", "tcp"):
             board.extra.replug()
         board.runner.detached = False
 

@@ -16,6 +16,7 @@ import tomli_w
 
 from benchutil import config_with, default_config_dict
 from drivers.client import Client
+from drivers.errors import LinkError
 from drivers.links import open_link
 from firmware_protocol.messages import BoardKind, PingRequest
 from hil.bench import Bench
@@ -92,6 +93,29 @@ def test_tcp_board_serves_one_host_at_a_time_and_again_after_a_reconnect(tcp_boa
     finally:
         again.close()
     assert end.connections == 2
+
+
+def test_an_unplugged_tcp_board_drops_its_host_and_refuses_it_until_replugged(tcp_board):
+    end = tcp_board.extra
+    link = open_link(tcp_board.url)
+    try:
+        deadline = time.monotonic() + 5.0
+        while not end.connected and time.monotonic() < deadline:
+            time.sleep(0.01)
+        end.unplug()
+        with pytest.raises(LinkError, match="socket disconnected"):
+            link.read(5.0)  # the host sees its link fail, as a USB host sees ENODEV
+    finally:
+        link.close()
+    with socket.create_connection(end.address, timeout=5.0) as host:
+        host.settimeout(5.0)
+        assert host.recv(1) == b""  # still unplugged: closed at once
+    end.replug()
+    client = Client(open_link(tcp_board.url), timeout=2.0, retries=1)
+    try:
+        assert client.connect().serial == "TCP-1"
+    finally:
+        client.close()
 
 
 def test_bytes_sent_with_no_host_connected_are_lost_not_waited_for(tcp_board):

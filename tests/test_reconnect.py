@@ -12,7 +12,7 @@ from hil.recording import open_recording
 TARGET = {"range_m": 12.0, "velocity_mps": 0.0, "azimuth_deg": 0.0, "amplitude": 0.2}
 
 
-@pytest.mark.parametrize("adc_link", ["usb", "serial", "can"])
+@pytest.mark.parametrize("adc_link", ["usb", "serial", "can", "tcp"])
 def test_an_adc_unplugged_and_replugged_mid_run_completes_the_run(tmp_path, adc_link):
     cfg = config_with(
         links={"adc": adc_link}, waveform={"chirps": 8}, bench={"stall_timeout_s": 0.3, "reconnect_s": 10.0},

@@ -65,6 +65,7 @@ class TcpDeviceEnd(DeviceByteEnd):
         self._conn: socket.socket | None = None
         self._conn_lock = threading.Lock()  # the reader swaps connections while writers send
         self._closed = False
+        self._unplugged = False
         self.connections = 0
         self.refused = 0
 
@@ -115,6 +116,9 @@ class TcpDeviceEnd(DeviceByteEnd):
             conn, peer = self._listener.accept()
         except (BlockingIOError, OSError):
             return
+        if self._unplugged:
+            conn.close()  # the board is off its network: the host's open fails on first read
+            return
         current = self._conn
         if current is not None and not self._alive(current):
             self._drop(current)
@@ -156,6 +160,18 @@ class TcpDeviceEnd(DeviceByteEnd):
             conn.close()
         except OSError:
             pass
+
+    def unplug(self) -> None:
+        """Pull the cable: the host's connection drops (its reads fail) and new ones are
+        closed at once until :meth:`replug`. What was sent before still reaches the host."""
+        self._unplugged = True
+        conn = self._conn
+        if conn is not None:
+            self._drop(conn)
+
+    def replug(self) -> None:
+        """Plug the cable back in: the next host connection is served."""
+        self._unplugged = False
 
     # ------------------------------------------------------------------ board -> host
     def write(self, data: bytes) -> bool:
