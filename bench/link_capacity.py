@@ -13,7 +13,7 @@ serial and USB, 2036 on CAN FD with 8 KiB ISO-TP packets).
 Prints one line per link, then one JSON object on its last line: ``<kind>_sample_MBps``
 (sample bytes, 1e6 B/s, received intact by the host) and ``<kind>_blocks``.
 
-Usage: ``python bench/link_capacity.py [--seconds 3] [--kinds serial,usb,can]``
+Usage: ``python bench/link_capacity.py [--seconds 3] [--kinds serial,usb,can,tcp]``
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from firmware_protocol.messages import SampleFormat, StreamBlock
 
 #: Blocks in flight beyond what the host has decoded (well inside the USB FIFO's 4 MiB).
 WINDOW = 8
-BLOCK_SAMPLES = {"serial": 8192, "usb": 8192, "can": 2036}
+BLOCK_SAMPLES = {"serial": 8192, "usb": 8192, "can": 2036, "tcp": 16375}
 
 
 def _frames(n_samples: int, count: int) -> list:
@@ -49,6 +49,28 @@ def _stand_in(kind: str):
 
         end = PtyDeviceEnd()
         return (lambda f: end.write(encode_stream(f))), end.url, {}, end.close
+    if kind == "tcp":
+        from mocks.phy.tcp_end import TcpDeviceEnd
+
+        end = TcpDeviceEnd()
+        done = threading.Event()
+
+        def serve() -> None:  # the board's runner accepts the host in read(); so does this
+            while not done.is_set():
+                end.read(0.05)
+
+        threading.Thread(target=serve, daemon=True).start()
+
+        def send(f) -> None:
+            while not end.connected and not done.is_set():
+                time.sleep(0.001)
+            end.write(encode_stream(f))
+
+        def close() -> None:
+            done.set()
+            end.close()
+
+        return send, end.url, {}, close
     if kind == "usb":
         from mocks.phy.usb_backend import MockUsbBackend, MockUsbDevice
 
@@ -122,7 +144,7 @@ def measure(kind: str, seconds: float) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
-    parser.add_argument("--kinds", default="serial,usb,can")
+    parser.add_argument("--kinds", default="serial,usb,can,tcp")
     args = parser.parse_args()
     out: dict[str, float] = {}
     for kind in args.kinds.split(","):

@@ -110,8 +110,12 @@ def check_boards(config: Any) -> None:
     check_switch_settling(ticks, sw_info.settle_time_s, source=str(src))  # type: ignore[arg-type]
 
 
-def start_mock_bench(config: Any):
-    """The full mock bench (boards on a shared tick, RF world) described by ``config.mock``."""
+def start_mock_bench(config: Any, *, kinds: dict[str, str] | None = None, ports: dict[str, int] | None = None):
+    """The full mock bench (boards on a shared tick, RF world) described by ``config.mock``.
+
+    ``kinds`` (board -> link kind) replaces ``config.links`` (``hil mock serve`` puts every
+    board on "tcp"); ``ports`` gives "tcp" boards their port on 127.0.0.1 (default: free ports).
+    """
     from mocks.bench import MockBench, MockScene
     from mocks.rf import PointTarget
 
@@ -123,9 +127,9 @@ def start_mock_bench(config: Any):
         adc_bits=m.adc_bits, vco=dict(m.vco), realtime=m.realtime,
         faults={name: f.as_dict() for name, f in m.faults.items() if f.enabled},
     )
-    links = {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
+    links = kinds or {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
     try:
-        return MockBench(scene, links)
+        return MockBench(scene, links, ports=ports)
     except RfModelError as exc:
         # The world is built before any board is served: still nothing started.
         raise ConfigError(f"[mock] (in {config.source}): the simulated world refuses the scene: {exc}") from exc

@@ -60,9 +60,14 @@ CAN_DEFAULT_BITRATE = 1_000_000
 #: Default serial baud rate (drivers.links.open_link's default).
 SERIAL_DEFAULT_BAUD = 921_600
 #: Measured sample throughput of the mock stand-ins, bytes/s (bench/link_capacity.py).
-MOCK_LINK_BYTES_PER_S = {"serial": 38e6, "usb": 300e6, "can": 2.0e6}
+MOCK_LINK_BYTES_PER_S = {"serial": 38e6, "usb": 300e6, "can": 2.0e6, "tcp": 150e6}
 
-_MOCK_NAMES = {"serial": "a pty", "usb": "the mock pyusb backend", "can": "ISO-TP on the virtual CAN FD bus"}
+_MOCK_NAMES = {"serial": "a pty", "usb": "the mock pyusb backend", "can": "ISO-TP on the virtual CAN FD bus",
+               "tcp": "a loopback TCP socket"}
+
+#: socket:// on hardware: a board (or the mock server of another machine) behind
+#: 100BASE-TX Ethernet, 12.5 MB/s raw; nominal, the framing overhead is small.
+SOCKET_BYTES_PER_S = 12.5e6
 
 
 @dataclass(frozen=True)
@@ -129,6 +134,8 @@ def link_capacity(link: str, *, mock: bool) -> LinkBudget:
         return LinkBudget(baud / 10, f"serial 8N1 at {baud} baud")
     if scheme == "usb":
         return LinkBudget(USB2_HS_BULK_BYTES_PER_S, "USB 2.0 high-speed bulk maximum")
+    if scheme == "socket":
+        return LinkBudget(SOCKET_BYTES_PER_S, "TCP socket, nominal 100 Mbit/s Ethernet")
     return _can_capacity(params)
 
 
@@ -143,5 +150,7 @@ def check_adc_rate(cfg: Any, *, samples_per_frame: int, ticks_per_frame: int) ->
         return None
     rate = adc_data_rate(samples_per_frame=samples_per_frame, ticks_per_frame=ticks_per_frame,
                          sample_rate_hz=cfg.timing.sample_rate_hz, frame_interval_s=cfg.bench.frame_interval_s)
-    capacity = link_capacity(cfg.links.adc, mock=mock)
+    # A mock bench in its own process serves every board on loopback TCP, whatever [links] says.
+    kind = "tcp" if mock and getattr(cfg.mock, "process", "inline") == "separate" else cfg.links.adc
+    capacity = link_capacity(kind, mock=mock)
     return (rate, capacity) if rate.bytes_per_s > capacity.bytes_per_s else None
