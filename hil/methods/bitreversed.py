@@ -17,6 +17,7 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
+from hil.processing.range import check_iq
 from hil.processing import ProcessingPlan, RangeProfile, make_targets
 from hil.processing.doppler import coupling_s, element_doppler
 from hil.processing.radix2 import bit_reverse_permutation, fft_bitreversed_input
@@ -116,8 +117,7 @@ class BitReversedPlan(ProcessingPlan):
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame (as :meth:`ProcessingPlan.process`; velocity from the sweeps)."""
         x = np.asarray(iq)
-        if x.ndim != 1 or x.size != self.schedule.n_samples:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         rp = self.range_plan
         np.multiply(x.reshape(rp.n_chirps, rp.n_fft), self._arrival_window, out=self._spectrum)
         spectrum = fft_bitreversed_input(self._spectrum, overwrite_x=True)

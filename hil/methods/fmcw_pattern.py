@@ -18,9 +18,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from hil.errors import ConfigError
 from hil.methods import register_method
 from hil.methods.two_period import TwoLookPlan
+from hil.processing.range import check_iq
 from hil.processing import Cfar, RangeProfile, make_targets
 from hil.processing.twolook import solve_two_looks
 from hil.schedule.pn import pn_order
@@ -150,8 +150,7 @@ class PatternPlan(TwoLookPlan):
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame: paired peaks with ``range_m`` and ``velocity_mps``."""
         x = np.asarray(iq)
-        if x.ndim != 1:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         rp = self.range_plan
         det = self.detector
         spectrum = rp.spectrum(x, out=self._spectrum)

@@ -16,7 +16,7 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.processing import ProcessingPlan, RangeProfile, make_targets
+from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import DopplerPlan, peak_offset, unfold
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
@@ -133,14 +133,7 @@ class FmcwPlan(ProcessingPlan):
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame (see :meth:`ProcessingPlan.process`); ``velocity_mps`` filled in."""
-        x = np.asarray(iq)
-        if x.ndim != 1:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
-        spectrum = self.range_plan.spectrum(x, out=self._spectrum)
-        power = self.detector.integrate(spectrum)
-        found = self.detector.peaks(power)
-        self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power,
-                                         self.detector.cfar.threshold)
+        spectrum, power, found = self._range_stage(iq, frame_index)
         velocity = self._velocity(spectrum, found.bin)
         range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s
         return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)

@@ -16,7 +16,7 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.processing import ProcessingPlan, RangeProfile, make_targets
+from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import coupling_s
 from hil.constants import C
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
@@ -115,14 +115,8 @@ class TwoLookPlan(ProcessingPlan):
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
-        x = np.asarray(iq)
-        if x.ndim != 1:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
         rp = self.range_plan
-        spectrum = rp.spectrum(x, out=self._spectrum)
-        power = self.detector.integrate(spectrum)
-        found = self.detector.peaks(power)
-        self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
+        spectrum, power, found = self._range_stage(iq, frame_index)
         if found.bin.size == 0:
             return make_targets(int(frame_index), found.range_m, found.power_db, velocity_mps=found.range_m)
         cols = (found.bin[:, None] + np.arange(-2, 3)) % rp.n_fft

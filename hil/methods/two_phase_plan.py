@@ -35,7 +35,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing import angle
 from hil.processing.detect import Detector
-from hil.processing.range import WindowKernel
+from hil.processing.range import WindowKernel, check_iq
 from hil.processing.targets import RangeProfile, make_targets
 from hil.schedule.types import Schedule
 from hil.schedule.waveforms import waveform_from_dict
@@ -309,8 +309,7 @@ class TwoPhasePlan:
             Default: ``[v_min, v_max]`` of the waveform for every detection.
         """
         x = np.asarray(iq)
-        if x.ndim != 1 or x.size != self.schedule.n_samples:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
+        check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         x = x.astype(np.complex64, copy=False)
         up = self._side(x, self._up, self._phase_up, self._t_up, 1.0)
         dn = self._side(x, self._dn, self._phase_dn, self._t_dn, -1.0) if self._dn.size else None

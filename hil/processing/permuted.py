@@ -17,7 +17,7 @@ from hil.errors import ConfigError
 from hil.processing.doppler import coupling_s, element_doppler
 from hil.processing.rearrange import rearrangement_index
 from hil.processing.spurs import velocity_and_motion_sidelobes
-from hil.processing.targets import ProcessingPlan, RangeProfile, make_targets
+from hil.processing.targets import ProcessingPlan, make_targets
 from hil.schedule.types import Schedule
 
 __all__ = ["PermutedSweepPlan"]
@@ -64,14 +64,8 @@ class PermutedSweepPlan(ProcessingPlan):
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
         """Process one frame; ``velocity_mps`` from the sweep-to-sweep phase (NaN with one sweep per element)."""
-        x = np.asarray(iq)
-        if x.ndim != 1:
-            raise ConfigError(f"frame {frame_index}: iq has shape {x.shape}, expected ({self.schedule.n_samples},)")
         rp = self.range_plan
-        spectrum = rp.spectrum(x, out=self._spectrum)
-        power = self.detector.integrate(spectrum)
-        found = self.detector.peaks(power)
-        self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
+        spectrum, power, found = self._range_stage(iq, frame_index)
         found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
         range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s
         return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)

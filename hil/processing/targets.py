@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from hil.errors import ConfigError
 from hil.processing.detect import Detector
 from hil.processing.range import RangePlan, check_iq
 from hil.schedule.types import Schedule
@@ -146,6 +145,15 @@ class ProcessingPlan:
         InputError
             If ``iq`` is not complex or not of shape ``(n_samples,)``.
         """
+        _, _, found = self._range_stage(iq, frame_index)
+        return make_targets(int(frame_index), found.range_m, found.power_db)
+
+    def _range_stage(self, iq: ArrayLike, frame_index: int):
+        """Check ``iq``, range FFT, integrate, detect; keep :attr:`last_profile`.
+
+        The first stage of every method built on this plan. Returns ``(spectrum, power,
+        detections)``; raises :class:`~hil.errors.InputError` for real or mis-shaped I/Q.
+        """
         x = np.asarray(iq)
         check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         spectrum = self.range_plan.spectrum(x, out=self._spectrum)
@@ -153,4 +161,4 @@ class ProcessingPlan:
         found = self.detector.peaks(power)
         self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power,
                                          self.detector.cfar.threshold)
-        return make_targets(int(frame_index), found.range_m, found.power_db)
+        return spectrum, power, found
