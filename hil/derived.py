@@ -206,7 +206,9 @@ class Quantity:
 def derive(cfg: BenchConfig) -> list[Quantity]:
     """Every derived quantity of ``cfg``, in display order."""
     v_max = unambiguous_velocity_mps(cfg)
-    adc_link = cfg.links.adc.split("://", 1)[0]  # mock: the kind; hardware: the URL's scheme
+    from hil.config.rates import adc_link as _adc_link
+
+    adc_link = _adc_link(cfg).split("://", 1)[0]  # mock: the kind; hardware: the URL's scheme
     rows = [
         Quantity("samples_per_chirp", "samples per chirp/sweep N", samples_per_chirp(cfg), "", "from the tick plan"),
         Quantity("sweep_step_hz", "frequency step df", sweep_step_hz(cfg), "Hz", "between range-FFT inputs"),
@@ -226,8 +228,18 @@ def derive(cfg: BenchConfig) -> list[Quantity]:
                  "4 B/sample x n_samples / frame period"),
         Quantity("adc_wire_rate_bps", "ADC stream with framing", adc_wire_rate_bps(cfg), "B/s",
                  f"blocks of {cfg.timing.block_samples} samples, COBS"),
+        Quantity("adc_link_capacity_bps", "ADC link capacity", adc_link_capacity(cfg).bytes_per_s, "B/s",
+                 adc_link_capacity(cfg).how),
     ]
     return rows
+
+
+def adc_link_capacity(cfg: BenchConfig):
+    """What the ADC's link carries (:func:`hil.config.rates.link_capacity`; a mock bench in its
+    own process serves every board on loopback TCP)."""
+    from hil.config.rates import adc_link, link_capacity
+
+    return link_capacity(adc_link(cfg), mock=cfg.bench.is_mock)
 
 
 def format_derived(quantities: list[Quantity], *, prefix: str = "") -> str:

@@ -34,3 +34,21 @@ def test_the_fmcw_bench_rate_is_4_bytes_per_sample_over_one_frame():
 ])
 def test_hardware_link_capacities_are_the_nominal_figures(url, expected):
     assert link_capacity(url, mock=False).bytes_per_s == pytest.approx(expected, rel=1e-12)
+
+
+def test_config_show_states_the_adc_link_capacity_next_to_its_rate(capsys):
+    from hil import derived
+    from hil.cli import main
+
+    # The built-in default runs its mock boards in their own process: every board on loopback TCP.
+    cfg = load_config()
+    assert derived.adc_link_capacity(cfg).bytes_per_s == link_capacity("tcp", mock=True).bytes_per_s
+    # A hardware serial link carries baud / 10 bytes/s (8N1).
+    hw = load_config(str(FMCW_BENCH), overrides=['bench.mode="hardware"', 'links.modulator="serial:///dev/ttyACM0"',
+                                                  'links.switch="can://socketcan/can0?tx=0x610&rx=0x611"',
+                                                  'links.adc="serial:///dev/ttyACM1?baud=3000000"',
+                                                  "bench.allow_overflow=true"])
+    assert derived.adc_link_capacity(hw).bytes_per_s == pytest.approx(3_000_000 / 10)
+    assert main(["config", "show"]) == 0
+    out = capsys.readouterr().out
+    assert "ADC link capacity" in out and "ADC sample data (tcp link)" in out

@@ -139,6 +139,14 @@ def link_capacity(link: str, *, mock: bool) -> LinkBudget:
     return _can_capacity(params)
 
 
+def adc_link(cfg: Any) -> str:
+    """The ADC's link: its URL (hardware) or mock link kind; a mock bench in its own process
+    serves every board on loopback TCP, whatever ``[links]`` says."""
+    if cfg.bench.is_mock and cfg.mock.process == "separate":
+        return "tcp"
+    return cfg.links.adc
+
+
 def check_adc_rate(cfg: Any, *, samples_per_frame: int, ticks_per_frame: int) -> tuple[LinkBudget, LinkBudget] | None:
     """The ADC's (data rate, link capacity) if the rate exceeds the capacity, else ``None``.
 
@@ -150,7 +158,5 @@ def check_adc_rate(cfg: Any, *, samples_per_frame: int, ticks_per_frame: int) ->
         return None
     rate = adc_data_rate(samples_per_frame=samples_per_frame, ticks_per_frame=ticks_per_frame,
                          sample_rate_hz=cfg.timing.sample_rate_hz, frame_interval_s=cfg.bench.frame_interval_s)
-    # A mock bench in its own process serves every board on loopback TCP, whatever [links] says.
-    kind = "tcp" if mock and getattr(cfg.mock, "process", "inline") == "separate" else cfg.links.adc
-    capacity = link_capacity(kind, mock=mock)
+    capacity = link_capacity(adc_link(cfg), mock=mock)
     return (rate, capacity) if rate.bytes_per_s > capacity.bytes_per_s else None
