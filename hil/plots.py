@@ -6,7 +6,10 @@
   and the recorded detections, recomputed from the recorded I/Q and schedule (offline
   reprocessing), so it shows exactly what the processing saw;
 * ``*_targets.png``: the targets' range against time, and their radial velocity and
-  azimuth where the method measures them (not NaN), coloured by power;
+  azimuth where the method measures them (not NaN), coloured by track ID (the
+  project's one tracker, :func:`track_ids`), marker size by power;
+* ``*_range_azimuth.png`` (methods that measure azimuth): the targets seen from above in
+  vehicle axes, the frame's and, faintly, every frame's;
 * ``*_iq.png``: one frame's first chirp/sweep, I and Q with the commanded frequency;
 * ``*_spectra.png`` (methods with directional spectra, ``two_phase``): the two
   measurement phases' spectra of each detected range cell;
@@ -97,8 +100,23 @@ def fig_range_profile(rec: Recording, frame: int) -> Figure:
     return fig
 
 
+def track_ids(rec: Recording) -> np.ndarray:
+    """Track ID of each of ``rec.targets`` (-1: untracked), from the project's one tracker
+    (:class:`hil.tracking.Tracker`) run over the recorded frames in order."""
+    from hil.tracking import Tracker
+
+    t = rec.targets
+    ids = np.full(len(t), -1, dtype=np.int64)
+    tracker = Tracker()
+    for k in np.unique(t["frame"]):
+        rows = np.flatnonzero(t["frame"] == k)
+        ids[rows] = tracker.update(t[rows], float(rec.t0_s[k]))
+    return ids
+
+
 def fig_targets_over_time(rec: Recording) -> Figure:
-    """Range, and velocity / azimuth where measured, of every target against frame start time."""
+    """Range, and velocity / azimuth where measured, of every target against frame start
+    time, coloured by track ID (marker size by power)."""
     t = rec.targets
     panels = [("range_m", "range (m)")]
     for name, label in (("velocity_mps", "radial velocity (m/s, + receding)"), ("azimuth_deg", "azimuth (deg, + left)")):
@@ -108,10 +126,17 @@ def fig_targets_over_time(rec: Recording) -> Figure:
     axes = axes[:, 0]
     bad = np.flatnonzero(~rec.valid)
     times = rec.t0_s[t["frame"]] if len(t) else np.zeros(0)
+    ids = track_ids(rec) if len(t) else np.zeros(0, dtype=np.int64)
+    colours = plt.get_cmap("tab10")(np.where(ids >= 0, ids % 10, 0))
+    colours[ids < 0] = (0.6, 0.6, 0.6, 1.0)  # untracked: grey
+    sizes = 6 + 2 * np.clip(t["power_db"] + 60, 0, 60) / 3 if len(t) else None
     for ax, (name, label) in zip(axes, panels):
         if len(t):
-            sc = ax.scatter(times, t[name], c=t["power_db"], s=12, cmap="viridis")
-            fig.colorbar(sc, ax=ax, label="power (dBFS)")
+            ax.scatter(times, t[name], c=colours, s=sizes)
+            for track in np.unique(ids[ids >= 0])[:10]:  # label the tracks where they end
+                last = np.flatnonzero(ids == track)[-1]
+                ax.annotate(f"#{track}", (times[last], t[name][last]), fontsize=7, xytext=(3, 2),
+                            textcoords="offset points")
         else:
             ax.text(0.5, 0.5, "no targets", ha="center", transform=ax.transAxes)
         for k in bad:
@@ -119,7 +144,36 @@ def fig_targets_over_time(rec: Recording) -> Figure:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("frame start (s)")
-    axes[0].set_title(_title(rec, f"targets over time, frames 0-{rec.n_frames - 1} ({len(bad)} invalid, in red)"))
+    axes[0].set_title(_title(rec, f"targets over time, frames 0-{rec.n_frames - 1} ({len(bad)} invalid, in red)")
+                      + "\ncolour: track ID (hil.tracking), marker size: power")
+    fig.tight_layout()
+    return fig
+
+
+def fig_range_azimuth(rec: Recording, frame: int) -> Figure | None:
+    """Map of the targets seen from above, vehicle axes (longitudinal x forward, lateral y
+    left, ``x = R cos(az)``, ``y = R sin(az)``): the frame's targets, and every frame's
+    faintly; ``None`` for a method that measures no azimuth."""
+    t = rec.targets
+    if not len(t) or not np.isfinite(t["azimuth_deg"]).any():
+        return None
+    az = np.radians(t["azimuth_deg"])
+    x, y = t["range_m"] * np.cos(az), t["range_m"] * np.sin(az)
+    k = frame % rec.n_frames
+    now = t["frame"] == k
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.scatter(y, x, s=6, color="0.75", label="all frames")
+    ax.scatter(y[now], x[now], s=40, color="C3", label=f"frame {k}")
+    for xi, yi, v in zip(x[now], y[now], t["velocity_mps"][now]):
+        text = f"{np.hypot(xi, yi):.1f} m" + ("" if not np.isfinite(v) else f", {v:+.1f} m/s")
+        ax.annotate(text, (yi, xi), fontsize=8, xytext=(4, 4), textcoords="offset points")
+    lim = 1.1 * max(float(np.max(np.hypot(x, y))), 1.0)
+    ax.plot([0], [0], "k^", ms=8, label="radar")
+    ax.set(xlim=(lim / 2, -lim / 2), ylim=(0, lim), xlabel="lateral y (m, + left; left drawn on the left)",
+           ylabel="longitudinal x (m)", title=_title(rec, "range-azimuth map", frame))
+    ax.set_aspect("equal", adjustable="box")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -217,6 +271,7 @@ def figures(rec: Recording, frame: int = -1) -> dict[str, Figure]:
         "targets": lambda: fig_targets_over_time(rec),
         "iq": lambda: fig_frame_iq(rec, frame),
         "calibration": lambda: fig_calibration(rec),
+        "range_azimuth": lambda: fig_range_azimuth(rec, frame),
     }
     out = {}
     for name, make in makers.items():
