@@ -17,6 +17,14 @@ from hil.recording import open_recording
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
+@pytest.fixture(autouse=True)
+def close_figures():
+    yield
+    import matplotlib.pyplot as plt
+
+    plt.close("all")  # figures() opens every figure of a recording
+
+
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     d = tomllib.loads((EXAMPLES / "two_phase.toml").read_text())
