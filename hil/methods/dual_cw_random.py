@@ -14,13 +14,11 @@ from __future__ import annotations
 import dataclasses
 from typing import ClassVar
 
-import numpy as np
 
-from hil.errors import ConfigError
 from hil.methods import register_method
 from hil.methods.dual_cw import dual_tick_plan
 from hil.processing.dualcw import DualCwPlan
-from hil.schedule.pn import pn_order
+from hil.schedule.pn import PseudoRandomOrder
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform
 
@@ -29,7 +27,7 @@ __all__ = ["DualCwRandom"]
 
 @register_waveform
 @dataclasses.dataclass(frozen=True)
-class DualCwRandom(Waveform):
+class DualCwRandom(PseudoRandomOrder, Waveform):
     """``dual_cw`` with the (lower, upper) pairs in a pseudo-random step order.
 
     Parameters
@@ -64,19 +62,7 @@ class DualCwRandom(Waveform):
         self._int("settle_ticks", 0)
         self._int("flyback_ticks", 0)
         self._int("element", 0, 255)
-        self._choice("code", ("m_sequence", "gold"))
-        self._int("lfsr_degree", 0, 20)
-        self._int("lfsr_seed", 1)
-        self._int("gold_shift", 0)
-        try:
-            self.order()
-        except ConfigError as exc:
-            raise self._fail("lfsr_degree", self.lfsr_degree, str(exc)) from None
-
-    def order(self) -> np.ndarray:
-        """Step index of each position (the stored pattern)."""
-        return pn_order(self.steps, code=self.code, degree=self.lfsr_degree, seed=self.lfsr_seed,
-                        shift=self.gold_shift)
+        self._check_order_fields()
 
     def tick_plan(self) -> TickPlan:
         """Per-tick plan of one frame (see :func:`hil.methods.dual_cw.dual_tick_plan`)."""

@@ -14,10 +14,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from hil.errors import ConfigError
 from hil.methods import register_method
 from hil.processing.permuted import PermutedSweepPlan
-from hil.schedule.pn import pn_order
+from hil.schedule.pn import PseudoRandomOrder
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
@@ -26,7 +25,7 @@ __all__ = ["PnStepped", "plan"]
 
 @register_waveform
 @dataclasses.dataclass(frozen=True)
-class PnStepped(Waveform):
+class PnStepped(PseudoRandomOrder, Waveform):
     """Stepped-frequency sweep whose steps are sent in a pseudo-random order.
 
     Position ``p`` of each sweep sends step ``order[p]`` (frequency ``f_start_hz +
@@ -70,19 +69,7 @@ class PnStepped(Waveform):
         self._int("sweeps", 1)
         self._int("settle_ticks", 0)
         self._elements()
-        self._choice("code", ("m_sequence", "gold"))
-        self._int("lfsr_degree", 0, 20)
-        self._int("lfsr_seed", 1)
-        self._int("gold_shift", 0)
-        try:
-            self.order()
-        except ConfigError as exc:
-            raise self._fail("lfsr_degree", self.lfsr_degree, str(exc)) from None
-
-    def order(self) -> np.ndarray:
-        """The stored pattern: step index sent at each position of a sweep."""
-        return pn_order(self.steps, code=self.code, degree=self.lfsr_degree, seed=self.lfsr_seed,
-                        shift=self.gold_shift)
+        self._check_order_fields()
 
     def tick_plan(self) -> TickPlan:
         """Per-tick plan of one frame (see the class docstring for the layout)."""

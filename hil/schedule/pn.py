@@ -19,7 +19,7 @@ import numpy as np
 
 from hil.errors import ConfigError
 
-__all__ = ["primitive_taps", "m_sequence", "gold_sequence", "step_order", "pn_order"]
+__all__ = ["primitive_taps", "m_sequence", "gold_sequence", "step_order", "pn_order", "PseudoRandomOrder"]
 
 _MAX_DEGREE = 20
 
@@ -131,3 +131,25 @@ def pn_order(n: int, *, code: str = "m_sequence", degree: int = 0, seed: int = 1
     else:
         raise ConfigError(f"code = {code!r} must be 'm_sequence' or 'gold'")
     return step_order(bits, degree, n)
+
+
+class PseudoRandomOrder:
+    """Mixin of the waveform kinds whose steps go out in an LFSR order (``pn_stepped``,
+    ``dual_cw_random``): their fields ``steps``, ``code``, ``lfsr_degree``, ``lfsr_seed``
+    and ``gold_shift`` are checked and turned into the stored pattern here, once."""
+
+    def _check_order_fields(self) -> None:
+        """Validate the order's fields (call from ``__post_init__`` after ``steps``)."""
+        self._choice("code", ("m_sequence", "gold"))  # type: ignore[attr-defined]
+        self._int("lfsr_degree", 0, 20)  # type: ignore[attr-defined]
+        self._int("lfsr_seed", 1)  # type: ignore[attr-defined]
+        self._int("gold_shift", 0)  # type: ignore[attr-defined]
+        try:
+            self.order()
+        except ConfigError as exc:
+            raise self._fail("lfsr_degree", self.lfsr_degree, str(exc)) from None  # type: ignore[attr-defined]
+
+    def order(self) -> np.ndarray:
+        """The stored pattern: step index sent at each position of a sweep."""
+        return pn_order(self.steps, code=self.code, degree=self.lfsr_degree,  # type: ignore[attr-defined]
+                        seed=self.lfsr_seed, shift=self.gold_shift)  # type: ignore[attr-defined]
