@@ -110,11 +110,13 @@ def check_boards(config: Any) -> None:
     check_switch_settling(ticks, sw_info.settle_time_s, source=str(src))  # type: ignore[arg-type]
 
 
-def start_mock_bench(config: Any, *, kinds: dict[str, str] | None = None, ports: dict[str, int] | None = None):
+def start_mock_bench(config: Any, *, kinds: dict[str, str] | None = None, ports: dict[str, int] | None = None,
+                     can_fd: bool = True):
     """The full mock bench (boards on a shared tick, RF world) described by ``config.mock``.
 
     ``kinds`` (board -> link kind) replaces ``config.links`` (``hil mock serve`` puts every
-    board on "tcp"); ``ports`` gives "tcp" boards their port on 127.0.0.1 (default: free ports).
+    board on "tcp"); ``ports`` gives "tcp" boards their port on 127.0.0.1 (default: free ports);
+    ``can_fd = False`` puts "can" boards on classic CAN (a bus served through socketcand).
     """
     from mocks.bench import MockBench, MockScene
     from mocks.rf import PointTarget
@@ -129,7 +131,7 @@ def start_mock_bench(config: Any, *, kinds: dict[str, str] | None = None, ports:
     )
     links = kinds or {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}
     try:
-        return MockBench(scene, links, ports=ports)
+        return MockBench(scene, links, ports=ports, can_fd=can_fd)
     except RfModelError as exc:
         # The world is built before any board is served: still nothing started.
         raise ConfigError(f"[mock] (in {config.source}): the simulated world refuses the scene: {exc}") from exc

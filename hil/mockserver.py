@@ -6,6 +6,11 @@ pyserial's ``socket://127.0.0.1:PORT`` URL. A ``[bench] mode = "hardware"`` conf
 those URLs in ``[links]`` runs ``hil acquire`` across processes exactly as on real boards;
 ``[mock] process = "separate"`` (:mod:`hil.mockprocess`) starts one such server per bench.
 
+With ``socketcand_port`` (``hil mock serve --socketcand``) the RF switch is on ISO-TP on
+a classic CAN bus instead, served to other processes by a socketcand server
+(:mod:`hil.mockcan`); its line names a ``can://socketcand/...`` URL and one more line,
+``can-bus URL``, names the bus for the CAN output and for python-can tools.
+
 Standard output carries one line per board, ``NAME URL``, and nothing else, so a parent
 process can read the URLs; messages go to standard error.
 """
@@ -45,28 +50,54 @@ class MockServer:
     port_base : int
         0: free ports; otherwise the modulator listens on ``port_base``, the RF switch on
         ``port_base + 1`` and the ADC board on ``port_base + 2``.
+    socketcand_port : int, optional
+        Serve the RF switch on CAN through socketcand on this port (0: a free one).
     """
 
-    def __init__(self, config: Any, *, port_base: int = 0) -> None:
+    def __init__(self, config: Any, *, port_base: int = 0, socketcand_port: int | None = None) -> None:
         if port_base and not 1 <= port_base <= 65535 - len(BOARD_NAMES) + 1:
             raise MockServerError(f"--port {port_base}: the base port must be in 1..{65535 - len(BOARD_NAMES) + 1}"
                                   f" (the boards take {len(BOARD_NAMES)} consecutive ports)")
         from hil.mockbench import start_mock_bench
 
         ports = {name: port_base + i for i, name in enumerate(BOARD_NAMES)} if port_base else None
+        kinds = {name: "tcp" for name in BOARD_NAMES}
+        if socketcand_port is not None:
+            kinds["switch"] = "can"
         try:
-            self.bench = start_mock_bench(config, kinds={name: "tcp" for name in BOARD_NAMES}, ports=ports)
+            self.bench = start_mock_bench(config, kinds=kinds, ports=ports, can_fd=socketcand_port is None)
         except OSError as exc:
             where = f"ports {port_base}..{port_base + len(BOARD_NAMES) - 1}" if port_base else "free ports"
             raise MockServerError(f"cannot serve the mock boards on 127.0.0.1 ({where}): {exc}") from exc
+        self.can = None
+        if socketcand_port is not None:
+            from hil.mockcan import MockCanBus
+            from hil.socketcand import SocketcandError
+
+            try:
+                self.can = MockCanBus(self.bench.url("switch"), port=socketcand_port)
+            except SocketcandError as exc:
+                self.bench.close()
+                raise MockServerError(f"--socketcand {socketcand_port}: {exc}") from exc
 
     def urls(self) -> dict[str, str]:
-        """Board name -> ``socket://127.0.0.1:PORT``."""
-        return {name: self.bench.url(name) for name in BOARD_NAMES}
+        """Board name -> ``socket://127.0.0.1:PORT`` (the switch: ``can://socketcand/...`` if served so)."""
+        urls = {name: self.bench.url(name) for name in BOARD_NAMES}
+        if self.can is not None:
+            urls["switch"] = self.can.board_url()
+        return urls
+
+    def extra_lines(self) -> dict[str, str]:
+        """Further ``NAME URL`` lines: ``can-bus`` when the CAN bus is served through socketcand."""
+        return {"can-bus": self.can.bus_url()} if self.can is not None else {}
 
     def close(self) -> None:
-        """Stop every board (threads joined, sockets closed)."""
-        self.bench.close()
+        """Stop every board (threads joined, sockets closed) and the socketcand server."""
+        try:
+            if self.can is not None:
+                self.can.close()
+        finally:
+            self.bench.close()
 
     def __enter__(self) -> "MockServer":
         return self
@@ -76,7 +107,7 @@ class MockServer:
 
 
 def run_server(config: Any, *, port_base: int = 0, out: TextIO | None = None, exit_on_eof: bool = False,
-               stop: threading.Event | None = None) -> int:
+               stop: threading.Event | None = None, socketcand_port: int | None = None) -> int:
     """Serve the mock bench until SIGINT/SIGTERM, ``stop`` is set, or (``exit_on_eof``) stdin closes.
 
     Prints ``NAME URL`` per board on ``out`` (default stdout) and flushes it. Returns 0
@@ -87,8 +118,8 @@ def run_server(config: Any, *, port_base: int = 0, out: TextIO | None = None, ex
     stop = stop or threading.Event()
     restore = _install_stop_handlers(stop)
     try:
-        with MockServer(config, port_base=port_base) as server:
-            for name, url in server.urls().items():
+        with MockServer(config, port_base=port_base, socketcand_port=socketcand_port) as server:
+            for name, url in {**server.urls(), **server.extra_lines()}.items():
                 print(f"{name} {url}", file=out)
             out.flush()
             if not exit_on_eof:  # a parent holding the pipe reads the URLs; a person reads this
@@ -155,6 +186,6 @@ def read_board_urls(proc: subprocess.Popen, *, timeout_s: float = STARTUP_TIMEOU
             *lines, buf = buf.split(b"\n")
             for line in lines:
                 name, _, url = line.decode(errors="replace").strip().partition(" ")
-                if name in BOARD_NAMES and url.startswith("socket://"):
+                if name in BOARD_NAMES and url.startswith(("socket://", "can://socketcand/")):
                     urls[name] = url
     return urls

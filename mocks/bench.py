@@ -54,9 +54,12 @@ class MockBench:
         modulator on serial, switch on CAN, ADC board on USB.
     ports : mapping, optional
         Board name -> TCP port on 127.0.0.1 for a "tcp" link (default 0: a free port).
+    can_fd : bool
+        CAN FD on a "can" link (default); classic CAN for a bus served through socketcand.
     """
 
-    def __init__(self, scene: MockScene, links: Mapping[str, str], *, ports: Mapping[str, int] | None = None) -> None:
+    def __init__(self, scene: MockScene, links: Mapping[str, str], *, ports: Mapping[str, int] | None = None,
+                 can_fd: bool = True) -> None:
         for name in BOARD_NAMES:
             if links.get(name) not in LINK_KINDS:
                 raise ValueError(f"mock link for {name} is {links.get(name)!r}; expected one of {', '.join(LINK_KINDS)}")
@@ -83,7 +86,7 @@ class MockBench:
         try:
             for name, fw in (("modulator", self.modulator), ("switch", self.switch), ("adc", self.adc)):
                 board = serve(fw, links[name], role=name, usb_backend=usb_backend, can_channel=can_channel,
-                              port=(ports or {}).get(name, 0))
+                              can_fd=can_fd, port=(ports or {}).get(name, 0))
                 usb_backend = board.open_kwargs.get("usb_backend", usb_backend)
                 self.served[name] = board
         except BaseException:

@@ -6,12 +6,19 @@ URL                                                        link
 ``serial:///dev/ttyACM0?baud=921600``                      :class:`SerialLink` (pyserial)
 ``usb://1209:0001?serial=SN123&interface=0``               :class:`UsbLink` (pyusb)
 ``can://socketcan/can0?tx=0x600&rx=0x601&fd=1``            :class:`CanIsotpLink` (python-can + ISO-TP)
+``can://socketcand/can0?host=10.0.0.2&port=29536&tx=..``   :class:`CanIsotpLink` on a socketcand server's bus
 ``socket://127.0.0.1:40123``                               :class:`SerialLink` on pyserial's TCP handler
 =========================================================  ==========================
 
 ``socket://HOST:PORT`` is pyserial's own URL (a serial-over-TCP adapter, or
 ``hil mock serve``), passed to pyserial unchanged; ``serial://socket://HOST:PORT`` is the
 same link.
+
+``can://socketcand/CHANNEL?host=HOST&port=PORT&tx=..&rx=..`` reaches a CAN bus served by a
+socketcand daemon (python-can's ``socketcand`` interface; ``port`` defaults to 29536, the
+daemon's own default; ``hil mock serve --socketcand`` serves the mock bench's bus this
+way). ``host=`` and ``port=`` belong to that interface only. socketcand carries classic
+CAN frames, so such a link cannot set ``fd=1``.
 
 Backends and buses are passed in, never reached for globally: ``open_link(url,
 usb_backend=...)`` selects a pyusb backend object (the mock bench passes its own), and
@@ -55,6 +62,27 @@ def _check_params(url: str, params: dict[str, str], allowed: set[str]) -> None:
         raise LinkUrlError(
             f"unknown parameter(s) {', '.join(unknown)} in link URL {url!r}; allowed: {', '.join(sorted(allowed))}"
         )
+
+
+#: socketcand's default TCP port (the daemon's and python-can's documentation).
+SOCKETCAND_DEFAULT_PORT = 29536
+
+
+def _socketcand_kwargs(url: str, interface: str, params: dict[str, str]) -> dict[str, object]:
+    """python-can's socketcand arguments (host, port) from a can:// URL; {} for other interfaces."""
+    if interface != "socketcand":
+        given = sorted({"host", "port"} & params.keys())
+        if given:
+            raise LinkUrlError(f"link URL {url!r}: {', '.join(given)}= only apply to can://socketcand/ URLs")
+        return {}
+    if not params.get("host"):
+        raise LinkUrlError(f"link URL {url!r}: can://socketcand/ needs the server's address as host=")
+    if params.get("fd", "0") == "1":
+        raise LinkUrlError(f"link URL {url!r}: socketcand carries classic CAN frames; fd=1 is not possible")
+    port = _int(params.get("port", str(SOCKETCAND_DEFAULT_PORT)), "port", url)
+    if not 1 <= port <= 65535:
+        raise LinkUrlError(f"port={port} in link URL {url!r} is outside 1..65535")
+    return {"host": params["host"], "port": port}
 
 
 def open_link(url: str, *, usb_backend: Any = None, can_bus: Any = None) -> ByteLink | PacketLink:
@@ -115,10 +143,11 @@ def open_link(url: str, *, usb_backend: Any = None, can_bus: Any = None) -> Byte
     if scheme == "can":
         from drivers.links.can_isotp import CanIsotpLink
 
-        _check_params(url, params, {"tx", "rx", "fd", "ext", "bitrate", "max_packet"})
+        _check_params(url, params, {"tx", "rx", "fd", "ext", "bitrate", "max_packet", "host", "port"})
         interface, _, channel = target.partition("/")
         if not interface or not channel:
             raise LinkUrlError(f"link URL {url!r}: expected can://INTERFACE/CHANNEL?tx=..&rx=..")
+        bus_kwargs = _socketcand_kwargs(url, interface, params)
         for key in ("tx", "rx"):
             if key not in params:
                 raise LinkUrlError(f"link URL {url!r} lacks the ISO-TP id parameter {key}=")
@@ -133,6 +162,7 @@ def open_link(url: str, *, usb_backend: Any = None, can_bus: Any = None) -> Byte
             extended_id=params.get("ext", "0") == "1",
             bitrate=_int(bitrate, "bitrate", url) if bitrate else None,
             max_packet=_int(params.get("max_packet", "8192"), "max_packet", url),
+            bus_kwargs=bus_kwargs,
             bus=can_bus,
         )
     raise LinkUrlError(f"unknown link scheme {scheme!r} in {url!r} (expected serial, usb, can or socket)")

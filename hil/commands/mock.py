@@ -13,7 +13,7 @@ def _serve(args: argparse.Namespace) -> int:
     from hil.mockserver import run_server
 
     cfg = load_config(args.config, overrides=args.set)
-    return run_server(cfg, port_base=args.port, exit_on_eof=args.exit_on_eof)
+    return run_server(cfg, port_base=args.port, exit_on_eof=args.exit_on_eof, socketcand_port=args.socketcand)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -30,5 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="modulator on BASE, RF switch on BASE+1, ADC board on BASE+2 (default: free ports)")
     serve.add_argument("--exit-on-eof", action="store_true",
                        help="also stop when standard input reaches end of file (for a parent holding a pipe)")
+    serve.add_argument("--socketcand", type=int, nargs="?", const=0, default=None, metavar="PORT",
+                       help="put the RF switch on a classic CAN bus served through the socketcand protocol on "
+                            "127.0.0.1:PORT (default: a free port); prints 'switch can://socketcand/...' and "
+                            "'can-bus can://socketcand/bench?host=..&port=..' for python-can clients")
     add_set_option(serve)
     serve.set_defaults(func=_serve)

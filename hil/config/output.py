@@ -53,11 +53,15 @@ class CanOutputSection:
         Added to a target's level (dB full scale) for ``Obj_RCS``.
     stationary_mps : float
         Ground speed along the line of sight below which ``Obj_DynProp`` is stationary.
+    host, port : str, int
+        The socketcand server (``interface = "socketcand"`` only, where ``host`` is
+        required; ``port`` defaults to socketcand's 29536; ``hil mock serve --socketcand``
+        prints both in its ``can-bus`` line).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("enabled", "interface", "channel", "bitrate", "log", "max_bus_load",
                                        "priority", "quality", "extended", "queue_cycles", "send_timeout_s",
-                                       "rcs_offset_db", "stationary_mps")
+                                       "rcs_offset_db", "stationary_mps", "host", "port")
 
     enabled: bool = True
     interface: str = "virtual"
@@ -72,12 +76,23 @@ class CanOutputSection:
     send_timeout_s: float = 0.05
     rcs_offset_db: float = 0.0
     stationary_mps: float = 0.5
+    host: str = ""
+    port: int = 29536
 
     @classmethod
     def from_reader(cls, t: TableReader) -> CanOutputSection:
         """Validate the ``[output.can]`` table."""
-        return cls(enabled=t.boolean("enabled", cls.enabled),
-                   interface=t.string("interface", cls.interface, choices=CAN_INTERFACES),
+        interface = t.string("interface", cls.interface, choices=CAN_INTERFACES)
+        host = t.data.get("host", cls.host)
+        if not isinstance(host, str):
+            raise t.fail("host", host, f"must be a string (the socketcand server's address), got {toml_type(host)}")
+        port = t.integer("port", cls.port, ge=1, le=65535)
+        if interface == "socketcand" and not host:
+            raise t.fail("host", host, "must name the socketcand server (interface = \"socketcand\")")
+        if interface != "socketcand" and host:
+            raise t.fail("host", host, f"only applies to interface = \"socketcand\" (not {interface!r})")
+        return cls(host=host, port=port, enabled=t.boolean("enabled", cls.enabled),
+                   interface=interface,
                    channel=_channel(t),
                    bitrate=t.integer("bitrate", cls.bitrate, ge=10_000, le=1_000_000),
                    log=_log(t),

@@ -59,10 +59,12 @@ def object_cap(*, bitrate: int, frame_period_s: float, max_bus_load: float, stat
 
 def open_can_bus(section: CanOutputSection) -> can.BusABC:
     """Open the bus ``[output.can]`` names (``OutputError`` naming the keys on failure)."""
+    extra = {"host": section.host, "port": section.port} if section.interface == "socketcand" else {}
     try:
-        return can.Bus(interface=section.interface, channel=section.channel, bitrate=section.bitrate)
+        return can.Bus(interface=section.interface, channel=section.channel, bitrate=section.bitrate, **extra)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise OutputError(f"output.can: cannot open interface {section.interface!r} channel {section.channel!r} "
+        where = f" on {section.host}:{section.port}" if extra else ""
+        raise OutputError(f"output.can: cannot open interface {section.interface!r} channel {section.channel!r}{where} "
                           f"at {section.bitrate} bit/s: {exc}") from exc
 
 
