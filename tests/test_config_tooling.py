@@ -100,29 +100,83 @@ def test_config_validate_exit_status(tmp_path, capsys):
 
 
 # -- derived quantities against the closed forms -------------------------------------
+# Written from the waveforms' fields and the seeds' formulas (US 8,232,914: range
+# resolution c / (2 B), maximum range c / (2 df), Doppler span; Eq. 2 dual-CW phase span
+# c / (2 f_dev), Eq. 14 / 19 rate per bin. US 7,928,897: theta_cal = asin(lambda / (2 d))
+# (Eq. 17), velocity ambiguity lambda / (2 dt) (Eq. 7)); hil.derived reads the tick plan.
+_NOT_THESE = ("chirp_repetition_s", "unambiguous_velocity_mps", "velocity_resolution_mps", "look_interval_s",
+              "rate_per_range_bin_mps", "phase_range_span_m", "switch_delta_s", "theta_cal_rad",
+              "velocity_ambiguity_mps")
+
+
+def _repeated(n_per_element: int, ticks_per_sweep: int, w, fs: float, lam: float) -> dict[str, float | None]:
+    """Doppler over sweeps repeated on the elements in turn: T_rep, +-lambda / (4 T_rep), lambda / (2 M T_rep)."""
+    k = len(w.elements) if hasattr(w, "elements") else 1
+    t_rep = k * ticks_per_sweep / fs if n_per_element > k else None
+    m = len(range(0, n_per_element, k))
+    return {"chirp_repetition_s": t_rep, "unambiguous_velocity_mps": lam / (4 * t_rep) if t_rep else None,
+            "velocity_resolution_mps": lam / (2 * m * t_rep) if t_rep else None}
+
+
 def _closed_form(cfg) -> dict[str, float | None]:
     w, fs = cfg.waveform, cfg.timing.sample_rate_hz
+    out: dict[str, float | None] = dict.fromkeys(_NOT_THESE)
     if w.kind == "fmcw_sawtooth":
         n, b, per_chirp = w.samples_per_chirp, w.bandwidth_hz, w.samples_per_chirp + w.flyback_ticks
         frame = w.chirps * per_chirp / fs
-        t_rep = len(w.elements) * per_chirp / fs if w.chirps > len(w.elements) else None
         lam = C / (w.f_start_hz + (n - 1) / n * b / 2)  # mean of the staircase f_start + k B / N
-        m = len(range(0, w.chirps, len(w.elements)))  # chirps on element elements[0]
-        out = {"range_resolution_m": C / (2 * b), "max_range_m": n * C / (2 * b),
-               "range_bin_m": C / (2 * (cfg.processing.n_fft or n) * b / n), "frame_duration_s": frame,
-               "chirp_repetition_s": t_rep,
-               "unambiguous_velocity_mps": lam / (4 * t_rep) if t_rep else None,
-               "velocity_resolution_mps": lam / (2 * m * t_rep) if t_rep else None, "samples": n * w.chirps}
-    elif w.kind == "stepped":
+        out |= {"range_resolution_m": C / (2 * b), "max_range_m": n * C / (2 * b),
+                "range_bin_m": C / (2 * (cfg.processing.n_fft or n) * b / n), "samples": n * w.chirps}
+        out |= _repeated(w.chirps, per_chirp, w, fs, lam)
+    elif w.kind in ("stepped", "pn_stepped", "bitreversed", "band_hop"):
         df = abs(w.step_hz)
-        frame = w.sweeps * (w.flyback_ticks + w.steps * (w.settle_ticks + 1)) / fs
-        out = {"range_resolution_m": C / (2 * w.steps * df), "max_range_m": C / (2 * df),
-               "range_bin_m": C / (2 * (cfg.processing.n_fft or w.steps) * df), "frame_duration_s": frame,
-               "chirp_repetition_s": None, "unambiguous_velocity_mps": None, "velocity_resolution_mps": None,
-               "samples": w.steps * w.sweeps}
+        flyback = w.flyback_ticks if w.kind in ("stepped", "band_hop") else 0
+        per_sweep = flyback + w.steps * (w.settle_ticks + 1)
+        frame = w.sweeps * per_sweep / fs
+        out |= {"range_resolution_m": C / (2 * w.steps * df), "max_range_m": C / (2 * df),
+                "range_bin_m": C / (2 * (cfg.processing.n_fft or w.steps) * df), "samples": w.steps * w.sweeps}
+        if w.kind != "stepped":  # stepped measures range only
+            lam = C / (w.f_start_hz + (w.steps - 1) / 2 * df)
+            out |= _repeated(w.sweeps, per_sweep, w, fs, lam)
+    elif w.kind in ("dual_cw", "dual_cw_random"):
+        df = w.step_hz
+        per_sweep = w.flyback_ticks + 2 * w.steps * (w.settle_ticks + 1)  # lower and upper sample per step
+        frame = w.sweeps * per_sweep / fs
+        lam = C / (w.f_start_hz + (w.steps - 1) / 2 * df + w.f_dev_hz / 2)
+        out |= {"range_resolution_m": C / (2 * w.steps * df), "max_range_m": C / (2 * df),
+                "range_bin_m": C / (2 * (cfg.processing.n_fft or w.steps) * df), "samples": 2 * w.steps * w.sweeps,
+                "phase_range_span_m": C / (2 * w.f_dev_hz), "dual_cw_offset_hz": w.f_dev_hz}
+        out |= _repeated(w.sweeps, per_sweep, w, fs, lam)
+    elif w.kind in ("two_period", "fmcw_pattern"):
+        df = w.step_hz
+        per_period = w.flyback_ticks + w.steps * (w.settle_ticks + 1)
+        frame = 2 * w.pairs * per_period / fs
+        lam = C / (w.f_start_hz + (w.steps - 1) / 2 * df)
+        out |= {"range_resolution_m": C / (2 * w.steps * df), "max_range_m": C / (2 * df),
+                "range_bin_m": C / (2 * (cfg.processing.n_fft or w.steps) * df), "samples": 2 * w.pairs * w.steps}
+        if w.kind == "two_period":  # Eq. 14: Rate = c dfp / (2 n df), one bin dfp = 1 / T
+            t = per_period / fs
+            out |= {"look_interval_s": t, "rate_per_range_bin_mps": C / (2 * w.steps * df * t)}
+        else:  # Eq. 19: Rate = (fp- - fp+) c / (4 f_c), one bin 1 / T of the n steps' sampling time
+            out |= {"rate_per_range_bin_mps": lam / (4 * w.steps * (w.settle_ticks + 1) / fs)}
+    elif w.kind == "two_phase":
+        assert w.shape in ("triangle", "sawtooth") and not w.high_speed, "closed form written for these"
+        n, b = w.samples_per_ramp, w.bandwidth_hz
+        ramps = 2 if w.shape == "triangle" else 1
+        cycle_slots = w.slots[-1] + 1
+        frame = w.cycles * cycle_slots * (2 * w.interval_ticks + w.delta_ticks) / fs  # phase 1 at T1, phase 2 at T2
+        lam = C / (w.f_start_hz + b / 2)
+        d = w.virtual_spacing_m or w.element_spacing_m
+        dt = w.delta_ticks / fs
+        out |= {"range_resolution_m": C / (2 * b), "max_range_m": n * C / (2 * b),
+                "range_bin_m": C / (2 * (cfg.processing.n_fft or n) * b / n),
+                "samples": 2 * w.cycles * len(w.elements) * ramps * n,
+                "switch_interval_s": w.interval_ticks / fs, "switch_delta_s": dt,
+                "theta_cal_rad": math.asin(lam / (2 * d)), "velocity_ambiguity_mps": lam / (2 * dt)}
     else:
-        pytest.skip(f"no closed form written for waveform kind {w.kind!r} yet")
+        raise AssertionError(f"no closed form for waveform kind {w.kind!r}: write one")
     period = cfg.bench.frame_interval_s or frame
+    out["frame_duration_s"] = frame
     out["frame_period_s"] = period
     out["adc_data_rate_bps"] = 4 * out.pop("samples") / period
     return out
@@ -138,9 +192,41 @@ def test_derived_quantities_match_closed_forms(config):
             assert got is None, key
         else:
             assert got == pytest.approx(value, rel=REL), key
+    # what `hil config show` prints: every quantity the kind has, and none the kind lacks
+    shown = {q.key: q.value for q in derived.derive(cfg)}
+    for key, value in expected.items():
+        if value is not None:
+            assert shown[key] == pytest.approx(value, rel=REL), key
+        elif key in _NOT_THESE:
+            assert shown.get(key) is None, key
     # the framed stream carries every sample byte plus a small overhead
     wire, data = derived.adc_wire_rate_bps(cfg), derived.adc_data_rate_bps(cfg)
     assert data < wire < 1.05 * data
+
+
+def test_two_phase_figures_by_hand():
+    # examples/two_phase.toml: lambda = c / 76.5 GHz = 3.9188 mm, d = 5.72153 mm = 1.46 lambda,
+    # theta_cal = asin(3.9188 / 11.4431) = 20.03 deg (docs/methods.md); dt = 50 us ->
+    # lambda / (2 dt) = 39.19 m/s; B = 300 MHz -> c / (2 B) = 0.4997 m
+    cfg = load_config(str(EXAMPLES / "two_phase.toml"))
+    assert math.degrees(derived.theta_cal_rad(cfg)) == pytest.approx(20.03, abs=0.005)
+    assert derived.velocity_ambiguity_mps(cfg) == pytest.approx(39.19, abs=0.005)
+    assert derived.range_resolution_m(cfg) == pytest.approx(0.4997, abs=1e-4)
+    assert derived.unambiguous_velocity_mps(cfg) is None  # no Doppler over repeated chirps
+    virtual = load_config(str(EXAMPLES / "two_phase_virtual.toml"))  # d' = 3.135085 mm
+    assert math.degrees(derived.theta_cal_rad(virtual)) == pytest.approx(
+        math.degrees(math.asin(3.91883e-3 / (2 * 3.135085e-3))), abs=0.01)
+
+
+def test_dual_cw_and_two_look_figures_by_hand():
+    # dual_cw: f_dev = 300 kHz -> c / (2 f_dev) = 499.65 m; two sweeps of 513 ticks at 100 kHz
+    cfg = load_config(str(EXAMPLES / "dual_cw.toml"))
+    assert derived.phase_range_span_m(cfg) == pytest.approx(499.65, abs=0.01)
+    assert derived.chirp_repetition_s(cfg) == pytest.approx(5.13e-3)
+    # two_period: 0.29279 m per bin over T = 2.57 ms -> 113.9 m/s per bin (Eq. 14)
+    cfg = load_config(str(EXAMPLES / "two_period.toml"))
+    assert derived.rate_per_range_bin_mps(cfg) == pytest.approx(0.29279 / 2.57e-3, rel=1e-4)
+    assert derived.unambiguous_velocity_mps(cfg) is None
 
 
 def test_default_figures_by_hand():
@@ -152,3 +238,45 @@ def test_default_figures_by_hand():
     assert derived.unambiguous_velocity_mps(cfg) == pytest.approx(0.9439, abs=1e-4)
     assert derived.adc_data_rate_bps(cfg) == pytest.approx(4 * 32768 / 33.28e-3)
     assert math.isclose(tomllib.loads(cfg.to_toml())["waveform"]["bandwidth_hz"], 300e6)
+
+
+# -- loads: link, host, CAN bus ----------------------------------------------------------
+def test_config_show_warns_when_the_link_cannot_carry_the_data(capsys):
+    # 921600 baud carries 92 kB/s; the stepped example produces 3.9 MB/s
+    hw = ["bench.mode=\"hardware\"", "bench.allow_overflow=true", 'links.modulator="serial:///dev/ttyACM0"',
+          'links.switch="can://socketcan/can0?tx=0x610&rx=0x611"', 'links.adc="serial:///dev/ttyACM1?baud=921600"']
+    assert main(["config", "show", str(EXAMPLES / "stepped.toml"), *sum((["--set", o] for o in hw), [])]) == 0
+    out, err = capsys.readouterr()
+    cfg = load_config(str(EXAMPLES / "stepped.toml"), overrides=hw)
+    load = derived.adc_link_load(cfg)
+    assert load == pytest.approx(derived.adc_data_rate_bps(cfg) / 92160.0, rel=1e-9) and load > 1
+    assert "# WARNING: ADC link load" in out and "the board will drop samples" in out
+    assert "WARNING: ADC link load" in err
+
+
+def test_host_load_is_the_cost_model_over_the_frame_period(monkeypatch, capsys):
+    from hil import host_cost
+
+    monkeypatch.setattr(host_cost, "COSTS", {"default": (1e-3, 1e-6)})
+    cfg = load_config(str(EXAMPLES / "stepped.toml"))  # 1024 samples per 1.04 ms frame
+    expected = (1e-3 + 1e-6 * 1024) / 1.04e-3
+    assert derived.host_load(cfg).load == pytest.approx(expected, rel=1e-9)
+    assert main(["config", "show", str(EXAMPLES / "stepped.toml")]) == 0
+    out, err = capsys.readouterr()
+    assert "# WARNING: host load (one core)" in out and "cannot keep up" in err
+    assert main(["config", "show", str(EXAMPLES / "stepped.toml"), "--set", "bench.frame_interval_s=0.01"]) == 0
+    out, err = capsys.readouterr()
+    assert "WARNING" not in out and not err  # 0.2 of a core at 100 frames/s
+
+
+def test_can_bus_load_is_the_outputs_own_budget_rule():
+    from hil.output.busload import worst_case_bits
+
+    cfg = load_config(str(EXAMPLES / "stepped.toml"))  # 1.04 ms frames at 500 kbit/s, 60 % budget
+    load, cap = derived.can_bus_load(cfg)
+    # budget 312 bits: the 4-byte Obj_0_Status (95 bits worst case) and one 8-byte Obj_1_General (135)
+    budget = 0.6 * 500_000 * 1.04e-3
+    assert cap == int((budget - worst_case_bits(4)) // worst_case_bits(8)) == 1
+    assert load == pytest.approx((95 + 135 * cap) / (500_000 * 1.04e-3))
+    assert derived.can_bus_load(load_config(str(EXAMPLES / "stepped.toml"),
+                                            overrides=["output.can.enabled=false"])) is None

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["worst_case_bits", "frame_bits", "crc15"]
+__all__ = ["worst_case_bits", "worst_case_cycle_bits", "frame_bits", "crc15"]
 
 _CRC15_POLY = 0x4599
 _LONG_RUNS = re.compile(r"0{4,}|1{4,}")  # shorter runs never get a stuff bit, even with one carried in
@@ -34,6 +34,16 @@ def worst_case_bits(n_bytes: int) -> int:
     if not 0 <= n_bytes <= 8:
         raise ValueError(f"classic CAN carries 0..8 data bytes, got {n_bytes}")
     return 8 * n_bytes + 47 + (34 + 8 * n_bytes - 1) // 4
+
+
+def worst_case_cycle_bits(status_bytes: int, object_bytes: list[int], n_objects: int) -> int:
+    """Largest bit time count of one object-list cycle: the status message plus ``n_objects``
+    times the per-object messages (payload lengths ``object_bytes``), each at :func:`worst_case_bits`.
+
+    The one rule of the output's budget (:func:`hil.output.can_output.object_cap`), of its
+    summary's ``worst_case_bus_load`` and of ``hil config show``'s CAN bus load.
+    """
+    return worst_case_bits(status_bytes) + n_objects * sum(worst_case_bits(n) for n in object_bytes)
 
 
 def crc15(value: int, n_bits: int) -> int:

@@ -23,13 +23,13 @@ import numpy as np
 from hil.config.output import CanOutputSection
 from hil.errors import HilError
 from hil.output.ars408 import ObjectListEncoder
-from hil.output.busload import worst_case_bits
+from hil.output.busload import worst_case_bits, worst_case_cycle_bits
 from hil.output.sender import CanSender
 from hil.tracking import Tracker
 
 log = logging.getLogger(__name__)
 
-__all__ = ["OutputError", "CanObjectOutput", "object_cap", "open_can_bus"]
+__all__ = ["OutputError", "CanObjectOutput", "object_cap", "open_can_bus", "planned_bus_load"]
 
 _MAX_OBJECTS = 255  # Obj_NofObjects is 8 bits
 
@@ -55,6 +55,25 @@ def object_cap(*, bitrate: int, frame_period_s: float, max_bus_load: float, stat
                           f"output.can.max_bus_load = {max_bus_load} x bitrate {bitrate} bit/s x frame period "
                           f"{frame_period_s * 1e3:.3f} ms = {budget:.0f} bits per cycle")
     return int(min(_MAX_OBJECTS, (budget - fixed) // per_object))
+
+
+def planned_bus_load(section: CanOutputSection, *, frame_period_s: float) -> tuple[float, int]:
+    """Worst-case bus load of one cycle and the object cap of ``[output.can]`` at this frame period.
+
+    The load is :func:`~hil.output.busload.worst_case_cycle_bits` of a cycle with the capped
+    number of objects over ``bitrate x frame_period_s`` (at most ``max_bus_load``), as in
+    the session summary's ``worst_case_bus_load``.
+
+    Raises
+    ------
+    OutputError
+        If not even the status message fits the budget.
+    """
+    encoder = ObjectListEncoder(quality=section.quality, extended=section.extended)
+    cap = object_cap(bitrate=section.bitrate, frame_period_s=frame_period_s, max_bus_load=section.max_bus_load,
+                     status_bytes=encoder.status_length, object_bytes=encoder.messages_per_object)
+    worst = worst_case_cycle_bits(encoder.status_length, encoder.messages_per_object, cap)
+    return worst / (section.bitrate * frame_period_s), cap
 
 
 def open_can_bus(section: CanOutputSection) -> can.BusABC:
@@ -152,8 +171,7 @@ class CanObjectOutput:
         """Flush and stop sending; the summary of the session's output (plain data)."""
         st = self.sender.close()
         s = self.section
-        worst = (worst_case_bits(self.encoder.status_length)
-                 + self.max_objects * sum(worst_case_bits(n) for n in self.encoder.messages_per_object))
+        worst = worst_case_cycle_bits(self.encoder.status_length, self.encoder.messages_per_object, self.max_objects)
         budget_bits = s.bitrate * self.frame_period_s
         return {
             "interface": s.interface, "channel": s.channel, "bitrate": s.bitrate,

@@ -1,0 +1,49 @@
+"""The host's CPU cost per frame, as a model: ``cost = per_frame + per_sample x n_samples`` seconds.
+
+``hil config show`` divides the cost by the frame period to estimate the host load (the
+fraction of one core the host pipeline needs: link decoding, frame assembly, processing,
+recording, CAN output). A load above 1 cannot keep up: frames would be lost.
+
+The constants are measured, per waveform kind (its processing differs), by
+``bench/host_cost_model.py``: for each kind it runs ``hil`` sessions unpaced with the mock
+boards in their own process at two frame sizes, takes the host process's CPU time per
+frame and fits the line through both. ``python bench/host_cost_model.py --write``
+measures again and rewrites the block below (nothing else reads or writes it). A kind
+not measured uses ``"default"`` (the largest of the measured constants).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
+
+# BEGIN MEASURED (bench/host_cost_model.py --write)
+MEASURED = "not measured yet"
+COSTS: dict[str, tuple[float, float]] = {
+    "default": (2.0e-3, 1.0e-6),
+}
+# END MEASURED
+
+
+@dataclass(frozen=True)
+class HostLoad:
+    """Estimated host load: ``load`` (fraction of one core), the cost per frame (s) and how."""
+
+    load: float
+    cost_s: float
+    how: str
+
+
+def host_cost_s(kind: str, samples_per_frame: int) -> tuple[float, str]:
+    """Host CPU seconds per frame of ``kind`` with ``samples_per_frame`` samples, and the model used."""
+    key = kind if kind in COSTS else "default"
+    per_frame, per_sample = COSTS[key]
+    how = (f"{per_frame * 1e3:.3g} ms + {per_sample * 1e9:.3g} ns x {samples_per_frame} samples per frame "
+           f"({key!r} constants, {MEASURED})")
+    return per_frame + per_sample * samples_per_frame, how
+
+
+def host_load(kind: str, samples_per_frame: int, frame_period_s: float) -> HostLoad:
+    """The host load of frames of ``kind`` every ``frame_period_s`` seconds."""
+    cost, how = host_cost_s(kind, samples_per_frame)
+    return HostLoad(cost / frame_period_s, cost, how)
