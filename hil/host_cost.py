@@ -18,9 +18,19 @@ from dataclasses import dataclass
 __all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
 
 # BEGIN MEASURED (bench/host_cost_model.py --write)
-MEASURED = "not measured yet"
+MEASURED = '2026-12-16 on vm (2 cores, load average 3.9 at the start), 30 frames per kind'
 COSTS: dict[str, tuple[float, float]] = {
-    "default": (2.0e-3, 1.0e-6),
+    'stepped': (0.001178, 0),
+    'pn_stepped': (0.001, 1.623e-07),
+    'bitreversed': (0.001115, 1.486e-07),
+    'band_hop': (0.001082, 1.398e-07),
+    'dual_cw': (0.001046, 1.861e-07),
+    'dual_cw_random': (0.001268, 1.022e-07),
+    'two_period': (0.001224, 9.024e-08),
+    'fmcw_pattern': (0.001112, 4.479e-08),
+    'fmcw_sawtooth': (0.002363, 2.783e-07),
+    'two_phase': (0.002655, 8.932e-08),
+    'default': (0.002655, 2.783e-07),
 }
 # END MEASURED
 

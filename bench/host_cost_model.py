@@ -1,0 +1,143 @@
+"""Measure the host cost model of ``hil config show`` (``hil/host_cost.py``).
+
+For every waveform kind (its example config) the script runs two sessions on the mock
+bench, unpaced (``mock.realtime = false``, so the host runs as fast as it can) with the
+mock boards and the RF world in their own process (``mock.process = "separate"``, so
+their CPU is not counted), recording to a temporary HDF5 file, ``REPEATS`` times each (the
+lowest cost counts), once as shipped and once with ``MULT`` times the sweeps/chirps/pairs per frame (``two_phase``, whose frame nearly
+fills the boards' tables: ``1 / MULT`` of its cycles). The host's CPU time per
+frame — the thread CPU time of the work the session itself counts (``result.timing_s``:
+link decoding and frame assembly, processing, recording, CAN output, plus the ADC
+client's reader thread), exactly ``host_ms_per_frame`` of ``bench/acquire_throughput.py``
+— at the two sizes gives the line
+
+    cost = per_frame + per_sample x samples_per_frame   (seconds of one core)
+
+Not counted: the session's start and stop, and threads waiting on timeouts (the
+process's CPU time in a session of 3 F frames minus one of F frames was tried first and
+came out negative on this shared 2-core VM: wall-clock-bound polling dominated it).
+
+Prints one line per kind and, last, a JSON object with the constants. ``--write``
+rewrites the ``MEASURED`` block of ``hil/host_cost.py`` with them (the date, the machine
+and the load average at the start are stored beside them): re-measuring is
+
+    .venv/bin/python bench/host_cost_model.py --write
+
+Usage: ``python bench/host_cost_model.py [--frames 30] [--mult 4] [--repeats 2] [--kinds a,b] [--write]``
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import re
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Example config per kind and the key that scales the samples per frame.
+KINDS = {
+    "stepped": ("stepped.toml", "sweeps"),
+    "pn_stepped": ("pn_stepped.toml", "sweeps"),
+    "bitreversed": ("bitreversed.toml", "sweeps"),
+    "band_hop": ("band_hop.toml", "sweeps"),
+    "dual_cw": ("dual_cw.toml", "sweeps"),
+    "dual_cw_random": ("dual_cw_random.toml", "sweeps"),
+    "two_period": ("two_period.toml", "pairs"),
+    "fmcw_pattern": ("fmcw_pattern.toml", "pairs"),
+    "fmcw_sawtooth": ("fmcw.toml", "chirps"),
+    "two_phase": ("two_phase.toml", "cycles"),  # its frame nearly fills the boards' tables: smaller instead
+}
+#: Kinds measured at 1 / MULT of the shipped size instead of MULT times it.
+SHRINK = {"two_phase"}
+
+
+def _cost_per_frame(path: Path, knob: str, mult: float, frames: int) -> tuple[int, float]:
+    """(samples per frame, host CPU seconds per frame) of ``frames`` frames of ``path`` with ``knob`` x ``mult``."""
+    from hil.bench import Bench
+    from hil.config import load_config
+
+    base = load_config(str(path))
+    value = max(1, round(getattr(base.waveform, knob) * mult))
+    cfg = load_config(str(path), overrides=[f"waveform.{knob}={value}", "mock.realtime=false",
+                                            'mock.process="separate"', "bench.frame_interval_s=0"])
+    samples = int(cfg.waveform.tick_plan().gate.sum())
+    with tempfile.TemporaryDirectory() as tmp, Bench.open(cfg) as bench:
+        bench.acquire(3, out_path=Path(tmp) / "warm.h5")  # first-call costs: imports, plans, allocations
+        reader0 = bench.adc.client.stats.reader_cpu_s
+        result = bench.acquire(frames, out_path=Path(tmp) / "r.h5")
+        reader = bench.adc.client.stats.reader_cpu_s - reader0
+    if not result.ok or result.frames != frames:
+        raise RuntimeError(f"{path.name}: {result.frames} of {frames} frames ({result.error})")
+    t = result.timing_s  # thread CPU time of the work, as bench/acquire_throughput.py's host_ms_per_frame
+    work = reader + t["link_decode"] + t["processing"] + t["recording"] + t.get("output", 0.0)
+    return samples, work / frames
+
+
+def _best(path: Path, knob: str, mult: float, frames: int, repeats: int) -> tuple[int, float]:
+    """The lowest cost per frame of ``repeats`` sessions: other load on a shared machine only adds."""
+    runs = [_cost_per_frame(path, knob, mult, frames) for _ in range(repeats)]
+    return runs[0][0], min(c for _, c in runs)
+
+
+def measure(kinds: list[str], *, frames: int, mult: int, repeats: int = 2) -> dict[str, tuple[float, float]]:
+    """Constants ``(per_frame_s, per_sample_s)`` per kind, plus ``"default"`` (the largest of each)."""
+    costs: dict[str, tuple[float, float]] = {}
+    for kind in kinds:
+        name, knob = KINDS[kind]
+        path = ROOT / "examples" / name
+        n1, c1 = _best(path, knob, 1, frames, repeats)
+        n2, c2 = _best(path, knob, 1 / mult if kind in SHRINK else mult, frames, repeats)
+        per_sample = max(0.0, (c2 - c1) / (n2 - n1))
+        per_frame = max(0.0, c1 - per_sample * n1)
+        costs[kind] = (per_frame, per_sample)
+        print(f"{kind:15s} {n1:7d} samples {c1 * 1e3:8.3f} ms   {n2:7d} samples {c2 * 1e3:8.3f} ms   "
+              f"-> {per_frame * 1e3:.3f} ms + {per_sample * 1e9:.1f} ns/sample", flush=True)
+    costs["default"] = (max(c[0] for c in costs.values()), max(c[1] for c in costs.values()))
+    return costs
+
+
+def write(costs: dict[str, tuple[float, float]], measured: str) -> Path:
+    """Rewrite the MEASURED block of hil/host_cost.py."""
+    path = ROOT / "hil" / "host_cost.py"
+    text = path.read_text(encoding="utf-8")
+    lines = [f"MEASURED = {measured!r}", "COSTS: dict[str, tuple[float, float]] = {"]
+    lines += [f"    {kind!r}: ({pf:.4g}, {ps:.4g})," for kind, (pf, ps) in costs.items()]
+    lines.append("}")
+    block = "# BEGIN MEASURED (bench/host_cost_model.py --write)\n" + "\n".join(lines) + "\n# END MEASURED"
+    new, n = re.subn(r"# BEGIN MEASURED.*?# END MEASURED", lambda _: block, text, flags=re.S)
+    if n != 1:
+        raise RuntimeError(f"{path}: no single MEASURED block to rewrite")
+    path.write_text(new, encoding="utf-8")
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="measure the host cost model of hil config show")
+    parser.add_argument("--frames", type=int, default=30, help="frames per session")
+    parser.add_argument("--mult", type=int, default=4, help="size factor of the second session")
+    parser.add_argument("--repeats", type=int, default=2, help="sessions per size (the lowest cost counts)")
+    parser.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds (default: all)")
+    parser.add_argument("--write", action="store_true", help="store the constants in hil/host_cost.py")
+    args = parser.parse_args()
+    kinds = [k for k in args.kinds.split(",") if k]
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown:
+        parser.error(f"unknown kinds {unknown}; known: {', '.join(KINDS)}")
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    costs = measure(kinds, frames=args.frames, mult=args.mult, repeats=args.repeats)
+    measured = (f"{datetime.date.today().isoformat()} on {platform.node()} ({os.cpu_count()} cores, "
+                f"load average {load:.1f} at the start), {args.frames} frames x {args.repeats} per size, x1 and x{args.mult}")
+    if args.write:
+        print(f"wrote {write(costs, measured)}")
+    print(json.dumps({"measured": measured, "seconds": round(time.perf_counter() - t0, 1),
+                      "costs": {k: {"per_frame_s": pf, "per_sample_s": ps} for k, (pf, ps) in costs.items()}}))
+
+
+if __name__ == "__main__":
+    main()
