@@ -4,8 +4,8 @@ For every waveform kind (its example config) the script runs two sessions on the
 bench, unpaced (``mock.realtime = false``, so the host runs as fast as it can) with the
 mock boards and the RF world in their own process (``mock.process = "separate"``, so
 their CPU is not counted), recording to a temporary HDF5 file, ``REPEATS`` times each (the
-lowest cost counts), once as shipped and once with ``MULT`` times the sweeps/chirps/pairs per frame (``two_phase``, whose frame nearly
-fills the boards' tables: ``1 / MULT`` of its cycles). The host's CPU time per
+lowest cost counts), once as shipped and once with ``MULT`` times the sweeps/chirps/pairs/cycles per frame (or ``1 / MULT`` of them when
+``MULT`` times does not fit the mock boards' tables: ``fmcw_sawtooth``, ``two_phase``). The host's CPU time per
 frame — the thread CPU time of the work the session itself counts (``result.timing_s``:
 link decoding and frame assembly, processing, recording, CAN output, plus the ADC
 client's reader thread), exactly ``host_ms_per_frame`` of ``bench/acquire_throughput.py``
@@ -50,10 +50,8 @@ KINDS = {
     "two_period": ("two_period.toml", "pairs"),
     "fmcw_pattern": ("fmcw_pattern.toml", "pairs"),
     "fmcw_sawtooth": ("fmcw.toml", "chirps"),
-    "two_phase": ("two_phase.toml", "cycles"),  # its frame nearly fills the boards' tables: smaller instead
+    "two_phase": ("two_phase.toml", "cycles"),
 }
-#: Kinds measured at 1 / MULT of the shipped size instead of MULT times it.
-SHRINK = {"two_phase"}
 
 
 def _cost_per_frame(path: Path, knob: str, mult: float, frames: int) -> tuple[int, float]:
@@ -86,12 +84,17 @@ def _best(path: Path, knob: str, mult: float, frames: int, repeats: int) -> tupl
 
 def measure(kinds: list[str], *, frames: int, mult: int, repeats: int = 2) -> dict[str, tuple[float, float]]:
     """Constants ``(per_frame_s, per_sample_s)`` per kind, plus ``"default"`` (the largest of each)."""
+    from hil.errors import ConfigError
+
     costs: dict[str, tuple[float, float]] = {}
     for kind in kinds:
         name, knob = KINDS[kind]
         path = ROOT / "examples" / name
         n1, c1 = _best(path, knob, 1, frames, repeats)
-        n2, c2 = _best(path, knob, 1 / mult if kind in SHRINK else mult, frames, repeats)
+        try:
+            n2, c2 = _best(path, knob, mult, frames, repeats)
+        except ConfigError:  # MULT times the frame does not fit the boards' tables: 1 / MULT of it
+            n2, c2 = _best(path, knob, 1 / mult, frames, repeats)
         per_sample = max(0.0, (c2 - c1) / (n2 - n1))
         per_frame = max(0.0, c1 - per_sample * n1)
         costs[kind] = (per_frame, per_sample)

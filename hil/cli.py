@@ -26,6 +26,14 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _warn_loads(cfg) -> None:
+    """Say before the run when the config cannot keep up (hil.derived.warnings; hil config show)."""
+    from hil.derived import derive, is_paced, warnings
+
+    for line in warnings(derive(cfg), paced=is_paced(cfg)):
+        print(f"hil acquire: {line}", file=sys.stderr, flush=True)
+
+
 def _cmd_acquire(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -52,6 +60,7 @@ def _cmd_acquire(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise RecordingError(f"{where} = {str(out_dir)!r}: cannot create the directory: {exc.strerror or exc}") from exc
     print(f"config: {cfg.source}  mode: {cfg.bench.mode}  frames: {n_frames}")
+    _warn_loads(cfg)
     bars: dict[str, tqdm] = {}
 
     def setup_progress(stage: str, done: int, total: int) -> None:

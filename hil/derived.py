@@ -443,13 +443,24 @@ def derive(cfg: BenchConfig) -> list[Quantity]:
     return rows
 
 
-def warnings(quantities: list[Quantity]) -> list[str]:
-    """What cannot keep up: a link, host or CAN load above 1 (from :func:`derive`)."""
+def warnings(quantities: list[Quantity], *, paced: bool = True) -> list[str]:
+    """What cannot keep up: a link, host or CAN load above 1 (from :func:`derive`).
+
+    ``paced = False`` (an unpaced mock run, ``mock.realtime = false``: the boards wait for
+    the host) leaves the link and host loads out; nothing is lost for them there.
+    """
     what = {"adc_link_load": "the ADC's link cannot carry the sample data: the board will drop samples",
             "host_load": "the host cannot keep up with the frame rate (estimated): frames will be lost",
             "can_bus_load": "not even the object-list status message fits output.can.max_bus_load"}
+    if not paced:
+        what = {k: v for k, v in what.items() if k == "can_bus_load"}
     return [f"WARNING: {q.label} {q.shown()} > 1: {what[q.key]}" for q in quantities
             if q.key in what and q.value is not None and q.value > 1.0]
+
+
+def is_paced(cfg: BenchConfig) -> bool:
+    """Whether frames come at the sample clock's pace (hardware, or a real-time mock)."""
+    return not (cfg.bench.is_mock and not cfg.mock.realtime)
 
 
 def adc_link_capacity(cfg: BenchConfig):
@@ -460,6 +471,7 @@ def adc_link_capacity(cfg: BenchConfig):
     return link_capacity(adc_link(cfg), mock=cfg.bench.is_mock)
 
 
-def format_derived(quantities: list[Quantity], *, prefix: str = "") -> str:
-    """Text lines of :func:`derive`, each prefixed (``"# "`` keeps ``hil config show`` valid TOML)."""
-    return "\n".join([prefix + q.line() for q in quantities] + [prefix + w for w in warnings(quantities)])
+def format_derived(quantities: list[Quantity], *, prefix: str = "", paced: bool = True) -> str:
+    """Text lines of :func:`derive` and its :func:`warnings`, each prefixed (``"# "`` keeps
+    ``hil config show`` valid TOML)."""
+    return "\n".join([prefix + q.line() for q in quantities] + [prefix + w for w in warnings(quantities, paced=paced)])

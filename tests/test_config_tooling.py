@@ -280,3 +280,20 @@ def test_can_bus_load_is_the_outputs_own_budget_rule():
     assert load == pytest.approx((95 + 135 * cap) / (500_000 * 1.04e-3))
     assert derived.can_bus_load(load_config(str(EXAMPLES / "stepped.toml"),
                                             overrides=["output.can.enabled=false"])) is None
+
+
+def test_an_unpaced_mock_run_is_not_warned_and_acquire_warns_before_it_starts(monkeypatch, tmp_path, capsys):
+    from hil import host_cost
+
+    monkeypatch.setattr(host_cost, "COSTS", {"default": (1e-3, 1e-6)})  # 1.95 cores for stepped
+    stepped = str(EXAMPLES / "stepped.toml")
+    assert main(["config", "show", stepped, "--set", "mock.realtime=false"]) == 0
+    out, err = capsys.readouterr()
+    assert "host load (one core)" in out and "WARNING" not in out and not err  # the boards wait for the host
+    # paced: told on standard error before the run (one frame, so speed does not matter)
+    assert main(["acquire", stepped, "--frames", "1", "--out", str(tmp_path / "paced")]) == 0
+    out, err = capsys.readouterr()
+    assert "hil acquire: WARNING: host load (one core) 1.95" in err
+    assert main(["acquire", stepped, "--frames", "1", "--set", "mock.realtime=false", "--out",
+                 str(tmp_path / "run")]) == 0
+    assert "WARNING" not in capsys.readouterr().err

@@ -86,6 +86,45 @@ def test_python_can_clients_and_the_bus_see_each_others_frames_never_their_own(h
         b.shutdown()
 
 
+def _read_until(proc: subprocess.Popen, needle: bytes, timeout_s: float) -> bytes:
+    """Standard output of ``proc`` until ``needle`` appears (AssertionError after ``timeout_s``)."""
+    import os
+    import selectors
+    import time
+
+    buf, deadline = b"", time.monotonic() + timeout_s
+    with selectors.DefaultSelector() as sel:
+        sel.register(proc.stdout, selectors.EVENT_READ)
+        while needle not in buf:
+            left = deadline - time.monotonic()
+            assert left > 0, f"no {needle!r} within {timeout_s} s: {buf!r}"
+            if sel.select(min(left, 0.5)):
+                chunk = os.read(proc.stdout.fileno(), 4096)
+                assert chunk, f"the process ended before {needle!r}: {buf!r}"
+                buf += chunk
+    return buf
+
+
+def test_python_can_logger_tool_reaches_the_served_bus(hub):
+    server, peer = hub
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "can.logger", "-i", "socketcand", "-c", "bench",
+                             "--bus-kwargs", "host=127.0.0.1", f"port={server.port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        _read_until(proc, b"Connected to", 30.0)
+        peer.send(_msg(0x60A, b"\x03\x00\x12\x34"))
+        line = _read_until(proc, b"60a", 30.0).decode().splitlines()[-1]
+        assert "03 00 12 34" in line and "Channel: bench" in line, line
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10.0)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.communicate()
+
+
 def test_an_unknown_bus_name_is_refused_with_the_served_names(hub):
     server, _ = hub
     with pytest.raises(can.CanError, match="could not open bus 'can9' \\(served: bench\\)"):

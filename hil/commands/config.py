@@ -12,15 +12,16 @@ def _show(args: argparse.Namespace) -> int:
     import sys
 
     from hil.config import load_config
-    from hil.derived import derive, format_derived, warnings
+    from hil.derived import derive, format_derived, is_paced, warnings
 
     cfg = load_config(args.config, overrides=args.set)
     quantities = derive(cfg)
     print(cfg.to_toml().rstrip("\n"))
     # As TOML comments, so the output still loads: `hil config show > resolved.toml`.
     print("\n# Derived quantities (hil.derived; docs/configuration.md)")
-    print(format_derived(quantities, prefix="# "))
-    for line in warnings(quantities):  # also where a redirected stdout does not hide it
+    paced = is_paced(cfg)
+    print(format_derived(quantities, prefix="# ", paced=paced))
+    for line in warnings(quantities, paced=paced):  # also where a redirected stdout does not hide it
         print(f"hil config show: {line}", file=sys.stderr)
     return 0
 
