@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import select
 import socket
 import threading
 import time
@@ -198,6 +199,7 @@ class SocketcandServer:
                 continue
             except OSError:
                 return  # closed
+            sock.setblocking(True)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             client = _Client(sock, peer)
             with self._lock:
@@ -245,13 +247,14 @@ class SocketcandServer:
 
     def _read_loop(self, client: _Client) -> None:
         buf = b""
-        client.sock.settimeout(_POLL_S)
+        # the socket stays blocking (its writer may block on a slow client); poll to see close()
         while not client.closed.is_set():
             try:
+                ready, _, _ = select.select([client.sock], [], [], _POLL_S)
+                if not ready:
+                    continue
                 chunk = client.sock.recv(4096)
-            except TimeoutError:
-                continue
-            except OSError:
+            except (OSError, ValueError):  # ValueError: closed under us
                 break
             if not chunk:
                 break

@@ -183,15 +183,15 @@ def test_hil_acquire_hardware_mode_reaches_the_switch_and_sends_the_object_list_
                 want = sorted(rows["range_m"] * cos)  # DistLong (no azimuth measured: along boresight)
                 np.testing.assert_allclose(got, want, atol=0.1 + 1e-6)  # 0.2 m quantisation
     finally:
-        if listener is not None:
-            listener.shutdown()
-        proc.send_signal(signal.SIGINT)  # Ctrl-C
+        proc.send_signal(signal.SIGINT)  # Ctrl-C, with the listener still connected
         try:
             status = proc.wait(timeout=15.0)
         finally:
             if proc.poll() is None:
                 proc.kill()
             _, err = proc.communicate()
+            if listener is not None:
+                listener.shutdown()
     assert status == 0, err.decode()
     assert b"Traceback" not in err, err.decode()
 
@@ -207,3 +207,18 @@ def test_output_can_socketcand_keys_are_checked(table, message):
 
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(".", r"\.")):
         load_config_text(tomli_w.dumps({**default_config_dict(), "output": {"can": table}}))
+
+
+def test_a_socketcand_port_in_use_is_a_clear_error_and_starts_nothing():
+    import socket
+
+    from benchutil import config_with
+    from hil.errors import MockServerError
+    from hil.mockserver import MockServer
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        with pytest.raises(MockServerError, match=rf"--socketcand {port}: socketcand: cannot listen on 127\.0\.0\.1:{port}"):
+            MockServer(config_with(), socketcand_port=port)
