@@ -59,8 +59,8 @@ __all__ = ["SocketcandError", "SocketcandServer", "DEFAULT_PORT", "format_frame"
 #: socketcand's own default TCP port.
 DEFAULT_PORT = 29536
 #: How long frames wait after ``< ok >`` to raw mode, at most, s (see the module docstring).
-RAWMODE_HOLD_S = 0.2
-#: Frames queued per client before the oldest are dropped (a client that stopped reading).
+RAWMODE_HOLD_S = 1.0
+#: Frames queued per client; more are dropped and counted (a client that stopped reading).
 CLIENT_QUEUE_FRAMES = 100_000
 _POLL_S = 0.05
 _MAX_ELEMENT = 512  # longest element accepted from a client, bytes
@@ -108,11 +108,13 @@ class _Client:
         self.dropped = 0
         self.closed = threading.Event()
 
-    def put(self, data: bytes) -> None:
+    def put(self, data: bytes) -> bool:
         try:
             self.out.put_nowait(data)
         except queue.Full:
             self.dropped += 1
+            return False
+        return True
 
 
 class SocketcandServer:
@@ -134,7 +136,8 @@ class SocketcandServer:
         The port actually bound.
     stats : dict
         ``clients`` (connections so far), ``frames_from_clients``, ``frames_from_bus``,
-        ``bad_elements`` (client elements refused), ``send_errors`` (bus refused a frame).
+        ``bad_elements`` (client elements refused), ``send_errors`` (bus refused a frame),
+        ``frames_dropped`` (a client's queue was full).
 
     Raises
     ------
@@ -148,7 +151,7 @@ class SocketcandServer:
         self.buses = dict(buses)
         self.host = host
         self.stats = dict.fromkeys(("clients", "frames_from_clients", "frames_from_bus", "bad_elements",
-                                    "send_errors"), 0)
+                                    "send_errors", "frames_dropped"), 0)
         self._clients: list[_Client] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -227,7 +230,8 @@ class SocketcandServer:
         with self._lock:
             targets = [c for c in self._clients if c.raw and c.bus_name == bus_name and c is not source]
         for c in targets:
-            c.put(element)
+            if not c.put(element):
+                self.stats["frames_dropped"] += 1
 
     def _write_loop(self, client: _Client) -> None:
         while not client.closed.is_set():
