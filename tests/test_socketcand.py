@@ -125,6 +125,22 @@ def test_python_can_logger_tool_reaches_the_served_bus(hub):
             proc.communicate()
 
 
+def test_a_burst_from_the_bus_reaches_a_client_whole_and_in_order(hub):
+    server, peer = hub
+    client = can.Bus(**server.bus_kwargs("bench"))
+    try:
+        n = 500  # many elements per TCP read: python-can's client splits them
+        for i in range(n):
+            peer.send(_msg(0x100 + i % 0x100, i.to_bytes(2, "big") * (1 + i % 4)))
+        got = [client.recv(5.0) for _ in range(n)]
+        assert all(m is not None for m in got)
+        assert [int.from_bytes(bytes(m.data[:2]), "big") for m in got] == list(range(n))
+        assert [len(m.data) for m in got] == [2 * (1 + i % 4) for i in range(n)]
+        assert server.stats["frames_dropped"] == 0
+    finally:
+        client.shutdown()
+
+
 def test_an_unknown_bus_name_is_refused_with_the_served_names(hub):
     server, _ = hub
     with pytest.raises(can.CanError, match="could not open bus 'can9' \\(served: bench\\)"):
