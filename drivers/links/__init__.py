@@ -27,7 +27,7 @@ usb_backend=...)`` selects a pyusb backend object (the mock bench passes its own
 from __future__ import annotations
 
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs
 
 from drivers.errors import LinkError
 from drivers.links.base import ByteLink, PacketLink
