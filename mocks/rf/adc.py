@@ -45,12 +45,57 @@ def quantize_ci16(x: np.ndarray, bits: int) -> tuple[np.ndarray, bool]:
     return codes, clipped
 
 
+def quantize_ci16_batch(re: np.ndarray, im: np.ndarray, noise: np.ndarray | None,
+                        noise_rms: float, bits: int) -> tuple[np.ndarray, np.ndarray]:
+    """Add noise and quantise a batch of frames; same rule as :func:`quantize_ci16`.
+
+    Parameters
+    ----------
+    re, im : ndarray of float32 or float64, shape (n_frames, n)
+        I and Q of the ADC input without noise, full scale 1 (overwritten).
+    noise : ndarray of float32, shape (n_frames, n, 2), or None
+        Standard normal I, Q draws (overwritten), scaled by ``noise_rms``.
+    noise_rms : float
+    bits : int
+
+    Returns
+    -------
+    codes : ndarray of int16, shape (n_frames, n, 2)
+    clipped : ndarray of bool, shape (n_frames,)
+        Per frame, whether any I or Q value was saturated.
+
+    Notes
+    -----
+    The arithmetic runs in the dtype of ``re`` (float32 for ADCs of up to 12 bits: the
+    sum is then off by a few 1e-8 of full scale, 1e-4 of a 12-bit LSB).
+    """
+    if not (isinstance(bits, int) and 1 <= bits <= 16):
+        raise RfModelError(f"ADC bits={bits!r} must be an int in 1..16 (ci16 wire format)")
+    ftype = re.dtype.type
+    scale = ftype(1 << (bits - 1))
+    if noise is None:
+        buf = np.zeros(re.shape + (2,), ftype)
+    else:
+        buf = noise if noise.dtype == ftype else noise.astype(ftype)
+        buf *= ftype(noise_rms * float(scale))
+    re *= scale
+    im *= scale
+    buf[..., 0] += re
+    buf[..., 1] += im
+    np.rint(buf, out=buf)
+    lo, hi = -scale, scale - ftype(1.0)
+    flat = buf.reshape(buf.shape[0], -1)
+    clipped = (flat.min(axis=1, initial=0.0) < lo) | (flat.max(axis=1, initial=0.0) > hi)
+    np.clip(buf, lo, hi, out=buf)
+    buf *= ftype(1 << (16 - bits))
+    return buf.astype(np.int16), clipped
+
+
 def ci16_to_complex(codes: np.ndarray) -> np.ndarray:
     """Host view of ``ci16`` codes: ``(I + j Q) / 32768`` as complex64, shape ``codes.shape[:-1]``."""
     c = np.asarray(codes)
     if c.shape[-1:] != (2,):
         raise RfModelError(f"ci16 codes need a last axis of length 2 (I, Q), got shape {c.shape}")
-    out = np.empty(c.shape[:-1], dtype=np.complex64)
-    out.real = c[..., 0] / np.float32(CI16_FULL_SCALE)
-    out.imag = c[..., 1] / np.float32(CI16_FULL_SCALE)
-    return out
+    out = c.astype(np.float32)  # a new C-contiguous (..., 2) array: I, Q adjacent
+    out *= np.float32(1.0 / CI16_FULL_SCALE)  # a power of two: exact, same as dividing
+    return out.view(np.complex64)[..., 0]

@@ -20,14 +20,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocks.rf.adc import ci16_to_complex, quantize_ci16
+from mocks.rf.adc import ci16_to_complex, quantize_ci16_batch
+from mocks.rf.beat import beat_batch
 from mocks.rf.errors import RfModelError
 from mocks.rf.scene import SPEED_OF_LIGHT, ArrayGeometry, Interferer, PointTarget
+from mocks.rf.plan import History, TablePlan
 from mocks.rf.trajectory import VcoTrajectory
 from mocks.rf.vco import VcoModel
 
 #: Longest two-way delay simulated, s (~15 km); also the VCO history kept between frames.
 MAX_DELAY_S = 1.0e-4
+#: ADCs of at most this many bits get float32 sines and sums (error far below their LSB).
+FAST_ADC_BITS = 12
+#: Tick tables whose precomputation is kept (a bench may alternate a few schedules).
+_PLANS_KEPT = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,7 +181,8 @@ class RfWorld:
         self.adc_bits = adc_bits
         self.seed = int(seed)
         self.interferer = interferer
-        self._history: VcoTrajectory | None = None
+        self._history: History | None = None
+        self._plans: list[TablePlan] = []
         self._prev_end_s: float | None = None
         self._frame_index = 0
         #: Time at which the targets stand where ``targets`` puts them (range_m at t = epoch).
@@ -211,25 +218,71 @@ class RfWorld:
         FrameSamples
             One sample per tick with ``sample_mask`` set, in tick order.
         """
-        traj = self._play(tables, frame_t0_s)
-        clean = self.beat_signal(traj, tables, frame_t0_s)
-        rng = np.random.default_rng(np.random.SeedSequence(self.seed,
-                                                           spawn_key=(self._frame_index,)))
-        noise = rng.standard_normal((clean.size, 2))
-        x = clean + self.noise_rms * (noise[:, 0] + 1j * noise[:, 1])
-        if self.interferer is not None:
-            x = x + self.interferer.baseband(frame_t0_s, tables.sample_times_s())
-        codes, clipped = quantize_ci16(x, self.adc_bits)
-        # Commit the state only once the frame is complete.
-        self._history = traj.history(tables.duration_s, MAX_DELAY_S)
-        self._prev_end_s = frame_t0_s + tables.duration_s
-        self._frame_index += 1
-        return FrameSamples(iq=ci16_to_complex(codes), codes=codes, clipped=clipped)
+        return self.synthesize_frames(tables, [frame_t0_s])[0]
 
-    def _play(self, tables: TickTables, frame_t0_s: float) -> VcoTrajectory:
-        """VCO trajectory of this frame in frame-local time, continuing the last one."""
-        if not math.isfinite(frame_t0_s):
-            raise RfModelError(f"frame_t0_s={frame_t0_s!r} is not finite")
+    def synthesize_frames(self, tables: TickTables,
+                          frame_t0s_s: Sequence[float]) -> list[FrameSamples]:
+        """Play consecutive frames with the same tick tables, vectorised over the batch.
+
+        The result is identical (the ``ci16`` codes bit for bit) to calling
+        :meth:`synthesize_frame` for each ``t0`` in order: the VCO state and the noise
+        stream advance frame by frame as they would. The times are checked first; a bad
+        one raises :class:`RfModelError` before any frame of the batch is made.
+
+        Parameters
+        ----------
+        tables : TickTables
+        frame_t0s_s : sequence of float
+            Absolute start time of each frame, s, in time order, each not earlier than
+            the end of the frame before it.
+
+        Returns
+        -------
+        list of FrameSamples
+            One per ``t0``; their arrays are views of one array per batch.
+        """
+        t0s = [float(t) for t in frame_t0s_s]
+        if not t0s:
+            return []
+        plan = self._plan_for(tables)
+        gaps = self._gaps(plan, t0s)
+        hist = self._history
+        states = []
+        for gap in gaps:
+            st = plan.frame_state(hist, gap, MAX_DELAY_S)
+            states.append(st)
+            hist = plan.history_after(st, MAX_DELAY_S)
+        precise = self.adc_bits > FAST_ADC_BITS
+        re, im = beat_batch(plan, self.targets, t0s, states, self.scene_epoch_s, MAX_DELAY_S,
+                            precise)
+        if self.interferer is not None:
+            for b, t0 in enumerate(t0s):
+                tone = self.interferer.baseband(t0, plan.t_s)
+                re[b] += tone.real
+                im[b] += tone.imag
+        noise = None
+        if self.noise_rms > 0.0:
+            noise = np.empty(re.shape + (2,), np.float32)
+            for b in range(len(t0s)):
+                rng = np.random.default_rng(np.random.SeedSequence(
+                    self.seed, spawn_key=(self._frame_index + b,)))
+                rng.standard_normal(dtype=np.float32, out=noise[b])
+        codes, clipped = quantize_ci16_batch(re, im, noise, self.noise_rms, self.adc_bits)
+        iq = ci16_to_complex(codes)
+        # Commit the state only once the batch is complete.
+        self._history = hist
+        self._prev_end_s = t0s[-1] + tables.duration_s
+        self._frame_index += len(t0s)
+        return [FrameSamples(iq=iq[b], codes=codes[b], clipped=bool(clipped[b]))
+                for b in range(len(t0s))]
+
+    def _plan_for(self, tables: TickTables) -> TablePlan:
+        """The precomputation for these tables (checked against the VCO and the array once)."""
+        for i, plan in enumerate(self._plans):
+            if plan.same_as(tables):
+                if i:
+                    self._plans.insert(0, self._plans.pop(i))
+                return plan
         if tables.dac_code.max() > self.vco.max_code:
             raise RfModelError(
                 f"TickTables.dac_code {int(tables.dac_code.max())} exceeds the VCO DAC's "
@@ -238,18 +291,31 @@ class RfWorld:
             raise RfModelError(
                 f"TickTables.element {int(tables.element.max())} out of range: the array "
                 f"has {self.array.n_elements} elements")
-        gap = 0.0
-        if self._prev_end_s is not None:
-            gap = frame_t0_s - self._prev_end_s
-            # Contiguous frames whose t0 was computed another way may differ by rounding.
-            slack = 1e-9 * tables.tick_period_s + 4.0 * math.ulp(abs(frame_t0_s))
-            if gap < -slack:
-                raise RfModelError(
-                    f"frame_t0_s={frame_t0_s!r} s precedes the end of the previous frame "
-                    f"({self._prev_end_s!r} s); frames must be synthesised in time order")
-            gap = max(gap, 0.0)
-        return self.vco.play(tables.dac_code, tables.tick_period_s, history=self._history,
-                             gap_s=gap, keep_s=MAX_DELAY_S)
+        plan = TablePlan(tables, self.vco, self.array.phase_centres_m)
+        self._plans.insert(0, plan)
+        del self._plans[_PLANS_KEPT:]
+        return plan
+
+    def _gaps(self, plan: TablePlan, t0s: list[float]) -> list[float]:
+        """Time from the end of the frame before to each frame's start (checked, >= 0), s."""
+        gaps = []
+        prev_end = self._prev_end_s
+        for t0 in t0s:
+            if not math.isfinite(t0):
+                raise RfModelError(f"frame_t0_s={t0!r} is not finite")
+            gap = 0.0
+            if prev_end is not None:
+                gap = t0 - prev_end
+                # Contiguous frames whose t0 was computed another way may differ by rounding.
+                slack = 1e-9 * plan.T + 4.0 * math.ulp(abs(t0))
+                if gap < -slack:
+                    raise RfModelError(
+                        f"frame_t0_s={t0!r} s precedes the end of the previous frame "
+                        f"({prev_end!r} s); frames must be synthesised in time order")
+                gap = max(gap, 0.0)
+            gaps.append(gap)
+            prev_end = t0 + plan.duration
+        return gaps
 
     def beat_signal(self, traj: VcoTrajectory, tables: TickTables,
                     frame_t0_s: float) -> np.ndarray:

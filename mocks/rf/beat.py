@@ -1,0 +1,166 @@
+"""The beat tones of a batch of frames played with one tick table (the fast path).
+
+:func:`beat_batch` returns, per frame and sample, the sum over targets of
+``A exp(j 2 pi integral_{t - tau}^{t} f(u) du)`` as separate real and imaginary arrays.
+The phase is computed in float64 from the precomputed :class:`~mocks.rf.plan.TargetPlan`
+terms (or the general closed form where they do not apply) and reduced to
+``[-1/2, 1/2]`` cycles before the sine and cosine, which run in float32 when the ADC
+cannot tell the difference (``precise=False``) and in float64 otherwise. Every operation
+is elementwise over the (frames, samples) arrays, so a frame's values do not depend on
+the batch it was computed in.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from mocks.rf.plan import ETA_CYCLES, FrameState, TablePlan
+from mocks.rf.scene import SPEED_OF_LIGHT, PointTarget
+from mocks.rf.trajectory import VcoTrajectory
+
+_TWO_PI = 2.0 * math.pi
+
+
+class _Trajectories:
+    """Per frame, the general closed form over the history and as many ticks as asked."""
+
+    def __init__(self, plan: TablePlan, states: Sequence[FrameState]) -> None:
+        self.plan, self.states = plan, states
+        self._cache: dict[int, VcoTrajectory] = {}
+
+    def get(self, b: int, n_ticks: int) -> VcoTrajectory:
+        traj = self._cache.get(b)
+        n_ticks = min(n_ticks, self.plan.n)
+        if traj is None or traj.start_s.size - self.states[b].h_start.size < n_ticks:
+            traj = self.plan.trajectory(self.states[b], n_ticks)
+            self._cache[b] = traj
+        return traj
+
+
+def beat_batch(plan: TablePlan, targets: Sequence[PointTarget], t0s: Sequence[float],
+               states: Sequence[FrameState], scene_epoch_s: float, max_delay_s: float,
+               precise: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of the target beat tones, shape ``(len(t0s), n_samples)`` each for I and Q.
+
+    ``states[b]`` is frame ``b``'s VCO state (:meth:`TablePlan.frame_state`); dtype float64
+    if ``precise`` else float32.
+    """
+    ftype = np.float64 if precise else np.float32
+    n_frames, ns = len(t0s), plan.idx.size
+    re = np.zeros((n_frames, ns), ftype)
+    im = np.zeros((n_frames, ns), ftype)
+    live = [(k, t) for k, t in enumerate(targets) if t.amplitude != 0.0]
+    if ns == 0 or not live:
+        return re, im
+    trajs = _Trajectories(plan, states)
+    cyc = np.empty((n_frames, ns))
+    tmp = np.empty((n_frames, ns))
+    ph = np.empty((n_frames, ns), ftype)
+    cs = np.empty((n_frames, ns), ftype)
+    for k, tgt in live:
+        seen = _target_cycles(plan, k, tgt, t0s, states, scene_epoch_s, max_delay_s, trajs,
+                              cyc, tmp)
+        np.rint(cyc, out=tmp)
+        np.subtract(cyc, tmp, out=cyc)  # whole cycles dropped: |cyc| <= 1/2
+        if precise:
+            np.multiply(cyc, _TWO_PI, out=ph)
+        else:
+            ph[...] = cyc
+            ph *= np.float32(_TWO_PI)
+        amp = ftype(tgt.amplitude)
+        np.cos(ph, out=cs)
+        np.sin(ph, out=ph)
+        cs *= amp
+        ph *= amp
+        if seen is not None:  # a target outside (0, max_delay] returns no echo there
+            cs[~seen] = 0.0
+            ph[~seen] = 0.0
+        re += cs
+        im += ph
+    return re, im
+
+
+def _target_cycles(plan: TablePlan, k: int, tgt: PointTarget, t0s: Sequence[float],
+                   states: Sequence[FrameState], epoch: float, max_delay_s: float,
+                   trajs: _Trajectories, cyc: np.ndarray, tmp: np.ndarray) -> np.ndarray | None:
+    """Beat cycles (mod 1) of target ``k`` into ``cyc``; returns the ``seen`` mask or None (all)."""
+    T, g, pole = plan.T, plan.g, plan.pole
+    tv = plan.tau_var(k, tgt)
+    tv_min, tv_max = plan.tau_var_range(k)
+    v = tgt.velocity_mps
+    groups: dict[int, list[int]] = {}
+    a_of = np.empty(len(t0s))
+    slow: list[int] = []
+    for b, t0 in enumerate(t0s):
+        r0 = tgt.range_m + v * (t0 - epoch)
+        a = 2.0 * r0 / SPEED_OF_LIGHT
+        a_of[b] = a
+        tau_lo, tau_hi = a + tv_min, a + tv_max
+        if not (tau_lo > 0.0 and tau_hi <= max_delay_s):
+            slow.append(b)
+            continue
+        m = max(0, math.ceil((tau_hi - g) / T))
+        d = g + m * T - a
+        if d - tv_max < -1e-14 * T or d - tv_min > T * (1.0 + 1e-14):
+            slow.append(b)  # the window start crosses a tick boundary during the frame
+            continue
+        groups.setdefault(m, []).append(b)
+    for m, frames in groups.items():
+        tp = plan.target(k, tgt, m)
+        rows = np.array(frames)
+        a = a_of[rows]
+        d = g + m * T - a
+        frac_a = np.fmod(plan.f_ref * a, 1.0)
+        whole = rows.size == len(t0s)
+        out = cyc if whole else np.empty((rows.size, cyc.shape[1]))
+        t2 = tmp if whole else np.empty_like(out)
+        np.multiply.outer(d, tp.C, out=out)
+        np.subtract(tp.P, out, out=out)
+        out += frac_a[:, None]
+        if tp.Ar is not None:
+            z = np.exp(pole * d)
+            np.multiply.outer(z.real, tp.Ar, out=t2)
+            out -= t2
+            np.multiply.outer(z.imag, tp.Ai, out=t2)
+            out += t2
+        for row, b in enumerate(frames):
+            _fix_first_samples(plan, tp, out[row], tv, float(a[row]), tv_max, states[b],
+                               trajs, b)
+        if not whole:
+            cyc[rows] = out
+    seen_all = None
+    for b in slow:
+        traj = trajs.get(b, plan.n)
+        r = (tgt.range_m + v * (t0s[b] - epoch)) + v * plan.t_s
+        tau = (2.0 * r - plan.x_sum * math.sin(tgt.azimuth_rad)) / SPEED_OF_LIGHT
+        seen = (tau > 0.0) & (tau <= max_delay_s)
+        cyc[b] = 0.0
+        cyc[b, seen] = traj.beat_cycles(plan.t_s[seen], tau[seen])
+        if not seen.all():
+            if seen_all is None:
+                seen_all = np.ones(cyc.shape, bool)
+            seen_all[b] = seen
+    return seen_all
+
+
+def _fix_first_samples(plan: TablePlan, tp, row: np.ndarray, tv: np.ndarray, a: float,
+                       tv_max: float, st: FrameState, trajs: _Trajectories, b: int) -> None:
+    """Add the free decay of the frame's initial VCO state and evaluate windows reaching
+    back before the frame with the general closed form."""
+    n_back = tp.n_back
+    pole = plan.pole
+    if pole is not None and st.s0 != 0.0:
+        sigma = -pole.real
+        # |Re(s0 (e^{p t} - e^{p u}) / p)| <= 2 |s0| / |p| e^{-sigma u}: below ETA after t_cut.
+        t_cut = math.log(max(2.0 * abs(st.s0) / (abs(pole) * ETA_CYCLES), 1.0)) / sigma
+        n_corr = int(np.searchsorted(plan.t_s, t_cut + a + tv_max, side="right"))
+        if n_corr > n_back:
+            sl = slice(n_back, n_corr)
+            t = plan.t_s[sl]
+            u = t - (a + tv[sl])
+            row[sl] += (st.s0 / pole * (np.exp(pole * t) - np.exp(pole * u))).real
+    if n_back:
+        traj = trajs.get(b, int(plan.idx[n_back - 1]) + 1)
+        row[:n_back] = traj.beat_cycles(plan.t_s[:n_back], a + tv[:n_back])
