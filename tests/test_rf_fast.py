@@ -68,7 +68,7 @@ def reference_frames(vco, targets, centres, frames, noise_rms, bits, seed, inter
         if interferer is not None:
             x += interferer.baseband(t0, ticks * tt.tick_period_s + tt.gate_delay_s)
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(n_frame,)))
-        noise = rng.standard_normal((ticks.size, 2), dtype=np.float32).astype(np.float64)
+        noise = rng.standard_normal((ticks.size, 2))
         scale = 2.0 ** (bits - 1)
         out.append(np.stack((x.real, x.imag), axis=-1) * scale + noise_rms * scale * noise)
     return out  # ADC input in LSB units, before rounding and clipping

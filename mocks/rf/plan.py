@@ -38,6 +38,8 @@ from mocks.rf.vco import VcoModel
 ETA_CYCLES = 1e-15
 #: Segments shorter than this are rounding artefacts of re-basing (as in trajectory.py).
 _SLIVER_S = 1e-12
+#: Per-target precomputations kept per table (one per target and tick offset in use).
+_TARGET_PLANS_KEPT = 64
 #: Window sums of at most this many tick integrals are added directly (full precision).
 _DIRECT_SUM_TICKS = 32
 
@@ -201,6 +203,8 @@ class TablePlan:
         """Precomputed phase of target ``k`` whose delay window starts ``m`` ticks back."""
         tp = self._targets.get((k, m))
         if tp is None:
+            if len(self._targets) >= _TARGET_PLANS_KEPT:  # movers change m now and then
+                self._targets.clear()
             tp = TargetPlan(self, self.tau_var(k, tgt), m)
             self._targets[(k, m)] = tp
         return tp

@@ -77,7 +77,8 @@ class TickTables:
             if raw.shape != n:
                 raise RfModelError(
                     f"TickTables.{name} has shape {raw.shape}, dac_code has {n}")
-            if dtype is not np.bool_ and raw.size and (
+            # Already of the board's type: in range by construction (no scan needed).
+            if dtype is not np.bool_ and raw.dtype != dtype and raw.size and (
                     raw.min() < 0 or raw.max() > np.iinfo(dtype).max
                     or not np.array_equal(raw, np.round(raw))):
                 raise RfModelError(
@@ -262,11 +263,13 @@ class RfWorld:
                 im[b] += tone.imag
         noise = None
         if self.noise_rms > 0.0:
-            noise = np.empty(re.shape + (2,), np.float32)
+            # float64 draws (float32 ones are only ~10 % faster here and would change every
+            # seeded realisation), held in the working precision.
+            noise = np.empty(re.shape + (2,), re.dtype)
             for b in range(len(t0s)):
                 rng = np.random.default_rng(np.random.SeedSequence(
                     self.seed, spawn_key=(self._frame_index + b,)))
-                rng.standard_normal(dtype=np.float32, out=noise[b])
+                noise[b] = rng.standard_normal(noise.shape[1:])
         codes, clipped = quantize_ci16_batch(re, im, noise, self.noise_rms, self.adc_bits)
         iq = ci16_to_complex(codes)
         # Commit the state only once the batch is complete.
