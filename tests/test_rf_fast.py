@@ -88,13 +88,13 @@ def test_fast_path_matches_a_plain_evaluation_of_the_documented_integral(bits, t
     rx = np.array([0.0, 0.0, 0.0, 1.9e-3, 1.9e-3, 1.9e-3])
     tx = np.array([0.0, 3.1e-3, 7.0e-3, 0.0, 3.1e-3, 7.0e-3])  # TX switched too
     centres = rx + tx
-    t_a, t_b = _tables(rng, 48, tick, gate, 6), _tables(rng, 40, tick, gate, 6)
+    t_a, t_b = _tables(rng, 48, tick, gate, 6), _tables(rng, 560, tick, gate, 6)  # b: longer than the kept history
     # Window start exactly on a tick boundary mid-frame (slow path), 2 ticks back through
     # ringing into the previous frame, a fast mover, and one inside the sampled tick.
     r_edge = C * (gate + 3 * tick) / 2 - 30.0 * 0.5 * 48 * tick
     targets = [PointTarget(60.0, -40.0, 20.0, 0.3), PointTarget(9.0, 250.0, -35.0, 0.25),
                PointTarget(r_edge, 30.0, 0.0, 0.2), PointTarget(2.0, 3.0, 10.0, 0.1)]
-    frames = [(t_a, 0.0), (t_a, 48 * tick), (t_b, 96 * tick + 3.3e-6), (t_a, 136 * tick + 3.3e-6)]
+    frames = [(t_a, 0.0), (t_a, 48 * tick), (t_b, 96 * tick + 3.3e-6), (t_a, 656 * tick + 3.3e-6)]
     intf = CwInterferer(offset_hz=321e3, amplitude=0.05, phase_rad=1.0)
     world = RfWorld(targets=targets, array=ArrayGeometry(rx, tx_positions_m=tx), vco=vco,
                     noise_rms=0.003, adc_bits=bits, seed=9, interferer=intf)

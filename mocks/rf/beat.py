@@ -49,36 +49,41 @@ def beat_batch(plan: TablePlan, targets: Sequence[PointTarget], t0s: Sequence[fl
     """
     ftype = np.float64 if precise else np.float32
     n_frames, ns = len(t0s), plan.idx.size
-    re = np.zeros((n_frames, ns), ftype)
-    im = np.zeros((n_frames, ns), ftype)
     live = [(k, t) for k, t in enumerate(targets) if t.amplitude != 0.0]
     if ns == 0 or not live:
-        return re, im
+        return np.zeros((n_frames, ns), ftype), np.zeros((n_frames, ns), ftype)
     trajs = _Trajectories(plan, states)
-    cyc = np.empty((n_frames, ns))
+    # All targets at once from here on: one pass of each ufunc over (targets, frames, samples).
+    cyc = np.empty((len(live), n_frames, ns))
     tmp = np.empty((n_frames, ns))
-    ph = np.empty((n_frames, ns), ftype)
-    cs = np.empty((n_frames, ns), ftype)
-    for k, tgt in live:
+    unseen = []
+    for row, (k, tgt) in enumerate(live):
         seen = _target_cycles(plan, k, tgt, t0s, states, scene_epoch_s, max_delay_s, trajs,
-                              cyc, tmp)
-        np.rint(cyc, out=tmp)
-        np.subtract(cyc, tmp, out=cyc)  # whole cycles dropped: |cyc| <= 1/2
-        if precise:
-            np.multiply(cyc, _TWO_PI, out=ph)
-        else:
-            ph[...] = cyc
-            ph *= np.float32(_TWO_PI)
-        amp = ftype(tgt.amplitude)
-        np.cos(ph, out=cs)
-        np.sin(ph, out=ph)
-        cs *= amp
-        ph *= amp
-        if seen is not None:  # a target outside (0, max_delay] returns no echo there
-            cs[~seen] = 0.0
-            ph[~seen] = 0.0
-        re += cs
-        im += ph
+                              cyc[row], tmp)
+        if seen is not None:
+            unseen.append((row, ~seen))
+    whole = np.rint(cyc)
+    np.subtract(cyc, whole, out=cyc)  # whole cycles dropped: |cyc| <= 1/2
+    del whole
+    if precise:
+        ph = np.multiply(cyc, _TWO_PI, out=cyc)
+    else:
+        ph = cyc.astype(np.float32)
+        ph *= np.float32(_TWO_PI)
+    cs = np.cos(ph)
+    np.sin(ph, out=ph)
+    for row, mask in unseen:  # a target outside (0, max_delay] returns no echo there
+        cs[row][mask] = 0.0
+        ph[row][mask] = 0.0
+    # Elementwise, in target order (a BLAS product could sum differently by batch size).
+    amps = [ftype(t.amplitude) for _, t in live]
+    re = np.multiply(cs[0], amps[0])
+    im = np.multiply(ph[0], amps[0])
+    for row in range(1, len(live)):
+        cs[row] *= amps[row]
+        ph[row] *= amps[row]
+        re += cs[row]
+        im += ph[row]
     return re, im
 
 
