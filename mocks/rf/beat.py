@@ -11,6 +11,7 @@ the batch it was computed in.
 """
 from __future__ import annotations
 
+import cmath
 import math
 from collections.abc import Sequence
 
@@ -95,13 +96,11 @@ def _target_cycles(plan: TablePlan, k: int, tgt: PointTarget, t0s: Sequence[floa
     tv = plan.tau_var(k, tgt)
     tv_min, tv_max = plan.tau_var_range(k)
     v = tgt.velocity_mps
-    groups: dict[int, list[int]] = {}
-    a_of = np.empty(len(t0s))
+    # Per-frame scalars in plain Python (math, cmath), the same for a batch as for one frame.
+    groups: dict[int, list[tuple[int, float, float, float, complex]]] = {}
     slow: list[int] = []
     for b, t0 in enumerate(t0s):
-        r0 = tgt.range_m + v * (t0 - epoch)
-        a = 2.0 * r0 / SPEED_OF_LIGHT
-        a_of[b] = a
+        a = 2.0 * (tgt.range_m + v * (t0 - epoch)) / SPEED_OF_LIGHT
         tau_lo, tau_hi = a + tv_min, a + tv_max
         if not (tau_lo > 0.0 and tau_hi <= max_delay_s):
             slow.append(b)
@@ -111,30 +110,25 @@ def _target_cycles(plan: TablePlan, k: int, tgt: PointTarget, t0s: Sequence[floa
         if d - tv_max < -1e-14 * T or d - tv_min > T * (1.0 + 1e-14):
             slow.append(b)  # the window start crosses a tick boundary during the frame
             continue
-        groups.setdefault(m, []).append(b)
+        z = cmath.exp(pole * d) if pole is not None else 0j
+        groups.setdefault(m, []).append((b, a, d, math.fmod(plan.f_ref * a, 1.0), z))
     for m, frames in groups.items():
         tp = plan.target(k, tgt, m)
-        rows = np.array(frames)
-        a = a_of[rows]
-        d = g + m * T - a
-        frac_a = np.fmod(plan.f_ref * a, 1.0)
-        whole = rows.size == len(t0s)
-        out = cyc if whole else np.empty((rows.size, cyc.shape[1]))
+        whole = len(frames) == len(t0s)
+        out = cyc if whole else np.empty((len(frames), cyc.shape[1]))
         t2 = tmp if whole else np.empty_like(out)
-        np.multiply.outer(d, tp.C, out=out)
+        np.multiply.outer(np.array([f[2] for f in frames]), tp.C, out=out)
         np.subtract(tp.P, out, out=out)
-        out += frac_a[:, None]
+        out += np.array([[f[3]] for f in frames])
         if tp.Ar is not None:
-            z = np.exp(pole * d)
-            np.multiply.outer(z.real, tp.Ar, out=t2)
+            np.multiply.outer(np.array([f[4].real for f in frames]), tp.Ar, out=t2)
             out -= t2
-            np.multiply.outer(z.imag, tp.Ai, out=t2)
+            np.multiply.outer(np.array([f[4].imag for f in frames]), tp.Ai, out=t2)
             out += t2
-        for row, b in enumerate(frames):
-            _fix_first_samples(plan, tp, out[row], tv, float(a[row]), tv_max, states[b],
-                               trajs, b)
+        for row, (b, a, _, _, _) in enumerate(frames):
+            _fix_first_samples(plan, tp, out[row], tv, a, tv_max, states[b], trajs, b)
         if not whole:
-            cyc[rows] = out
+            cyc[[f[0] for f in frames]] = out
     seen_all = None
     for b in slow:
         traj = trajs.get(b, plan.n)
