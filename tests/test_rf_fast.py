@@ -118,7 +118,7 @@ def _world(bits, seed=4):
 
 
 @pytest.mark.parametrize("bits", [12, 16])
-def test_a_batch_is_bit_identical_to_frame_by_frame_synthesis(bits):
+def test_a_batch_is_bit_identical_to_frame_by_frame_synthesis(bits, monkeypatch):
     n, tick = 1000, 0.5e-6
     codes = (20000 + 37 * (np.arange(n) % 250)).astype(np.uint16)
     tt = TickTables(tick, codes, (np.arange(n) // 250 % 4).astype(np.uint8), np.arange(n) % 250 >= 3, 0.3e-6)
@@ -139,6 +139,10 @@ def test_a_batch_is_bit_identical_to_frame_by_frame_synthesis(bits):
             np.testing.assert_array_equal(a.codes, b.codes)
             np.testing.assert_array_equal(a.iq, b.iq)
             assert a.clipped == b.clipped
+    monkeypatch.setattr("mocks.rf.synth._BATCH_SAMPLES", 2500)  # a long batch goes in passes
+    world = _world(bits)
+    for a, b in zip(singles, world.synthesize_frames(tt, t0s)):
+        np.testing.assert_array_equal(a.codes, b.codes)
     assert np.any(singles[0].codes != singles[1].codes)  # frames draw new noise
 
 

@@ -32,6 +32,8 @@ from mocks.rf.vco import VcoModel
 MAX_DELAY_S = 1.0e-4
 #: ADCs of at most this many bits get float32 sines and sums (error far below their LSB).
 FAST_ADC_BITS = 12
+#: Samples per pass of the batch arithmetic (larger batches are done in passes of this).
+_BATCH_SAMPLES = 32768
 #: Tick tables whose precomputation is kept (a bench may alternate a few schedules).
 _PLANS_KEPT = 4
 
@@ -247,6 +249,10 @@ class RfWorld:
             return []
         plan = self._plan_for(tables)
         gaps = self._gaps(plan, t0s)
+        chunk = max(1, _BATCH_SAMPLES // max(plan.idx.size, 1))
+        if len(t0s) > chunk:  # keep the working arrays cache-sized; the times are checked
+            return [fr for i in range(0, len(t0s), chunk)
+                    for fr in self.synthesize_frames(tables, t0s[i:i + chunk])]
         hist = self._history
         states = []
         for gap in gaps:
