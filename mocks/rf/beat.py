@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mocks.rf.plan import ETA_CYCLES, FrameState, TablePlan
+from mocks.rf.plan import ETA_CYCLES, FrameState, TablePlan, TargetPlan
 from mocks.rf.scene import SPEED_OF_LIGHT, PointTarget
 from mocks.rf.trajectory import VcoTrajectory
 
@@ -125,8 +125,7 @@ def _target_cycles(plan: TablePlan, k: int, tgt: PointTarget, t0s: Sequence[floa
             out -= t2
             np.multiply.outer(np.array([f[4].imag for f in frames]), tp.Ai, out=t2)
             out += t2
-        for row, (b, a, _, _, _) in enumerate(frames):
-            _fix_first_samples(plan, tp, out[row], tv, a, tv_max, states[b], trajs, b)
+        _fix_first_samples(plan, tp, out, frames, tv, tv_max, states, trajs)
         if not whole:
             cyc[[f[0] for f in frames]] = out
     seen_all = None
@@ -144,22 +143,37 @@ def _target_cycles(plan: TablePlan, k: int, tgt: PointTarget, t0s: Sequence[floa
     return seen_all
 
 
-def _fix_first_samples(plan: TablePlan, tp, row: np.ndarray, tv: np.ndarray, a: float,
-                       tv_max: float, st: FrameState, trajs: _Trajectories, b: int) -> None:
-    """Add the free decay of the frame's initial VCO state and evaluate windows reaching
-    back before the frame with the general closed form."""
+def _fix_first_samples(plan: TablePlan, tp: TargetPlan, out: np.ndarray,
+                       frames: list[tuple[int, float, float, float, complex]], tv: np.ndarray,
+                       tv_max: float, states: Sequence[FrameState], trajs: _Trajectories) -> None:
+    """Add the free decay of each frame's initial VCO state where it matters, and evaluate
+    windows reaching back before the frame with the general closed form.
+
+    ``out[row]`` holds frame ``frames[row] = (b, a, d, frac(f_ref a), e^{p d})``.
+    """
     n_back = tp.n_back
     pole = plan.pole
-    if pole is not None and st.s0 != 0.0:
+    if pole is not None:
         sigma = -pole.real
-        # |Re(s0 (e^{p t} - e^{p u}) / p)| <= 2 |s0| / |p| e^{-sigma u}: below ETA after t_cut.
-        t_cut = math.log(max(2.0 * abs(st.s0) / (abs(pole) * ETA_CYCLES), 1.0)) / sigma
-        n_corr = int(np.searchsorted(plan.t_s, t_cut + a + tv_max, side="right"))
-        if n_corr > n_back:
-            sl = slice(n_back, n_corr)
+        by_end: dict[int, list[int]] = {}
+        for row, (b, a, _, _, _) in enumerate(frames):
+            s0 = states[b].s0
+            if s0 == 0.0:
+                continue
+            # |Re(s0 (e^{p t} - e^{p u}) / p)| <= 2 |s0| / |p| e^{-sigma u}: below ETA after t_cut.
+            t_cut = math.log(max(2.0 * abs(s0) / (abs(pole) * ETA_CYCLES), 1.0)) / sigma
+            end = int(np.searchsorted(plan.t_s, t_cut + a + tv_max, side="right"))
+            if end > n_back:
+                by_end.setdefault(end, []).append(row)
+        for end, rows in by_end.items():  # frames of a steady run share s0, hence end
+            sl = slice(n_back, end)
             t = plan.t_s[sl]
-            u = t - (a + tv[sl])
-            row[sl] += (st.s0 / pole * (np.exp(pole * t) - np.exp(pole * u))).real
+            e_t = np.exp(pole * t)
+            e_u = np.exp(pole * ((t - (plan.g + tp.m * plan.T)) - tv[sl]))  # e^{p u} = e_u e^{p d}
+            w_t = np.array([states[frames[r][0]].s0 / pole for r in rows])
+            w_u = np.array([states[frames[r][0]].s0 * frames[r][4] / pole for r in rows])
+            out[rows, sl] += (np.multiply.outer(w_t, e_t) - np.multiply.outer(w_u, e_u)).real
     if n_back:
-        traj = trajs.get(b, int(plan.idx[n_back - 1]) + 1)
-        row[:n_back] = traj.beat_cycles(plan.t_s[:n_back], a + tv[:n_back])
+        for row, (b, a, _, _, _) in enumerate(frames):
+            traj = trajs.get(b, int(plan.idx[n_back - 1]) + 1)
+            out[row, :n_back] = traj.beat_cycles(plan.t_s[:n_back], a + tv[:n_back])
