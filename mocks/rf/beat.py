@@ -167,12 +167,14 @@ def _fix_first_samples(plan: TablePlan, tp: TargetPlan, out: np.ndarray,
                 by_end.setdefault(end, []).append(row)
         for end, rows in by_end.items():  # frames of a steady run share s0, hence end
             sl = slice(n_back, end)
-            t = plan.t_s[sl]
-            e_t = np.exp(pole * t)
-            e_u = np.exp(pole * ((t - (plan.g + tp.m * plan.T)) - tv[sl]))  # e^{p u} = e_u e^{p d}
+            e_t, e_u = tp.decay(plan, tv, end)
             w_t = np.array([states[frames[r][0]].s0 / pole for r in rows])
             w_u = np.array([states[frames[r][0]].s0 * frames[r][4] / pole for r in rows])
-            out[rows, sl] += (np.multiply.outer(w_t, e_t) - np.multiply.outer(w_u, e_u)).real
+            corr = (np.multiply.outer(w_t, e_t) - np.multiply.outer(w_u, e_u)).real
+            if rows[-1] - rows[0] + 1 == len(rows):  # consecutive: a view, no fancy indexing
+                out[rows[0]:rows[-1] + 1, sl] += corr
+            else:
+                out[rows, sl] += corr
     if n_back:
         for row, (b, a, _, _, _) in enumerate(frames):
             traj = trajs.get(b, int(plan.idx[n_back - 1]) + 1)

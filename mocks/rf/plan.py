@@ -244,3 +244,17 @@ class TargetPlan:
             self.Ar = self.Ai = None
         self.P = P - np.floor(P)
         self.n_back = int(np.searchsorted(i, m, side="left"))  # samples whose window starts before tick 0
+        self._decay: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def decay(self, plan: TablePlan, tau_var: np.ndarray, end: int) -> tuple[np.ndarray, np.ndarray]:
+        """``e^{p t_s}`` and ``e^{p (u_s - d)}`` for samples ``n_back..end`` (free-decay term)."""
+        got = self._decay.get(end)
+        if got is None:
+            sl = slice(self.n_back, end)
+            t = plan.t_s[sl]
+            got = (np.exp(plan.pole * t),
+                   np.exp(plan.pole * ((t - (plan.g + self.m * plan.T)) - tau_var[sl])))
+            if len(self._decay) > 16:
+                self._decay.clear()
+            self._decay[end] = got
+        return got
