@@ -109,16 +109,16 @@ def test_fast_path_matches_a_plain_evaluation_of_the_documented_integral(bits, t
         np.testing.assert_array_equal(q[away], np.rint(x[away]))
 
 
-def _world(bits, seed=4):
+def _world(bits, seed=4, ideal=False):
     targets = [PointTarget(8.0, 0.0, 0.0, 0.2), PointTarget(45.0, 3.0, -15.0, 0.05),
                PointTarget(90.0, -12.0, 5.0, 0.02), PointTarget(0.5, -20.0, 0.0, 0.1)]
-    return RfWorld(targets=targets, array=ArrayGeometry(np.arange(4) * 1.96e-3), vco=VcoModel(),
-                   noise_rms=0.002, adc_bits=bits, seed=seed,
+    return RfWorld(targets=targets, array=ArrayGeometry(np.arange(4) * 1.96e-3),
+                   vco=VcoModel(ideal=ideal), noise_rms=0.002, adc_bits=bits, seed=seed,
                    interferer=CwInterferer(offset_hz=-77e3, amplitude=0.01))
 
 
-@pytest.mark.parametrize("bits", [12, 16])
-def test_a_batch_is_bit_identical_to_frame_by_frame_synthesis(bits, monkeypatch):
+@pytest.mark.parametrize("bits, ideal", [(12, False), (16, False), (12, True)])
+def test_a_batch_is_bit_identical_to_frame_by_frame_synthesis(bits, ideal, monkeypatch):
     n, tick = 1000, 0.5e-6
     codes = (20000 + 37 * (np.arange(n) % 250)).astype(np.uint16)
     tt = TickTables(tick, codes, (np.arange(n) // 250 % 4).astype(np.uint8), np.arange(n) % 250 >= 3, 0.3e-6)
@@ -126,10 +126,10 @@ def test_a_batch_is_bit_identical_to_frame_by_frame_synthesis(bits, monkeypatch)
     # (0.5 m at -20 m/s: gone after 25 ms) so the slow path is in the batch too.
     d = n * tick
     t0s = [0.0, d, 2 * d, 3 * d + 1.7e-4, 4 * d + 1.7e-4 - 1e-19, 0.0245, 0.0245 + d, 0.0245 + 2 * d, 0.03]
-    one = _world(bits)
+    one = _world(bits, ideal=ideal)
     singles = [one.synthesize_frame(tt, t) for t in t0s]
     for split in ([9], [1, 3, 5], [4, 4, 1]):
-        world = _world(bits)
+        world = _world(bits, ideal=ideal)
         batch, i = [], 0
         for size in split:
             batch += world.synthesize_frames(tt, t0s[i:i + size])
@@ -140,7 +140,7 @@ def test_a_batch_is_bit_identical_to_frame_by_frame_synthesis(bits, monkeypatch)
             np.testing.assert_array_equal(a.iq, b.iq)
             assert a.clipped == b.clipped
     monkeypatch.setattr("mocks.rf.synth._BATCH_SAMPLES", 2500)  # a long batch goes in passes
-    world = _world(bits)
+    world = _world(bits, ideal=ideal)
     for a, b in zip(singles, world.synthesize_frames(tt, t0s)):
         np.testing.assert_array_equal(a.codes, b.codes)
     assert np.any(singles[0].codes != singles[1].codes)  # frames draw new noise
@@ -155,3 +155,6 @@ def test_a_bad_time_in_a_batch_refuses_the_whole_batch():
         world.synthesize_frames(tt, [0.0, 16e-6, 20e-6])
     assert world.frames_synthesized == 0
     assert world.synthesize_frames(tt, []) == []
+    closed = TickTables(1e-6, np.full(16, 100, np.uint16), np.zeros(16, np.uint8), np.zeros(16, bool), 0.5e-6)
+    frames = world.synthesize_frames(closed, [0.0, 16e-6])  # gate never open: empty frames
+    assert [f.codes.shape for f in frames] == [(0, 2), (0, 2)] and world.frames_synthesized == 2

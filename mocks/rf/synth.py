@@ -155,8 +155,12 @@ class RfWorld:
     -----
     Frames must be synthesised in time order. Between frames the modulator holds its last
     code and the VCO keeps evolving; before the first frame it sits settled at the first
-    frame's first code. Frame ``k`` (counting calls from 0) draws its noise from
-    ``SeedSequence(seed, spawn_key=(k,))``.
+    frame's first code. Frame ``k`` (counting frames from 0, one by one also within a
+    batch) draws its noise from ``SeedSequence(seed, spawn_key=(k,))``.
+
+    What a tick table fixes is computed once and kept for the last few tables seen
+    (compared by content); :meth:`synthesize_frames` makes several frames per call. How,
+    and the error bounds: ``docs/simulation.md``, "How it is computed fast".
     """
 
     def __init__(self, *, targets: Sequence[PointTarget], array: ArrayGeometry,
