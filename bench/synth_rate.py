@@ -14,12 +14,13 @@ For each case: CPU time (``time.process_time``) per frame of frames played back 
 are per CPU second (one core). ``new_single`` calls ``RfWorld.synthesize_frame`` per frame,
 ``new_batch`` calls ``synthesize_frames`` with ``--batch`` frames at a time (1k cases) or 4
 (larger frames); ``old`` runs ``synthesize_frame`` of the RF world at git revision
-``--base`` (extracted to a temporary directory, run in a child process), if given.
+``--base`` (default the last commit before the fast path; extracted to a temporary
+directory, run in a child process), unless ``--base ''``.
 
 Prints a table and, on the last line, one JSON object: per case and path,
 ``ms_per_frame``, ``samples_per_s``, ``frames_per_s``.
 
-Usage: ``python bench/synth_rate.py [--base ec5db43] [--frames 40] [--repeats 5] [--batch 32]``
+Usage: ``python bench/synth_rate.py [--base REV] [--frames 40] [--repeats 5] [--batch 32]``
 """
 from __future__ import annotations
 
@@ -38,6 +39,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+#: The last commit with the per-frame RF world the fast path replaced.
+BASE = "ec5db43"
 CASES = {
     "stepped_1k": ("examples/stepped.toml", ()),
     "fmcw_1k": ("examples/fmcw.toml", ("waveform.chirps=2",)),
@@ -114,7 +117,8 @@ def old_figures(base: str, cases: list[str], frames: int, repeats: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--base", default=None, help="git revision of the old RF world to compare with")
+    ap.add_argument("--base", default=BASE, help="git revision of the old RF world to compare with "
+                    "(default: the commit before the fast path; '' = new code only)")
     ap.add_argument("--frames", type=int, default=40, help="frames per run (1k cases; /4 for larger)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--batch", type=int, default=32, help="frames per synthesize_frames call (1k cases)")
@@ -141,6 +145,7 @@ def main() -> None:
     if args.base:
         for c, fig in old_figures(args.base, cases, args.frames, args.repeats).items():
             result[c]["old"] = fig
+            result[c]["speedup_batch_vs_old"] = fig["ms_per_frame"] / result[c]["new_batch"]["ms_per_frame"]
     print(f"{'case':12s} {'samples':>8s} {'path':>10s} {'ms/frame':>9s} {'Msamples/s':>11s} {'frames/s':>9s}")
     for c in cases:
         for path in ("old", "new_single", "new_batch"):
