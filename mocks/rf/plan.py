@@ -100,6 +100,7 @@ class TablePlan:
             lam = complex(np.exp(p * T))
             steps = np.diff(self.f_cmd, prepend=self.f_cmd[0])  # the first step depends on the frame
             self.c0 = lfilter([1.0], [1.0, -lam], -vco.step_coupling * steps)
+            self.c0[np.abs(self.c0) < 1e-290] = 0.0  # ringing decayed to nothing: no subnormals
             seg = dev * T + (self.c0 * (np.expm1(p * T) / p)).real
             lam_pow = np.exp(p * self.ticks)
             lam_pow[np.abs(lam_pow) < 1e-300] = 0.0  # no subnormal arithmetic later
