@@ -49,6 +49,10 @@ class AcquiredFrame:
         Samples the device reported dropped plus samples that never arrived.
     problems : list of str
         What went wrong, for logs and reports.
+    arrived_s : float
+        ``time.monotonic()`` when the block that completed the frame reached the host (set
+        by :meth:`drivers.boards.ADCBoard.frame_batches`; NaN if unknown): where the
+        session's latency is measured from.
     """
 
     index: int
@@ -57,6 +61,7 @@ class AcquiredFrame:
     status: FrameStatus
     dropped_samples: int = 0
     problems: list[str] = field(default_factory=list)
+    arrived_s: float = float("nan")
 
 
 class _Partial:

@@ -7,6 +7,10 @@ its response: the response may be behind those stream frames on the same wire, s
 reader goes on reading and the queue grows past its bound until the response is in. This
 is what keeps ``TRIGGER`` (whose board starts streaming at once) from deadlocking against a
 consumer that has not started consuming yet.
+
+Each frame is stamped with ``time.monotonic()`` when it is queued (its arrival at the
+host); :meth:`StreamQueue.get_many` hands over every queued frame with its stamp in one
+call, so a consumer pays the lock and wake-up once per batch instead of once per block.
 """
 from __future__ import annotations
 
@@ -35,7 +39,7 @@ class StreamQueue(Generic[T]):
             raise ValueError(f"stream queue bound must be >= 1, got {bound!r}")
         self.bound = bound
         self._requests_waiting = requests_waiting
-        self._items: deque[T] = deque()
+        self._items: deque[tuple[float, T]] = deque()  # (arrival time, frame)
         self._cond = threading.Condition()
 
     def __len__(self) -> int:
@@ -54,25 +58,42 @@ class StreamQueue(Generic[T]):
                     return "gave_up"
                 waited = True
                 self._cond.wait(0.05)  # also re-checks give_up() and requests_waiting()
-            self._items.append(item)
-            self._cond.notify_all()
+            self._items.append((time.monotonic(), item))
+            if len(self._items) == 1:  # a consumer waits only on an empty queue
+                self._cond.notify_all()
             return "waited" if waited else "queued"
 
     def get(self, block: bool = True, timeout: float | None = None) -> T:
         """The oldest frame; :class:`queue.Empty` if none came within ``timeout`` s."""
         with self._cond:
             if block:
-                deadline = None if timeout is None else time.monotonic() + timeout
-                while not self._items:
-                    left = None if deadline is None else deadline - time.monotonic()
-                    if left is not None and left <= 0:
-                        break
-                    self._cond.wait(left)
+                self._wait_for_items(timeout)
             if not self._items:
                 raise queue.Empty
-            item = self._items.popleft()
+            _, item = self._items.popleft()
             self._cond.notify_all()  # room for a waiting reader
             return item
+
+    def get_many(self, max_items: int, timeout: float | None = None) -> list[tuple[float, T]]:
+        """Up to ``max_items`` oldest frames with their arrival times (``time.monotonic``),
+        waiting up to ``timeout`` s for the first; an empty list if none came."""
+        with self._cond:
+            self._wait_for_items(timeout)
+            items = self._items
+            n = min(max_items, len(items))
+            if n == 0:
+                return []
+            out = [items.popleft() for _ in range(n)]
+            self._cond.notify_all()  # room for a waiting reader
+            return out
+
+    def _wait_for_items(self, timeout: float | None) -> None:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._items:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return
+            self._cond.wait(left)
 
     def get_nowait(self) -> T:
         """The oldest frame, or :class:`queue.Empty`."""

@@ -1,8 +1,17 @@
 """One acquisition session: arm, trigger N frames, assemble, process, record.
 
+Frames come from the ADC driver in batches (every frame complete when the consumer looks,
+at most :func:`batch_cap` frames): one frame at slow frame rates, several with short
+frames or when the host fell behind, so what is fixed per hand-over (thread wake-ups,
+Python calls, HDF5 writes, commits) is paid per batch. A batch is processed vectorised
+where the method allows (``process_batch``), recorded in one write per dataset (committed
+at most ``[recording] flush_interval_s`` later) and output. The latency of each frame (its
+last block's arrival at the host to its targets recorded and handed to the outputs) is
+measured and summarised in :attr:`SessionResult.latency_s`.
+
 Everything the host does per frame is timed separately (link decode, processing,
-recording) as CPU time of the thread doing it (``time.thread_time``), so the mock boards'
-signal synthesis running in other threads of the same process is not counted;
+recording, output) as CPU time of the thread doing it (``time.thread_time``), so the mock
+boards' signal synthesis running in other threads of the same process is not counted;
 ``bench/acquire_throughput.py`` reports where the time goes. A lost link mid-run is
 reconnected and the run resumed (:func:`run_session`); a failure that cannot be mended
 ends the session with the frames so far committed to the recording and the error written
@@ -29,8 +38,30 @@ from hil.recording import RecordingWriter, provenance
 
 log = logging.getLogger(__name__)
 
+_NO_TARGETS = np.zeros(0, TARGET_DTYPE)
+_NO_TARGETS.flags.writeable = False
+
 #: Recoveries in a row without a frame in between before the session gives up.
 MAX_FRUITLESS_RECOVERIES = 5
+#: Most frames in one batch, and most samples (8 MiB of complex64): bounds the latency a
+#: batch adds and the memory it holds.
+MAX_BATCH_FRAMES = 64
+MAX_BATCH_SAMPLES = 1 << 20
+
+
+def batch_cap(n_samples: int) -> int:
+    """Most frames of ``n_samples`` samples the session takes in one batch (at least 1)."""
+    return max(1, min(MAX_BATCH_FRAMES, MAX_BATCH_SAMPLES // max(1, int(n_samples))))
+
+
+def latency_summary(latencies_s: np.ndarray) -> dict[str, float]:
+    """``{"n", "median", "p99", "max"}`` of per-frame latencies in seconds (NaN values left out)."""
+    x = np.asarray(latencies_s, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"n": 0, "median": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"n": int(x.size), "median": float(np.median(x)), "p99": float(np.percentile(x, 99)),
+            "max": float(x.max())}
 
 
 @dataclass
@@ -53,6 +84,11 @@ class SessionResult:
     #: Per board: the link's error counters, retries, timeouts, late answers, lost blocks.
     fault_counts: dict[str, dict[str, int]] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)  #: summaries of the outputs (``{"can": {...}}``)
+    #: Per-frame latency, last block at the host -> targets recorded and output, s:
+    #: ``{"n", "median", "p99", "max"}`` (:func:`latency_summary`).
+    latency_s: dict[str, float] = field(default_factory=dict)
+    batches: int = 0  #: batches the frames came in (``frames / batches`` frames per batch on average)
+    max_batch: int = 0  #: the batch cap (:func:`batch_cap`)
 
     @property
     def ok(self) -> bool:
@@ -73,50 +109,99 @@ class _Session:
         self.decode_s = 0.0  # of ADC drivers replaced by reconnects
         self.prior_counts: dict[str, dict[str, int]] = {}  # counters of drivers replaced by reconnects
         self.fruitless = 0  # recoveries since the last frame
+        self.latencies: list[float] = []  # per frame, s (SessionResult.latency_s)
 
     def event(self, board: str, kind: str, detail: str = "", frame: int = -1) -> None:
-        row = {"t_s": time.monotonic() - self.started, "frame": frame, "board": board, "kind": kind,
-               "detail": detail}
-        self.result.events.append(row)
-        log.info("event %s %s (frame %d): %s", board, kind, frame, detail)
-        if self.writer is not None:
-            self.writer.write_event(**row)
+        self.events([(board, kind, detail, frame)])
 
-    def take(self, frame: AcquiredFrame, index: int) -> None:
-        """Process (if intact), record and report session frame ``index``."""
+    def events(self, events: list[tuple[str, str, str, int]]) -> None:
+        """Record ``(board, kind, detail, frame)`` events (one recording write for all)."""
+        t_s = time.monotonic() - self.started
+        rows = [{"t_s": t_s, "frame": frame, "board": board, "kind": kind, "detail": detail}
+                for board, kind, detail, frame in events]
+        self.result.events.extend(rows)
+        for board, kind, detail, frame in events:
+            log.info("event %s %s (frame %d): %s", board, kind, frame, detail)
+        if self.writer is not None:
+            self.writer.write_events(rows)
+
+    def take_batch(self, batch: list[AcquiredFrame], first: int) -> None:
+        """Process (intact frames), record and report session frames ``first, first + 1, ...``."""
+        n = len(batch)
+        if n == 0:  # the stream is quiet: commit what waits, so a crash loses at most the interval
+            if self.writer is not None:
+                t0 = time.thread_time()
+                self.writer.commit_due()
+                self.timing["recording"] += time.thread_time() - t0
+            return
         t0 = time.thread_time()
         # Targets only from intact, unsaturated samples: a clipped frame is recorded (valid:
         # every sample arrived) but its harmonics must not become targets.
-        usable = frame.valid and not frame.status & FrameStatus.CLIPPING
-        targets = self.plan.process(frame.iq, index) if usable else np.zeros(0, TARGET_DTYPE)
+        usable = [f.valid and not f.status & FrameStatus.CLIPPING for f in batch]
+        iq = batch[0].iq[None] if n == 1 else np.stack([f.iq for f in batch])
+        targets = self._process(iq, usable, first)
         t1 = time.thread_time()
         if self.writer is not None:
-            self.writer.write_frame(
-                t0_s=index * self.interval, iq=frame.iq, valid=frame.valid, status=int(frame.status),
-                dropped_samples=frame.dropped_samples, targets=targets,
+            self.writer.write_frames(
+                t0_s=[(first + k) * self.interval for k in range(n)], iq=iq, valid=[f.valid for f in batch],
+                status=[int(f.status) for f in batch], dropped_samples=[f.dropped_samples for f in batch],
+                targets=targets,
             )
         t2 = time.thread_time()
-        if usable and self.outputs is not None:  # an invalid or clipped frame is never output
-            self.outputs.frame(index, index * self.interval, targets)
+        if self.outputs is not None:  # an invalid or clipped frame is never output
+            for k in range(n):
+                if usable[k]:
+                    self.outputs.frame(first + k, (first + k) * self.interval, targets[k])
         t3 = time.thread_time()
+        done = time.monotonic()
+        self.latencies.extend(done - f.arrived_s for f in batch)
         self.timing["processing"] += t1 - t0
         self.timing["recording"] += t2 - t1
         self.timing["output"] += t3 - t2
         r = self.result
-        r.frames += 1
+        r.batches += 1
         self.fruitless = 0
-        if not frame.valid:
-            r.invalid_frames += 1
-            r.problems.extend(f"frame {index}: {p}" for p in frame.problems)
-            self.event("adc", "frame_invalid", "; ".join(frame.problems), frame=index)
-        elif not usable:
-            r.clipped_frames += 1
-            self.event("adc", "frame_clipped", "ADC at full scale: no targets from this frame", frame=index)
-        else:
-            r.targets_last_frame = targets
+        events = []
+        for k, frame in enumerate(batch):
+            index = first + k
+            r.frames += 1
+            if not frame.valid:
+                r.invalid_frames += 1
+                r.problems.extend(f"frame {index}: {p}" for p in frame.problems)
+                events.append(("adc", "frame_invalid", "; ".join(frame.problems), index))
+            elif not usable[k]:
+                r.clipped_frames += 1
+                events.append(("adc", "frame_clipped", "ADC at full scale: no targets from this frame", index))
+            else:
+                r.targets_last_frame = targets[k]
+        if events:
+            self.events(events)
         if self.on_frame is not None:
-            on_frame_index = frame if frame.index == index else dataclasses.replace(frame, index=index)
-            self.on_frame(on_frame_index, targets)
+            for k, frame in enumerate(batch):
+                index = first + k
+                self.on_frame(frame if frame.index == index else dataclasses.replace(frame, index=index), targets[k])
+
+    def _process(self, iq: np.ndarray, usable: list[bool], first: int) -> list[np.ndarray]:
+        """Target rows of each frame of the batch (none for unusable frames); runs of usable
+        frames go to the plan's ``process_batch`` where it has one."""
+        n = len(usable)
+        out = [_NO_TARGETS] * n
+        batched = getattr(self.plan, "process_batch", None)
+        k = 0
+        while k < n:
+            if not usable[k]:
+                k += 1
+                continue
+            stop = k + 1
+            while stop < n and usable[stop]:
+                stop += 1
+            if batched is not None and stop - k > 1:
+                out[k:stop] = batched(iq[k:stop], first + k)
+            else:
+                for j in range(k, stop):
+                    out[j] = self.plan.process(iq[j], first + j)
+            k = stop
+        return out
 
     def recover(self, exc: DeviceError, frame: int) -> None:
         """A board's link was lost mid-run: reconnect every unreachable board, or raise."""
@@ -193,8 +278,13 @@ def run_session(
             positions_m=bench.positions_m, n_samples=schedule.n_samples,
             calibration=calibration_record(bench.vf_table), overwrite=overwrite,
             compression=None if cfg.recording.compression == "none" else cfg.recording.compression,
+            flush_interval_s=cfg.recording.flush_interval_s,
         )
     session = _Session(bench, writer, result, interval, on_frame)
+    result.max_batch = batch_cap(schedule.n_samples)
+    # While the stream is quiet the session looks in every quarter interval, so no recorded
+    # frame waits longer than flush_interval_s for its commit (RecordingWriter.commit_due).
+    idle_s = cfg.recording.flush_interval_s / 4 if writer is not None and cfg.recording.flush_interval_s > 0 else None
     bench.adc.decode_s = 0.0
     try:
         # Outputs (CAN object list) open before arming, so a bad bus fails before any frame.
@@ -205,8 +295,9 @@ def run_session(
                 bench.arm_all(owed)
                 bench.adc.trigger(owed)
                 session.interval = bench.adc.config.frame_interval_s or interval  # what the board plays
-                for frame in bench.adc.frames(owed, schedule.n_samples, timeout=stall_timeout_s):
-                    session.take(frame, result.frames)
+                for batch in bench.adc.frame_batches(owed, schedule.n_samples, timeout=stall_timeout_s,
+                                                     max_batch=result.max_batch, idle_s=idle_s):
+                    session.take_batch(batch, result.frames)
             except (LinkError, LinkTimeoutError) as exc:
                 session.recover(exc, result.frames)
     except DeviceError as exc:
@@ -237,6 +328,7 @@ def _finish(session: _Session) -> None:
         adc = bench.adc
         session.timing["link_decode"] = session.decode_s + (adc.decode_s if adc is not None else 0.0)
         result.timing_s = session.timing
+        result.latency_s = latency_summary(np.asarray(session.latencies))
     finally:
         if writer is not None:
             _close_recording(writer, result)

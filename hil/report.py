@@ -32,6 +32,11 @@ def format_session(result) -> str:
         f"invalid frames  {result.invalid_frames}",
         "link errors     " + (", ".join(f"{k} {v}" for k, v in result.link_errors.items()) or "none"),
     ]
+    lat = getattr(result, "latency_s", {})
+    if lat and lat.get("n"):
+        lines.append(f"latency         median {lat['median'] * 1e3:.2f} ms, p99 {lat['p99'] * 1e3:.2f} ms, "
+                     f"max {lat['max'] * 1e3:.2f} ms (last block in -> targets recorded and output; "
+                     f"{result.frames / max(1, result.batches):.1f} frames per batch, at most {result.max_batch})")
     if result.reconnects:
         lines.append(f"reconnects      {result.reconnects}")
     if result.events:

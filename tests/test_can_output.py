@@ -212,6 +212,27 @@ def test_cycle_capped_to_the_budget_keeps_the_highest_priority(tmp_path, priorit
     assert 0 < summary["bus_load"] <= summary["worst_case_bus_load"] <= 0.6
 
 
+def test_frames_shorter_than_min_cycle_feed_the_tracker_but_send_one_cycle_per_min_cycle(tmp_path):
+    # 1 ms frames, min_cycle_s = 5 ms: cycles at frames 0, 5, 10, ...; the budget is that of
+    # 5 ms: 0.6 x 500 kbit/s x 5 ms = 1500 bits -> (1500 - 95) // 135 = 10 objects
+    out = CanObjectOutput(_section(min_cycle_s=0.005), frame_period_s=0.001, log_path=tmp_path / "m.blf")
+    assert out.max_objects == 10 and out.cycle_period_s == 0.005
+    for k in range(23):  # a target receding 10 m/s: the tracker follows it frame by frame
+        out.frame(k, k * 0.001, rows_of([20.0 + 0.01 * k, 40.0], v=[10.0, 0.0], frame=k))
+    summary = out.close()
+    assert summary["frames"] == 23 and summary["cycles"] == summary["cycles_sent"] == 5
+    cycles = decode_log(tmp_path / "m.blf")
+    assert [c.meas_counter for c in cycles] == [0, 5, 10, 15, 20]
+    assert all(c.complete and c.n_objects == 2 for c in cycles)
+    assert {o["Obj_ID"] for c in cycles for o in c.objects if o["Obj_DistLong"] < 30} == {cycles[0].objects[0]["Obj_ID"]}
+    assert out.tracker.tracks and max(t.age for t in out.tracker.tracks) == 23  # fed every frame
+    # min_cycle_s = 0: one cycle per frame, as before
+    every = CanObjectOutput(_section(min_cycle_s=0.0), frame_period_s=0.010, log_path=None)
+    for k in range(4):
+        every.frame(k, k * 0.010, rows_of([20.0], frame=k))
+    assert every.close()["cycles"] == 4
+
+
 # -- sending: queue full, bus errors ------------------------------------------------------
 
 class SlowBus(can.BusABC):

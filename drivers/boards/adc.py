@@ -115,18 +115,35 @@ class ADCBoard(Board):
             except queue.Empty:
                 return out
 
-    def _next_stream_frame(self, timeout: float):
-        """The next stream frame, or None after ``timeout`` s of silence or a link failure."""
+    def _next_stream_frames(self, timeout: float, max_items: int) -> list[tuple[float, object]]:
+        """Every queued stream frame (up to ``max_items``) with its arrival time, waiting up to
+        ``timeout`` s for the first; an empty list after silence or a link failure."""
         deadline = time.monotonic() + timeout
         while True:
-            try:
-                return self.client.streams.get(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
-            except queue.Empty:
-                if self.client.failure is not None or time.monotonic() >= deadline:
-                    return None
+            items = self.client.streams.get_many(max_items, timeout=min(0.1, max(0.0, deadline - time.monotonic())))
+            if items:
+                return items
+            if self.client.failure is not None or time.monotonic() >= deadline:
+                return []
 
     def frames(self, n_frames: int, n_samples: int, *, timeout: float = 2.0) -> Iterator[AcquiredFrame]:
-        """Yield the next ``n_frames`` frames from the stream, in order.
+        """Yield the next ``n_frames`` frames from the stream, in order, one at a time.
+
+        The frames of :meth:`frame_batches`, unbatched; see there.
+        """
+        for batch in self.frame_batches(n_frames, n_samples, timeout=timeout):
+            yield from batch
+
+    def frame_batches(self, n_frames: int, n_samples: int, *, timeout: float = 2.0, max_batch: int = 1,
+                      idle_s: float | None = None) -> Iterator[list[AcquiredFrame]]:
+        """Yield the next ``n_frames`` frames from the stream, in order, in batches.
+
+        A batch is every frame completed by the stream frames queued when it was taken, at
+        most ``max_batch``: one frame when the host keeps up with a slow frame rate (no
+        added latency), several when frames are short or the host fell behind, so what is
+        fixed per hand-over is paid per batch. Each frame's :attr:`AcquiredFrame.arrived_s`
+        is the arrival time of the block that completed it. With ``idle_s`` an empty batch
+        is yielded after every ``idle_s`` of silence (the consumer's chance to flush).
 
         A frame with missing samples is yielded with ``valid=False``. When the stream goes
         quiet the board is asked for its state: if its run is over (IDLE), the frames whose
@@ -136,56 +153,83 @@ class ADCBoard(Board):
         board's state; a board in FAULT raises :class:`DeviceError` at once. If the link
         fails, its error is raised.
         """
+        if max_batch < 1:
+            raise ValueError(f"max_batch must be >= 1, got {max_batch!r}")
         assembler = FrameAssembler(n_samples, n_frames)
         emitted = 0
         errors_seen = self.client.channel.stats.error_count
         interval = self.config.frame_interval_s if self.config is not None else 0.0
         quiet_s = min(timeout, max(0.25, 3.0 * interval))
-        last_block = time.monotonic()
-        pending: list[object] = []  # stream frames taken off the queue, not yet assembled
+        wait_s = quiet_s if idle_s is None else min(quiet_s, max(0.001, idle_s))
+        last_block = next_check = time.monotonic()
+        pending: list[tuple[float, object]] = []  # stream frames taken off the queue, not yet assembled
+        ready: list[AcquiredFrame] = []
+        streams = self.client.streams
+        take = max(16, 4 * max_batch)  # stream frames per hand-over from the reader
+
+        def stamped(frames: list[AcquiredFrame]) -> list[AcquiredFrame]:
+            now = time.monotonic()
+            for f in frames:
+                f.arrived_s = now
+            return frames
+
         while emitted < n_frames:
-            frame = pending.pop(0) if pending else self._next_stream_frame(quiet_s)
-            if frame is None:
+            items, pending = (pending, []) if pending else (self._next_stream_frames(wait_s, take), [])
+            if not items:
+                if ready:  # (the queue was emptied under us, e.g. discarded)
+                    yield ready
+                    ready = []
                 if self.client.failure is not None:
-                    for f in assembler.flush():
-                        yield f
+                    yield stamped(assembler.flush())
                     raise self.client.failure
-                silent = time.monotonic() - last_block
+                now = time.monotonic()
+                silent = now - last_block
+                if silent < quiet_s or now < next_check:
+                    yield []  # idle: nothing new for idle_s
+                    continue
+                next_check = now + quiet_s  # ask the board at most once per quiet_s
                 state = self._board_state(min(quiet_s, max(0.05, timeout - silent)))
                 if state is DeviceState.IDLE or state is DeviceState.FAULT:
                     # The run is over. Blocks it sent before saying so are already queued.
-                    pending = self._drain_queue()
+                    pending = [(time.monotonic(), f) for f in self._drain_queue()]
                     if pending:
                         continue
                     tail = assembler.flush()
                     if state is DeviceState.FAULT:
-                        yield from tail[: n_frames - emitted]
+                        yield stamped(tail[: n_frames - emitted])
                         raise DeviceError(f"ADC board at {self.url} went to FAULT after {emitted} of {n_frames} frames")
                     tail += assembler.missing_until(assembler.next_frame + n_frames - emitted - len(tail))
-                    yield from tail[: n_frames - emitted]  # what never arrived was lost on the link
+                    tail = stamped(tail[: n_frames - emitted])  # what never arrived was lost on the link
+                    for i in range(0, len(tail), max_batch):
+                        yield tail[i : i + max_batch]
                     return
                 if time.monotonic() - last_block < timeout:
                     continue
-                for f in assembler.flush():
-                    yield f
-                    emitted += 1
+                tail = stamped(assembler.flush())
+                emitted += len(tail)
+                yield tail
                 raise LinkTimeoutError(self._stall_message(time.monotonic() - last_block, emitted, n_frames))
             last_block = time.monotonic()
             t0 = time.thread_time()
-            errors_now = self.client.channel.stats.error_count
-            if errors_now != errors_seen:
-                assembler.mark_link_error(f"{errors_now - errors_seen} link error(s) on {self.url}")
-                errors_seen = errors_now
-            try:
-                block = decode_body(frame)
-            except ProtocolError as exc:
-                assembler.mark_link_error(f"undecodable stream block: {exc}")
-                continue
-            if not isinstance(block, StreamBlock):
-                continue
-            done = assembler.add(block)
+            for arrived, frame in items:
+                errors_now = self.client.channel.stats.error_count
+                if errors_now != errors_seen:
+                    assembler.mark_link_error(f"{errors_now - errors_seen} link error(s) on {self.url}")
+                    errors_seen = errors_now
+                try:
+                    block = decode_body(frame)
+                except ProtocolError as exc:
+                    assembler.mark_link_error(f"undecodable stream block: {exc}")
+                    continue
+                if not isinstance(block, StreamBlock):
+                    continue
+                for f in assembler.add(block):
+                    if emitted < n_frames:
+                        f.arrived_s = arrived
+                        ready.append(f)
+                        emitted += 1
             self.decode_s += time.thread_time() - t0
-            for f in done:
-                if emitted < n_frames:
-                    yield f
-                    emitted += 1
+            # Hand over what is complete once the queue is empty (adaptive) or a batch is full.
+            while len(ready) >= max_batch or (ready and (not len(streams) or emitted >= n_frames)):
+                batch, ready = ready[:max_batch], ready[max_batch:]
+                yield batch

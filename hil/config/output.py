@@ -53,11 +53,15 @@ class CanOutputSection:
         Added to a target's level (dB full scale) for ``Obj_RCS``.
     stationary_mps : float
         Ground speed along the line of sight below which ``Obj_DynProp`` is stationary.
+    min_cycle_s : float
+        Shortest time between two object-list cycles on the bus: with frames shorter than
+        this the tracker is still fed every frame, but a cycle goes out only once this much
+        frame time has passed since the last one (the budget is computed on it).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("enabled", "interface", "channel", "bitrate", "log", "max_bus_load",
                                        "priority", "quality", "extended", "queue_cycles", "send_timeout_s",
-                                       "rcs_offset_db", "stationary_mps")
+                                       "rcs_offset_db", "stationary_mps", "min_cycle_s")
 
     enabled: bool = True
     interface: str = "virtual"
@@ -72,6 +76,7 @@ class CanOutputSection:
     send_timeout_s: float = 0.05
     rcs_offset_db: float = 0.0
     stationary_mps: float = 0.5
+    min_cycle_s: float = 0.005
 
     @classmethod
     def from_reader(cls, t: TableReader) -> CanOutputSection:
@@ -88,7 +93,8 @@ class CanOutputSection:
                    queue_cycles=t.integer("queue_cycles", cls.queue_cycles, ge=1, le=1000),
                    send_timeout_s=t.number("send_timeout_s", cls.send_timeout_s, gt=0.0, le=10.0),
                    rcs_offset_db=t.number("rcs_offset_db", cls.rcs_offset_db),
-                   stationary_mps=t.number("stationary_mps", cls.stationary_mps, ge=0.0))
+                   stationary_mps=t.number("stationary_mps", cls.stationary_mps, ge=0.0),
+                   min_cycle_s=t.number("min_cycle_s", cls.min_cycle_s, ge=0.0, le=10.0))
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved table."""

@@ -350,19 +350,24 @@ class RecordingSection(_Section):
         Directory of ``recording.h5`` unless ``--out`` is given.
     compression : {"none", "gzip", "lzf"}
         HDF5 compression of the I/Q data.
+    flush_interval_s : float
+        Longest time a recorded frame waits for its commit, i.e. the most a crash can lose
+        (0 commits every batch of frames); at most 10 s.
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("out_dir", "compression")
+    KEYS: ClassVar[tuple[str, ...]] = ("out_dir", "compression", "flush_interval_s")
 
     out_dir: str = "runs"
     compression: str = "none"
+    flush_interval_s: float = 0.1
 
     @classmethod
     def from_table(cls, data: Any) -> RecordingSection:
         """Validate ``[recording]``."""
         t = TableReader(data, "recording", cls.KEYS)
         return cls(out_dir=t.string("out_dir", cls.out_dir),
-                   compression=t.string("compression", cls.compression, choices=COMPRESSIONS))
+                   compression=t.string("compression", cls.compression, choices=COMPRESSIONS),
+                   flush_interval_s=t.number("flush_interval_s", cls.flush_interval_s, ge=0.0, le=10.0))
 
     @property
     def h5_compression(self) -> str | None:

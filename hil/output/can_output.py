@@ -5,10 +5,14 @@ rows. It gives each row the stable ID of its track (:class:`hil.tracking.Tracker
 the highest-priority objects that fit the bus-load budget, encodes the cycle with cantools
 from the project's DBC and hands it to the sending thread. Nothing here blocks on the bus.
 
+Cycle: every frame updates the tracker, but a cycle is encoded and sent only when
+``min_cycle_s`` of frame time has passed since the last one (with 1 ms frames a 500 kbit/s
+bus could not carry one per frame; encoding them would only cost host time).
+
 Budget: the worst-case cycle (``Obj_0_Status`` plus ``k`` times the per-object messages,
 each at its worst-case stuffed length, :func:`hil.output.busload.worst_case_bits`) must
-fit ``max_bus_load * bitrate * frame_period_s``; ``k`` is capped at the largest count that
-fits (and at 255, the range of ``Obj_NofObjects``).
+fit ``max_bus_load * bitrate * max(frame_period_s, min_cycle_s)``; ``k`` is capped at the
+largest count that fits (and at 255, the range of ``Obj_NofObjects``).
 """
 from __future__ import annotations
 
@@ -89,16 +93,20 @@ class CanObjectOutput:
             raise OutputError(f"output.can: frame period must be > 0 s, got {frame_period_s!r}")
         self.section = section
         self.frame_period_s = float(frame_period_s)
+        #: Time budgeted per cycle: the frame period, or ``min_cycle_s`` when frames are shorter.
+        self.cycle_period_s = max(self.frame_period_s, float(section.min_cycle_s))
         self.encoder = ObjectListEncoder(quality=section.quality, extended=section.extended,
                                          rcs_offset_db=section.rcs_offset_db, stationary_mps=section.stationary_mps)
-        self.max_objects = object_cap(bitrate=section.bitrate, frame_period_s=self.frame_period_s,
+        self.max_objects = object_cap(bitrate=section.bitrate, frame_period_s=self.cycle_period_s,
                                       max_bus_load=section.max_bus_load, status_bytes=self.encoder.status_length,
                                       object_bytes=self.encoder.messages_per_object)
         self.tracker = tracker or Tracker()
         if self.tracker.max_tracks > _MAX_OBJECTS + 1:
             raise OutputError(f"output.can: tracker IDs go up to {self.tracker.max_tracks - 1}, "
                               f"Obj_ID carries 0..{_MAX_OBJECTS}")
-        self.cycles = 0            #: frames offered
+        self.frames = 0            #: frames offered (each one updates the tracker)
+        self.cycles = 0            #: cycles encoded and submitted (one per frame unless min_cycle_s skips some)
+        self._last_cycle_t = -np.inf  # frame time of the last cycle
         self.objects_queued = 0    #: objects in cycles the transmit queue accepted
         self.objects_capped = 0    #: objects left out by the bus-load cap
         self.untracked = 0         #: rows without a track ID (ID pool full)
@@ -123,8 +131,14 @@ class CanObjectOutput:
                 log.exception("CAN output of frame %s failed", frame_index)
 
     def _frame(self, frame_index: int, t_s: float, rows: np.ndarray) -> None:
-        self.cycles += 1
+        self.frames += 1
         ids = self.tracker.update(rows, t_s)
+        # A cycle at most every min_cycle_s of frame time (the bus could not carry more);
+        # the tolerance keeps frame times of exactly min_cycle_s apart from being skipped.
+        if t_s - self._last_cycle_t < self.section.min_cycle_s - 1e-9 * max(1.0, abs(t_s)):
+            return
+        self._last_cycle_t = t_s
+        self.cycles += 1
         keep = np.flatnonzero(ids >= 0)
         self.untracked += rows.size - keep.size
         if self.section.priority == "nearest":
@@ -152,17 +166,19 @@ class CanObjectOutput:
         s = self.section
         worst = (worst_case_bits(self.encoder.status_length)
                  + self.max_objects * sum(worst_case_bits(n) for n in self.encoder.messages_per_object))
-        budget_bits = s.bitrate * self.frame_period_s
+        budget_bits = s.bitrate * self.cycle_period_s
         return {
             "interface": s.interface, "channel": s.channel, "bitrate": s.bitrate,
             "log": str(self.sender.log_path) if self.sender.log_path is not None else "",
+            "frames": self.frames, "min_cycle_s": s.min_cycle_s,
             "cycles": self.cycles, "cycles_sent": st.cycles_sent,
             "dropped_queue_full": st.dropped_queue_full, "dropped_bus_error": st.dropped_bus_error,
             "truncated_bus_error": st.truncated_bus_error,
             "frames_sent": st.frames_sent, "objects_queued": self.objects_queued,
             "objects_capped": self.objects_capped, "max_objects": self.max_objects,
             "untracked": self.untracked, "clipped": dict(self.encoder.clipped),
-            "bus_load": st.bits_sent / (budget_bits * self.cycles) if self.cycles else 0.0,
+            # the bus's share over the frames' time (cycles skipped by min_cycle_s carry nothing)
+            "bus_load": st.bits_sent / (s.bitrate * self.frame_period_s * self.frames) if self.frames else 0.0,
             "worst_case_bus_load": worst / budget_bits,
             "speed_messages": st.speed_messages,
             "errors": st.errors + [f"{name} x{n}" for name, n in self.errors.items()],

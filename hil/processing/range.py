@@ -266,22 +266,33 @@ class RangePlan:
         elif out.shape != shape or out.dtype != np.complex64 or not out.flags.c_contiguous:
             raise ConfigError(f"out has shape {out.shape}, dtype {out.dtype}; expected a C-contiguous complex64 "
                               f"array of shape {shape}")
-        x = np.ascontiguousarray(x, dtype=np.complex64)
-        n = self.samples_per_chirp
-        head = out[:, :n]
-        if self._in_order:
-            np.multiply(x.view(np.float32).reshape(self.n_chirps, 2 * n), self._window_pairs,
-                        out=head.view(np.float32))
-        else:
-            np.take(x, self.index_map, out=head, mode="clip")  # "raise" would buffer a copy; indices are valid
-            pairs = head.view(np.float32)
-            np.multiply(pairs, self._window_pairs, out=pairs)
-        if self.n_fft > n:
-            out[:, n:] = 0.0
+        self.window_into(x, out)
         # Single precision is kept for complex64 input; threads cost more than they save here.
         result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
         if not np.may_share_memory(result, out):  # in place (a view of out) in practice; stay correct
             np.copyto(out, result)
+        return out
+
+
+    def window_into(self, iq: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The FFT input of :meth:`spectrum`: reordered, windowed, zero-padded samples.
+
+        ``iq`` of shape (..., n_samples) into C-contiguous complex64 ``out`` of shape
+        (..., n_chirps, n_fft) (the same leading shape; several frames at once for a batch).
+        """
+        x = np.ascontiguousarray(iq, dtype=np.complex64)
+        lead = x.shape[:-1]
+        n = self.samples_per_chirp
+        head = out[..., :n]
+        if self._in_order:
+            np.multiply(x.view(np.float32).reshape(*lead, self.n_chirps, 2 * n), self._window_pairs,
+                        out=head.view(np.float32))
+        else:
+            np.take(x, self.index_map, axis=-1, out=head, mode="clip")  # "raise" would buffer a copy
+            pairs = head.view(np.float32)
+            np.multiply(pairs, self._window_pairs, out=pairs)
+        if self.n_fft > n:
+            out[..., n:] = 0.0
         return out
 
 

@@ -6,7 +6,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import scipy.fft
 from numpy.typing import ArrayLike
+
+from hil.errors import InputError
 
 from hil.processing.detect import Detector
 from hil.processing.range import RangePlan, check_iq
@@ -114,6 +117,11 @@ class ProcessingPlan:
     allocation of the largest array), so one plan serves one thread, and
     ``last_profile.spectrum`` is overwritten by the next frame. The returned target rows
     and ``last_profile.power`` are new arrays every frame.
+
+    :meth:`process_batch` processes several consecutive frames at once: vectorised over the
+    batch (one FFT call, one integration, one CFAR screen) for a plan whose ``process`` is
+    this range stage, a loop over :meth:`process` for a subclass that overrides it. Its rows
+    equal those of :meth:`process` frame by frame (tests/test_processing_batch.py).
     """
 
     def __init__(self, schedule: Schedule, *, window: str | tuple = "hann", n_fft: int | None = None,
@@ -123,6 +131,7 @@ class ProcessingPlan:
         self.detector = Detector(self.range_plan, **detector_options)
         self.last_profile: RangeProfile | None = None
         self._spectrum = np.zeros((self.range_plan.n_chirps, self.range_plan.n_fft), dtype=np.complex64)
+        self._batch_spectrum = np.zeros((0, self.range_plan.n_chirps, self.range_plan.n_fft), dtype=np.complex64)
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
         """Process one frame.
@@ -162,3 +171,58 @@ class ProcessingPlan:
         self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power,
                                          self.detector.cfar.threshold)
         return spectrum, power, found
+
+    def process_batch(self, iq: ArrayLike, first_index: int) -> list[np.ndarray]:
+        """Process consecutive frames ``first_index, first_index + 1, ...`` at once.
+
+        Parameters
+        ----------
+        iq : array_like of complex, shape (n_frames, n_samples)
+            One frame per row, in acquisition order.
+        first_index : int
+            Frame index of the first row; row ``k`` is frame ``first_index + k``.
+
+        Returns
+        -------
+        list of numpy.ndarray of TARGET_DTYPE
+            One row array per frame, each equal to what :meth:`process` returns for it.
+            :attr:`last_profile` is the last frame's.
+
+        Raises
+        ------
+        InputError
+            If ``iq`` is not complex or not of shape ``(n_frames, n_samples)``.
+        """
+        x = np.asarray(iq)
+        if not np.issubdtype(x.dtype, np.complexfloating) or x.ndim != 2:
+            check_iq(x, self.schedule.n_samples, where=f"frames {first_index}..: iq")
+            raise InputError(f"frames {first_index}..: iq has shape {x.shape}, expected "
+                             f"(n_frames, {self.schedule.n_samples}) (one frame per row)")
+        check_iq(x, self.schedule.n_samples, where=f"frames {first_index}..: iq")
+        first = int(first_index)
+        if type(self).process is not ProcessingPlan.process:  # a method of its own: frame by frame
+            return [self.process(row, first + k) for k, row in enumerate(x)]
+        if x.shape[0] == 0:
+            return []
+        spectra = self._spectra(x)
+        power = self.detector.integrate(spectra)
+        out = []
+        for k in range(x.shape[0]):
+            found = self.detector.peaks(power[k])
+            out.append(make_targets(first + k, found.range_m, found.power_db))
+        self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
+                                         power[-1].copy(), self.detector.cfar.threshold)
+        return out
+
+    def _spectra(self, x: np.ndarray) -> np.ndarray:
+        """Range spectra of the frames ``x`` (n_frames, n_samples) into the plan's batch buffer,
+        with the same operations as :meth:`RangePlan.spectrum` on one frame."""
+        rp, n_frames = self.range_plan, x.shape[0]
+        if self._batch_spectrum.shape[0] < n_frames:
+            self._batch_spectrum = np.zeros((n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+        out = self._batch_spectrum[:n_frames]
+        rp.window_into(x, out)
+        result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
+        if not np.may_share_memory(result, out):
+            np.copyto(out, result)
+        return out

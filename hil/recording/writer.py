@@ -1,16 +1,19 @@
-"""Crash-safe, frame-by-frame writer of a session recording (HDF5, SWMR).
+"""Crash-safe writer of a session recording (HDF5, SWMR), a batch of frames at a time.
 
 Every object is created up front, then the file switches to SWMR write mode; from then
-on a frame is appended in two flushed phases (data, then the ``frames/valid`` commit
+on frames are appended in two flushed phases (data, then the ``frames/valid`` commit
 marker), so a process killed at any instant leaves a file whose committed frames are
-complete. See ``docs/recording-format.md`` for the layout and the ordering argument.
+complete. Commits happen at most every ``flush_interval_s`` (a frame waits at most that
+long), so a crash loses at most that interval's frames. See ``docs/recording-format.md``
+for the layout and the ordering argument.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import os
-from collections.abc import Mapping
+import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -36,12 +39,15 @@ _FRAME_COLUMNS = (
 )
 
 
+_clock = time.monotonic  # when frames were written (commit deadlines); tests control it
+
+
 def _utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")
 
 
 class RecordingWriter:
-    """Write one session to one HDF5 file, one flushed frame at a time.
+    """Write one session to one HDF5 file, committing frames at a bounded interval.
 
     Parameters
     ----------
@@ -77,6 +83,9 @@ class RecordingWriter:
     compression : {None, "gzip", "lzf"}, default None
         Filter for ``frames/iq`` only. Off by default: noisy I/Q barely compresses and
         the filter costs more than the whole uncompressed write (see the format doc).
+    flush_interval_s : float, default 0.0
+        The longest a frame stays uncommitted (``[recording] flush_interval_s``), i.e. what
+        a crash can lose; 0 commits every write (see :meth:`write_frames`).
 
     Raises
     ------
@@ -100,6 +109,7 @@ class RecordingWriter:
         calibration: Mapping[str, np.ndarray] | None = None,
         overwrite: bool = False,
         compression: str | None = None,
+        flush_interval_s: float = 0.0,
     ) -> None:
         self.path = Path(path)
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
@@ -111,7 +121,15 @@ class RecordingWriter:
         if self.path.exists() and not overwrite:
             raise RecordingError(f"{self.path}: output file exists (pass overwrite=True to replace it)")
         self.n_samples = int(n_samples)
-        self.frames_written = 0
+        if isinstance(flush_interval_s, bool) or not isinstance(flush_interval_s, (int, float)) \
+                or not 0.0 <= flush_interval_s < float("inf"):
+            raise RecordingError(f"{self.path}: flush_interval_s must be a finite number >= 0 s, "
+                                 f"got {flush_interval_s!r}")
+        self.flush_interval_s = float(flush_interval_s)
+        self.frames_written = 0  #: frames handed to the writer
+        self.frames_committed = 0  #: frames a reader (or a crash) sees
+        self._pending_valid: list[np.ndarray] = []  # commit markers of frames written, not committed
+        self._pending_since = 0.0
         self._n_target_rows = 0
         self._closed = False
         tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
@@ -175,14 +193,12 @@ class RecordingWriter:
             compression=compression,
         )
         self._direct_iq = compression is None
+        self._iq_appender = Appender(self._iq)
         self._columns = {
             name: Appender(frames.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
                                                   chunks=(fmt.FRAME_CHUNK,)))
             for name, dtype in _FRAME_COLUMNS
         }
-        # Reused one-element write buffers, in each dataset's own dtype.
-        self._buffers = {name: np.zeros(1, dtype=dtype) for name, dtype in _FRAME_COLUMNS}
-        self._buffers["valid"] = np.zeros(1, dtype=bool)
         self._valid = Appender(frames.create_dataset("valid", shape=(0,), maxshape=(None,), dtype=bool,
                                                       chunks=(fmt.FRAME_CHUNK,), fillvalue=False))
         self._targets = Appender(f.create_dataset("targets", shape=(0,), maxshape=(None,),
@@ -249,7 +265,7 @@ class RecordingWriter:
         dropped_samples: int = 0,
         targets: np.ndarray | None = None,
     ) -> int:
-        """Append one frame and flush it; return its index.
+        """Append one frame; return its index (see :meth:`write_frames`).
 
         Parameters
         ----------
@@ -271,8 +287,8 @@ class RecordingWriter:
         Returns
         -------
         int
-            Index of the frame, which is committed (visible to readers and surviving a
-            crash) when this returns.
+            Index of the frame. With ``flush_interval_s = 0`` (the default) it is committed
+            (visible to readers and surviving a crash) when this returns.
 
         Raises
         ------
@@ -282,40 +298,150 @@ class RecordingWriter:
         """
         if self._closed:
             raise RecordingError(f"{self.path}: write_frame after close")
-        i = self.frames_written
-        row = self._check_iq(iq, i)
-        rows = self._target_rows(targets, i)
-        if isinstance(status, bool) or not 0 <= int(status) < 2**32:
-            raise RecordingError(f"{self.path} frame {i}: status {status!r} is not a uint32 bit set")
-        if int(dropped_samples) < 0:
-            raise RecordingError(f"{self.path} frame {i}: dropped_samples {dropped_samples!r} is negative")
-        values = {"t0_s": float(t0_s), "status": int(status), "dropped_samples": int(dropped_samples),
-                  "n_targets": rows.size}
+        array = self._check_iq(iq, self.frames_written)  # (n_samples,); write_frames takes a 2-D batch
+        return self.write_frames(t0_s=[t0_s], iq=array[None], valid=[valid], status=[status],
+                                 dropped_samples=[dropped_samples], targets=[targets])
+
+    def write_frames(
+        self,
+        *,
+        t0_s: Sequence[float] | np.ndarray,
+        iq: np.ndarray,
+        valid: Sequence[bool] | np.ndarray,
+        status: Sequence[int] | np.ndarray | None = None,
+        dropped_samples: Sequence[int] | np.ndarray | None = None,
+        targets: Sequence[np.ndarray | None] | None = None,
+    ) -> int:
+        """Append a batch of consecutive frames, one HDF5 write per dataset; return the first index.
+
+        The batch's data (phase 1) is written at once; its commit (flush, then the
+        ``frames/valid`` marker, flushed) happens when the oldest uncommitted frame has
+        waited ``0.75 * flush_interval_s``, at once with ``flush_interval_s = 0``, else at
+        a later write, :meth:`commit_due`, :meth:`commit` or close (docs/recording-format.md,
+        "Write order and the commit rule").
+
+        Parameters
+        ----------
+        t0_s, valid, status, dropped_samples : sequences of length ``n_frames``
+            Per frame, as for :meth:`write_frame` (``status`` and ``dropped_samples``
+            default to 0).
+        iq : numpy.ndarray
+            Complex samples, shape ``(n_frames, n_samples)``.
+        targets : sequence of numpy.ndarray or None, optional
+            Each frame's target rows, as for :meth:`write_frame`.
+
+        Raises
+        ------
+        RecordingError
+            On a closed writer, malformed input (nothing of the batch is written then) or
+            an HDF5 write failure.
+        """
+        if self._closed:
+            raise RecordingError(f"{self.path}: write_frames after close")
+        first = self.frames_written
+        rows_iq = self._check_batch_iq(iq, first)
+        n = rows_iq.shape[0]
+        columns = self._batch_columns(n, first, t0_s, valid, status, dropped_samples)
+        targets = [None] * n if targets is None else list(targets)
+        if len(targets) != n:
+            raise RecordingError(f"{self.path} frames {first}..: {len(targets)} target lists for {n} frames")
+        rows = [self._target_rows(t, first + k) for k, t in enumerate(targets)]
+        columns["n_targets"] = np.array([r.size for r in rows], dtype=np.uint32)
+        if n == 0:
+            return first
+        target_rows = rows[0] if n == 1 else np.concatenate(rows)
         try:
-            # Phase 1: every per-frame dataset except the commit marker, flushed.
-            # Low-level h5py calls: the high-level ds[i] = x costs ~50 us per dataset.
-            self._iq.id.set_extent((i + 1, self.n_samples))
-            if self._direct_iq:
+            # Phase 1 (data), one write per dataset; low-level h5py calls: the high-level
+            # ds[i:j] = x costs ~50 us per dataset.
+            if self._direct_iq and n == 1:
                 # One chunk per frame: write it straight to the file, past the cache.
-                self._iq.id.write_direct_chunk((i, 0), row.tobytes())
+                self._iq.id.set_extent((first + 1, self.n_samples))
+                self._iq.id.write_direct_chunk((first, 0), rows_iq.tobytes())
             else:
-                self._iq[i] = row
-            for name, appender in self._columns.items():
-                buffer = self._buffers[name]
-                buffer[0] = values[name]
-                appender.append(i, buffer)
-            if rows.size:
-                self._targets.append(self._n_target_rows, rows)
-            self._file.flush()
-            # Phase 2: extend the commit marker last; the frame exists once this lands.
-            self._buffers["valid"][0] = bool(valid)
-            self._valid.append(i, self._buffers["valid"])
+                self._iq_appender.append(first, rows_iq)
+            for name, _ in _FRAME_COLUMNS:
+                self._columns[name].append(first, columns[name])
+            if target_rows.size:
+                self._targets.append(self._n_target_rows, target_rows)
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise RecordingError(f"{self.path} frames {first}..{first + n - 1}: HDF5 write failed: {exc}") from exc
+        self._n_target_rows += target_rows.size
+        self.frames_written = first + n
+        if not self._pending_valid:
+            self._pending_since = _clock()
+        self._pending_valid.append(columns["valid"])
+        self.commit_due()
+        return first
+
+    def commit_due(self) -> int:
+        """Commit the uncommitted frames if the oldest has waited ``0.75 * flush_interval_s``
+        (the session calls this at every batch and every quarter interval of silence, so
+        no frame stays uncommitted longer than ``flush_interval_s``); return the committed count."""
+        if self._pending_valid and _clock() - self._pending_since >= 0.75 * self.flush_interval_s:
+            return self.commit()
+        return self.frames_committed
+
+    def commit(self) -> int:
+        """Commit every frame written so far (flush, then the ``frames/valid`` marker, flushed).
+
+        Returns
+        -------
+        int
+            The committed frame count (what a reader or a crash sees from now on).
+        """
+        if not self._pending_valid:
+            return self.frames_committed
+        first = self.frames_committed
+        flags = self._pending_valid[0] if len(self._pending_valid) == 1 else np.concatenate(self._pending_valid)
+        try:
+            self._file.flush()  # phase 1 on the file before any commit marker
+            # Phase 2: extend the commit marker last; the frames exist once this lands.
+            self._valid.append(first, flags)
             self._valid.flush()
         except (OSError, RuntimeError, ValueError) as exc:
-            raise RecordingError(f"{self.path} frame {i}: HDF5 write failed: {exc}") from exc
-        self._n_target_rows += rows.size
-        self.frames_written = i + 1
-        return i
+            raise RecordingError(f"{self.path} frames {first}..{first + flags.size - 1}: HDF5 commit failed: "
+                                 f"{exc}") from exc
+        self._pending_valid.clear()
+        self.frames_committed = first + flags.size
+        return self.frames_committed
+
+    def _check_batch_iq(self, iq: np.ndarray, first: int) -> np.ndarray:
+        array = np.asarray(iq)
+        if not np.iscomplexobj(array):
+            raise RecordingError(f"{self.path} frame {first}: iq must be complex, got dtype {array.dtype}")
+        if array.ndim != 2 or array.shape[1] != self.n_samples:
+            raise RecordingError(f"{self.path} frames {first}..: iq has shape {array.shape}, expected "
+                                 f"(n_frames, {self.n_samples}) (n_samples)")
+        return np.ascontiguousarray(array, dtype=np.complex64)
+
+    def _batch_columns(self, n: int, first: int, t0_s, valid, status, dropped_samples) -> dict[str, np.ndarray]:
+        """The per-frame columns of a batch in their file dtypes, checked (nothing written)."""
+        def column(name: str, values, dtype, default) -> np.ndarray:
+            if values is None:
+                return np.full(n, default, dtype=dtype)
+            raw = np.asarray(values)
+            if raw.shape != (n,):
+                raise RecordingError(f"{self.path} frames {first}..: {name} has shape {raw.shape}, expected ({n},)")
+            return raw
+
+        status_raw = column("status", status, np.int64, 0)
+        if n and status_raw.dtype.kind not in "iu":  # bool, float, object (beyond 64 bits): not a bit set
+            raise RecordingError(f"{self.path} frame {first}: status {status_raw.tolist()!r} is not a uint32 bit set")
+        bad = np.flatnonzero((status_raw < 0) | (status_raw >= 2**32))
+        if bad.size:
+            raise RecordingError(f"{self.path} frame {first + int(bad[0])}: status {status_raw[bad[0]].item()!r} is not a "
+                                 "uint32 bit set")
+        dropped = column("dropped_samples", dropped_samples, np.int64, 0)
+        bad = np.flatnonzero(dropped.astype(np.int64) < 0)
+        if bad.size:
+            raise RecordingError(f"{self.path} frame {first + int(bad[0])}: dropped_samples {dropped[bad[0]].item()!r} is "
+                                 "negative")
+        return {
+            "t0_s": np.ascontiguousarray(column("t0_s", t0_s, np.float64, 0.0), dtype="<f8"),
+            "status": np.ascontiguousarray(status_raw, dtype="<u4"),
+            "dropped_samples": np.ascontiguousarray(dropped, dtype="<i8"),
+            "valid": np.ascontiguousarray(column("valid", valid, bool, False), dtype=bool),
+        }
 
     def write_event(self, *, t_s: float, frame: int, board: str, kind: str, detail: str = "") -> int:
         """Append one fault/recovery event (flushed at once); return its index.
@@ -325,18 +451,33 @@ class RecordingWriter:
         RecordingError
             On a closed writer or an HDF5 write failure.
         """
+        return self.write_events([{"t_s": t_s, "frame": frame, "board": board, "kind": kind, "detail": detail}])
+
+    def write_events(self, events: Sequence[Mapping[str, Any]]) -> int:
+        """Append events (mappings with the keys of :meth:`write_event`) in one write,
+        flushed at once; return the index of the first.
+
+        Raises
+        ------
+        RecordingError
+            On a closed writer or an HDF5 write failure.
+        """
         if self._closed:
             raise RecordingError(f"{self.path}: write_event after close")
-        row = np.zeros(1, dtype=fmt.EVENT_DTYPE)
-        row[0] = (float(t_s), int(frame), board.encode("utf-8", "replace")[:16],
-                  kind.encode("utf-8", "replace")[:24], detail.encode("utf-8", "replace")[:200])
         i = self.events_written
+        if not events:
+            return i
+        rows = np.zeros(len(events), dtype=fmt.EVENT_DTYPE)
+        for k, e in enumerate(events):
+            rows[k] = (float(e["t_s"]), int(e["frame"]), str(e["board"]).encode("utf-8", "replace")[:16],
+                       str(e["kind"]).encode("utf-8", "replace")[:24],
+                       str(e.get("detail", "")).encode("utf-8", "replace")[:200])
         try:
-            self._events.append(i, row)
+            self._events.append(i, rows)
             self._events.flush()
         except (OSError, RuntimeError, ValueError) as exc:
             raise RecordingError(f"{self.path} event {i}: HDF5 write failed: {exc}") from exc
-        self.events_written = i + 1
+        self.events_written = i + rows.size
         return i
 
     def _check_iq(self, iq: np.ndarray, index: int) -> np.ndarray:
@@ -352,6 +493,10 @@ class RecordingWriter:
         if targets is None:
             return np.empty(0, dtype=fmt.TARGET_DTYPE)
         array = np.asarray(targets)
+        if array.dtype == fmt.TARGET_DTYPE and array.ndim == 1:  # the processing's own rows: one copy
+            rows = array.astype(fmt.TARGET_DTYPE, copy=True)
+            rows["frame"] = index
+            return rows
         names = array.dtype.names
         if names is None or array.ndim != 1:
             raise RecordingError(
@@ -396,6 +541,7 @@ class RecordingWriter:
             return
         self._closed = True
         try:
+            self.commit()
             self._frames_committed[()] = np.int64(self.frames_written)
             self._closed_utc[()] = np.bytes_(_utc_now().encode("ascii")[: fmt.UTC_LEN])
             if error is not None:

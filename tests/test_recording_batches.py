@@ -1,0 +1,113 @@
+"""RecordingWriter.write_frames: a batch is recorded exactly as frame-by-frame writes, and
+commits wait at most ``flush_interval_s`` (the clock of the writer is controlled here)."""
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from hil.config import load_config
+from hil.errors import ConfigError, RecordingError
+from hil.recording import RecordingWriter, open_recording
+from hil.recording import writer as writer_module
+from test_recording import assert_frame_equal, frame_data, session_inputs
+
+N = 256
+
+
+def _batch(first: int, n: int, seed: int = 5) -> tuple[dict, list[dict]]:
+    frames = [frame_data(seed, first + k, N) for k in range(n)]
+    batch = {"t0_s": [f["t0_s"] for f in frames], "iq": np.stack([f["iq"] for f in frames]),
+             "valid": [f["valid"] for f in frames], "status": [f["status"] for f in frames],
+             "dropped_samples": [f["dropped_samples"] for f in frames], "targets": [f["targets"] for f in frames]}
+    return batch, frames
+
+
+def test_batches_record_exactly_what_single_frames_record(tmp_path):
+    one, many = tmp_path / "one.h5", tmp_path / "many.h5"
+    batch_a, frames_a = _batch(0, 5)
+    batch_b, frames_b = _batch(5, 3)
+    with RecordingWriter(one, **session_inputs(N)) as w:
+        for f in frames_a + frames_b:
+            w.write_frame(**f)
+    with RecordingWriter(many, **session_inputs(N), flush_interval_s=0.1) as w:
+        assert w.write_frames(**batch_a) == 0 and w.write_frames(**batch_b) == 5
+        assert w.frames_written == 8
+    with open_recording(many) as rec:
+        assert rec.n_frames == 8 and rec.closed_cleanly
+        for k, f in enumerate(frames_a + frames_b):
+            assert_frame_equal(rec, k, f)
+    with h5py.File(one, "r") as a, h5py.File(many, "r") as b:
+        for name in ("frames/iq", "frames/valid", "frames/t0_s", "frames/status", "frames/dropped_samples",
+                     "frames/n_targets", "targets"):
+            assert a[name][()].tobytes() == b[name][()].tobytes(), name
+
+
+def test_a_frame_waits_at_most_the_flush_interval_for_its_commit(tmp_path, monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr(writer_module, "_clock", lambda: now[0])
+    path = tmp_path / "r.h5"
+    w = RecordingWriter(path, **session_inputs(N), flush_interval_s=0.1)
+
+    def committed_on_disk() -> int:
+        with h5py.File(path, "r", swmr=True) as f:  # what a reader, or a crash, would see
+            return f["frames/valid"].shape[0]
+
+    try:
+        w.write_frames(**_batch(0, 2)[0])
+        assert w.frames_committed == committed_on_disk() == 0  # written, not committed yet
+        now[0] += 0.05
+        w.write_frames(**_batch(2, 1)[0])
+        assert w.commit_due() == committed_on_disk() == 0  # the oldest waited 0.05 s
+        now[0] += 0.03  # 0.08 s >= 0.75 x 0.1 s: due (the session looks at least every 0.025 s)
+        assert w.commit_due() == committed_on_disk() == 3
+        w.write_frames(**_batch(3, 1)[0])
+        assert committed_on_disk() == 3
+        now[0] += 0.2  # a write long after: commits at once
+        w.write_frames(**_batch(4, 1)[0])
+        assert committed_on_disk() == 5
+        w.write_event(t_s=0.0, frame=5, board="adc", kind="frame_invalid", detail="x")
+    finally:
+        w.close()
+    with open_recording(path) as rec:
+        assert rec.n_frames == 5 and rec.closed_cleanly and len(rec.events) == 1
+
+
+def test_flush_interval_zero_commits_every_batch(tmp_path):
+    path = tmp_path / "z.h5"
+    with RecordingWriter(path, **session_inputs(N)) as w:
+        assert w.flush_interval_s == 0.0
+        w.write_frames(**_batch(0, 3)[0])
+        assert w.frames_committed == 3
+        with open_recording(path) as live:
+            assert live.n_frames == 3
+
+
+def test_bad_batches_and_intervals_are_refused_and_write_nothing(tmp_path):
+    with pytest.raises(RecordingError, match="flush_interval_s must be a finite number >= 0 s, got -1"):
+        RecordingWriter(tmp_path / "a.h5", **session_inputs(N), flush_interval_s=-1)
+    path = tmp_path / "b.h5"
+    with RecordingWriter(path, **session_inputs(N), flush_interval_s=0.1) as w:
+        batch, _ = _batch(0, 3)
+        with pytest.raises(RecordingError, match=r"iq has shape \(3, 255\), expected \(n_frames, 256\)"):
+            w.write_frames(**{**batch, "iq": batch["iq"][:, :255]})
+        with pytest.raises(RecordingError, match=r"valid has shape \(2,\), expected \(3,\)"):
+            w.write_frames(**{**batch, "valid": batch["valid"][:2]})
+        with pytest.raises(RecordingError, match="frame 1: status -1 is not a uint32"):
+            w.write_frames(**{**batch, "status": [0, -1, 0]})
+        with pytest.raises(RecordingError, match="frame 2: dropped_samples -4 is negative"):
+            w.write_frames(**{**batch, "dropped_samples": [0, 0, -4]})
+        with pytest.raises(RecordingError, match="2 target lists for 3 frames"):
+            w.write_frames(**{**batch, "targets": batch["targets"][:2]})
+        assert w.frames_written == 0
+    with open_recording(path) as rec:
+        assert rec.n_frames == 0
+
+
+def test_the_config_key_is_validated_and_defaults_to_a_tenth_of_a_second():
+    assert load_config(None).recording.flush_interval_s == 0.1
+    assert load_config(None, overrides=["recording.flush_interval_s=0"]).recording.flush_interval_s == 0.0
+    with pytest.raises(ConfigError, match="recording.flush_interval_s"):
+        load_config(None, overrides=["recording.flush_interval_s=-0.5"])
+    with pytest.raises(ConfigError, match="recording.flush_interval_s"):
+        load_config(None, overrides=["recording.flush_interval_s=20"])
