@@ -1,91 +1,146 @@
-"""Acquisition throughput on the mock bench.
+"""Acquisition throughput on the mock bench: host CPU per frame and the whole bench's result.
 
-Runs a config (default: the built-in one, as ``hil acquire`` with no arguments; ``--set``
-overrides keys, e.g. ``--set mock.process=separate``) for ``--frames`` frames with
-recording, after a short warm-up, and prints one JSON object on its last line:
+Runs each config (default: the built-in one, as ``hil acquire`` with no arguments, and
+``examples/stepped.toml``, 1.04 ms frames; ``--set`` overrides keys of every config) for
+``--frames`` frames with recording and CAN output, after a short warm-up, ``--repeats``
+times, and prints one JSON object on its last line: ``{"runs": [...], "summary": {...}}``.
+Per run:
 
-- ``frames_per_s``: frames per wall-clock second of the whole run. The mock ADC board
-  streams in real time by default (``[mock] realtime``), so this is about the frame rate
-  unless the host falls behind; it shows the run kept up, not how fast the host is;
-- ``host_ms_per_frame`` = ``link_decode_ms`` + ``processing_ms`` + ``recording_ms`` +
-  ``output_ms``: host CPU time per frame (``time.thread_time`` of the threads doing the
-  work), i.e. excluding the mock's own signal synthesis in its threads. ``link_decode_ms``
-  covers reading the links, COBS/CRC/message decoding and frame assembly (client reader
-  thread + consumer); ``output_ms`` the CAN object list's tracking, capping and encoding on
-  the acquisition thread (its sending thread is not counted; see ``bench/can_output.py``);
-- ``frame_duration_ms``: ticks per frame / sample rate;
-- ``real_time_factor`` = frame duration / host time per frame;
-- ``frames_lost``: frames of the run that arrived invalid (gap, overflow);
-- ``host_process_cpu_ms``: CPU time of the whole host process per frame (every thread:
-  with ``[mock] process = "inline"`` this includes the mock boards and the RF world, with
-  ``"separate"`` it does not);
-- ``mock_process_cpu_ms``: CPU time of the mock server child per frame (separate only).
+- the whole bench, wall clock: ``frames`` produced (the session's frames), ``frames_lost``
+  (arrived invalid: gap, overflow), ``frames_per_s`` (frames per wall-clock second; the
+  mock ADC streams in real time by default, so this is about the frame rate unless the
+  bench falls behind) against ``clock_frames_per_s`` (1 / frame interval);
+- ``host_cpu_ms_per_frame``: CPU time of the host per frame, **all host threads**: the
+  host process's ``time.process_time()`` when the mock runs in its own process
+  (``[mock] process = "separate"``, the built-in default); inline, the mock's threads are
+  in the same process, so the host threads (main, client readers, CAN sender) are summed
+  from ``/proc/self/task`` instead; ``host_threads_ms`` splits it by thread;
+- ``mock_cpu_ms_per_frame``: the mock server child's CPU per frame (separate only);
+- ``real_time_factor`` = frame duration / host CPU per frame;
+- ``stages_ms``: the session's own split of the main thread's time (link decode and
+  assembly, processing, recording, output) and ``reader_ms`` (client reader threads);
+- ``latency_ms``: median / p99 / max of each frame's last block at the host -> targets
+  recorded and output; ``frames_per_batch``.
 
-Usage: ``python bench/acquire_throughput.py [CONFIG] [--frames 200] [--set KEY=VALUE ...]``
+Usage: ``python bench/acquire_throughput.py [CONFIG ...] [--frames N] [--repeats R] [--set KEY=VALUE ...]``
+(``default`` names the built-in config).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import statistics
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 from hil.bench import Bench
 from hil.config import load_config
 
+ROOT = Path(__file__).resolve().parents[1]
+_TICK = os.sysconf("SC_CLK_TCK")
 
-def _child_cpu_s(pid: int | None) -> float:
-    """User + system CPU time of process ``pid`` so far (Linux /proc), 0 if none."""
-    if pid is None:
+
+def _stat_cpu_s(path: Path) -> float:
+    """User + system CPU time in a /proc .../stat file, 0 if it is gone."""
+    try:
+        fields = path.read_text().rsplit(")", 1)[1].split()
+    except OSError:
         return 0.0
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / _TICK
+
+
+def _threads_cpu_s() -> dict[str, float]:
+    """CPU time so far of each live Python thread of this process, by thread name."""
+    out: dict[str, float] = {}
+    for t in threading.enumerate():
+        if t.native_id is not None:
+            name = t.name.split(" ")[0]
+            out[name] = out.get(name, 0.0) + _stat_cpu_s(Path(f"/proc/self/task/{t.native_id}/stat"))
+    return out
+
+
+def _host_thread(name: str) -> bool:
+    """Threads of the host (the rest, inline, are the mock boards and the RF world)."""
+    return name in ("MainThread", "client-reader", "can-output")
+
+
+def run_once(config: str | None, frames: int, overrides: list[str]) -> dict:
+    cfg = load_config(config, overrides=overrides)
+    with tempfile.TemporaryDirectory() as tmp, Bench.open(cfg) as bench:
+        bench.acquire(10)  # warm-up: first-call costs (imports, FFT plans, allocations)
+        child = getattr(bench.mock, "pid", None)
+        readers = [b.client for b in bench.boards.values()]
+        reader0 = sum(c.stats.reader_cpu_s for c in readers)
+        cpu0, child0, threads0 = time.process_time(), _stat_cpu_s(Path(f"/proc/{child}/stat")) if child else 0.0, \
+            _threads_cpu_s()
+        t0 = time.perf_counter()
+        result = bench.acquire(frames, out_path=Path(tmp) / "recording.h5")
+        wall = time.perf_counter() - t0
+        threads1 = _threads_cpu_s()  # before the CAN sender of the session is gone: it was joined in acquire
+        cpu = time.process_time() - cpu0
+        child_cpu = (_stat_cpu_s(Path(f"/proc/{child}/stat")) - child0) if child else 0.0
+        reader = sum(c.stats.reader_cpu_s for c in readers) - reader0
+    n = result.frames
+    threads = {k: (threads1.get(k, 0.0) - threads0.get(k, 0.0)) / n * 1e3 for k in threads1}
+    separate = child is not None
+    if separate:
+        host = cpu / n * 1e3
+    else:
+        # the CAN sender thread lives only during acquire(): not in the before/after snapshots
+        host = sum(v for k, v in threads.items() if _host_thread(k))
+    interval = cfg.bench.frame_interval_s or result.frame_duration_s
+    stages = {k: v / n * 1e3 for k, v in result.timing_s.items()}
+    lat = result.latency_s
+    return {
+        "config": config or "default", "mock_process": cfg.mock.process if cfg.bench.mode == "mock" else "-",
+        "frames": n, "frames_lost": result.invalid_frames, "frames_per_s": n / wall,
+        "clock_frames_per_s": 1.0 / interval, "frame_duration_ms": result.frame_duration_s * 1e3,
+        "host_cpu_ms_per_frame": host, "host_process_cpu_ms_per_frame": cpu / n * 1e3,
+        "mock_cpu_ms_per_frame": child_cpu / n * 1e3,
+        "real_time_factor": result.frame_duration_s * 1e3 / host if host > 0 else float("inf"),
+        "host_threads_ms": {k: round(v, 4) for k, v in sorted(threads.items()) if _host_thread(k) or not separate},
+        "stages_ms": {**{k: round(v, 4) for k, v in stages.items()}, "reader_ms": round(reader / n * 1e3, 4)},
+        "latency_ms": {k: round(lat[k] * 1e3, 3) for k in ("median", "p99", "max")} if lat.get("n") else {},
+        "frames_per_batch": n / max(1, result.batches),
+        "can_cycles": result.outputs.get("can", {}).get("cycles", 0),
+        "error": result.error,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="acquisition throughput on the mock bench")
-    parser.add_argument("config", nargs="?", help="bench config (default: the built-in one)")
-    parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("configs", nargs="*", help="bench configs ('default' = the built-in one); "
+                        "default: default and examples/stepped.toml")
+    parser.add_argument("--frames", type=int, default=0, help="frames per run (default: 200 for the built-in "
+                        "config, 2000 for others)")
+    parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    cfg = load_config(args.config, overrides=args.set)
-    with tempfile.TemporaryDirectory() as tmp, Bench.open(cfg) as bench:
-        bench.acquire(10)  # warm-up: first-call costs (imports, FFT plans, allocations)
-        adc = bench.adc
-        child = getattr(bench.mock, "pid", None)
-        reader0 = adc.client.stats.reader_cpu_s
-        cpu0, child0 = time.process_time(), _child_cpu_s(child)
-        t0 = time.perf_counter()
-        result = bench.acquire(args.frames, out_path=Path(tmp) / "recording.h5")
-        wall = time.perf_counter() - t0
-        cpu, child_cpu = time.process_time() - cpu0, _child_cpu_s(child) - child0
-        reader = adc.client.stats.reader_cpu_s - reader0
-    assert result.ok, result.error
-    n = result.frames
-    link = (result.timing_s["link_decode"] + reader) / n * 1e3
-    proc = result.timing_s["processing"] / n * 1e3
-    rec = result.timing_s["recording"] / n * 1e3
-    output = result.timing_s.get("output", 0.0) / n * 1e3
-    host = link + proc + rec + output
-    out = {
-        "frames": n,
-        "frames_per_s": n / wall,
-        "host_ms_per_frame": host,
-        "link_decode_ms": link,
-        "processing_ms": proc,
-        "recording_ms": rec,
-        "output_ms": output,
-        "frame_duration_ms": result.frame_duration_s * 1e3,
-        "real_time_factor": result.frame_duration_s * 1e3 / host,
-        "frames_lost": result.invalid_frames,
-        "host_process_cpu_ms": cpu / n * 1e3,
-        "mock_process_cpu_ms": child_cpu / n * 1e3,
-    }
-    for key, value in out.items():
-        print(f"{key:20s} {value:10.4f}")
-    print(json.dumps({k: round(v, 4) for k, v in out.items()}))
+    configs = args.configs or ["default", str(ROOT / "examples" / "stepped.toml")]
+    runs = []
+    for _ in range(args.repeats):
+        for config in configs:
+            name = None if config == "default" else config
+            frames = args.frames or (200 if name is None else 2000)
+            r = run_once(name, frames, args.set)
+            runs.append(r)
+            print(f"{r['config']:40s} {r['mock_process']:8s} frames {r['frames']:5d} lost {r['frames_lost']:5d} "
+                  f"{r['frames_per_s']:8.1f}/s (clock {r['clock_frames_per_s']:.1f}) host {r['host_cpu_ms_per_frame']:.3f}"
+                  f" ms/frame RTF {r['real_time_factor']:.1f} mock {r['mock_cpu_ms_per_frame']:.2f} ms/frame "
+                  f"latency {r['latency_ms']} batch {r['frames_per_batch']:.1f}", flush=True)
+    summary = {}
+    for config in {r["config"] for r in runs}:
+        mine = [r for r in runs if r["config"] == config]
+        summary[config] = {
+            "host_cpu_ms_per_frame_median": statistics.median(r["host_cpu_ms_per_frame"] for r in mine),
+            "real_time_factor_median": statistics.median(r["real_time_factor"] for r in mine),
+            "frames_lost": [r["frames_lost"] for r in mine],
+            "frames_per_s": [round(r["frames_per_s"], 1) for r in mine],
+        }
+    print(json.dumps({"runs": runs, "summary": summary}))
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from drivers.errors import DeviceError, LinkError, LinkTimeoutError
 from drivers.stream_assembly import AcquiredFrame, FrameStatus
@@ -260,6 +261,16 @@ def run_session(
     """
     if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
         raise ValueError(f"n_frames must be an integer >= 1, got {n_frames!r}")
+    # BLAS on one thread meanwhile: the processing's matrices are a few elements wide (5 x 5
+    # covariances), where OpenBLAS's second thread only spins (docs/architecture.md).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run(bench, n_frames, out_path=out_path, overwrite=overwrite, on_frame=on_frame,
+                    stall_timeout_s=stall_timeout_s)
+
+
+def _run(bench: Any, n_frames: int, *, out_path: str | Path | None, overwrite: bool,
+         on_frame: Callable[[AcquiredFrame, np.ndarray], None] | None, stall_timeout_s: float | None) -> SessionResult:
+    """The body of :func:`run_session`."""
     cfg = bench.config
     schedule = bench.schedule
     bench.boards_checked()
