@@ -93,7 +93,7 @@ def run_once(config: str | None, frames: int, overrides: list[str]) -> dict:
         host = sum(v for k, v in threads.items() if _host_thread(k))
     interval = cfg.bench.frame_interval_s or result.frame_duration_s
     stages = {k: v / n * 1e3 for k, v in result.timing_s.items()}
-    lat = result.latency_s
+    lat = getattr(result, "latency_s", {})  # (absent before batching: the same script measures older trees)
     return {
         "config": config or "default", "mock_process": cfg.mock.process if cfg.bench.mode == "mock" else "-",
         "frames": n, "frames_lost": result.invalid_frames, "frames_per_s": n / wall,
@@ -104,7 +104,7 @@ def run_once(config: str | None, frames: int, overrides: list[str]) -> dict:
         "host_threads_ms": {k: round(v, 4) for k, v in sorted(threads.items()) if _host_thread(k) or not separate},
         "stages_ms": {**{k: round(v, 4) for k, v in stages.items()}, "reader_ms": round(reader / n * 1e3, 4)},
         "latency_ms": {k: round(lat[k] * 1e3, 3) for k in ("median", "p99", "max")} if lat.get("n") else {},
-        "frames_per_batch": n / max(1, result.batches),
+        "frames_per_batch": n / max(1, getattr(result, "batches", n)),
         "can_cycles": result.outputs.get("can", {}).get("cycles", 0),
         "error": result.error,
     }
