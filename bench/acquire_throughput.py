@@ -52,14 +52,58 @@ def _stat_cpu_s(path: Path) -> float:
     return (int(fields[11]) + int(fields[12])) / _TICK
 
 
-def _threads_cpu_s() -> dict[str, float]:
-    """CPU time so far of each live Python thread of this process, by thread name."""
-    out: dict[str, float] = {}
-    for t in threading.enumerate():
-        if t.native_id is not None:
-            name = t.name.split(" ")[0]
-            out[name] = out.get(name, 0.0) + _stat_cpu_s(Path(f"/proc/self/task/{t.native_id}/stat"))
-    return out
+class ThreadCpu:
+    """CPU time of every Python thread of this process while it runs, by thread name.
+
+    A sampling thread reads ``/proc/self/task/<tid>/stat`` every ``period_s``, so threads
+    that start and end within the measurement (the session's CAN sender) are counted too,
+    up to their last sample.
+    """
+
+    def __init__(self, period_s: float = 0.2) -> None:
+        self.period_s = period_s
+        self.first: dict[int, float] = {}
+        self.last: dict[int, float] = {}
+        self.names: dict[int, str] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bench-sampler", daemon=True)
+        self.own_cpu_s = 0.0  #: the sampler's own CPU time (not the bench's subject)
+
+    def _sample(self) -> None:
+        for t in threading.enumerate():
+            tid = t.native_id
+            if tid is None or t is self._thread:
+                continue
+            cpu = _stat_cpu_s(Path(f"/proc/self/task/{tid}/stat"))
+            if cpu == 0.0 and tid in self.last:
+                continue  # gone between enumerate and the read
+            self.names[tid] = t.name.split(" ")[0]
+            self.first.setdefault(tid, 0.0 if self._started else cpu)  # born later: from 0
+            self.last[tid] = cpu
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._sample()
+        self.own_cpu_s = time.thread_time()
+
+    def __enter__(self) -> "ThreadCpu":
+        self._started = False
+        self._sample()  # the threads alive now start from their current CPU time
+        self._started = True
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+    def by_name(self) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for tid, cpu in self.last.items():
+            name = self.names[tid]
+            out[name] = out.get(name, 0.0) + cpu - self.first.get(tid, 0.0)
+        return out
 
 
 def _host_thread(name: str) -> bool:
@@ -74,23 +118,20 @@ def run_once(config: str | None, frames: int, overrides: list[str]) -> dict:
         child = getattr(bench.mock, "pid", None)
         readers = [b.client for b in bench.boards.values()]
         reader0 = sum(c.stats.reader_cpu_s for c in readers)
-        cpu0, child0, threads0 = time.process_time(), _stat_cpu_s(Path(f"/proc/{child}/stat")) if child else 0.0, \
-            _threads_cpu_s()
-        t0 = time.perf_counter()
-        result = bench.acquire(frames, out_path=Path(tmp) / "recording.h5")
-        wall = time.perf_counter() - t0
-        threads1 = _threads_cpu_s()  # before the CAN sender of the session is gone: it was joined in acquire
+        cpu0, child0 = time.process_time(), _stat_cpu_s(Path(f"/proc/{child}/stat")) if child else 0.0
+        with ThreadCpu() as sampler:
+            t0 = time.perf_counter()
+            result = bench.acquire(frames, out_path=Path(tmp) / "recording.h5")
+            wall = time.perf_counter() - t0
         cpu = time.process_time() - cpu0
         child_cpu = (_stat_cpu_s(Path(f"/proc/{child}/stat")) - child0) if child else 0.0
         reader = sum(c.stats.reader_cpu_s for c in readers) - reader0
     n = result.frames
-    threads = {k: (threads1.get(k, 0.0) - threads0.get(k, 0.0)) / n * 1e3 for k in threads1}
+    threads = {k: v / n * 1e3 for k, v in sampler.by_name().items()}
     separate = child is not None
-    if separate:
-        host = cpu / n * 1e3
-    else:
-        # the CAN sender thread lives only during acquire(): not in the before/after snapshots
-        host = sum(v for k, v in threads.items() if _host_thread(k))
+    # separate: the whole host process (less the bench's own sampler); inline: the host's threads
+    host = (cpu - sampler.own_cpu_s) / n * 1e3 if separate else \
+        sum(v for k, v in threads.items() if _host_thread(k))
     interval = cfg.bench.frame_interval_s or result.frame_duration_s
     stages = {k: v / n * 1e3 for k, v in result.timing_s.items()}
     lat = getattr(result, "latency_s", {})  # (absent before batching: the same script measures older trees)
