@@ -24,6 +24,7 @@ import numpy as np
 from hil.errors import RecordingError
 from hil.recording import format as fmt
 from hil.recording._append import Appender
+from hil.recording._validate import batch_columns, check_batch_iq, check_iq, target_rows
 
 #: File format bounds: the HDF5 1.10 format, the oldest with SWMR, which the HDF5 1.10
 #: tools (h5dump, h5ls), MATLAB and HDFView open; "latest" under h5py's HDF5 2.0 writes
@@ -298,7 +299,7 @@ class RecordingWriter:
         """
         if self._closed:
             raise RecordingError(f"{self.path}: write_frame after close")
-        array = self._check_iq(iq, self.frames_written)  # (n_samples,); write_frames takes a 2-D batch
+        array = check_iq(self.path, self.n_samples, iq, self.frames_written)  # (n_samples,); write_frames takes a 2-D batch
         return self.write_frames(t0_s=[t0_s], iq=array[None], valid=[valid], status=[status],
                                  dropped_samples=[dropped_samples], targets=[targets])
 
@@ -339,17 +340,17 @@ class RecordingWriter:
         if self._closed:
             raise RecordingError(f"{self.path}: write_frames after close")
         first = self.frames_written
-        rows_iq = self._check_batch_iq(iq, first)
+        rows_iq = check_batch_iq(self.path, self.n_samples, iq, first)
         n = rows_iq.shape[0]
-        columns = self._batch_columns(n, first, t0_s, valid, status, dropped_samples)
+        columns = batch_columns(self.path, n, first, t0_s, valid, status, dropped_samples)
         targets = [None] * n if targets is None else list(targets)
         if len(targets) != n:
             raise RecordingError(f"{self.path} frames {first}..: {len(targets)} target lists for {n} frames")
-        rows = [self._target_rows(t, first + k) for k, t in enumerate(targets)]
+        rows = [target_rows(self.path, t, first + k) for k, t in enumerate(targets)]
         columns["n_targets"] = np.array([r.size for r in rows], dtype=np.uint32)
         if n == 0:
             return first
-        target_rows = rows[0] if n == 1 else np.concatenate(rows)
+        all_rows = rows[0] if n == 1 else np.concatenate(rows)
         try:
             # Phase 1 (data), one write per dataset; low-level h5py calls: the high-level
             # ds[i:j] = x costs ~50 us per dataset.
@@ -361,11 +362,11 @@ class RecordingWriter:
                 self._iq_appender.append(first, rows_iq)
             for name, _ in _FRAME_COLUMNS:
                 self._columns[name].append(first, columns[name])
-            if target_rows.size:
-                self._targets.append(self._n_target_rows, target_rows)
+            if all_rows.size:
+                self._targets.append(self._n_target_rows, all_rows)
         except (OSError, RuntimeError, ValueError) as exc:
             raise RecordingError(f"{self.path} frames {first}..{first + n - 1}: HDF5 write failed: {exc}") from exc
-        self._n_target_rows += target_rows.size
+        self._n_target_rows += all_rows.size
         self.frames_written = first + n
         if not self._pending_valid:
             self._pending_since = _clock()
@@ -405,44 +406,6 @@ class RecordingWriter:
         self.frames_committed = first + flags.size
         return self.frames_committed
 
-    def _check_batch_iq(self, iq: np.ndarray, first: int) -> np.ndarray:
-        array = np.asarray(iq)
-        if not np.iscomplexobj(array):
-            raise RecordingError(f"{self.path} frame {first}: iq must be complex, got dtype {array.dtype}")
-        if array.ndim != 2 or array.shape[1] != self.n_samples:
-            raise RecordingError(f"{self.path} frames {first}..: iq has shape {array.shape}, expected "
-                                 f"(n_frames, {self.n_samples}) (n_samples)")
-        return np.ascontiguousarray(array, dtype=np.complex64)
-
-    def _batch_columns(self, n: int, first: int, t0_s, valid, status, dropped_samples) -> dict[str, np.ndarray]:
-        """The per-frame columns of a batch in their file dtypes, checked (nothing written)."""
-        def column(name: str, values, dtype, default) -> np.ndarray:
-            if values is None:
-                return np.full(n, default, dtype=dtype)
-            raw = np.asarray(values)
-            if raw.shape != (n,):
-                raise RecordingError(f"{self.path} frames {first}..: {name} has shape {raw.shape}, expected ({n},)")
-            return raw
-
-        status_raw = column("status", status, np.int64, 0)
-        if n and status_raw.dtype.kind not in "iu":  # bool, float, object (beyond 64 bits): not a bit set
-            raise RecordingError(f"{self.path} frame {first}: status {status_raw.tolist()!r} is not a uint32 bit set")
-        bad = np.flatnonzero((status_raw < 0) | (status_raw >= 2**32))
-        if bad.size:
-            raise RecordingError(f"{self.path} frame {first + int(bad[0])}: status {status_raw[bad[0]].item()!r} is not a "
-                                 "uint32 bit set")
-        dropped = column("dropped_samples", dropped_samples, np.int64, 0)
-        bad = np.flatnonzero(dropped.astype(np.int64) < 0)
-        if bad.size:
-            raise RecordingError(f"{self.path} frame {first + int(bad[0])}: dropped_samples {dropped[bad[0]].item()!r} is "
-                                 "negative")
-        return {
-            "t0_s": np.ascontiguousarray(column("t0_s", t0_s, np.float64, 0.0), dtype="<f8"),
-            "status": np.ascontiguousarray(status_raw, dtype="<u4"),
-            "dropped_samples": np.ascontiguousarray(dropped, dtype="<i8"),
-            "valid": np.ascontiguousarray(column("valid", valid, bool, False), dtype=bool),
-        }
-
     def write_event(self, *, t_s: float, frame: int, board: str, kind: str, detail: str = "") -> int:
         """Append one fault/recovery event (flushed at once); return its index.
 
@@ -479,38 +442,6 @@ class RecordingWriter:
             raise RecordingError(f"{self.path} event {i}: HDF5 write failed: {exc}") from exc
         self.events_written = i + rows.size
         return i
-
-    def _check_iq(self, iq: np.ndarray, index: int) -> np.ndarray:
-        array = np.asarray(iq)
-        if not np.iscomplexobj(array):
-            raise RecordingError(f"{self.path} frame {index}: iq must be complex, got dtype {array.dtype}")
-        if array.shape != (self.n_samples,):
-            raise RecordingError(
-                f"{self.path} frame {index}: iq has shape {array.shape}, expected ({self.n_samples},) (n_samples)")
-        return np.ascontiguousarray(array, dtype=np.complex64)
-
-    def _target_rows(self, targets: np.ndarray | None, index: int) -> np.ndarray:
-        if targets is None:
-            return np.empty(0, dtype=fmt.TARGET_DTYPE)
-        array = np.asarray(targets)
-        if array.dtype == fmt.TARGET_DTYPE and array.ndim == 1:  # the processing's own rows: one copy
-            rows = array.astype(fmt.TARGET_DTYPE, copy=True)
-            rows["frame"] = index
-            return rows
-        names = array.dtype.names
-        if names is None or array.ndim != 1:
-            raise RecordingError(
-                f"{self.path} frame {index}: targets must be a 1-D structured array, got dtype {array.dtype} "
-                f"shape {array.shape}")
-        unknown = sorted(set(names) - set(fmt.TARGET_DTYPE.names))
-        if unknown:
-            raise RecordingError(
-                f"{self.path} frame {index}: unknown target fields {unknown} (allowed: {fmt.TARGET_DTYPE.names})")
-        rows = np.empty(array.shape[0], dtype=fmt.TARGET_DTYPE)
-        rows["frame"] = index
-        for name in fmt.TARGET_FIELDS:
-            rows[name] = array[name] if name in names else np.nan
-        return rows
 
     def write_outputs(self, summaries: Mapping[str, Any]) -> None:
         """Record the session outputs' summaries (``{"can": {...}}``) as JSON in ``session/outputs``.
