@@ -35,15 +35,13 @@ def batch_columns(path: Path, n: int, first: int, t0_s, valid, status, dropped_s
     status_raw = column("status", status, np.int64, 0)
     if n and status_raw.dtype.kind not in "iu":  # bool, float, object (beyond 64 bits): not a bit set
         raise RecordingError(f"{path} frame {first}: status {status_raw.tolist()!r} is not a uint32 bit set")
-    bad = np.flatnonzero((status_raw < 0) | (status_raw >= 2**32))
-    if bad.size:
-        raise RecordingError(f"{path} frame {first + int(bad[0])}: status {status_raw[bad[0]].item()!r} is not a "
-                             "uint32 bit set")
+    if n and (status_raw.min() < 0 or status_raw.max() >= 2**32):  # (min/max: cheap on the good path)
+        bad = int(np.flatnonzero((status_raw < 0) | (status_raw >= 2**32))[0])
+        raise RecordingError(f"{path} frame {first + bad}: status {status_raw[bad].item()!r} is not a uint32 bit set")
     dropped = column("dropped_samples", dropped_samples, np.int64, 0)
-    bad = np.flatnonzero(dropped.astype(np.int64) < 0)
-    if bad.size:
-        raise RecordingError(f"{path} frame {first + int(bad[0])}: dropped_samples {dropped[bad[0]].item()!r} is "
-                             "negative")
+    if n and dropped.min() < 0:
+        bad = int(np.flatnonzero(dropped < 0)[0])
+        raise RecordingError(f"{path} frame {first + bad}: dropped_samples {dropped[bad].item()!r} is negative")
     return {
         "t0_s": np.ascontiguousarray(column("t0_s", t0_s, np.float64, 0.0), dtype="<f8"),
         "status": np.ascontiguousarray(status_raw, dtype="<u4"),
