@@ -274,10 +274,16 @@ def test_can_bus_load_is_the_outputs_own_budget_rule():
 
     cfg = load_config(str(EXAMPLES / "stepped.toml"))  # 1.04 ms frames at 500 kbit/s, 60 % budget
     load, cap = derived.can_bus_load(cfg)
-    # budget 312 bits: the 4-byte Obj_0_Status (95 bits worst case) and one 8-byte Obj_1_General (135)
-    budget = 0.6 * 500_000 * 1.04e-3
-    assert cap == int((budget - worst_case_bits(4)) // worst_case_bits(8)) == 1
-    assert load == pytest.approx((95 + 135 * cap) / (500_000 * 1.04e-3))
+    # One cycle per max(frame, min_cycle_s = 5 ms): budget 1500 bits for the 4-byte Obj_0_Status
+    # (95 bits worst case) and the 8-byte Obj_1_General (135 each).
+    cycle_s = max(1.04e-3, cfg.output.can.min_cycle_s)
+    budget = 0.6 * 500_000 * cycle_s
+    assert cap == int((budget - worst_case_bits(4)) // worst_case_bits(8)) == 10
+    assert load == pytest.approx((95 + 135 * cap) / (500_000 * cycle_s))
+    # without the cycle limit the 1.04 ms frame leaves room for one object
+    load1, cap1 = derived.can_bus_load(load_config(str(EXAMPLES / "stepped.toml"),
+                                                   overrides=["output.can.min_cycle_s=0"]))
+    assert cap1 == 1 and load1 == pytest.approx((95 + 135) / (500_000 * 1.04e-3))
     assert derived.can_bus_load(load_config(str(EXAMPLES / "stepped.toml"),
                                             overrides=["output.can.enabled=false"])) is None
 

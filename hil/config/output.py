@@ -57,11 +57,15 @@ class CanOutputSection:
         The socketcand server (``interface = "socketcand"`` only, where ``host`` is
         required; ``port`` defaults to socketcand's 29536; ``hil mock serve --socketcand``
         prints both in its ``can-bus`` line).
+    min_cycle_s : float
+        Shortest time between two object-list cycles on the bus: with frames shorter than
+        this the tracker is still fed every frame, but a cycle goes out only once this much
+        frame time has passed since the last one (the budget is computed on it).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("enabled", "interface", "channel", "bitrate", "log", "max_bus_load",
                                        "priority", "quality", "extended", "queue_cycles", "send_timeout_s",
-                                       "rcs_offset_db", "stationary_mps", "host", "port")
+                                       "rcs_offset_db", "stationary_mps", "host", "port", "min_cycle_s")
 
     enabled: bool = True
     interface: str = "virtual"
@@ -78,6 +82,7 @@ class CanOutputSection:
     stationary_mps: float = 0.5
     host: str = ""
     port: int = 29536
+    min_cycle_s: float = 0.005
 
     @classmethod
     def from_reader(cls, t: TableReader) -> CanOutputSection:
@@ -103,7 +108,8 @@ class CanOutputSection:
                    queue_cycles=t.integer("queue_cycles", cls.queue_cycles, ge=1, le=1000),
                    send_timeout_s=t.number("send_timeout_s", cls.send_timeout_s, gt=0.0, le=10.0),
                    rcs_offset_db=t.number("rcs_offset_db", cls.rcs_offset_db),
-                   stationary_mps=t.number("stationary_mps", cls.stationary_mps, ge=0.0))
+                   stationary_mps=t.number("stationary_mps", cls.stationary_mps, ge=0.0),
+                   min_cycle_s=t.number("min_cycle_s", cls.min_cycle_s, ge=0.0, le=10.0))
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved table."""
