@@ -4,10 +4,11 @@ For every kind, a seeded Monte Carlo (``--trials`` per point, default 200) at pe
 10 and 20 dB: one target at a random range (uniform over 10-50 m, so over the bin) and, for
 kinds that measure rate, a random rate (uniform +-4 m/s; slow kinds +-0.2 m/s), played
 through the RF world (ideal VCO and exact V-f table, 16-bit ADC), detected by the kind's
-own plan and refined by the ML estimator (``hil.processing.ml.refine``, same coherence
-groups as the bound) from the plan's range and rate; RMSE over trials (a trial with no target near the truth counts as a miss
+own plan, whose estimate is the ML refinement of its detection (``hil.processing.ml``, the
+live processing: nothing here but the plan); RMSE over trials (a trial with no target near the truth counts as a miss
 and is reported, not averaged). The bound is ``hil.processing.crb.range_rate_crb`` for the
-compiled schedule with one unknown phase per coherence group of the estimator (docs/methods.md).
+compiled schedule with one unknown phase per coherence group of the plan's estimator
+(``plan.ml.groups``; docs/methods.md).
 
 Prints a table and, last line, one JSON object with the worst ``range_rmse_over_crb`` and
 ``rate_rmse_over_crb`` over all kinds and both SNRs, and per-point details.
@@ -24,39 +25,29 @@ import numpy as np
 
 from hil.methods import processing_plan
 from hil.processing.crb import range_rate_crb
-from hil.processing.ml import refine
 from hil.schedule import compile_schedule
 from hil.vf_table import VfTable
 from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
 
 SWEEP = {"f_start_hz": 76.3e9, "step_hz": 2e6, "steps": 128}
-# kind -> (waveform, sample rate, gate delay, rate measured?, |rate| max, coherence group)
+# kind -> (waveform, sample rate, gate delay, rate measured?, |rate| max)
 KINDS = {
-    "stepped": ({"kind": "stepped", **SWEEP, "sweeps": 1, "settle_ticks": 0}, 1e6, 0.9e-6, False, 0.0, "chirp"),
-    "pn_stepped": ({"kind": "pn_stepped", **SWEEP, "sweeps": 1}, 1e6, 0.9e-6, False, 0.0, "chirp"),
-    "bitreversed": ({"kind": "bitreversed", **SWEEP, "sweeps": 1}, 1e6, 0.9e-6, False, 0.0, "chirp"),
-    "band_hop": ({"kind": "band_hop", **SWEEP, "max_hop_hz": 16e6, "sweeps": 1}, 5e5, 1.5e-6, False, 0.0, "chirp"),
-    "two_period": ({"kind": "two_period", **SWEEP, "pairs": 2}, 1e5, 5e-6, True, 4.0, "chirp"),
-    "fmcw_pattern": ({"kind": "fmcw_pattern", **SWEEP, "pairs": 1}, 1e5, 5e-6, True, 4.0, "chirp"),
-    "dual_cw": ({"kind": "dual_cw", **SWEEP, "f_dev_hz": 300e3, "sweeps": 2}, 1e5, 5e-6, True, 4.0, "sweep"),
-    "dual_cw_random": ({"kind": "dual_cw_random", **SWEEP, "f_dev_hz": 1e6, "sweeps": 8}, 1e6, 0.9e-6, True, 0.2,
-                       "all"),
+    "stepped": ({"kind": "stepped", **SWEEP, "sweeps": 1, "settle_ticks": 0}, 1e6, 0.9e-6, False, 0.0),
+    "pn_stepped": ({"kind": "pn_stepped", **SWEEP, "sweeps": 1}, 1e6, 0.9e-6, False, 0.0),
+    "bitreversed": ({"kind": "bitreversed", **SWEEP, "sweeps": 1}, 1e6, 0.9e-6, False, 0.0),
+    "band_hop": ({"kind": "band_hop", **SWEEP, "max_hop_hz": 16e6, "sweeps": 1}, 5e5, 1.5e-6, False, 0.0),
+    "two_period": ({"kind": "two_period", **SWEEP, "pairs": 2}, 1e5, 5e-6, True, 4.0),
+    "fmcw_pattern": ({"kind": "fmcw_pattern", **SWEEP, "pairs": 1}, 1e5, 5e-6, True, 4.0),
+    "dual_cw": ({"kind": "dual_cw", **SWEEP, "f_dev_hz": 300e3, "sweeps": 2}, 1e5, 5e-6, True, 4.0),
+    "dual_cw_random": ({"kind": "dual_cw_random", **SWEEP, "f_dev_hz": 1e6, "sweeps": 8}, 1e6, 0.9e-6, True, 0.2),
     "fmcw_sawtooth": ({"kind": "fmcw_sawtooth", "f_start_hz": 76.2e9, "bandwidth_hz": 300e6, "samples_per_chirp": 256,
-                       "chirps": 32, "elements": [0]}, 1e6, 0.6e-6, True, 4.0, "all"),
+                       "chirps": 32, "elements": [0]}, 1e6, 0.6e-6, True, 4.0),
 }
 AMPLITUDE = 0.1
 
 
-def groups_of(sched, how: str) -> np.ndarray:
-    if how == "chirp":
-        return sched.chirp
-    if how == "sweep":  # dual CW: a sweep's lower and upper sequences share the phase
-        return sched.chirp // 2
-    return np.zeros(sched.n_samples, dtype=int)
-
-
 def run_point(name: str, snr_db: float, trials: int, seed: int) -> dict:
-    wf, rate_hz, gate, measures_rate, vmax, how = KINDS[name]
+    wf, rate_hz, gate, measures_rate, vmax = KINDS[name]
     vco = VcoModel(ideal=True)
     table = VfTable.linear(vco.f_min_hz, vco.f_max_hz)
     sched = compile_schedule(wf, vf_table=table, sample_rate_hz=rate_hz, gate_delay_s=gate)
@@ -65,7 +56,7 @@ def run_point(name: str, snr_db: float, trials: int, seed: int) -> dict:
     noise_rms = AMPLITUDE / np.sqrt(2 * snr)
     tables = TickTables(tick_period_s=1 / rate_hz, dac_code=sched.dac_code, element=sched.element,
                         sample_mask=sched.sample_mask, gate_delay_s=gate)
-    groups = groups_of(sched, how)
+    groups = plan.ml.groups  # the plan's own coherence groups (hil.processing.ml.plan_refiner)
     crb_r, crb_v = range_rate_crb(sched.freq_hz, sched.t_s, groups, snr, rate=measures_rate)
     rng = np.random.default_rng([seed, int(snr_db), sum(map(ord, name))])
     dr, dv, misses = [], [], 0
@@ -75,13 +66,7 @@ def run_point(name: str, snr_db: float, trials: int, seed: int) -> dict:
         world = RfWorld(targets=[PointTarget(r0, v, 0.0, AMPLITUDE)], array=ArrayGeometry(np.array([0.0])),
                         vco=vco, noise_rms=noise_rms, adc_bits=16, seed=seed * 100003 + k)
         iq = world.synthesize_frame(tables, 0.0).iq
-        rows = plan.process(iq, 0)
-        if rows.size:  # the kind's detection, then the ML estimate from its readings
-            rr, vv = refine(iq, sched.freq_hz, sched.t_s, groups, rows["range_m"],
-                            rows["velocity_mps"] if measures_rate else None, bin_m=plan.range_plan.bin_m)
-            rows["range_m"] = rr
-            if measures_rate:
-                rows["velocity_mps"] = vv
+        rows = plan.process(iq, 0)  # the kind's live processing: detection, then its ML estimate
         truth = r0 + v * float(sched.t_s.mean())
         if rows.size == 0 or np.min(np.abs(rows["range_m"] - truth)) > 1.0:
             misses += 1

@@ -156,13 +156,20 @@ class VfTable:
         hi = self.f_max_hz + 0.5 * self._step_hi
         return np.isfinite(f) & (f >= lo) & (f <= hi)
 
-    def code_for(self, freq_hz: ArrayLike) -> np.ndarray:
+    def code_for(self, freq_hz: ArrayLike, *, dither: ArrayLike | None = None) -> np.ndarray:
         """DAC code whose modelled frequency is nearest to each requested frequency.
 
         Parameters
         ----------
         freq_hz : array_like of float
             Requested VCO frequencies, Hz (any shape).
+        dither : array_like of float in [0, 1), optional
+            Same shape as ``freq_hz``: round ``floor(x + u)`` instead of to the nearest
+            code, ``x`` the fractional code of the frequency on the table (interpolated
+            between adjacent codes). With ``u`` uniform and independent the rounding error
+            is zero-mean, within one code step and white, instead of the periodic pattern
+            nearest-code rounding gives on a uniform grid (see
+            :func:`hil.schedule.compile_schedule`).
 
         Returns
         -------
@@ -187,8 +194,13 @@ class VfTable:
         grid = self._grid_freqs
         hi = np.clip(np.searchsorted(grid, f), 1, grid.size - 1)
         lo = hi - 1
-        nearest = np.where(np.abs(f - grid[lo]) <= np.abs(grid[hi] - f), lo, hi)
-        return np.asarray(self._grid_codes[nearest], dtype=np.uint16)
+        if dither is None:
+            chosen = np.where(np.abs(f - grid[lo]) <= np.abs(grid[hi] - f), lo, hi)
+        else:
+            u = np.broadcast_to(np.asarray(dither, dtype=np.float64), f.shape)
+            frac = np.clip((f - grid[lo]) / (grid[hi] - grid[lo]), 0.0, 1.0)
+            chosen = lo + (frac + u >= 1.0)
+        return np.asarray(self._grid_codes[chosen], dtype=np.uint16)
 
     def freq_for(self, code: ArrayLike) -> np.ndarray:
         """Modelled VCO frequency at each DAC code.

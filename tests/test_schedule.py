@@ -69,12 +69,13 @@ def test_fmcw_frequency_linear_after_nonlinear_vf_mapping(bowed):
     s = compile_(BENCH_FMCW, bowed)
     n = s.index_in_chirp
     ideal = 76.2e9 + n * 300e6 / 256
-    # Bound: half the largest frequency step between adjacent codes of the true curve
-    # (max slope (1 + BOW) BAND / CODE_MAX), plus 1 % for the PCHIP model error.
-    bound = 0.5 * (1 + BOW) * BAND / CODE_MAX * 1.01
+    # Bound: the largest frequency step between adjacent codes of the true curve (max
+    # slope (1 + BOW) BAND / CODE_MAX; fmcw_sawtooth rounds dithered, to one of the two
+    # codes either side), plus 1 % for the PCHIP model error.
+    bound = (1 + BOW) * BAND / CODE_MAX * 1.01
     assert np.max(np.abs(s.freq_hz - ideal)) <= bound
-    # The codes invert the true (closed-form) curve to within one LSB.
-    assert np.max(np.abs(s.dac_code[s.sample_mask] - bowed_code(ideal))) <= 1.0
+    # The codes invert the true (closed-form) curve to within one LSB (plus the model's error).
+    assert np.max(np.abs(s.dac_code[s.sample_mask] - bowed_code(ideal))) <= 1.01
     # Within each chirp the codes strictly increase (step >> 1 LSB).
     codes = s.dac_code[s.sample_mask].reshape(16, 256).astype(int)
     assert np.all(np.diff(codes, axis=1) > 0)
@@ -86,7 +87,9 @@ def test_fmcw_flyback_ticks_gated_off_at_start_frequency(bowed):
     per_chirp = s.sample_mask.reshape(16, 260)
     assert not per_chirp[:, :4].any() and per_chirp[:, 4:].all()
     codes = s.dac_code.reshape(16, 260)
-    np.testing.assert_array_equal(codes[:, :5], bowed.code_for(76.2e9))  # flyback settles at f_start
+    # The flyback settles at f_start's code (dithered rounding: one of the two either side).
+    assert np.all(codes[:, :5] == codes[:, :1])
+    assert np.all(np.abs(codes[:, 0].astype(int) - int(bowed.code_for(76.2e9))) <= 1)
 
 
 def test_element_cycling_one_element_per_chirp(bowed):
@@ -105,7 +108,7 @@ def test_stepped_counts_layout_and_frequencies(bowed):
     sweep, n = np.divmod(np.arange(s.n_samples), 64)
     tick = sweep * per_sweep + 5 + n * 3 + 2  # sample on the last tick of each step
     np.testing.assert_allclose(s.t_s, tick * T + GATE, rtol=0, atol=1e-15)
-    bound = 0.5 * (1 + BOW) * BAND / CODE_MAX * 1.01
+    bound = (1 + BOW) * BAND / CODE_MAX * 1.01  # dithered rounding: within one code step
     assert np.max(np.abs(s.freq_hz - (76.3e9 + n * 4e6))) <= bound
     np.testing.assert_array_equal(s.ramp, 0)
     np.testing.assert_array_equal(s.index_in_chirp, n)

@@ -50,6 +50,7 @@ class BandHop(Waveform):
     """
 
     kind: ClassVar[str] = "band_hop"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float

@@ -17,6 +17,7 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
+from hil.processing.ml import plan_refiner
 from hil.processing.range import check_iq
 from hil.processing import ProcessingPlan, RangeProfile, make_targets
 from hil.processing.doppler import coupling_s, element_doppler
@@ -52,6 +53,7 @@ class BitReversed(Waveform):
     """
 
     kind: ClassVar[str] = "bitreversed"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float
@@ -113,6 +115,8 @@ class BitReversedPlan(ProcessingPlan):
         self._t_in_order = schedule.t_s[rp.index_map[0]]
         self.doppler = element_doppler(rp, schedule.t_s[rp.index_map[:, 0]])
         self.coupling_s = coupling_s(self._t_in_order, rp.center_freq_hz, rp.step_hz)
+        self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
+                               with_rate=self.doppler is not None)
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame (as :meth:`ProcessingPlan.process`; velocity from the sweeps)."""
@@ -126,7 +130,7 @@ class BitReversedPlan(ProcessingPlan):
         self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
         found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
         range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s  # range-Doppler coupling
-        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
 
 
 register_method(BitReversed, BitReversedPlan)

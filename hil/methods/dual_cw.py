@@ -78,6 +78,7 @@ class DualCw(Waveform):
     """
 
     kind: ClassVar[str] = "dual_cw"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float

@@ -39,6 +39,7 @@ class DualCwRandom(PseudoRandomOrder, Waveform):
     """
 
     kind: ClassVar[str] = "dual_cw_random"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float

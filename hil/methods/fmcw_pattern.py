@@ -59,6 +59,7 @@ class FmcwPattern(Waveform):
     """
 
     kind: ClassVar[str] = "fmcw_pattern"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float
@@ -182,7 +183,8 @@ class PatternPlan(TwoLookPlan):
         range_m, velocity = solve_two_looks(a.range_m[i], b.range_m[j], c1, c2)
         order = np.argsort(range_m)
         level = 0.5 * (a.power_db[i] + b.power_db[j])
-        return make_targets(int(frame_index), range_m[order], level[order], velocity_mps=velocity[order])
+        return self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
+                                                   velocity_mps=velocity[order]))
 
 
 def plan(schedule, **options) -> PatternPlan:

@@ -16,6 +16,7 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
+from hil.processing.ml import plan_refiner
 from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import DopplerPlan, peak_offset, unfold
 from hil.schedule.types import TickPlan
@@ -54,6 +55,7 @@ class FmcwSawtooth(Waveform):
     """
 
     kind: ClassVar[str] = "fmcw_sawtooth"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     bandwidth_hz: float
@@ -130,13 +132,16 @@ class FmcwPlan(ProcessingPlan):
         self._halves = (slice(0, half), slice(half, 2 * half))
         self._walk_dt = float(t_chirp[half:2 * half].mean() - t_chirp[:half].mean()) if half else float("nan")
         self.coupling_s = rp.center_freq_hz / rp.slope_hz_per_s  # R_apparent - R = v * coupling_s
+        # ML refinement over each element's chirps coherently (their slow-time phase is the velocity).
+        self.ml = plan_refiner(schedule, rp, coherent="element" if self.doppler is not None else "chirp",
+                               with_rate=self.doppler is not None)
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame (see :meth:`ProcessingPlan.process`); ``velocity_mps`` filled in."""
         spectrum, power, found = self._range_stage(iq, frame_index)
         velocity = self._velocity(spectrum, found.bin)
         range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s
-        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
 
     def _velocity(self, spectrum: np.ndarray, bins: np.ndarray) -> np.ndarray:
         if self.doppler is None or bins.size == 0:

@@ -50,6 +50,7 @@ class PnStepped(PseudoRandomOrder, Waveform):
     """
 
     kind: ClassVar[str] = "pn_stepped"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float

@@ -13,7 +13,8 @@ import numpy as np
 
 from hil.constants import C
 from hil.methods import register_method
-from hil.processing import ProcessingPlan
+from hil.processing import ProcessingPlan, make_targets
+from hil.processing.ml import plan_refiner
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
@@ -52,6 +53,7 @@ class SteppedSweep(Waveform):
     """
 
     kind: ClassVar[str] = "stepped"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float
@@ -111,6 +113,13 @@ class SteppedPlan(ProcessingPlan):
         dt = np.diff(t, axis=1)
         uniform = dt.size > 0 and np.allclose(dt, dt.flat[0], rtol=1e-9, atol=0.0) and dt.flat[0] > 0
         self.sweep_rate_hz_per_s = self.range_plan.step_hz / float(dt.flat[0]) if uniform else float("nan")
+        self.ml = plan_refiner(schedule, self.range_plan, coherent="chirp", with_rate=False)
+
+    def process(self, iq, frame_index: int) -> np.ndarray:
+        """Process one frame: range of each target, the detector's estimate refined to the
+        likelihood's maximum (:mod:`hil.processing.ml`)."""
+        _, _, found = self._range_stage(iq, frame_index)
+        return self.ml.refine_rows(iq, make_targets(int(frame_index), found.range_m, found.power_db))
 
     @property
     def beat_hz(self) -> np.ndarray | None:

@@ -19,6 +19,7 @@ from hil.methods import register_method
 from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import coupling_s
 from hil.constants import C
+from hil.processing.ml import plan_refiner
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.twolook import look_positions, solve_looks
 from hil.schedule.types import TickPlan
@@ -47,6 +48,7 @@ class TwoPeriod(Waveform):
     """
 
     kind: ClassVar[str] = "two_period"
+    code_rounding: ClassVar[str] = "dither"  # no periodic DAC error, so no DAC ghost targets
 
     f_start_hz: float
     step_hz: float
@@ -112,6 +114,8 @@ class TwoLookPlan(ProcessingPlan):
         if np.ptp(self.coefficients_s) < 1e-6:
             raise ConfigError(f"{key}: the periods read range and rate alike (coefficients "
                               f"{self.coefficients_s.tolist()!r} s); no rate can be separated")
+        # Period by period: the phase between periods folds the rate far below its spread here.
+        self.ml = plan_refiner(schedule, rp, coherent="chirp", with_rate=True)
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
@@ -131,7 +135,7 @@ class TwoLookPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
 
 
 register_method(TwoPeriod, TwoLookPlan)

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike
 from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.doppler import DopplerPlan, coupling_s, unfold
+from hil.processing.ml import plan_refiner
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.targets import ProcessingPlan, make_targets
 from hil.processing.twolook import look_positions, solve_two_looks
@@ -105,6 +106,10 @@ class DualCwPlan(ProcessingPlan):
         self._unfold = self.doppler is not None and 0.01 * self.rate_per_rad_mps < self.doppler.span_mps / 4
         self._t_order = t[self._lo[0]]
         self._f_order = f[self._lo[0]]
+        # ML refinement: a sweep's two sequences share one amplitude (their phase difference
+        # is the range); with the sweep-to-sweep rate in use, all sweeps do.
+        self.ml = plan_refiner(schedule, rp, coherent="element" if self.doppler is not None else "pair",
+                               with_rate=True)
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
         """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
@@ -132,5 +137,5 @@ class DualCwPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
 

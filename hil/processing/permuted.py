@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 
 from hil.errors import ConfigError
 from hil.processing.doppler import coupling_s, element_doppler
+from hil.processing.ml import plan_refiner
 from hil.processing.rearrange import rearrangement_index
 from hil.processing.spurs import velocity_and_motion_sidelobes
 from hil.processing.targets import ProcessingPlan, make_targets
@@ -61,6 +62,10 @@ class PermutedSweepPlan(ProcessingPlan):
         # the step index k shifts the peak by v f_c (dt/dk) / df (stepped: v f_c T / B; a
         # pseudo-random order: ~0); removed once v is measured.
         self.coupling_s = coupling_s(self._t_in_order, rp.center_freq_hz, rp.step_hz)
+        # ML refinement: with a velocity, over each element's sweeps coherently (the phase
+        # from sweep to sweep is what measures it); without, sweep by sweep.
+        self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
+                               with_rate=self.doppler is not None)
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
         """Process one frame; ``velocity_mps`` from the sweep-to-sweep phase (NaN with one sweep per element)."""
@@ -68,4 +73,4 @@ class PermutedSweepPlan(ProcessingPlan):
         spectrum, power, found = self._range_stage(iq, frame_index)
         found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
         range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s
-        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))

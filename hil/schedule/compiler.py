@@ -45,6 +45,25 @@ def _check_plan(plan: TickPlan, kind: str) -> None:
         raise ConfigError(f"{where}: two samples share the same (chirp, index_in_chirp)")
 
 
+_DITHER_SEED = 0x003D  # fixed: a waveform compiles to the same codes every time
+
+
+def _dither(freq_hz: np.ndarray, waveform: Waveform) -> np.ndarray | None:
+    """Rounding offsets of the waveform's codes, or None for nearest-code rounding.
+
+    Nearest-code rounding of a uniform frequency grid leaves a periodic error (76.8 codes
+    a step rounds 77, 77, 77, 77, 76, ...), whose spurs a strong target shows as ghost
+    targets 40-55 dB down (hil.processing.spurs). Waveforms with ``code_rounding =
+    "dither"`` round ``floor(x + u)`` with ``u`` uniform: the error is white and differs
+    from sweep to sweep, so it integrates like noise. One ``u`` per run of ticks wanting
+    the same frequency (a step's settle ticks and its sample share a code).
+    """
+    if getattr(waveform, "code_rounding", "nearest") != "dither":
+        return None
+    run = np.concatenate(([0], np.cumsum(freq_hz[1:] != freq_hz[:-1])))
+    return np.random.default_rng(_DITHER_SEED).random(int(run[-1]) + 1)[run]
+
+
 def compile_schedule(
     waveform: Waveform | Mapping[str, Any],
     *,
@@ -70,9 +89,11 @@ def compile_schedule(
     Returns
     -------
     Schedule
-        ``dac_code = vf_table.code_for(wanted)``; ``tick_freq_hz`` and the samples'
-        ``freq_hz`` are ``vf_table.freq_for(dac_code)`` (the commanded frequency,
-        within half a DAC step of the wanted one); ``t_s = tick * T + gate_delay_s``.
+        ``dac_code = vf_table.code_for(wanted)`` (nearest code; with the waveform's
+        ``code_rounding = "dither"`` one of the two codes either side, see
+        :func:`_dither`); ``tick_freq_hz`` and the samples' ``freq_hz`` are
+        ``vf_table.freq_for(dac_code)`` (the commanded frequency, within half a DAC step
+        of the wanted one, one step when dithered); ``t_s = tick * T + gate_delay_s``.
 
     Raises
     ------
@@ -107,7 +128,7 @@ def compile_schedule(
             f"waveform {waveform.kind!r}: tick {k} (chirp {plan.chirp[k]}, index {plan.index_in_chirp[k]}) "
             f"wants {f / 1e9:.6f} GHz ({f!r} Hz), outside the V-f table's tuning range "
             f"[{vf_table.f_min_hz / 1e9:.6f} GHz, {vf_table.f_max_hz / 1e9:.6f} GHz]")
-    dac_code = vf_table.code_for(plan.freq_hz)
+    dac_code = vf_table.code_for(plan.freq_hz, dither=_dither(plan.freq_hz, waveform))
     tick_freq_hz = vf_table.freq_for(dac_code)
 
     sampled = np.flatnonzero(plan.gate)

@@ -42,6 +42,10 @@ class Waveform(abc.ABC):
     """
 
     kind: ClassVar[str]
+    #: How the compiler rounds wanted frequencies to DAC codes: ``"nearest"`` or
+    #: ``"dither"`` (white, zero-mean error instead of a periodic one; see
+    #: :func:`hil.schedule.compile_schedule`).
+    code_rounding: ClassVar[str] = "nearest"
 
     @abc.abstractmethod
     def tick_plan(self) -> TickPlan:
