@@ -104,3 +104,58 @@ def test_the_calibrated_table_beats_a_straight_line_on_the_nonlinear_vco(vf_file
     assert lin_err_c < lin_err_s / 20
     assert width_c < 1.5 < width_s
     assert psl_c < psl_s - 8 and psl_c < -30.0
+
+
+# ---------------------------------------------------------------- counter quantisation
+def _readings(points: int, gate_s: float):
+    """Raw counter readings of the mock bench's modulator at the calibration's codes."""
+    from hil.calibration import calibrate_vf
+
+    with Bench.open(config_with()) as bench:
+        codes = np.unique(np.round(np.linspace(0, bench.modulator.max_code, points)).astype(np.int64))
+        raw = np.array([bench.modulator.read_counter(int(c), gate_s).freq_hz for c in codes])
+        table = calibrate_vf(bench.modulator, points=points, gate_time_s=gate_s)
+    return codes, raw, table
+
+
+def test_the_counter_calibration_averages_the_counts_instead_of_interpolating_them():
+    # The default calibration (33 points, 0.1 s gate) reads each point to a 4096 / 0.1 s =
+    # 41 kHz count. Interpolating those readings exactly put a ~14 kHz RMS error with a kink
+    # at every point into the table (its spurs: -40..-52 dBc ghosts next to a strong target,
+    # see the next test); the least-squares fit within the counter's resolution is 3x closer
+    # and smooth (what is left is mostly an offset and the ends, which make no spurs).
+    codes, raw, table = _readings(33, 0.1)
+    c = np.arange(0, 65536, 7, dtype=float)
+    truth = VcoModel().static_frequency(c)
+    err_fit = table.freq_for(c) - truth
+    err_raw = VfTable(codes, raw).freq_for(c) - truth
+    assert np.sqrt(np.mean(err_fit ** 2)) < 4e3 < 10e3 < np.sqrt(np.mean(err_raw ** 2)), (
+        np.sqrt(np.mean(err_fit ** 2)), np.sqrt(np.mean(err_raw ** 2)))
+
+
+def test_interpolated_counter_readings_leave_ghosts_the_fitted_table_does_not():
+    # two_period at 44 and 46 m, 0.3 FS over 3e-4 noise: with the raw readings as the table
+    # (calibration mode "table") ghosts ~50 dB down 2-4 m either side were reported and the
+    # range was off by 0.05-0.17 m (rate coupling); the counter mode's fitted table: one
+    # target within 1 cm.
+    codes, raw, _ = _readings(33, 0.1)
+    import tomllib
+    from pathlib import Path
+
+    import tomli_w
+    from hil.config import load_config_text
+
+    base = tomllib.loads((Path(__file__).resolve().parents[1] / "examples" / "two_period.toml").read_text())
+    found = {}
+    for mode in ("table", "counter"):
+        for r in (44.0, 46.0):
+            d = dict(base)
+            d["mock"] = dict(base["mock"], realtime=False, noise_rms=3e-4,
+                             targets=[{"range_m": r, "velocity_mps": 0.0, "amplitude": 0.3}])
+            d["calibration"] = ({"mode": "table", "codes": codes.tolist(), "freqs_hz": raw.tolist()}
+                                if mode == "table" else {"mode": "counter"})
+            with Bench.open(load_config_text(tomli_w.dumps(d), source=f"<two_period {mode}>")) as bench:
+                rows = bench.acquire(1).targets_last_frame
+            found[mode, r] = rows["range_m"]
+    assert all(found["counter", r].size == 1 and abs(found["counter", r][0] - r) < 0.01 for r in (44.0, 46.0)), found
+    assert any(found["table", r].size > 1 or abs(found["table", r][0] - r) > 0.03 for r in (44.0, 46.0)), found

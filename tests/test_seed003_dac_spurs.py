@@ -5,6 +5,7 @@ in a repeating pattern; its spurs sit 40-65 dB below a strong target (hil.proces
 and used to be reported as targets."""
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -50,3 +51,31 @@ def test_a_single_strong_target_is_exactly_one_target(name, range_m):
     assert len(rows) == 1, (name, range_m, rows[["range_m", "power_db"]])
     assert abs(rows["range_m"][0] - range_m) < 0.05
     assert np.isfinite(rows["power_db"][0])
+
+
+def _screenless(example: str | None, range_m: float):
+    cfg = _single_target_config(example, range_m)
+    return dataclasses.replace(cfg, processing=dataclasses.replace(cfg.processing, dac_spur_screen=False))
+
+
+SEED003 = sorted(k for k in KINDS if k != "two_phase")  # two_phase rounds to the nearest code (its own kind)
+
+
+@pytest.mark.parametrize("name", SEED003)
+def test_dithered_codes_alone_leave_one_target_without_the_spur_screen(name):
+    # The source removal on its own: the detector's DAC-spur screen switched off.
+    with Bench.open(_screenless(KINDS[name], 60.0)) as bench:
+        rows = bench.acquire(1).targets_last_frame
+    assert len(rows) == 1 and abs(rows["range_m"][0] - 60.0) < 0.05, (name, rows[["range_m", "power_db"]])
+
+
+# With nearest-code rounding and no screen these kinds reported ghosts at 60 m (stepped 2,
+# pn_stepped 2, bitreversed 2, dual_cw_random 3, fmcw_sawtooth 28 targets): the test above
+# fails without the dithered rounding.
+@pytest.mark.parametrize("name", ["stepped", "pn_stepped", "bitreversed", "dual_cw_random", "fmcw_sawtooth"])
+def test_nearest_code_rounding_without_the_screen_reports_dac_ghosts(name, monkeypatch):
+    waveform = METHODS["stepped" if name == "stepped_seed" else name].waveform
+    monkeypatch.setattr(waveform, "code_rounding", "nearest")
+    with Bench.open(_screenless(KINDS[name], 60.0)) as bench:
+        rows = bench.acquire(1).targets_last_frame
+    assert len(rows) > 1, (name, rows[["range_m", "power_db"]])

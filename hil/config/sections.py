@@ -300,10 +300,13 @@ class ProcessingSection(_Section):
         Report peaks only in this range interval (``max_range_m`` ``None``: no limit).
     max_targets : int or None
         Keep only the strongest peaks (``None``: all).
+    dac_spur_screen : bool or None
+        ``False`` turns off the detector's screen of peaks explained by a stronger peak's
+        DAC-quantisation spurs (``None``: on; see :mod:`hil.processing.spurs`).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("window", "n_fft", "pfa", "guard_cells", "train_cells", "train_spacing",
-                                       "min_range_m", "max_range_m", "max_targets")
+                                       "min_range_m", "max_range_m", "max_targets", "dac_spur_screen")
 
     window: str = "hann"
     n_fft: int | None = None
@@ -314,6 +317,7 @@ class ProcessingSection(_Section):
     min_range_m: float = 0.0
     max_range_m: float | None = None
     max_targets: int | None = None
+    dac_spur_screen: bool | None = None
 
     @classmethod
     def from_table(cls, data: Any) -> ProcessingSection:
@@ -333,7 +337,8 @@ class ProcessingSection(_Section):
                    train_spacing=t.integer("train_spacing", cls.train_spacing, ge=1),
                    min_range_m=min_range,
                    max_range_m=t.number("max_range_m", None, gt=min_range),
-                   max_targets=t.integer("max_targets", None, ge=1))
+                   max_targets=t.integer("max_targets", None, ge=1),
+                   dac_spur_screen=None if t.boolean("dac_spur_screen", True) else False)
 
     def plan_options(self) -> dict[str, Any]:
         """Keyword arguments of :class:`hil.processing.ProcessingPlan` (``None`` values omitted)."""

@@ -275,12 +275,16 @@ class Detector:
         Report only peaks in this range interval. Default: the whole axis.
     max_targets : int, optional
         Keep only the strongest peaks. Default: all.
+    dac_spur_screen : bool, optional
+        Also drop peaks within ``sidelobe_margin_db`` of a stronger peak's DAC-quantisation
+        spurs, known from the range plan's ``processing_freq_hz`` (:mod:`hil.processing.spurs`).
+        Default True.
     """
 
     def __init__(self, range_plan: RangePlan, *, pfa: float = 1e-6, cfar: str = "os", guard_cells: int = 2,
                  train_cells: int = 8, train_spacing: int = 2, os_rank: int | None = None,
                  sidelobe_margin_db: float | None = 6.0, min_range_m: float = 0.0, max_range_m: float | None = None,
-                 max_targets: int | None = None) -> None:
+                 max_targets: int | None = None, dac_spur_screen: bool = True) -> None:
         self.range_plan = range_plan
         self.cfar = Cfar(range_plan.n_fft, n_looks=range_plan.n_chirps, method=cfar, pfa=pfa,
                          guard_cells=guard_cells, train_cells=train_cells, train_spacing=train_spacing,
@@ -297,7 +301,7 @@ class Detector:
         self._margin_factor = None if sidelobe_margin_db is None else 10.0 ** (sidelobe_margin_db / 10.0)
         # Spurs of the schedule's DAC-quantised frequency grid (hil.processing.spurs), per unit delay.
         rp = range_plan
-        freq = getattr(rp, "processing_freq_hz", None)
+        freq = getattr(rp, "processing_freq_hz", None) if dac_spur_screen else None
         self._spur = None if freq is None else grid_spur_spectrum(freq, rp.window, rp.n_fft,
                                                                   spread=max(1, int(round(rp.zero_pad))))
 

@@ -64,6 +64,38 @@ def _dither(freq_hz: np.ndarray, waveform: Waveform) -> np.ndarray | None:
     return np.random.default_rng(_DITHER_SEED).random(int(run[-1]) + 1)[run]
 
 
+def _spur_peak(freq_hz: np.ndarray, chirp: np.ndarray) -> float:
+    """Largest spur of a frame's commanded grid: max over offsets of the RMS over chirps of
+    ``|FFT(w e)| / sum(w)``, ``e`` each chirp's frequencies (ascending) less their straight
+    line, ``w`` Hann (inf if the chirps are not equally long)."""
+    order = np.lexsort((freq_hz, chirp))
+    counts = np.bincount(chirp - chirp.min())
+    counts = counts[counts > 0]
+    if np.any(counts != counts[0]) or counts[0] < 4:
+        return float("inf")
+    f = freq_hz[order].reshape(counts.size, counts[0])
+    n = np.arange(f.shape[1]) - (f.shape[1] - 1) / 2
+    e = f - f.mean(axis=1, keepdims=True) - np.outer((f - f.mean(axis=1, keepdims=True)) @ n / (n @ n), n)
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(f.shape[1]) / f.shape[1])
+    spec = np.abs(np.fft.fft(e * w, axis=1)) / w.sum()
+    return float(np.sqrt(np.mean(spec ** 2, axis=0))[1:].max())
+
+
+def _round_codes(plan: TickPlan, waveform: Waveform, vf_table: VfTable) -> np.ndarray:
+    """DAC codes of the plan: nearest, or dithered if the waveform asks for it and that
+    leaves smaller spurs (nearest rounding of steps of a whole number of codes, or of a
+    slowly drifting fraction of one, is kept)."""
+    nearest = vf_table.code_for(plan.freq_hz)
+    u = _dither(plan.freq_hz, waveform)
+    if u is None:
+        return nearest
+    dithered = vf_table.code_for(plan.freq_hz, dither=u)
+    gated = plan.gate
+    chirp = plan.chirp[gated].astype(np.int64)
+    peaks = [_spur_peak(vf_table.freq_for(c[gated]), chirp) for c in (nearest, dithered)]
+    return dithered if peaks[1] < peaks[0] else nearest
+
+
 def compile_schedule(
     waveform: Waveform | Mapping[str, Any],
     *,
@@ -128,7 +160,7 @@ def compile_schedule(
             f"waveform {waveform.kind!r}: tick {k} (chirp {plan.chirp[k]}, index {plan.index_in_chirp[k]}) "
             f"wants {f / 1e9:.6f} GHz ({f!r} Hz), outside the V-f table's tuning range "
             f"[{vf_table.f_min_hz / 1e9:.6f} GHz, {vf_table.f_max_hz / 1e9:.6f} GHz]")
-    dac_code = vf_table.code_for(plan.freq_hz, dither=_dither(plan.freq_hz, waveform))
+    dac_code = _round_codes(plan, waveform, vf_table)
     tick_freq_hz = vf_table.freq_for(dac_code)
 
     sampled = np.flatnonzero(plan.gate)
