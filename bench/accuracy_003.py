@@ -5,8 +5,9 @@ For every kind, a seeded Monte Carlo (``--trials`` per point, default 200) at pe
 kinds that measure rate, a random rate (uniform +-4 m/s; slow kinds +-0.2 m/s), played
 through the RF world (ideal VCO and exact V-f table, 16-bit ADC), detected by the kind's
 own plan, whose estimate is the ML refinement of its detection (``hil.processing.ml``, the
-live processing: nothing here but the plan); RMSE over trials (a trial with no target near the truth counts as a miss
-and is reported, not averaged). The bound is ``hil.processing.crb.range_rate_crb`` for the
+live processing: nothing here but the plan); RMSE over trials (a trial with no target within 6 bounds (at least 1 m)
+of the truth counts as a miss and is reported, not averaged; ``undetected`` counts the
+trials with no target at all). The bound is ``hil.processing.crb.range_rate_crb`` for the
 compiled schedule with one unknown phase per coherence group of the plan's estimator
 (``plan.ml.groups``; docs/methods.md).
 
@@ -59,7 +60,11 @@ def run_point(name: str, snr_db: float, trials: int, seed: int) -> dict:
     groups = plan.ml.groups  # the plan's own coherence groups (hil.processing.ml.plan_refiner)
     crb_r, crb_v = range_rate_crb(sched.freq_hz, sched.t_s, groups, snr, rate=measures_rate)
     rng = np.random.default_rng([seed, int(snr_db), sum(map(ord, name))])
-    dr, dv, misses = [], [], 0
+    dr, dv, misses, undetected = [], [], 0, 0
+    # A report within 6 bounds (and 1 m) of the truth is the target: a fixed 1 m gate cut
+    # the tails of kinds whose bound is ~1 m at 10 dB (two_period, dual_cw) and called
+    # them misses, understating their RMSE.
+    gate_m = max(1.0, 6.0 * crb_r)
     for k in range(trials):
         r0 = rng.uniform(10.0, 50.0)
         v = rng.uniform(-vmax, vmax) if measures_rate else 0.0
@@ -68,7 +73,10 @@ def run_point(name: str, snr_db: float, trials: int, seed: int) -> dict:
         iq = world.synthesize_frame(tables, 0.0).iq
         rows = plan.process(iq, 0)  # the kind's live processing: detection, then its ML estimate
         truth = r0 + v * float(sched.t_s.mean())
-        if rows.size == 0 or np.min(np.abs(rows["range_m"] - truth)) > 1.0:
+        if rows.size == 0:
+            undetected += 1
+            continue
+        if np.min(np.abs(rows["range_m"] - truth)) > gate_m:
             misses += 1
             continue
         i = int(np.argmin(np.abs(rows["range_m"] - truth)))
@@ -76,7 +84,8 @@ def run_point(name: str, snr_db: float, trials: int, seed: int) -> dict:
         if measures_rate:
             dv.append(rows["velocity_mps"][i] - v)
     dr, dv = np.array(dr), np.array(dv)
-    out = {"kind": name, "snr_db": snr_db, "trials": trials, "misses": misses,
+    out = {"kind": name, "snr_db": snr_db, "trials": trials, "misses": misses + undetected, "undetected": undetected,
+           "gate_m": gate_m,
            "range_rmse_m": float(np.sqrt(np.mean(dr ** 2))), "range_bias_m": float(dr.mean()), "range_crb_m": crb_r}
     out["range_rmse_over_crb"] = out["range_rmse_m"] / crb_r
     if measures_rate:

@@ -30,6 +30,8 @@ from hil.schedule.waveforms import Waveform, register_waveform
 __all__ = ["FmcwPattern", "plan"]
 
 PATTERNS = ("triangle", "up_down", "pn", "custom")
+# Weight of (1 - coherence across periods) in the pairing cost, in dB of level mismatch.
+_COHERENCE_WEIGHT = 6.0
 
 
 @register_waveform
@@ -168,9 +170,19 @@ class PatternPlan(TwoLookPlan):
         (a, c1), (b, c2) = (looks[0], self._looks[0][2]), (looks[1], self._looks[1][2])
         if a.bin.size == 0 or b.bin.size == 0:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
-        v = (a.range_m[:, None] - b.range_m[None, :]) / (c1 - c2)
+        # Readings wrap at the axis' span (a fast target near the radar reads at the far end
+        # in one period): each pair is taken with the fold of their difference that gives a
+        # rate within max_speed_mps (one fold changes it by span / |c1 - c2|, ~100 m/s), and
+        # the solved range modulo the span.
+        r2 = b.range_m[None, :] + np.array([-self.span_m, 0.0, self.span_m])[:, None, None]  # (fold, 1, n_b)
+        v_all = (a.range_m[None, :, None] - r2) / (c1 - c2)
+        ok = np.abs(v_all) <= self.max_speed_mps
+        fold = np.argmin(np.where(ok, np.abs(v_all), np.inf), axis=0)
+        r2 = np.take_along_axis(np.broadcast_to(r2, v_all.shape), fold[None], axis=0)[0]
+        v = (a.range_m[:, None] - r2) / (c1 - c2)
         cost = np.abs(a.power_db[:, None] - b.power_db[None, :]) + np.abs(v) / self.max_speed_mps
-        cost[np.abs(v) > self.max_speed_mps] = np.inf
+        cost[~np.any(ok, axis=0)] = np.inf
+        cost += _COHERENCE_WEIGHT * (1.0 - self._coherence(x, a.range_m, r2, c1, c2, np.isfinite(cost)))
         pairs = []
         while np.isfinite(cost).any():
             i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
@@ -180,11 +192,34 @@ class PatternPlan(TwoLookPlan):
         if not pairs:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
         i, j = (np.array(t) for t in zip(*pairs))
-        range_m, velocity = solve_two_looks(a.range_m[i], b.range_m[j], c1, c2)
+        range_m, velocity = solve_two_looks(a.range_m[i], r2[i, j], c1, c2)
+        range_m = np.mod(range_m, self.span_m)
         order = np.argsort(range_m)
         level = 0.5 * (a.power_db[i] + b.power_db[j])
-        return self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
-                                                   velocity_mps=velocity[order]))
+        return self._limit(self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
+                                                               velocity_mps=velocity[order])))
+
+
+    def _coherence(self, x, r1, r2, c1, c2, mask) -> np.ndarray:
+        """Coherence across the periods of each candidate pair's target, 0..1.
+
+        A pair's two readings give a hypothesis ``(R, v)`` (Eqs. 18-19) that predicts every
+        sample's phase, the phase from one period to the next included. For the right pair
+        the periods' matched sums add in phase (``|sum_p a_p|^2 / (P sum_p |a_p|^2)`` near
+        1); two targets at one speed read as the crossed pairs too (same readings, each
+        period alone cannot tell), but their hypotheses' phase from period to period is off
+        by ``4 pi f_c (v' - v) dt / c``, tens of radians: random.
+        """
+        coh = np.zeros(mask.shape)
+        i, j = np.nonzero(mask)
+        if i.size == 0 or self.ml.n_groups < 2:
+            return coh
+        range_m, velocity = solve_two_looks(r1[i], r2[i, j], c1, c2)
+        range_m = np.mod(range_m, self.span_m)
+        sums = self.ml.group_sums(x, range_m, velocity)  # (pairs, periods)
+        total = np.abs(sums.sum(axis=1)) ** 2
+        coh[i, j] = total / np.maximum(sums.shape[1] * np.sum(np.abs(sums) ** 2, axis=1), 1e-300)
+        return coh
 
 
 def plan(schedule, **options) -> PatternPlan:

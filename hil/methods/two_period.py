@@ -93,7 +93,10 @@ class TwoLookPlan(ProcessingPlan):
     (coupling of its step-time order plus its mean time from the frame's mean sample
     time); ``R`` and ``v`` are the least-squares solution, which for one (T1, T2) pair is
     Eqs. 14-15 exactly and for more pairs averages them. Range is reported at the frame's
-    mean sample time.
+    mean sample time. A reading wraps at the axis' span ``c / (2 df)`` (an approaching
+    target near the radar reads at the far end), so the reading's fold is the one that puts
+    the solved range on the axis, and ``min_range_m`` / ``max_range_m`` apply to the solved
+    range, not to the reading.
 
     Raises
     ------
@@ -103,8 +106,12 @@ class TwoLookPlan(ProcessingPlan):
     """
 
     def __init__(self, schedule, *, key: str = "waveform", **options) -> None:
+        self.min_range_m = float(options.pop("min_range_m", 0.0))
+        upper = options.pop("max_range_m", None)
+        self.max_range_m = np.inf if upper is None else float(upper)
         super().__init__(schedule, **options)
         rp = self.range_plan
+        self.span_m = rp.n_fft * rp.bin_m
         t_mid = float(schedule.t_s.mean())
         t = schedule.t_s[rp.index_map]  # (periods, steps): instant of each FFT input
         self._t_order = t[0]
@@ -128,6 +135,7 @@ class TwoLookPlan(ProcessingPlan):
         near_power = near.real.astype(np.float64) ** 2 + near.imag.astype(np.float64) ** 2
         readings = (found.bin + look_positions(near_power, rp.kernel)) * rp.bin_m
         range_m, velocity = solve_looks(readings, self.coefficients_s)
+        range_m = np.where(range_m >= self.span_m, range_m - self.span_m, range_m)  # the reading's fold below 0
         if found.bin.size > 1:  # a fast target's quadratic Doppler phase raises its near sidelobes
             f_d = 2.0 * velocity * rp.center_freq_hz / C
             response = motion_spur_spectrum(self._t_order, f_d, rp.window, rp.n_fft, freq_hz=self._f_order,
@@ -135,7 +143,13 @@ class TwoLookPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+        rows = self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+        return self._limit(rows)
+
+    def _limit(self, rows: np.ndarray) -> np.ndarray:
+        """Rows with a solved range within [min_range_m, max_range_m], range ascending."""
+        rows = rows[(rows["range_m"] >= self.min_range_m) & (rows["range_m"] <= self.max_range_m)]
+        return rows[np.argsort(rows["range_m"], kind="stable")]
 
 
 register_method(TwoPeriod, TwoLookPlan)

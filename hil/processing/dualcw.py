@@ -123,8 +123,22 @@ class DualCwPlan(ProcessingPlan):
         r_b = (found.bin + look_positions(near_power.mean(axis=0), rp.kernel)) * rp.bin_m
         cross = np.sum(near[self._up, :, 2].astype(np.complex128) * np.conj(near[self._lo, :, 2]), axis=0)
         r_phi = np.angle(cross) / (2 * np.pi) * self.ambiguity_m
-        r_phi += np.round((r_b - r_phi) / self.ambiguity_m) * self.ambiguity_m  # the wrap nearest the peak
-        range_m, velocity = solve_two_looks(r_b, r_phi, *self.coefficients_s)
+        # The peak's reading R + v c_b wraps at the axis' span (an approaching target near the
+        # radar reads at the far end): of the reading and its fold below zero, the one that
+        # with the phase gives the smaller rate.
+        span = rp.n_fft * rp.bin_m
+        best = None
+        for fold in (0.0, -span):
+            rb = r_b + fold
+            rphi = r_phi + np.round((rb - r_phi) / self.ambiguity_m) * self.ambiguity_m  # the wrap nearest the peak
+            rng_k, vel_k = solve_two_looks(rb, rphi, *self.coefficients_s)
+            if best is None:
+                best = [rb, rng_k, vel_k]
+                continue
+            take = np.abs(vel_k) < np.abs(best[2])
+            for slot, value in enumerate((rb, rng_k, vel_k)):
+                best[slot] = np.where(take, value, best[slot])
+        r_b, range_m, velocity = best
         if self.doppler is not None:
             v_alias = self.doppler.velocity(near[self._lo, :, 2].T[:, None, :])
             velocity = unfold(v_alias, velocity, self.doppler.span_mps) if self._unfold else v_alias
@@ -137,5 +151,6 @@ class DualCwPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+        rows = self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+        return rows[np.argsort(rows["range_m"], kind="stable")]
 

@@ -254,6 +254,24 @@ class MlRefiner:
             self._pass(x, r, v, relax=False)
         return r, v
 
+    def group_sums(self, iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike) -> np.ndarray:
+        """Matched sums ``sum_{n in g} x_n exp(-j phi_n(R, v))`` of each hypothesis and group.
+
+        Up to a factor ``exp(-j 4 pi mean(f) R / c)`` common to a hypothesis' groups, so their
+        phase differences (coherence across groups) are exact.
+
+        Returns
+        -------
+        numpy.ndarray of complex128, shape (n_hypotheses, n_groups)
+            Groups in the order of ``numpy.unique(groups)``.
+        """
+        x = np.asarray(iq).astype(np.complex64, copy=False)[self._perm]
+        r = np.array(range_m, dtype=np.float64, ndmin=1)
+        v = np.array(velocity_mps, dtype=np.float64, ndmin=1)
+        steer = self._full.steer(r, v)
+        np.conjugate(steer, out=steer)
+        return self._full.group_sums(x[None, :] * steer)
+
     def refine_rows(self, iq: ArrayLike, rows: np.ndarray) -> np.ndarray:
         """Refine target rows in place (``range_m``; ``velocity_mps`` where finite, if refining rate).
 
