@@ -5,9 +5,10 @@ order (:mod:`hil.schedule.pn`). Processing (:class:`hil.processing.dualcw.DualCw
 the samples separated into the two sequences and rearranged into step order (the range
 plan's gather), then the dual-CW phase and the peak as for ``dual_cw``. The random order
 leaves almost no range-Doppler coupling in the peak, so the rate comes from the phase
-reading's own coupling ``f dt / f_dev``. Limit: the order scrambles a target's Doppler
-phase over the sweep, which spreads its energy once ``4 pi v T_sweep / lambda`` nears
-1 rad (0.6 m/s for the example's 256 us sweep); faster targets are lost (docs/methods.md).
+reading's own coupling ``f dt / f_dev``, and with several sweeps from the sweep-to-sweep
+phase (folding at ``+-c / (4 f_c PRI)``, 1.9 m/s in the example). The order scrambles a
+target's Doppler phase over the sweep (3 rad at 1.8 m/s over the example's 513 us sweep),
+which lowers the peak and raises a floor under it (docs/methods.md).
 """
 from __future__ import annotations
 
