@@ -9,10 +9,14 @@ rounds as 77, 77, 77, 77, 76, ...). A target at delay ``tau`` then has the phase
 
     |X(b + d)| <= A (K(d) + 2 pi tau |E(d)|),       E = FFT(w e) / sum(w),
 
-which reads as ghost targets 40-55 dB below a strong one. The schedule records every
-commanded frequency, so ``E`` is known exactly: :func:`grid_spur_spectrum` computes it and
-:class:`hil.processing.Detector` drops peaks explained by a stronger peak's spurs, exactly
-as it drops window sidelobes.
+which reads as ghost targets 40-55 dB below a strong one. At the source, the seed-003
+kinds round their codes dithered (:func:`hil.schedule.compile_schedule`): the error is
+then white (at most one code) and the lines become a floor ~51-56 dB below a 60 m target.
+The schedule records every commanded frequency, so ``E`` is known exactly either way:
+:func:`grid_spur_spectrum` computes it and :class:`hil.processing.Detector` drops peaks
+explained by a stronger peak's spurs or floor, exactly as it drops window sidelobes (for
+targets stronger than that floor plus the CFAR threshold; ``dac_spur_screen=False``
+turns it off).
 """
 from __future__ import annotations
 
