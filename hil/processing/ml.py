@@ -161,8 +161,10 @@ class MlRefiner:
         run_group = inv[self._perm][::m]
         self._full = _Grid(dk, kt, m, run_group, self.n_groups, self.with_rate)
         self._full_group = inv[self._perm]
+        self._run_group = self._full_group[::m]  # group of each run (chirp)
         d = max((q for q in range(1, m // _MIN_BLOCKS + 1) if m % q == 0), default=1)
         self.block = d
+        self._block_group = self._full_group[::d]  # group of each block
         self._blocks = self._full if d == 1 else _Grid(dk.reshape(-1, d).mean(axis=1), kt.reshape(-1, d).mean(axis=1),
                                                           m // d, run_group, self.n_groups, self.with_rate)
         scale = np.array([self.bin_m, self.v_scale][: self._full.n_par])
@@ -206,16 +208,23 @@ class MlRefiner:
 
     def _pass(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, relax: bool) -> None:
         """Demodulate at the current estimates (others' fits subtracted), block-sum, Newton; in place."""
-        steer = self._full.steer(r, v)
-        np.conjugate(steer, out=steer)
-        z = x[None, :] * steer  # (n_t, n): each target at (about) zero residual phase
+        cs = self._full.steer(r, v)
+        np.conjugate(cs, out=cs)  # conj(s_i)
+        n_t, grid = r.size, self._full
         if relax:  # z_i = (x - sum_{j != i} fit_j) conj(s_i) = (x - sum_j fit_j) conj(s_i) + a_i
-            own = (self._full.group_sums(z) / self._counts).astype(np.complex64)[:, self._full_group]
-            total = np.einsum("tn,tn->n", own, np.conj(steer))  # sum_j a_j s_j
-            np.multiply(x - total, steer, out=z)
-            z += own
+            amp = (grid.group_sums(x[None, :] * cs) / self._counts).astype(np.complex64)  # (n_t, groups)
+            # conj(sum_j a_j s_j), run by run: one pass over the targets' steering, no gather
+            runs = cs.reshape(n_t, -1, grid.m).transpose(1, 0, 2)  # (runs, n_t, m)
+            total = np.matmul(np.conj(amp[:, self._run_group]).T[:, None, :], runs)[:, 0, :]  # (runs, m)
+            cs *= (x - np.conj(total.ravel()))[None, :]
+            z = cs
+        else:
+            cs *= x[None, :]
+            z = cs
         if self.block > 1:
-            z = z.reshape(z.shape[0], -1, self.block).sum(axis=-1)
+            z = z.reshape(n_t, -1, self.block).sum(axis=-1)
+        if relax:  # + a_i on every sample of its group: block sums of it are block * a_i
+            z += self.block * amp[:, self._block_group]
         dr = np.zeros(r.size)
         dv = np.zeros(r.size)
         self._newton(z, dr, dv)
