@@ -6,7 +6,10 @@ VCO and a straight-line V-f table, so the DAC's whole codes are the only frequen
 16-bit ADC), processed by the kind's range plan, and the SFDR read off the integrated
 profile: the target's level over the strongest bin more than ``--guard`` bins (unpadded)
 from it (the Hann window's own sidelobes are below -90 dB there). Once with nearest-code
-rounding, once dithered (the kinds' default, hil.schedule.compile_schedule).
+rounding, once dithered (the kinds' default, hil.schedule.compile_schedule). The last two
+columns: the same on the mock's nonlinear VCO (12 % bow, step transient, the examples' gate
+delay) with the default counter calibration (33 points, 0.1 s gate, readings fitted as
+``hil.calibration`` does), i.e. what the examples run with.
 
 Prints a table and a JSON object on the last line.
 
@@ -20,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.calibration import smooth_counter_readings
 from hil.config import load_config
 from hil.methods import METHODS, processing_plan
 from hil.schedule import compile_schedule
@@ -33,15 +37,24 @@ CONFIGS = {"stepped": "stepped.toml", "stepped_seed": "stepped_seed.toml", "pn_s
            "fmcw_sawtooth": "fmcw.toml"}
 
 
-def sfdr_db(cfg, range_m: float, guard: int, rounding: str) -> float:
+def _counter_table(vco: VcoModel) -> VfTable:
+    """The default counter calibration (33 points, 0.1 s gate) of ``vco``, as the bench does it."""
+    codes = np.unique(np.round(np.linspace(0, vco.max_code, 33)).astype(np.int64))
+    rng = np.random.default_rng(3)
+    readings = np.array([vco.counter_reading(int(c), 0.1, rng) for c in codes])
+    freqs, _ = smooth_counter_readings(codes, readings, vco.counter_prescaler / 0.1)
+    return VfTable(codes, freqs)
+
+
+def sfdr_db(cfg, range_m: float, guard: int, rounding: str, calibrated: bool = False) -> float:
     method = METHODS[cfg.waveform.kind]
     saved = method.waveform.code_rounding
     method.waveform.code_rounding = rounding
     try:
-        vco = VcoModel(ideal=True)
+        vco = VcoModel(ideal=not calibrated)
+        table = _counter_table(vco) if calibrated else VfTable.linear(vco.f_min_hz, vco.f_max_hz)
         rate, gate = cfg.timing.sample_rate_hz, cfg.timing.gate_delay_s
-        sched = compile_schedule(cfg.waveform, vf_table=VfTable.linear(vco.f_min_hz, vco.f_max_hz),
-                                 sample_rate_hz=rate, gate_delay_s=gate)
+        sched = compile_schedule(cfg.waveform, vf_table=table, sample_rate_hz=rate, gate_delay_s=gate)
     finally:
         method.waveform.code_rounding = saved
     plan = processing_plan(sched, **cfg.processing.plan_options())
@@ -65,11 +78,14 @@ def main() -> None:
     parser.add_argument("--guard", type=int, default=12)
     args = parser.parse_args()
     out = {}
-    print(f"{'kind':15s} {'nearest dB':>10s} {'dithered dB':>11s}")
+    print(f"{'kind':15s} {'nearest dB':>10s} {'dithered dB':>11s} {'cal. nearest':>12s} {'cal. dithered':>13s}")
     for name, file in CONFIGS.items():
         cfg = load_config(EXAMPLES / file)
         out[name] = {r: round(sfdr_db(cfg, args.range, args.guard, r), 1) for r in ("nearest", "dither")}
-        print(f"{name:15s} {out[name]['nearest']:10.1f} {out[name]['dither']:11.1f}")
+        out[name].update({f"calibrated_{r}": round(sfdr_db(cfg, args.range, args.guard, r, calibrated=True), 1)
+                          for r in ("nearest", "dither")})
+        print(f"{name:15s} {out[name]['nearest']:10.1f} {out[name]['dither']:11.1f} "
+              f"{out[name]['calibrated_nearest']:12.1f} {out[name]['calibrated_dither']:13.1f}")
     print(json.dumps({"range_m": args.range, "guard_bins": args.guard, "sfdr_db": out}))
 
 
