@@ -13,7 +13,7 @@ import numpy as np
 
 from hil.constants import C
 from hil.methods import register_method
-from hil.processing import ProcessingPlan, make_targets
+from hil.processing import ProcessingPlan
 from hil.processing.ml import plan_refiner
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
@@ -115,11 +115,10 @@ class SteppedPlan(ProcessingPlan):
         self.sweep_rate_hz_per_s = self.range_plan.step_hz / float(dt.flat[0]) if uniform else float("nan")
         self.ml = plan_refiner(schedule, self.range_plan, coherent="chirp", with_rate=False)
 
-    def process(self, iq, frame_index: int) -> np.ndarray:
-        """Process one frame: range of each target, the detector's estimate refined to the
-        likelihood's maximum (:mod:`hil.processing.ml`)."""
-        _, _, found = self._range_stage(iq, frame_index)
-        return self.ml.refine_rows(iq, make_targets(int(frame_index), found.range_m, found.power_db))
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Each target's range refined from the detector's estimate to the likelihood's
+        maximum (:mod:`hil.processing.ml`)."""
+        return self.ml.refine_rows(iq, rows)
 
     @property
     def beat_hz(self) -> np.ndarray | None:

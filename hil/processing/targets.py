@@ -155,7 +155,16 @@ class ProcessingPlan:
             If ``iq`` is not complex or not of shape ``(n_samples,)``.
         """
         _, _, found = self._range_stage(iq, frame_index)
-        return make_targets(int(frame_index), found.range_m, found.power_db)
+        return self.refine(np.asarray(iq), make_targets(int(frame_index), found.range_m, found.power_db))
+
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The per-frame stage after detection (the frame's samples, its detected rows).
+
+        The base plan returns ``rows`` as they are; a method that refines its estimates
+        (e.g. the ML range refinement of the stepped sweep) overrides this, not
+        :meth:`process`, so :meth:`process_batch` keeps its vectorised range stage.
+        """
+        return rows
 
     def _range_stage(self, iq: ArrayLike, frame_index: int):
         """Check ``iq``, range FFT, integrate, detect; keep :attr:`last_profile`.
@@ -209,7 +218,7 @@ class ProcessingPlan:
         out = []
         for k in range(x.shape[0]):
             found = self.detector.peaks(power[k])
-            out.append(make_targets(first + k, found.range_m, found.power_db))
+            out.append(self.refine(x[k], make_targets(first + k, found.range_m, found.power_db)))
         self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
                                          power[-1].copy(), self.detector.cfar.threshold)
         return out
