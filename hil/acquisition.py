@@ -207,6 +207,8 @@ class _Session:
     def recover(self, exc: DeviceError, frame: int) -> None:
         """A board's link was lost mid-run: reconnect every unreachable board, or raise."""
         bench, within = self.bench, self.bench.config.bench.reconnect_s
+        if self.writer is not None:
+            self.writer.commit()  # what arrived before the outage is safe before the waiting starts
         lost = bench.unreachable() or ["adc"]
         for name in lost:
             self.event(name, "link_lost", str(exc), frame=frame)
@@ -325,6 +327,11 @@ def _run(bench: Any, n_frames: int, *, out_path: str | Path | None, overwrite: b
 def _finish(session: _Session) -> None:
     """Abort the boards, collect the counters, close the recording (never masking the error)."""
     bench, result, writer = session.bench, session.result, session.writer
+    if writer is not None:
+        try:  # the frames so far are safe before the outputs drain and the boards are aborted
+            writer.commit()
+        except Exception as exc:  # closing below reports it; the session's own error stays first
+            log.error("committing %s failed: %s", writer.path, exc)
     if session.outputs is not None:
         _close_outputs(session.outputs, result, writer)
     try:

@@ -439,7 +439,7 @@ def derive(cfg: BenchConfig) -> list[Quantity]:
     c = cfg.output.can
     rows.append(Quantity("can_bus_load", "CAN output bus load (worst)", None if bus is None else bus[0], "load",
                          "output.can.enabled = false" if bus is None else
-                         f"{bus[1]} objects max, worst-case stuffed frames / ({c.bitrate} bit/s x period)"))
+                         f"{bus[1]} objects max, worst-case stuffed frames / ({c.bitrate} bit/s x max(period, min_cycle_s))"))
     return rows
 
 

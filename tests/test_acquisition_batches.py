@@ -41,10 +41,12 @@ def test_frames_queued_behind_a_slow_consumer_come_in_batches_with_per_frame_tar
     offline = reprocess_recording(out)
     assert offline.targets.size >= 3 * 150  # the scene's three targets in every frame
     assert offline.targets.tobytes() == offline.recorded_targets.tobytes()
-    # the CAN output saw every frame (tracker) and sent a cycle per min_cycle_s (5 ms = 5 frames)
+    # the CAN output saw every frame (tracker) and sent one cycle per 5 ms slot of frame time:
+    # frames at k x 1.04 ms, k < 150, fill slots 0..floor(149 x 1.04 / 5) = 0..30
     can = result.outputs["can"]
-    assert can["frames"] == 150 and can["cycles"] == 30
-    assert len(decode_log(tmp_path / "can.blf")) == can["cycles_sent"] == 30 - can["dropped_queue_full"]
+    slots = len({int(k * 1.04 // 5) for k in range(150)})
+    assert slots == 31 and can["frames"] == 150 and can["cycles"] == slots
+    assert len(decode_log(tmp_path / "can.blf")) == can["cycles_sent"] == slots - can["dropped_queue_full"]
 
 
 def test_batch_cap_and_latency_summary():

@@ -226,6 +226,13 @@ def test_frames_shorter_than_min_cycle_feed_the_tracker_but_send_one_cycle_per_m
     assert all(c.complete and c.n_objects == 2 for c in cycles)
     assert {o["Obj_ID"] for c in cycles for o in c.objects if o["Obj_DistLong"] < 30} == {cycles[0].objects[0]["Obj_ID"]}
     assert out.tracker.tracks and max(t.age for t in out.tracker.tracks) == 23  # fed every frame
+    # the cycles sit on a fixed 5 ms grid of frame time: a frame left out (invalid) does not
+    # shift the later cycles, its slot is served by the next frame in it
+    gappy = CanObjectOutput(_section(min_cycle_s=0.005), frame_period_s=0.001, log_path=tmp_path / "g.blf")
+    for k in (0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16):
+        gappy.frame(k, k * 0.001, rows_of([20.0], frame=k))
+    gappy.close()
+    assert [c.meas_counter for c in decode_log(tmp_path / "g.blf")] == [0, 6, 10, 15]
     # min_cycle_s = 0: one cycle per frame, as before
     every = CanObjectOutput(_section(min_cycle_s=0.0), frame_period_s=0.010, log_path=None)
     for k in range(4):

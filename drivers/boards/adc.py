@@ -143,7 +143,8 @@ class ADCBoard(Board):
         added latency), several when frames are short or the host fell behind, so what is
         fixed per hand-over is paid per batch. Each frame's :attr:`AcquiredFrame.arrived_s`
         is the arrival time of the block that completed it. With ``idle_s`` an empty batch
-        is yielded after every ``idle_s`` of silence (the consumer's chance to flush).
+        is yielded whenever ``idle_s`` has passed without a batch, whether the stream is
+        silent or its blocks complete no frame yet (the consumer's chance to flush).
 
         A frame with missing samples is yielded with ``valid=False``. When the stream goes
         quiet the board is asked for its state: if its run is over (IDLE), the frames whose
@@ -168,10 +169,11 @@ class ADCBoard(Board):
         take = max(16, 4 * max_batch)  # stream frames per hand-over from the reader
 
         def stamped(frames: list[AcquiredFrame]) -> list[AcquiredFrame]:
-            now = time.monotonic()
-            for f in frames:
-                f.arrived_s = now
+            for f in frames:  # frames completed by no block: when they "arrived" is unknown
+                f.arrived_s = float("nan")
             return frames
+
+        last_yield = time.monotonic()  # the consumer's last chance to act (commit deadlines)
 
         while emitted < n_frames:
             items, pending = (pending, []) if pending else (self._next_stream_frames(wait_s, take), [])
@@ -185,6 +187,7 @@ class ADCBoard(Board):
                 now = time.monotonic()
                 silent = now - last_block
                 if silent < quiet_s or now < next_check:
+                    last_yield = now
                     yield []  # idle: nothing new for idle_s
                     continue
                 next_check = now + quiet_s  # ask the board at most once per quiet_s
@@ -232,4 +235,10 @@ class ADCBoard(Board):
             # Hand over what is complete once the queue is empty (adaptive) or a batch is full.
             while len(ready) >= max_batch or (ready and (not len(streams) or emitted >= n_frames)):
                 batch, ready = ready[:max_batch], ready[max_batch:]
+                last_yield = time.monotonic()
                 yield batch
+            if idle_s is not None and time.monotonic() - last_yield >= wait_s:
+                # Blocks keep coming but no frame completed (long frames in many blocks):
+                # the consumer still gets its turn every idle_s.
+                last_yield = time.monotonic()
+                yield []

@@ -128,7 +128,7 @@ class CanObjectOutput:
                               f"Obj_ID carries 0..{_MAX_OBJECTS}")
         self.frames = 0            #: frames offered (each one updates the tracker)
         self.cycles = 0            #: cycles encoded and submitted (one per frame unless min_cycle_s skips some)
-        self._last_cycle_t = -np.inf  # frame time of the last cycle
+        self._last_slot = -np.inf  # min_cycle_s slot of the frame time of the last cycle
         self.objects_queued = 0    #: objects in cycles the transmit queue accepted
         self.objects_capped = 0    #: objects left out by the bus-load cap
         self.untracked = 0         #: rows without a track ID (ID pool full)
@@ -155,11 +155,14 @@ class CanObjectOutput:
     def _frame(self, frame_index: int, t_s: float, rows: np.ndarray) -> None:
         self.frames += 1
         ids = self.tracker.update(rows, t_s)
-        # A cycle at most every min_cycle_s of frame time (the bus could not carry more);
-        # the tolerance keeps frame times of exactly min_cycle_s apart from being skipped.
-        if t_s - self._last_cycle_t < self.section.min_cycle_s - 1e-9 * max(1.0, abs(t_s)):
+        # At most one cycle per min_cycle_s slot of frame time (the bus could not carry more):
+        # a fixed grid, so a frame left out (invalid, clipped) does not shift later cycles;
+        # the tolerance keeps a frame time on a slot boundary in its slot.
+        step = self.section.min_cycle_s
+        slot = np.floor(t_s / step + 1e-9) if step > 0 else np.inf
+        if step > 0 and slot <= self._last_slot:
             return
-        self._last_cycle_t = t_s
+        self._last_slot = slot
         self.cycles += 1
         keep = np.flatnonzero(ids >= 0)
         self.untracked += rows.size - keep.size

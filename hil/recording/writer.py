@@ -375,10 +375,12 @@ class RecordingWriter:
         return first
 
     def commit_due(self) -> int:
-        """Commit the uncommitted frames if the oldest has waited ``0.75 * flush_interval_s``
-        (the session calls this at every batch and every quarter interval of silence, so
-        no frame stays uncommitted longer than ``flush_interval_s``); return the committed count."""
-        if self._pending_valid and _clock() - self._pending_since >= 0.75 * self.flush_interval_s:
+        """Commit the uncommitted frames if the oldest has waited ``0.5 * flush_interval_s``
+        (the session calls this at every batch and at least every quarter interval, so a
+        frame waits at most ``0.75 * flush_interval_s`` plus the thread's wake-up delay: the
+        quarter left is the margin that keeps ``flush_interval_s`` true on a busy machine);
+        return the committed count."""
+        if self._pending_valid and _clock() - self._pending_since >= 0.5 * self.flush_interval_s:
             return self.commit()
         return self.frames_committed
 
