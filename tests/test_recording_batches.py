@@ -56,10 +56,11 @@ def test_a_frame_waits_at_most_the_flush_interval_for_its_commit(tmp_path, monke
     try:
         w.write_frames(**_batch(0, 2)[0])
         assert w.frames_committed == committed_on_disk() == 0  # written, not committed yet
-        now[0] += 0.05
+        now[0] += 0.04
         w.write_frames(**_batch(2, 1)[0])
-        assert w.commit_due() == committed_on_disk() == 0  # the oldest waited 0.05 s
-        now[0] += 0.03  # 0.08 s >= 0.75 x 0.1 s: due (the session looks at least every 0.025 s)
+        assert w.commit_due() == committed_on_disk() == 0  # the oldest waited 0.04 s < 0.5 x 0.1 s
+        now[0] += 0.02  # 0.06 s >= 0.5 x 0.1 s: due (the session looks at least every 0.025 s,
+        # so a frame waits at most 0.075 s plus a wake-up: a quarter interval of margin)
         assert w.commit_due() == committed_on_disk() == 3
         w.write_frames(**_batch(3, 1)[0])
         assert committed_on_disk() == 3
