@@ -49,6 +49,9 @@ class AcquiredFrame:
         Samples the device reported dropped plus samples that never arrived.
     problems : list of str
         What went wrong, for logs and reports.
+    table : int
+        Table the boards played this frame from (``STREAM_BLOCK.table_id``); -1 when no
+        block of the frame arrived.
     """
 
     index: int
@@ -57,10 +60,11 @@ class AcquiredFrame:
     status: FrameStatus
     dropped_samples: int = 0
     problems: list[str] = field(default_factory=list)
+    table: int = -1
 
 
 class _Partial:
-    __slots__ = ("iq", "covered", "status", "dropped", "problems")
+    __slots__ = ("iq", "covered", "status", "dropped", "problems", "table")
 
     def __init__(self, n: int) -> None:
         self.iq = np.zeros(n, dtype=np.complex64)
@@ -68,6 +72,7 @@ class _Partial:
         self.status = FrameStatus.NONE
         self.dropped = 0
         self.problems: list[str] = []
+        self.table = -1
 
     def flag(self, status: FrameStatus, text: str) -> None:
         self.status |= status
@@ -151,6 +156,7 @@ class FrameAssembler:
             self._current_index = k
         part = self._current
         assert part is not None
+        part.table = block.table_id
         self._add_dropped(part, k, drop, block.block_counter)
         offset = block.first_sample_index - k * self.n_samples
         n = block.sample_count
@@ -237,7 +243,8 @@ class FrameAssembler:
             part.flag(FrameStatus.GAP, f"{missing} of {self.n_samples} samples missing"
                                        f" ({part.dropped} dropped by the device)")
         valid = not (part.status & (FrameStatus.GAP | FrameStatus.OVERFLOW))
-        frame = AcquiredFrame(self._current_index, part.iq, valid, part.status, max(missing, part.dropped), part.problems)
+        frame = AcquiredFrame(self._current_index, part.iq, valid, part.status, max(missing, part.dropped), part.problems,
+                              part.table)
         self._current = None
         self.next_frame = self._current_index + 1
         return frame

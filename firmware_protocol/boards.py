@@ -23,6 +23,7 @@ class BoardMsgId(IntEnum):
     SW_CONFIG = 0x0201
     ADC_INFO = 0x0300
     ADC_CONFIG = 0x0301
+    ADC_TABLE_NEXT = 0x0302
 
 
 class TableKind(IntEnum):
@@ -162,3 +163,24 @@ class AdcConfigResponse:
     frame_interval_s: Annotated[float, F64, Unit("s")] = 0.0
     block_samples: Annotated[int, U32] = 0
     sample_format: Annotated[int, U8] = 0
+
+
+@message(BoardMsgId.ADC_TABLE_NEXT, "ADC_TABLE_NEXT", REQ)
+@dataclass(frozen=True)
+class AdcTableNextRequest:
+    """During a run: play committed table ``table_id`` from the next frame boundary on.
+
+    The ADC board (clock master) latches the id at the start of the next frame it has not
+    begun and drives it on the shared tick line's table-select lines; the followers play
+    their committed table of that id on the same frame. No re-arm, no upload: every board
+    holds the candidate tables under the same ids (docs/protocol.md 8.1).
+    """
+
+    table_id: Annotated[int, U8] = 0
+
+
+@message(BoardMsgId.ADC_TABLE_NEXT, "ADC_TABLE_NEXT", RSP)
+@dataclass(frozen=True)
+class AdcTableNextResponse:
+    table_id: Annotated[int, U8] = 0
+    first_frame: Annotated[int, U32] = 0  #: the earliest frame that can play it (the next not yet begun)

@@ -290,6 +290,7 @@ class StreamBlock:
     dropped: Annotated[int, U32] = 0  #: samples the device dropped (FIFO overflow) since the previous block
     frame_index: Annotated[int, U32] = 0
     samples: Annotated[bytes, Bytes] = b""
+    table_id: Annotated[int, U8] = 0  #: table the frame was played from (the tick line's table id)
 
 
 def _stream_block_overhead() -> int:

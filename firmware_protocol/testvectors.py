@@ -17,6 +17,7 @@ from typing import Any
 
 from cobs import cobs
 
+from firmware_protocol import boards as b
 from firmware_protocol import messages as m
 from firmware_protocol.codec import decode_body, make_frame, nak_frame
 from firmware_protocol.frame import Frame, decode_frame, encode_frame
@@ -91,6 +92,12 @@ def valid_vectors() -> list[dict[str, Any]]:
             stream_id=0, sample_format=int(m.SampleFormat.CI16), status=int(m.StreamStatus.FRAME_START),
             sample_count=4, block_counter=7, first_sample_index=28, dropped=0, frame_index=1,
             samples=struct.pack("<8h", 1, -1, 32767, -32768, 0, 0, 256, -256)), seq=7)),
+        ("stream_block_table_2", make_frame(m.StreamBlock(
+            stream_id=0, sample_format=int(m.SampleFormat.CI16), status=int(m.StreamStatus.FRAME_START),
+            sample_count=1, block_counter=8, first_sample_index=32, dropped=0, frame_index=2,
+            samples=struct.pack("<2h", 3, -3), table_id=2), seq=8)),
+        ("adc_table_next_request", make_frame(b.AdcTableNextRequest(table_id=2), seq=60)),
+        ("adc_table_next_response", make_frame(b.AdcTableNextResponse(table_id=2, first_frame=17), seq=60)),
     ]
     return [_valid(name, f) for name, f in frames]
 

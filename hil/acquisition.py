@@ -26,6 +26,7 @@ from hil.methods import processing_plan
 from hil.output import SessionOutputs, open_outputs
 from hil.processing import TARGET_DTYPE
 from hil.recording import RecordingWriter, provenance
+from hil.table_select import table_records, table_selection
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +54,8 @@ class SessionResult:
     #: Per board: the link's error counters, retries, timeouts, late answers, lost blocks.
     fault_counts: dict[str, dict[str, int]] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)  #: summaries of the outputs (``{"can": {...}}``)
+    #: Per-frame table selection (several tables preloaded): frames per table, requests sent.
+    tables: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -67,6 +70,8 @@ class _Session:
         self.bench, self.writer, self.result = bench, writer, result
         self.interval, self.on_frame = interval, on_frame
         self.plan = processing_plan(bench.schedule, **bench.config.processing.plan_options())
+        # several tables on the boards: each frame is processed with its own, the next chosen per frame
+        self.selection = table_selection(bench, interval, **bench.config.processing.plan_options())
         self.timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0, "output": 0.0}
         self.outputs: SessionOutputs | None = None
         self.started = time.monotonic()
@@ -88,12 +93,16 @@ class _Session:
         # Targets only from intact, unsaturated samples: a clipped frame is recorded (valid:
         # every sample arrived) but its harmonics must not become targets.
         usable = frame.valid and not frame.status & FrameStatus.CLIPPING
-        targets = self.plan.process(frame.iq, index) if usable else np.zeros(0, TARGET_DTYPE)
+        if usable and self.selection is not None:
+            targets = self.selection.process(frame.iq, index, index * self.interval, frame.table)
+            self.selection.request_next()  # ADC_TABLE_NEXT when the choice changed
+        else:
+            targets = self.plan.process(frame.iq, index) if usable else np.zeros(0, TARGET_DTYPE)
         t1 = time.thread_time()
         if self.writer is not None:
             self.writer.write_frame(
                 t0_s=index * self.interval, iq=frame.iq, valid=frame.valid, status=int(frame.status),
-                dropped_samples=frame.dropped_samples, targets=targets,
+                dropped_samples=frame.dropped_samples, targets=targets, table=frame.table,
             )
         t2 = time.thread_time()
         if usable and self.outputs is not None:  # an invalid or clipped frame is never output
@@ -193,6 +202,7 @@ def run_session(
             positions_m=bench.positions_m, n_samples=schedule.n_samples,
             calibration=calibration_record(bench.vf_table), overwrite=overwrite,
             compression=None if cfg.recording.compression == "none" else cfg.recording.compression,
+            table_schedules=table_records(bench),
         )
     session = _Session(bench, writer, result, interval, on_frame)
     bench.adc.decode_s = 0.0
@@ -203,6 +213,8 @@ def run_session(
             owed = n_frames - result.frames
             try:
                 bench.arm_all(owed)
+                if session.selection is not None:
+                    session.selection.armed(bench.adc)  # the run starts with the base table
                 bench.adc.trigger(owed)
                 session.interval = bench.adc.config.frame_interval_s or interval  # what the board plays
                 for frame in bench.adc.frames(owed, schedule.n_samples, timeout=stall_timeout_s):
@@ -237,6 +249,8 @@ def _finish(session: _Session) -> None:
         adc = bench.adc
         session.timing["link_decode"] = session.decode_s + (adc.decode_s if adc is not None else 0.0)
         result.timing_s = session.timing
+        if session.selection is not None:
+            result.tables = session.selection.summary()
     finally:
         if writer is not None:
             _close_recording(writer, result)

@@ -23,7 +23,8 @@ from firmware_protocol.messages import StatusRequest
 from hil.calibration import calibrate_vf
 from hil.config import BenchConfig, load_config
 from hil.errors import ConfigError
-from hil.schedule import Schedule, compile_schedule
+from hil.schedule import Schedule
+from hil.table_select import compile_tables
 from hil.vf_table import VfTable
 
 log = logging.getLogger(__name__)
@@ -115,6 +116,11 @@ class Bench:
     vf_table : VfTable
         The V-f characteristic the schedule was compiled with.
     schedule : Schedule
+        What every run starts with (``tables[base_table]``).
+    tables : list of Schedule
+        Every table preloaded on the boards (id = index; one unless the waveform asks for
+        per-frame selection, :mod:`hil.table_select`).
+    base_table : int
     """
 
     def __init__(self, config: BenchConfig) -> None:
@@ -125,6 +131,8 @@ class Bench:
         self.adc: ADCBoard | None = None
         self.vf_table: VfTable | None = None
         self.schedule: Schedule | None = None
+        self.tables: list[Schedule] = []
+        self.base_table = 0
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -188,10 +196,11 @@ class Bench:
         cfg = self.config
         mod, sw, adc = self.boards_checked()
         self.vf_table = self._vf_table(progress)
-        self.schedule = sched = compile_schedule(
+        self.tables, self.base_table = compile_tables(
             cfg.waveform, vf_table=self.vf_table, sample_rate_hz=cfg.timing.sample_rate_hz,
             gate_delay_s=cfg.timing.gate_delay_s,
         )
+        self.schedule = sched = self.tables[self.base_table]
         n_array = len(cfg.array.positions_m)
         if sw.n_elements < n_array:
             raise ConfigError(
@@ -201,7 +210,8 @@ class Bench:
             raise ConfigError(
                 f"waveform selects element {int(sched.element.max())}, array.positions_m has {n_array} elements"
             )
-        check_switch_settling(sched, sw.info.settle_time_s, source=str(cfg.source))
+        for table in self.tables:
+            check_switch_settling(table, sw.info.settle_time_s, source=str(cfg.source))
         self._upload(BOARD_NAMES, progress)
 
     def _upload(self, names: tuple[str, ...], progress: Progress | None = None) -> None:
@@ -213,16 +223,19 @@ class Bench:
         src = str(cfg.source)
         if progress:
             progress("upload", 0, 3)
+        tables = self.tables or [sched]
         if "modulator" in names:
             with _config_key("waveform (modulator DAC table)", src):
                 mod.configure(idle_code=int(sched.dac_code[0]))
-                mod.upload_codes(0, sched.dac_code, tick_rate_hz=rate)
+                for k, table in enumerate(tables):  # table k of every board: schedule k
+                    mod.upload_codes(k, table.dac_code, tick_rate_hz=rate)
         if progress:
             progress("upload", 1, 3)
         if "switch" in names:
             with _config_key("waveform.elements (RF switch table)", src):
                 sw.configure(idle_element=int(sched.element[0]))
-                sw.upload_elements(0, sched.element, tick_rate_hz=rate)
+                for k, table in enumerate(tables):
+                    sw.upload_elements(k, table.element, tick_rate_hz=rate)
         if progress:
             progress("upload", 2, 3)
         if "adc" in names:
@@ -232,11 +245,12 @@ class Bench:
                     frame_interval_s=cfg.bench.frame_interval_s, block_samples=cfg.timing.block_samples,
                 )
             with _config_key("waveform (ADC gate table)", src):
-                adc.upload_gate_mask(0, sched.sample_mask)
+                for k, table in enumerate(tables):
+                    adc.upload_gate_mask(k, table.sample_mask)
         if progress:
             progress("upload", 3, 3)
         for name in names:
-            getattr(self, name).select(0)
+            getattr(self, name).select(self.base_table)
 
     # ------------------------------------------------------------------ recovery
     def unreachable(self) -> list[str]:

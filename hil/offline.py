@@ -3,7 +3,9 @@
 Live sessions and this module both build the processing with
 :func:`hil.methods.processing_plan` from the recorded schedule (looked up by its
 ``kind``) and the ``[processing]`` options, and feed it the valid frames in order; with
-unchanged settings the targets are bit-identical to the recorded ones.
+unchanged settings the targets are bit-identical to the recorded ones. A recording of
+several preloaded tables (per-frame selection, :mod:`hil.table_select`) is processed
+frame by frame with the table each frame was played from (``frames/table``).
 
 ::
 
@@ -25,6 +27,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -37,6 +40,7 @@ from hil.methods import processing_plan
 from hil.processing import TARGET_DTYPE
 from hil.recording import Recording, open_recording, provenance
 from hil.schedule import Schedule, TickPlan, Waveform, waveform_from_dict
+from hil.table_select import TableSelection, table_selection
 
 __all__ = [
     "OfflineResult",
@@ -62,6 +66,21 @@ def schedule_of(rec: Recording) -> Schedule:
         s.ticks, s.labels, tick_period_s=s.attrs["tick_period_s"], gate_delay_s=s.attrs["gate_delay_s"],
         waveform=s.attrs.get("waveform", {}),
     )
+
+
+def recorded_selection(rec: Recording, cfg: Any) -> TableSelection | None:
+    """The per-frame table selection of a recording that preloaded several tables (a
+    fresh selector over the recorded tables, fed the frames in order as live), or None."""
+    recorded = rec.table_schedules
+    if len(recorded) < 2:
+        return None
+    tables = [Schedule.from_tables(s.ticks, s.labels, tick_period_s=s.attrs["tick_period_s"],
+                                   gate_delay_s=s.attrs["gate_delay_s"], waveform=s.attrs.get("waveform", {}))
+              for s in recorded]
+    base = waveform_from_dict(rec.schedule.attrs.get("waveform", {})).table_variants()[1]
+    interval = cfg.bench.frame_interval_s or tables[base].frame_duration_s
+    bench = SimpleNamespace(tables=tables, base_table=base, adc=None)
+    return table_selection(bench, interval, **cfg.processing.plan_options())
 
 
 def check_offline_overrides(overrides: list[str] | tuple[str, ...]) -> list[str]:
@@ -151,6 +170,8 @@ def reprocess_recording(path: str | os.PathLike[str], *, overrides: list[str] | 
     with open_recording(path) as rec:
         cfg = load_config_text(rec.config_toml, source=str(rec.path), overrides=overrides)
         plan = processing_plan(schedule_of(rec), **cfg.processing.plan_options())
+        selection = recorded_selection(rec, cfg)  # several tables: each frame with its own, as live
+        tables = np.asarray(rec.table)
         valid = np.asarray(rec.valid, dtype=bool)
         rows: list[np.ndarray] = []
         n_targets = np.zeros(rec.n_frames, dtype=np.int64)
@@ -158,7 +179,10 @@ def reprocess_recording(path: str | os.PathLike[str], *, overrides: list[str] | 
         for k in range(rec.n_frames):
             if not valid[k]:
                 continue  # live records no targets for an invalid frame
-            t = plan.process(np.asarray(rec.iq[k]), k)
+            if selection is not None:
+                t = selection.process(np.asarray(rec.iq[k]), k, float(rec.t0_s[k]), int(tables[k]))
+            else:
+                t = plan.process(np.asarray(rec.iq[k]), k)
             n_targets[k] = t.size
             rows.append(t)
         elapsed = time.perf_counter() - start

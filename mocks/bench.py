@@ -105,9 +105,10 @@ class MockBench:
             if f.unplug_after_frames and self._frames_played == f.unplug_after_frames:
                 self.unplug(name, replug_after_s=f.replug_after_s)
         n = mask.size
+        line = self.adc.tick_line_table(t0_s)  # the table id the clock master drives this frame
         tables = TickTables(
-            tick_period_s=tick_s, dac_code=self.modulator.codes_for_frame(n),
-            element=self.switch.elements_for_frame(n), sample_mask=mask, gate_delay_s=gate_delay_s,
+            tick_period_s=tick_s, dac_code=self.modulator.codes_for_frame(n, line),
+            element=self.switch.elements_for_frame(n, line), sample_mask=mask, gate_delay_s=gate_delay_s,
         )
         samples = self.world.synthesize_frame(tables, t0_s)
         if self._clip_prob and self._clip_rng.random() < self._clip_prob:

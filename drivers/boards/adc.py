@@ -12,7 +12,14 @@ from drivers.boards.base import Board, CapabilityError
 from drivers.errors import DeviceError, LinkTimeoutError
 from drivers.stream_assembly import AcquiredFrame, FrameAssembler
 from firmware_protocol import ProtocolError, decode_body
-from firmware_protocol.boards import AdcConfigRequest, AdcConfigResponse, AdcInfoRequest, AdcInfoResponse, TableKind
+from firmware_protocol.boards import (
+    AdcConfigRequest,
+    AdcConfigResponse,
+    AdcInfoRequest,
+    AdcInfoResponse,
+    AdcTableNextRequest,
+    TableKind,
+)
 from firmware_protocol.messages import (
     STREAM_BLOCK_OVERHEAD,
     BoardKind,
@@ -80,6 +87,12 @@ class ADCBoard(Board):
     def trigger(self, n_frames: int) -> int:
         """Start ``n_frames`` frames; returns the index of the first."""
         return self.client.request(TriggerRequest(n_frames=n_frames)).first_frame
+
+    def select_next(self, table_id: int) -> int:
+        """During a run: play committed table ``table_id`` (on every board, through the
+        tick line) from the next frame boundary on (ADC_TABLE_NEXT). Returns the first frame
+        that can play it; each frame's ``AcquiredFrame.table`` says which one it played."""
+        return self.client.request(AdcTableNextRequest(table_id=table_id)).first_frame
 
     def drain(self) -> int:
         """Discard stream frames waiting from an earlier run; returns how many."""

@@ -88,4 +88,5 @@ from hil.methods import (  # noqa: E402,F401
     stepped,
     two_period,
     two_phase,
+    two_phase_variable,
 )

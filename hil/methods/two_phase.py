@@ -107,6 +107,15 @@ class TwoPhaseSwitched(Waveform):
     high_speed : int
         High-speed mode (FIG. 7): switch only the first ``high_speed`` pattern entries; 0
         (default) = normal mode, all entries.
+    table_delta_ticks : sequence of int
+        Variable dt (claims 4, 12): the ``dt`` of every schedule preloaded on the boards
+        as a table of its own, ticks, increasing, ``delta_ticks`` (the run's first, Eq. 9
+        for ``[v_min, v_max]``) among them; smaller ones narrow an ambiguous pairing,
+        larger ones serve tracked targets (:mod:`hil.methods.two_phase_variable`). Every
+        table is padded to the longest (gate closed), so frames keep one interval.
+        ``()`` (default) = one table, fixed ``dt``.
+    max_accel_mps2, max_decel_mps2 : float
+        ``alpha`` and ``beta`` of Eq. 9's second form (defaults 5 and 10 m/s^2).
     """
 
     kind: ClassVar[str] = "two_phase"
@@ -134,6 +143,9 @@ class TwoPhaseSwitched(Waveform):
     search_limit_deg: float = 0.0
     dynamic_range_db: float = 40.0
     high_speed: int = 0
+    table_delta_ticks: tuple[int, ...] = ()
+    max_accel_mps2: float = 5.0
+    max_decel_mps2: float = 10.0
 
     def __post_init__(self) -> None:
         self._float("f_start_hz", positive=True)
@@ -174,6 +186,7 @@ class TwoPhaseSwitched(Waveform):
         self._int("high_speed", 0, len(self.elements))
         if self.high_speed == 1:
             raise self._fail("high_speed", 1, "needs at least 2 elements (0 = normal mode, all)")
+        self._tables()
         used = self.active_slots
         gap = int(np.diff(used).min())
         section = self.section_ticks
@@ -192,6 +205,31 @@ class TwoPhaseSwitched(Waveform):
             raise self._fail("slots", list(value) if isinstance(value, (tuple, list)) else value,
                              f"must be {len(self.elements)} increasing integers from 0 (one per waveform.elements)")
         object.__setattr__(self, "slots", tuple(int(s) for s in value))
+
+    def _tables(self) -> None:
+        value = self.table_delta_ticks
+        items = tuple(value) if isinstance(value, (tuple, list)) else None
+        if items is None or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in items) or any(
+                v < 1 for v in items) or any(b <= a for a, b in zip(items, items[1:])):
+            raise self._fail("table_delta_ticks", value, "must be increasing integers >= 1 (ticks), or [] for one table")
+        if items and self.delta_ticks not in items:
+            raise self._fail("table_delta_ticks", list(items),
+                             f"must include waveform.delta_ticks = {self.delta_ticks} (the run's first table)")
+        object.__setattr__(self, "table_delta_ticks", tuple(int(v) for v in items))
+        for name in ("max_accel_mps2", "max_decel_mps2"):
+            self._float(name)
+            if getattr(self, name) < 0:
+                raise self._fail(name, getattr(self, name), "must be >= 0")
+        if self.max_accel_mps2 + self.max_decel_mps2 <= 0:
+            raise self._fail("max_decel_mps2", self.max_decel_mps2, "max_accel_mps2 + max_decel_mps2 must be > 0")
+
+    def table_variants(self) -> tuple[tuple["TwoPhaseSwitched", ...], int]:
+        """One waveform per ``table_delta_ticks`` entry (each with that ``delta_ticks``),
+        and the index of ``delta_ticks``; ``((self,), 0)`` without variable dt."""
+        if not self.table_delta_ticks:
+            return (self,), 0
+        variants = tuple(dataclasses.replace(self, delta_ticks=dt) for dt in self.table_delta_ticks)
+        return variants, self.table_delta_ticks.index(self.delta_ticks)
 
     # -- derived quantities the processing and the rules use -------------------------
     @property

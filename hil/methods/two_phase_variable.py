@@ -20,8 +20,10 @@ back to the base schedule. When level and shape cannot pair a range cell's peaks
 (``TwoPhasePlan.last_ambiguous``), the next frame uses the next shorter ``dt`` (5th
 embodiment, Eq. 18: the window of admissible ``sin theta2`` shrinks with ``dt``).
 
-Not built: selecting the preloaded tables on the boards frame by frame (the host side here
-picks the schedule; ``bench/variable_dt_000.py`` plays the chosen tables in the RF world).
+On the bench (``waveform.table_delta_ticks``) the schedules are tables on the boards and
+the choice reaches them as ADC_TABLE_NEXT (:mod:`hil.table_select`, docs/protocol.md 8.1):
+it takes effect a frame or more later, so each frame is processed with the table it was
+played from (``process(..., table=)``), whatever was asked for.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ import numpy as np
 from hil.errors import ConfigError
 from hil.methods import processing_plan
 from hil.schedule.types import Schedule
+from hil.table_select import register_selector
 from hil.tracking import Tracker
 
 __all__ = ["VariableDeltaT", "FrameChoice"]
@@ -69,13 +72,16 @@ class VariableDeltaT:
         A detection within this range of a track's prediction takes that track's window.
     tracker : Tracker, optional
         Default: ``Tracker(max_speed_mps=max(|v_min|, |v_max|))``.
+    frame_interval_s : float, optional
+        ``tau``, the frame start-to-start time; default: each schedule's frame duration
+        (back-to-back frames).
     **plan_options :
         ``[processing]`` options for every schedule's plan.
     """
 
     def __init__(self, schedules: Sequence[Schedule], *, base: int = 0, accel_mps2: float = 5.0,
                  decel_mps2: float = 10.0, gate_m: float = 2.0, tracker: Tracker | None = None,
-                 **plan_options: Any) -> None:
+                 frame_interval_s: float | None = None, **plan_options: Any) -> None:
         if not schedules:
             raise ConfigError("VariableDeltaT needs at least one schedule")
         self.plans = [processing_plan(s, **plan_options) for s in schedules]
@@ -99,6 +105,7 @@ class VariableDeltaT:
         self.accel_mps2, self.decel_mps2 = float(accel_mps2), float(decel_mps2)
         self.gate_m = float(gate_m)
         self.tracker = tracker or Tracker(max_speed_mps=max(abs(wf.v_min_mps), abs(wf.v_max_mps)))
+        self.frame_interval_s = frame_interval_s
         self.current = self.base
         self._t_prev: float | None = None
 
@@ -123,10 +130,14 @@ class VariableDeltaT:
 
         return window
 
-    def process(self, iq: Any, frame_index: int, t_s: float) -> FrameChoice:
-        """Process one frame acquired with ``self.plans[self.current]`` at time ``t_s`` (its
-        centre), update the tracks and choose the next frame's schedule (:attr:`current`)."""
-        index = self.current
+    def process(self, iq: Any, frame_index: int, t_s: float, *, table: int | None = None) -> FrameChoice:
+        """Process one frame acquired at time ``t_s`` (its centre) with ``self.plans[table]``
+        (default :attr:`current`, the last choice), update the tracks and choose the next
+        frame's schedule (:attr:`current`)."""
+        index = self.current if table is None else int(table)
+        if not 0 <= index < len(self.plans):
+            raise ConfigError(f"frame {frame_index}: table {index} is not one of the {len(self.plans)} schedules")
+        self.current = index
         plan = self.plans[index]
         windows: dict[int, tuple[float, float]] = {}
         if index <= self.base:
@@ -154,7 +165,20 @@ class VariableDeltaT:
                 return hold
         choice = self.base
         for k, p in enumerate(self.plans):
-            tau = p.schedule.frame_duration_s  # back-to-back frames: the next interval
+            tau = self.frame_interval_s or p.schedule.frame_duration_s  # back to back: the frame's duration
             if p.delta_t_s < self.dt_limit_s(tau):
                 choice = k
         return choice
+
+
+def _selector(schedules: Sequence[Schedule], base: int, *, frame_interval_s: float | None = None,
+              **plan_options: Any) -> VariableDeltaT:
+    """The session's selector for a ``two_phase`` waveform with ``table_delta_ticks``."""
+    from hil.schedule.waveforms import waveform_from_dict
+
+    wf = waveform_from_dict(schedules[base].waveform)
+    return VariableDeltaT(schedules, base=base, accel_mps2=wf.max_accel_mps2, decel_mps2=wf.max_decel_mps2,
+                          frame_interval_s=frame_interval_s, **plan_options)
+
+
+register_selector("two_phase", _selector)

@@ -161,6 +161,7 @@ class Recording:
         """
         frames = self._file["frames"]
         columns = [frames[name] for name in ("valid", "iq", "t0_s", "status", "dropped_samples", "n_targets")]
+        columns += [frames["table"]] if "table" in frames else []  # absent in files of before table select
         for ds in columns + [self._file["targets"]]:
             ds.refresh()
         # valid is extended last by the writer: its length is the commit count.
@@ -242,6 +243,29 @@ class Recording:
     def schedule(self) -> RecordedSchedule:
         """Per-sample labels, per-tick tables and schedule attributes."""
         group = self._file["schedule"]
+        labels = {k: v[()] for k, v in group.items() if isinstance(v, h5py.Dataset)}
+        ticks = {k: v[()] for k, v in group["ticks"].items()}
+        return RecordedSchedule(labels=labels, ticks=ticks, attrs=fmt.read_attrs(group.attrs))
+
+    @property
+    def table(self) -> np.ndarray:
+        """Table each committed frame was played from (int16; -1 = unknown; all 0 in files
+        written before per-frame table selection)."""
+        if "table" not in self._file["frames"]:
+            return np.zeros(self.n_frames, dtype=np.int16)
+        return self._column("table")
+
+    @property
+    def table_schedules(self) -> list[RecordedSchedule]:
+        """The schedules of every table preloaded for per-frame selection (index = table
+        id); empty when the session played ``schedule`` only."""
+        if "tables" not in self._file:
+            return []
+        group = self._file["tables"]
+        return [self._schedule_group(group[str(k)]) for k in range(len(group))]
+
+    @staticmethod
+    def _schedule_group(group: h5py.Group) -> RecordedSchedule:
         labels = {k: v[()] for k, v in group.items() if isinstance(v, h5py.Dataset)}
         ticks = {k: v[()] for k, v in group["ticks"].items()}
         return RecordedSchedule(labels=labels, ticks=ticks, attrs=fmt.read_attrs(group.attrs))

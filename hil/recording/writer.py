@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -33,6 +33,7 @@ _FRAME_COLUMNS = (
     ("status", "<u4"),
     ("dropped_samples", "<i8"),
     ("n_targets", "<u4"),
+    ("table", "<i2"),
 )
 
 
@@ -77,6 +78,10 @@ class RecordingWriter:
     compression : {None, "gzip", "lzf"}, default None
         Filter for ``frames/iq`` only. Off by default: noisy I/Q barely compresses and
         the filter costs more than the whole uncompressed write (see the format doc).
+    table_schedules : sequence of (labels, ticks, attrs), optional
+        Every table preloaded on the boards for per-frame selection (table id = index),
+        stored as ``tables/<id>`` like ``schedule``; ``frames/table`` says which one
+        each frame played. Empty (default): the session played ``schedule`` only.
 
     Raises
     ------
@@ -100,8 +105,10 @@ class RecordingWriter:
         calibration: Mapping[str, np.ndarray] | None = None,
         overwrite: bool = False,
         compression: str | None = None,
+        table_schedules: Sequence[tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray], Mapping[str, Any]]] = (),
     ) -> None:
         self.path = Path(path)
+        self._table_schedules = list(table_schedules)
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
             raise RecordingError(f"{self.path}: n_samples must be a positive integer, got {n_samples!r}")
         if compression not in (None, "gzip", "lzf"):
@@ -162,6 +169,10 @@ class RecordingWriter:
                 cal.create_dataset(fmt.check_name(name, where=f"{where} calibration"), data=np.asarray(table))
 
         self._build_schedule(f.create_group("schedule"), labels, ticks, schedule_attrs)
+        if self._table_schedules:
+            tables = f.create_group("tables")
+            for k, (t_labels, t_ticks, t_attrs) in enumerate(self._table_schedules):
+                self._build_schedule(tables.create_group(str(k)), t_labels, t_ticks, t_attrs)
 
         positions = np.asarray(positions_m, dtype=np.float64)
         if positions.ndim != 1 or positions.size == 0 or not np.all(np.isfinite(positions)):
@@ -248,6 +259,7 @@ class RecordingWriter:
         status: int = 0,
         dropped_samples: int = 0,
         targets: np.ndarray | None = None,
+        table: int = 0,
     ) -> int:
         """Append one frame and flush it; return its index.
 
@@ -267,6 +279,9 @@ class RecordingWriter:
             1-D structured array whose fields are a subset of ``range_m``,
             ``velocity_mps``, ``azimuth_deg``, ``power_db`` (and optionally ``frame``,
             which is overwritten); absent fields are stored as NaN.
+        table : int, default 0
+            Table the boards played the frame from (``tables/<table>``; -1 = unknown,
+            no block of the frame arrived).
 
         Returns
         -------
@@ -290,7 +305,7 @@ class RecordingWriter:
         if int(dropped_samples) < 0:
             raise RecordingError(f"{self.path} frame {i}: dropped_samples {dropped_samples!r} is negative")
         values = {"t0_s": float(t0_s), "status": int(status), "dropped_samples": int(dropped_samples),
-                  "n_targets": rows.size}
+                  "n_targets": rows.size, "table": int(table)}
         try:
             # Phase 1: every per-frame dataset except the commit marker, flushed.
             # Low-level h5py calls: the high-level ds[i] = x costs ~50 us per dataset.

@@ -55,6 +55,12 @@ class Waveform(abc.ABC):
             out[field.name] = list(value) if isinstance(value, tuple) else value
         return out
 
+    def table_variants(self) -> tuple[tuple["Waveform", ...], int]:
+        """Waveforms held on the boards as separate tables and selected per frame during a
+        run (table id = index; ``hil.table_select``), and the index the run starts with.
+        Default: this waveform alone."""
+        return (self,), 0
+
     def check_bench(self, *, positions_m: np.ndarray, sample_rate_hz: float, source: str) -> None:
         """Checks of this kind that need the rest of the bench config (array, clock).
 

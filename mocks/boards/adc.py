@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from firmware_protocol.boards import AdcConfigResponse, AdcInfoResponse, BoardMsgId, TableKind
+from firmware_protocol.boards import AdcConfigResponse, AdcInfoResponse, AdcTableNextResponse, BoardMsgId, TableKind
 from firmware_protocol.messages import (
     STREAM_BLOCK_OVERHEAD,
     ArmResponse,
@@ -64,7 +64,9 @@ class MockAdcBoard(MockFirmware):
             BoardMsgId.ADC_CONFIG: self.on_config,
             MsgId.ARM: self.on_arm,
             MsgId.TRIGGER: self.on_trigger,
+            BoardMsgId.ADC_TABLE_NEXT: self.on_table_next,
         })
+        self._reset_tick_line()
 
     # ------------------------------------------------------------------ requests
     def on_info(self, req: Any) -> AdcInfoResponse:
@@ -122,6 +124,7 @@ class MockAdcBoard(MockFirmware):
         if self._run is not None and self._run.is_alive():
             raise NakReply(NakCode.BUSY, 0, "the previous run is still stopping")
         self.sample_index = self.block_counter = self.frame_index = self._dropped_pending = 0
+        self._reset_tick_line()
         self.on_armed(self.next_frame_s)
         self.state = DeviceState.ARMED
         return ArmResponse(state=int(self.state))
@@ -172,6 +175,7 @@ class MockAdcBoard(MockFirmware):
                 if self._abort.is_set():
                     return
                 t0 = self.next_frame_s
+                mask = self._latch_table(t0, mask)  # frame boundary: a table chosen by ADC_TABLE_NEXT
                 self.next_frame_s += interval
                 if self.realtime:
                     # Hardware has a frame's samples only once its last tick has passed.
@@ -226,7 +230,60 @@ class MockAdcBoard(MockFirmware):
             stream_id=0, sample_format=int(SampleFormat.CI16), status=int(status), sample_count=part.shape[0],
             block_counter=self.block_counter & 0xFFFFFFFF, first_sample_index=self.sample_index,
             dropped=dropped, frame_index=self.frame_index, samples=part.astype("<i2").tobytes(),
+            table_id=self._frame_tables.get(self.frame_index, self.selected_table),
         )
         self.send_stream(block, seq=self.block_counter)
         self.block_counter += 1
         self.sample_index += part.shape[0]
+
+    # ------------------------------------------------------------------ per-frame table select
+    def _reset_tick_line(self) -> None:
+        self._next_table: int | None = None  # chosen by ADC_TABLE_NEXT, latched at the next frame start
+        self._line_table: int | None = None  # driven on the tick line's select lines (None: not driven)
+        self._frame_tables: dict[int, int] = {}  # frame index -> table it played (stream blocks say so)
+        self._line_by_tick: dict[int, int] = {}  # frame start (ticks since t = 0) -> table on the line
+        self._masks: dict[int, np.ndarray] = {}
+
+    def on_table_next(self, req: Any) -> AdcTableNextResponse:
+        """ADC_TABLE_NEXT: checked now, played from the next frame boundary (docs/protocol.md 8.1)."""
+        if self.state not in (DeviceState.ARMED, DeviceState.RUNNING):
+            raise NakReply(NakCode.BAD_STATE, int(self.state),
+                           f"ADC_TABLE_NEXT while {self.state.name} (a run's tables; TABLE_SELECT when IDLE)")
+        table = self.tables.get(req.table_id)  # NO_SUCH_TABLE unless committed
+        mask = table.as_array("u1") != 0
+        if mask.size != self.config.ticks_per_frame:
+            raise NakReply(NakCode.OUT_OF_RANGE, self.config.ticks_per_frame,
+                           f"table {req.table_id} has {mask.size} ticks, the run plays {self.config.ticks_per_frame} per frame")
+        armed = int(self._mask().sum())
+        if int(mask.sum()) != armed:
+            raise NakReply(NakCode.OUT_OF_RANGE, armed,
+                           f"table {req.table_id} opens the gate {int(mask.sum())} times per frame, the run {armed}")
+        with self.lock:
+            self._next_table = int(req.table_id)
+            self._masks[int(req.table_id)] = mask
+        return AdcTableNextResponse(table_id=req.table_id, first_frame=self.frame_index + (self.state is DeviceState.RUNNING))
+
+    def _latch_table(self, t0_s: float, mask: np.ndarray) -> np.ndarray:
+        """At a frame boundary: take the table chosen by ADC_TABLE_NEXT (if any) onto the
+        tick line and return the gate mask this frame plays."""
+        with self.lock:
+            if self._next_table is not None:
+                self._line_table, self._next_table = self._next_table, None
+            table = self._line_table if self._line_table is not None else self.selected_table
+            self._frame_tables[self.frame_index] = table
+            self._frame_tables.pop(self.frame_index - 64, None)
+            if self._line_table is None:
+                return mask
+            start = int(round(t0_s * self.config.sample_rate_hz))
+            self._line_by_tick[start] = table
+            if len(self._line_by_tick) > 64:
+                self._line_by_tick.pop(next(iter(self._line_by_tick)))
+            return self._masks[table]
+
+    def tick_line_table(self, t0_s: float) -> int | None:
+        """Table id the ADC drives on the tick line for the frame starting at ``t0_s``
+        (None: no run-time selection yet, every board plays its own selected table)."""
+        if not self._line_by_tick:
+            return None
+        start = int(round(t0_s * self.config.sample_rate_hz))
+        return self._line_by_tick.get(start)

@@ -73,9 +73,18 @@ class MockModulator(MockFirmware):
         if codes.max(initial=0) > self.vco.max_code:
             raise NakReply(NakCode.OUT_OF_RANGE, self.vco.max_code, f"DAC code {codes.max()} > {self.vco.max_code}")
 
-    def codes_for_frame(self, n_ticks: int) -> np.ndarray:
-        """DAC codes the board plays in the next frame of ``n_ticks`` (the table loops)."""
+    def codes_for_frame(self, n_ticks: int, table: int | None = None) -> np.ndarray:
+        """DAC codes the board plays in the next frame of ``n_ticks`` (the table loops).
+
+        ``table``: the id the clock master drives on the tick line for this frame
+        (ADC_TABLE_NEXT), None = the board's own selected table. An id the board holds no
+        committed table for plays the idle code and counts ``tick_line_errors``.
+        """
         if self.state is not DeviceState.ARMED and self.state is not DeviceState.RUNNING:
             return np.full(n_ticks, self.idle_code, dtype=np.uint16)
-        codes = self.tables.get(self.selected_table).as_array("<u2")
+        entry = self.tables.committed.get(self.selected_table if table is None else table)
+        if entry is None:
+            self.counters["tick_line_errors"] = self.counters.get("tick_line_errors", 0) + 1
+            return np.full(n_ticks, self.idle_code, dtype=np.uint16)
+        codes = entry.as_array("<u2")
         return np.resize(codes, n_ticks).astype(np.uint16)

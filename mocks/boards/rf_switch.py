@@ -64,8 +64,15 @@ class MockRfSwitch(MockFirmware):
         if elements.max() >= self.n_elements:
             raise NakReply(NakCode.OUT_OF_RANGE, self.n_elements - 1, f"element {elements.max()} >= {self.n_elements}")
 
-    def elements_for_frame(self, n_ticks: int) -> np.ndarray:
-        """Element selected at each tick of the next frame (the table loops)."""
+    def elements_for_frame(self, n_ticks: int, table: int | None = None) -> np.ndarray:
+        """Element selected at each tick of the next frame (the table loops).
+
+        ``table``: the id on the tick line (see ``MockModulator.codes_for_frame``).
+        """
         if self.state is not DeviceState.ARMED and self.state is not DeviceState.RUNNING:
             return np.full(n_ticks, self.idle_element, dtype=np.uint8)
-        return np.resize(self._elements(self.tables.get(self.selected_table)), n_ticks).astype(np.uint8)
+        entry = self.tables.committed.get(self.selected_table if table is None else table)
+        if entry is None:
+            self.counters["tick_line_errors"] = self.counters.get("tick_line_errors", 0) + 1
+            return np.full(n_ticks, self.idle_element, dtype=np.uint8)
+        return np.resize(self._elements(entry), n_ticks).astype(np.uint8)
