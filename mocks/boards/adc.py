@@ -41,7 +41,7 @@ class MockAdcBoard(MockFirmware):
     MAX_RATE_HZ = 20e6
     #: How far (s) streaming may fall behind the sample clock before the FIFO overflows.
     FIFO_S = 0.1
-    MAX_BLOCK_SAMPLES = 16375  # (65535 - 32) / 4: one block per frame on a stream link
+    MAX_BLOCK_SAMPLES = 16375  # (65535 - 33) / 4: one block per frame on a stream link
 
     def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True) -> None:
         super().__init__(board_kind=BoardKind.ADC, serial=serial, board_name="mock ADC board")
