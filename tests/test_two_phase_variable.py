@@ -89,8 +89,10 @@ def test_ambiguous_pairing_narrows_dt_then_tracking_widens_it():
         used.append(round(choice.delta_t_s * 1e6))
         if k == 0:
             assert ctl.plans[2].last_ambiguous
-            cell = choice.rows[np.isnan(choice.rows["velocity_mps"])]
-            assert cell.size >= 1  # the ambiguous cell claims no velocity
+            # the up-ramp cell claims no velocity; the down ramps' separate beats and the
+            # joint fit of the merged up beats (two_phase_close) measure both, or nothing
+            for row in choice.rows[np.isfinite(choice.rows["velocity_mps"])]:
+                assert min(abs(row["velocity_mps"] - t[1]) for t in targets) < 0.1, row
         last = (choice.rows, t_mid)
     assert used[0] == 50 and used[1] == 25 and used[-1] == 1000
     rows, t_mid = last

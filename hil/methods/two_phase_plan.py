@@ -33,6 +33,7 @@ from scipy.signal import get_window
 
 from hil.constants import C
 from hil.errors import ConfigError
+from hil.methods.two_phase_close import separate_close
 from hil.processing import angle
 from hil.processing.detect import Detector
 from hil.processing.range import WindowKernel, check_iq
@@ -340,6 +341,8 @@ class TwoPhasePlan:
                         continue
                     rows.append(row)
                     used.append(positions if primary is up else positions[::-1])
+        if not self.split:  # beats of two targets within a main lobe: fitted jointly
+            rows, used = separate_close(self, up, dn, rows, used, velocity_window)
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
         r, v, az, pw = (np.array(c) for c in zip(*rows))

@@ -1,0 +1,142 @@
+"""Two targets close in range (US 7,928,897 B2, 5th embodiment): random scenes, failure counts.
+
+Each scene is one frame of the seed's schedule (``examples/two_phase.toml``: five elements
+at d = 1.46 lambda, dt = 50 us, 6 cycles per phase) in the mock RF world (its VCO, 12-bit
+ADC, noise_rms 1e-3), processed by the kind's processing. Two targets: the first at a
+uniform range in 10..70 m, the second ``gap`` farther (uniform in the bin's interval),
+azimuths uniform in -18..18 deg at least 4 deg apart, velocities uniform in -35..95 km/h,
+amplitudes uniform in 0.05..0.1. A scene **fails** if a target has no row within
+0.3 m in range, 0.5 km/h in velocity and 0.5 deg in azimuth, or if the frame has more rows
+than targets. Seeds fixed (scene ``i`` of a bin: ``default_rng([seed, bin, i])``).
+
+Prints per bin the failures and the worst errors of the matched rows, and one JSON object
+on the last line: ``{"bins": {"0-1.5": failures, ...}, "scenes_per_bin": n, ...}``.
+
+Usage: ``python bench/close_targets_000.py [--scenes 30] [--seed 0] [--verbose]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hil.config import load_config
+from hil.methods import processing_plan
+from hil.schedule import compile_schedule
+from hil.vf_table import VfTable
+from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
+
+ROOT = Path(__file__).resolve().parents[1]
+KMH = 1 / 3.6
+BINS = ((0.0, 1.5), (1.5, 3.0), (3.0, 6.0))
+TOL = (0.3, 0.5 * KMH, 0.5)  # range m, velocity m/s, azimuth deg
+
+
+def scene(rng: np.random.Generator, gap: tuple[float, float]) -> list[tuple[float, float, float, float]]:
+    r0 = rng.uniform(10.0, 70.0)
+    r1 = r0 + rng.uniform(*gap)
+    while True:
+        az = rng.uniform(-18.0, 18.0, 2)
+        if abs(az[0] - az[1]) >= 4.0:
+            break
+    v = rng.uniform(-35.0, 95.0, 2) * KMH
+    amp = rng.uniform(0.05, 0.1, 2)
+    return [(r0, v[0], az[0], amp[0]), (r1, v[1], az[1], amp[1])]
+
+
+def evaluate(rows: np.ndarray, targets, t_mid: float):
+    """(failed, [(dr, dv, daz) of each target's best row])."""
+    errs, failed = [], rows.size > len(targets)
+    for r, v, az, _ in targets:
+        if rows.size == 0:
+            errs.append((np.inf, np.inf, np.inf))
+            failed = True
+            continue
+        d = np.stack([rows["range_m"] - (r + v * t_mid), rows["velocity_mps"] - v, rows["azimuth_deg"] - az], axis=1)
+        score = np.nan_to_num(np.max(np.abs(d) / np.array(TOL), axis=1), nan=np.inf)
+        k = int(np.argmin(score))
+        errs.append(tuple(d[k]))
+        failed |= not score[k] <= 1.0
+    return failed, errs
+
+
+class _Setup:
+    """The seed's schedule, the mock VCO and the processing plan, built once."""
+
+    def __init__(self) -> None:
+        cfg = load_config(ROOT / "examples" / "two_phase.toml")
+        self.positions = cfg.array.positions_m
+        self.vco = VcoModel(ideal=False)
+        codes = np.linspace(0, self.vco.max_code, 257).round()
+        vf = VfTable(codes, self.vco.static_frequency(codes))
+        sched = compile_schedule(cfg.waveform, vf_table=vf, sample_rate_hz=cfg.timing.sample_rate_hz,
+                                 gate_delay_s=cfg.timing.gate_delay_s)
+        self.tables = TickTables(sched.tick_period_s, sched.dac_code, sched.element, sched.sample_mask,
+                                 sched.gate_delay_s)
+        self.plan = processing_plan(sched, **cfg.processing.plan_options())
+        self.t_mid = float(sched.t_s.mean())
+        self.t_proc, self.n_proc = 0.0, 0
+
+
+_SETUP: _Setup | None = None
+
+
+def run_scene(b: int, i: int, *, seed: int = 0):
+    """(targets, rows, failed, errors) of scene ``i`` of bin ``b``."""
+    global _SETUP
+    if _SETUP is None:
+        _SETUP = _Setup()
+    s = _SETUP
+    rng = np.random.default_rng([seed, b, i])
+    targets = scene(rng, BINS[b])
+    world = RfWorld(targets=[PointTarget(*t) for t in targets], array=ArrayGeometry(s.positions),
+                    vco=s.vco, noise_rms=1e-3, adc_bits=12, seed=int(rng.integers(1 << 30)))
+    iq = world.synthesize_frame(s.tables, 0.0).iq
+    t0 = time.perf_counter()
+    rows = s.plan.process(iq, i)
+    s.t_proc += time.perf_counter() - t0
+    s.n_proc += 1
+    failed, errs = evaluate(rows, targets, s.t_mid)
+    return targets, rows, failed, errs
+
+
+def run_bin(b: int, scenes: int, *, seed: int = 0) -> list[int]:
+    """Indices of the failed scenes of bin ``b``."""
+    return [i for i in range(scenes) if run_scene(b, i, seed=seed)[2]]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="two_phase: two targets close in range")
+    parser.add_argument("--scenes", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--verbose", action="store_true")
+    args = parser.parse_args()
+    out = {}
+    for b, gap in enumerate(BINS):
+        fails, worst = 0, np.zeros(3)
+        for i in range(args.scenes):
+            targets, rows, failed, errs = run_scene(b, i, seed=args.seed)
+            fails += failed
+            good = np.array([e for e in errs if np.all(np.isfinite(e))]).reshape(-1, 3)
+            if not failed and good.size:
+                worst = np.maximum(worst, np.abs(good).max(axis=0))
+            if args.verbose and failed:
+                print(f"  bin {gap} scene {i}: targets "
+                      f"{[(round(t[0], 2), round(t[1] / KMH, 1), round(t[2], 1)) for t in targets]} rows "
+                      f"{[(round(float(r['range_m']), 2), round(float(r['velocity_mps']) / KMH, 1), round(float(r['azimuth_deg']), 1)) for r in rows]}")
+        key = f"{gap[0]:g}-{gap[1]:g}"
+        out[key] = fails
+        print(f"gap {key:>7s} m: {fails:2d} of {args.scenes} failed; worst errors of the passing scenes: "
+              f"range {worst[0]:.3f} m, velocity {worst[1] / KMH:.3f} km/h, azimuth {worst[2]:.3f} deg")
+    ms = 1e3 * _SETUP.t_proc / _SETUP.n_proc
+    print(f"processing {ms:.2f} ms per frame")
+    print(json.dumps({"bins": out, "scenes_per_bin": args.scenes, "seed": args.seed,
+                      "tolerance": {"range_m": TOL[0], "velocity_kmh": 0.5, "azimuth_deg": TOL[2]},
+                      "processing_ms_per_frame": round(ms, 3)}))
+
+
+if __name__ == "__main__":
+    main()

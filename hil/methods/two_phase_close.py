@@ -1,0 +1,178 @@
+"""Targets close in range for the ``two_phase`` kind (US 7,928,897 B2, 5th embodiment).
+
+Two targets whose beats lie within the window's main lobe on the up or the down ramps
+(``CLOSE_BINS``) leak into each other's array snapshots: every ramp's DTFT at one beat
+holds a part of the other target, with its own direction, which biases both phases'
+apparent sines and, through ``T1 / dt`` (Eq. 12), the true azimuth by degrees. Here such
+a pair found by the first pass (:meth:`TwoPhasePlan.process`) is fitted again:
+
+1. on each ramp direction, both tones are fitted jointly in every ramp
+   (:func:`hil.processing.tones.fit_two_tones`, following each target's range migration):
+   positions and per-ramp amplitudes with the other tone removed;
+2. each separated tone gives its own two phases' apparent sines (the strongest peak of
+   each phase's spectrum, refined), hence an Eq. 1 velocity;
+3. the up and down tones are associated the way that makes velocity and beat positions
+   consistent (up - down = 2 f_D / bin);
+4. each target's up and down snapshots together give the final sines, velocity, true
+   azimuth; the range is the mean of its up and down positions.
+
+A direction on which the two beats coincide (closer than ``MIN_SPLIT_BINS``) cannot be
+split by frequency; the pair is then left as the first pass found it. Rows of the first
+pass without a velocity within half a metre of a refitted target are its leftovers (a
+merged beat counted once more) and are dropped.
+"""
+from __future__ import annotations
+
+import logging
+from typing import Any, Callable
+
+import numpy as np
+
+from hil.processing.tones import fit_two_tones
+
+__all__ = ["separate_close", "CLOSE_BINS"]
+
+log = logging.getLogger(__name__)
+
+CLOSE_BINS = 4.0  # beats this close (FFT bins, either direction) are fitted jointly
+MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its derivative fit anything)
+SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
+_LEFTOVER_M = 0.5
+
+
+def _debug(*args: Any) -> None:
+    log.debug("two_phase close targets: %s", " ".join(map(str, args)))
+
+
+def _tone_sines(plan: Any, snaps: np.ndarray, phases: np.ndarray) -> tuple[float, float] | None:
+    """Apparent sines of one separated tone: the strongest peak of each phase, refined."""
+    s1, s2 = plan._per_phase(snaps, phases, 1), plan._per_phase(snaps, phases, 2)
+    (p1, p2), _ = plan.phase_peaks(s1, s2)
+    if not p1 or not p2:
+        return None
+    u1, u2, _ = plan.refine_pair(s1, s2, p1[0].u, p2[0].u)
+    return u1, u2
+
+
+def _fit_side(plan: Any, side: Any, pos: list[float], vel: list[float], reach: float):
+    """Both tones of one ramp direction: (positions at t_ref, per-ramp amplitudes (2, J),
+    apparent sines of each) or None."""
+    mig = plan._migration_bins_per_mps_s
+    if abs(pos[0] - pos[1]) < MIN_SPLIT_BINS:  # start them apart; the fit moves them
+        pos = [pos[0] - 0.5, pos[1] + 0.5]
+    track = [p + v * mig * (side.times - plan._t_ref) for p, v in zip(pos, vel)]
+    pa, pb, alpha = fit_two_tones(side.windowed, plan._window.astype(np.float64), track[0], track[1],
+                                  n_fft=plan.n_fft, sign=side.sign, reach=reach, min_split=MIN_SPLIT_BINS)
+    moved = [float(np.mean(pa - track[0])) + pos[0], float(np.mean(pb - track[1])) + pos[1]]
+    sines = [_tone_sines(plan, alpha[i], side.phases) for i in (0, 1)]
+    if sines[0] is None or sines[1] is None:
+        _debug("no sines", side.sign, pos, moved)
+        return None
+    return moved, alpha, sines
+
+
+def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[float, float], *,
+                reach: float = 1.0) -> list | None:
+    """New (row, positions) of two first-pass targets ``a``, ``b`` = (row, (pos_up, pos_dn)).
+
+    A direction on which the two beats are predicted (from the other direction's
+    positions and the velocities: up - down = 2 f_D / bin) within ``SAME_BEAT_BINS`` is
+    not split by frequency; the targets are then measured on the other direction alone.
+    """
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    vel = [a[0][1], b[0][1]]
+    given = [[a[1][k], b[1][k]] for k in (0, 1)]
+    if None in given[0] or None in given[1]:
+        return None
+    predicted = [[given[1][i] + 2.0 * vel[i] * to_bins for i in (0, 1)],
+                 [given[0][i] - 2.0 * vel[i] * to_bins for i in (0, 1)]]
+    same = [abs(predicted[k][0] - predicted[k][1]) < SAME_BEAT_BINS
+            and abs(given[k][0] - given[k][1]) < SAME_BEAT_BINS for k in (0, 1)]
+    if all(same):  # merged on both: the positions say nothing, let the fit split both
+        same = [False, False]
+    fits = []
+    for k, side in ((0, up), (1, dn)):
+        start = given[k] if abs(given[k][0] - given[k][1]) >= MIN_SPLIT_BINS else predicted[k]
+        fits.append(None if same[k] else _fit_side(plan, side, start, vel, reach))
+    if fits[0] is None and fits[1] is None:
+        _debug("neither direction splits", given, predicted)
+        return None
+    if fits[0] is None or fits[1] is None:  # one direction only: its snapshots, its beat corrected by f_D
+        k = 0 if fits[0] is not None else 1
+        moved, alpha, sines = fits[k]
+        side = (up, dn)[k]
+        out = []
+        for i in (0, 1):
+            s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
+            u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
+            v = plan.velocity(u1, u2, window)
+            shift = 2.0 * v * to_bins
+            pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
+            row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
+                   10.0 * np.log10(max(level, 1e-30)))
+            out.append((row, pos))
+        return out
+    (pu, au, su), (pd, ad, sd) = fits
+    vu = [plan.velocity(u1, u2, window) for u1, u2 in su]
+    vd = [plan.velocity(u1, u2, window) for u1, u2 in sd]
+
+    def mismatch(i: int, j: int) -> float:  # up tone i with down tone j
+        v = 0.5 * (vu[i] + vd[j])
+        return abs(vu[i] - vd[j]) / 0.5 + abs(pu[i] - pd[j] - 2.0 * v * to_bins)
+
+    order = (0, 1) if mismatch(0, 0) + mismatch(1, 1) <= mismatch(0, 1) + mismatch(1, 0) else (1, 0)
+    out = []
+    for i, j in zip((0, 1), order):
+        m1 = np.vstack([plan._per_phase(au[i], up.phases, 1), plan._per_phase(ad[j], dn.phases, 1)])
+        m2 = np.vstack([plan._per_phase(au[i], up.phases, 2), plan._per_phase(ad[j], dn.phases, 2)])
+        u1, u2, level = plan.refine_pair(m1, m2, *su[i])
+        v = plan.velocity(u1, u2, window)
+        row = (0.5 * (pu[i] + pd[j]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
+               10.0 * np.log10(max(level, 1e-30)))
+        out.append((row, (pu[i], pd[j])))
+    return out
+
+
+def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
+                   velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
+    """Refit pairs of first-pass targets whose beats are close (module docstring).
+
+    ``rows`` are (range, velocity, azimuth, power) tuples, ``used`` their (up, down) beat
+    positions; returns both lists with refitted pairs replaced and leftovers dropped.
+    """
+    if dn is None or len(rows) < 2:
+        return rows, used
+    w = plan.waveform
+    cand = [i for i, (row, pos) in enumerate(zip(rows, used)) if np.isfinite(row[1]) and None not in pos]
+    pairs = []
+    for x in range(len(cand)):
+        for y in range(x + 1, len(cand)):
+            i, k = cand[x], cand[y]
+            gap = min(abs(used[i][0] - used[k][0]), abs(used[i][1] - used[k][1]))
+            if gap < CLOSE_BINS:
+                pairs.append((gap, i, k))
+    taken: set[int] = set()
+    refitted: list[float] = []
+    for _, i, k in sorted(pairs):
+        if i in taken or k in taken:
+            continue
+        window = (w.v_min_mps, w.v_max_mps)
+        if velocity_window is not None:
+            window = velocity_window(rows[i][0])
+            if window is None:
+                continue
+        new = _refit_pair(plan, up, dn, (rows[i], used[i]), (rows[k], used[k]), window)
+        if new is None:
+            continue
+        # once more from the refitted velocities and positions: the range migration followed
+        # in the fit was the first pass's, off by the bias being removed
+        again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2)
+        new = again if again is not None else new
+        taken.update((i, k))
+        (rows[i], used[i]), (rows[k], used[k]) = new
+        refitted += [rows[i][0], rows[k][0]]
+    if not refitted:
+        return rows, used
+    keep = [n for n, row in enumerate(rows)
+            if n in taken or np.isfinite(row[1]) or min(abs(row[0] - r) for r in refitted) > _LEFTOVER_M]
+    return [rows[n] for n in keep], [used[n] for n in keep]

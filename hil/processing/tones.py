@@ -1,0 +1,150 @@
+"""Two tones closer than the window's main lobe: joint least-squares fit across ramps.
+
+Each ramp ``j`` (samples ``x_j[n]``, ``n = 0..N-1``) is modelled as two complex tones of
+free amplitudes ``alpha_aj``, ``alpha_bj`` at beat positions ``p_a[j]``, ``p_b[j]`` (FFT bins
+of an ``n_fft``-point transform, per ramp so that range migration can be followed) plus
+white noise. With the normalised window ``w`` (``sum w = 1``) as weights, the weighted
+least-squares amplitudes for given positions are
+
+    alpha_j = G_j^-1 d_j,   d_j = [D_j(p_a), D_j(p_b)],   D_j(p) = sum_n w_n x_j[n] e^{-i 2 pi s p (n - N/2) / n_fft}
+    G_j = [[1, k_j], [conj(k_j), 1]],   k_j = W(p_b[j] - p_a[j]),   W(v) = sum_n w_n e^{-i 2 pi s v (n - N/2) / n_fft}
+
+(``D`` is the windowed DTFT the single-target processing uses, so for one tone the fit
+reduces to it), and the positions maximise the explained power ``sum_j d_j^H G_j^-1 d_j``.
+They are found by a grid search of common offsets of both positions followed by a finer
+one. The fitted ``alpha`` are each tone's per-ramp amplitudes with the other removed: the
+clean array snapshots of two targets whose beats merge (US 7,928,897 B2, 5th embodiment).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["windowed_dtft", "window_kernel", "fit_two_tones"]
+
+
+def windowed_dtft(windowed: np.ndarray, positions: ArrayLike, *, n_fft: int, sign: float = 1.0) -> np.ndarray:
+    """``D_j(p_j)`` for every ramp ``j`` and every row of ``positions``.
+
+    Parameters
+    ----------
+    windowed : numpy.ndarray, shape (J, N)
+        Ramps multiplied by the normalised window.
+    positions : array_like, shape (..., J)
+        Beat positions per ramp, FFT bins.
+    n_fft : int
+    sign : float
+        ``-1`` for ramps whose beat is negative (read on the reversed axis).
+
+    Returns
+    -------
+    numpy.ndarray of complex, shape (..., J)
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    n = windowed.shape[-1]
+    centred = np.arange(n) - n / 2.0
+    cycles = np.multiply.outer(sign * p / n_fft, centred)
+    cycles -= np.round(cycles)
+    return np.einsum("...jn,jn->...j", np.exp(-2j * np.pi * cycles), windowed)
+
+
+def window_kernel(window: np.ndarray, offsets: ArrayLike, *, n_fft: int, sign: float = 1.0) -> np.ndarray:
+    """``W(v) = sum_n w_n exp(-i 2 pi s v (n - N/2) / n_fft)`` at the offsets ``v`` (bins)."""
+    v = np.asarray(offsets, dtype=np.float64)
+    n = window.size
+    centred = np.arange(n) - n / 2.0
+    return np.exp(-2j * np.pi * np.multiply.outer(sign * v / n_fft, centred)) @ window
+
+
+def _shifts(offsets: np.ndarray, n: int, n_fft: int, sign: float) -> np.ndarray:
+    """``exp(-i 2 pi s o (n - N/2) / n_fft)`` for each offset ``o``: shape (N, n_offsets)."""
+    centred = np.arange(n) - n / 2.0
+    return np.exp(-2j * np.pi * np.multiply.outer(centred, sign * offsets / n_fft))
+
+
+def _demodulated(rows: np.ndarray, positions: np.ndarray, n_fft: int, sign: float) -> np.ndarray:
+    """Each row ``j`` times ``exp(-i 2 pi s p_j (n - N/2) / n_fft)``."""
+    n = rows.shape[-1]
+    cycles = np.multiply.outer(sign * positions / n_fft, np.arange(n) - n / 2.0)
+    cycles -= np.round(cycles)
+    return rows * np.exp(-2j * np.pi * cycles)
+
+
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` without BLAS (numpy's own einsum loop): OpenBLAS threads even these small
+    complex products, and on a loaded 2-core host its threads made this fit 6-10 times
+    slower (measured: 317 vs 53 ms per frame of two close targets)."""
+    return np.einsum("jn,ng->jg", a, b)
+
+
+def _search(windowed, window, pa, pb, offsets, n_fft, sign, min_split):
+    """Best (offset_a, offset_b, explained power) over the grid ``offsets`` for both tones.
+
+    ``D_j(p_j + o)`` for all ramps and offsets is one matrix product of the ramps, each
+    demodulated by its own position, with the shared offset phases (likewise ``W``).
+    """
+    g, n = offsets.size, windowed.shape[-1]
+    shifts = _shifts(offsets, n, n_fft, sign)
+    da = _matmul(_demodulated(windowed, pa, n_fft, sign), shifts).T  # (g, J)
+    db = _matmul(_demodulated(windowed, pb, n_fft, sign), shifts).T
+    step = offsets[1] - offsets[0]
+    diffs = (np.arange(2 * g - 1) - (g - 1)) * step  # offset_b - offset_a
+    base = _demodulated(np.broadcast_to(window, windowed.shape), pb - pa, n_fft, sign)
+    k = _matmul(base, _shifts(diffs, n, n_fft, sign)).T  # (2g-1, J): W(pb - pa + diff)
+    idx = np.arange(g)[None, :] - np.arange(g)[:, None] + g - 1  # [ia, ib] -> diff index
+    kk = k[idx]  # (g, g, J)
+    det = np.maximum(1.0 - np.abs(kk) ** 2, 1e-12)
+    pa2, pb2 = np.abs(da) ** 2, np.abs(db) ** 2
+    cross = (kk * np.conj(da)[:, None, :] * db[None, :, :]).real
+    power = ((pa2[:, None, :] + pb2[None, :, :] - 2.0 * cross) / det).sum(axis=-1)
+    # two nearly equal tones explain any one tone's neighbourhood (a tone and its derivative):
+    # keep them at least min_split apart
+    # apart, and in their order: tone a stays the one it was (its target's migration)
+    order = 1.0 if np.mean(pb - pa) >= 0 else -1.0
+    split = order * (np.mean(pb - pa) + offsets[None, :] - offsets[:, None])
+    power[split < min_split] = -np.inf
+    ia, ib = np.unravel_index(int(np.argmax(power)), power.shape)
+    return float(offsets[ia]), float(offsets[ib]), float(power[ia, ib])
+
+
+def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: ArrayLike, *, n_fft: int,
+                  sign: float = 1.0, reach: float = 1.0,
+                  min_split: float = 0.35) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint fit of two tones in every ramp (module docstring).
+
+    Parameters
+    ----------
+    windowed : numpy.ndarray, shape (J, N)
+        Ramps times the normalised window.
+    window : numpy.ndarray, shape (N,)
+        The normalised window (``sum = 1``).
+    pa, pb : array_like, shape (J,)
+        Starting positions of the two tones per ramp, FFT bins.
+    n_fft : int
+    sign : float
+        ``-1`` for ramps read on the reversed axis.
+    reach : float
+        Half-width of the search of each position's common offset, bins. Default 1.
+    min_split : float
+        Least distance of the two positions, bins (two nearly equal tones fit any single
+        tone's neighbourhood, a tone and its derivative). Default 0.35. The tones keep
+        their order (``pb - pa`` its sign).
+
+    Returns
+    -------
+    (pa, pb, alpha) : positions per ramp (J,) each, and amplitudes (2, J)
+    """
+    pa, pb = np.asarray(pa, dtype=np.float64), np.asarray(pb, dtype=np.float64)
+    coarse = np.linspace(-reach, reach, 2 * max(1, int(round(5 * reach))) + 1)  # 0.2-bin steps
+    oa, ob, _ = _search(windowed, window, pa, pb, coarse, n_fft, sign, min_split)
+    pa, pb = pa + oa, pb + ob
+    step = coarse[1] - coarse[0]
+    for _ in range(3):  # to 0.02, 0.004, 0.0008 bin: leakage left by a position error ~ W'(dp) * error
+        oa, ob, _ = _search(windowed, window, pa, pb, np.linspace(-step, step, 11), n_fft, sign, min_split)
+        pa, pb = pa + oa, pb + ob
+        step /= 5.0
+    d = windowed_dtft(windowed, np.stack([pa, pb]), n_fft=n_fft, sign=sign)  # (2, J)
+    k = window_kernel(window, pb - pa, n_fft=n_fft, sign=sign)  # (J,)
+    det = 1.0 - np.abs(k) ** 2
+    alpha = np.stack([(d[0] - k * d[1]) / det, (d[1] - np.conj(k) * d[0]) / det])
+    return pa, pb, alpha
