@@ -49,8 +49,8 @@ def test_random_pairs_1p5_to_3m_apart_are_all_measured():
 
 
 def test_random_pairs_within_1p5m_mostly_measured():
-    """30 fixed-seed scenes 0-1.5 m apart: 22 failed before the joint fit, 8 after (the
-    rest: pairs the first pass leaves without a velocity or finds as one target)."""
+    """30 fixed-seed scenes 0-1.5 m apart: 22 failed before the joint fit, 7 after (the
+    rest: pairs the first pass finds as one target, beats that coincide on both ramps)."""
     mod = _bench()
     failed = mod.run_bin(0, 30, seed=0)
     assert len(failed) <= 9, failed

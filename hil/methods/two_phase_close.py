@@ -38,6 +38,7 @@ CLOSE_BINS = 4.0  # beats this close (FFT bins, either direction) are fitted joi
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its derivative fit anything)
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
+_ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less are one target
 
 
 def _debug(*args: Any) -> None:
@@ -133,6 +134,32 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
     return out
 
 
+def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, float]) -> list | None:
+    """Two targets from one up beat at ``pos`` (bins): its two tones, their velocities
+    from the separated snapshots, their down beats where those velocities put them; then
+    the pair refit. None if the tones share one direction (one target)."""
+    fit = _fit_side(plan, up, [pos - 0.5, pos + 0.5], [0.0, 0.0], 1.0)
+    if fit is None:
+        return None
+    moved, alpha, sines = fit
+    if abs(sines[0][0] - sines[1][0]) < _ONE_DIRECTION:
+        return None
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    firsts = []
+    for i in (0, 1):
+        v = plan.velocity(*sines[i], window)
+        predicted = moved[i] - 2.0 * v * to_bins
+        level = float(np.mean(np.abs(alpha[i]) ** 2))
+        down = plan._other_position(dn, predicted, level)
+        down = predicted if down is None else down
+        firsts.append(((0.5 * (moved[i] + down) * plan.bin_m, v, float("nan"), 0.0), (moved[i], down)))
+    new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
+    if new is None:
+        return None
+    again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2)
+    return again if again is not None else new
+
+
 def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
                    velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """Refit pairs of first-pass targets whose beats are close (module docstring).
@@ -140,7 +167,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
     ``rows`` are (range, velocity, azimuth, power) tuples, ``used`` their (up, down) beat
     positions; returns both lists with refitted pairs replaced and leftovers dropped.
     """
-    if dn is None or len(rows) < 2:
+    if dn is None or not rows:
         return rows, used
     w = plan.waveform
     cand = [i for i, (row, pos) in enumerate(zip(rows, used)) if np.isfinite(row[1]) and None not in pos]
@@ -171,6 +198,23 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         taken.update((i, k))
         (rows[i], used[i]), (rows[k], used[k]) = new
         refitted += [rows[i][0], rows[k][0]]
+    # a velocity-less row (its cell's pairing ambiguous): two targets in one up beat, split it
+    for n in range(len(rows)):
+        row, pos = rows[n], used[n]
+        if n in taken or np.isfinite(row[1]) or pos[0] is None or any(
+                abs(row[0] - r) <= _LEFTOVER_M for r in refitted):
+            continue
+        window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(row[0])
+        if window is None:
+            continue  # no velocity prior at this dt (variable dt): NaN by design
+        new = _split_beat(plan, up, dn, pos[0], window)
+        if new is None or any(plan._duplicate(r, [x for x in rows if np.isfinite(x[1])]) for r, _ in new):
+            continue
+        (rows[n], used[n]) = new[0]
+        rows.append(new[1][0])
+        used.append(new[1][1])
+        taken.update((n, len(rows) - 1))
+        refitted += [new[0][0][0], new[1][0][0]]
     if not refitted:
         return rows, used
     keep = [n for n, row in enumerate(rows)
