@@ -11,8 +11,8 @@ least-squares amplitudes for given positions are
 
 (``D`` is the windowed DTFT the single-target processing uses, so for one tone the fit
 reduces to it), and the positions maximise the explained power ``sum_j d_j^H G_j^-1 d_j``.
-They are found by a grid search of common offsets of both positions followed by a finer
-one. The fitted ``alpha`` are each tone's per-ramp amplitudes with the other removed: the
+They are found by a grid search of common offsets of both positions followed by finer
+ones and a parabolic vertex. The fitted ``alpha`` are each tone's per-ramp amplitudes with the other removed: the
 clean array snapshots of two targets whose beats merge (US 7,928,897 B2, 5th embodiment).
 """
 from __future__ import annotations
@@ -53,21 +53,25 @@ def window_kernel(window: np.ndarray, offsets: ArrayLike, *, n_fft: int, sign: f
     v = np.asarray(offsets, dtype=np.float64)
     n = window.size
     centred = np.arange(n) - n / 2.0
-    return np.exp(-2j * np.pi * np.multiply.outer(sign * v / n_fft, centred)) @ window
+    return np.einsum("...n,n->...", np.exp(-2j * np.pi * np.multiply.outer(sign * v / n_fft, centred)), window)
+
+
+def _cis(cycles: np.ndarray) -> np.ndarray:
+    """``exp(-i 2 pi cycles)`` (whole cycles removed first). Double precision: in single
+    precision the fit's explained power is too coarse at its finest grid (measured: 12
+    instead of 7 of 30 close pairs failed in bench/close_targets_000.py)."""
+    return np.exp(-2j * np.pi * (cycles - np.rint(cycles)))
 
 
 def _shifts(offsets: np.ndarray, n: int, n_fft: int, sign: float) -> np.ndarray:
     """``exp(-i 2 pi s o (n - N/2) / n_fft)`` for each offset ``o``: shape (N, n_offsets)."""
-    centred = np.arange(n) - n / 2.0
-    return np.exp(-2j * np.pi * np.multiply.outer(centred, sign * offsets / n_fft))
+    return _cis(np.multiply.outer(np.arange(n) - n / 2.0, sign * offsets / n_fft))
 
 
 def _demodulated(rows: np.ndarray, positions: np.ndarray, n_fft: int, sign: float) -> np.ndarray:
     """Each row ``j`` times ``exp(-i 2 pi s p_j (n - N/2) / n_fft)``."""
     n = rows.shape[-1]
-    cycles = np.multiply.outer(sign * positions / n_fft, np.arange(n) - n / 2.0)
-    cycles -= np.round(cycles)
-    return rows * np.exp(-2j * np.pi * cycles)
+    return rows * _cis(np.multiply.outer(sign * positions / n_fft, np.arange(n) - n / 2.0))
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -104,7 +108,19 @@ def _search(windowed, window, pa, pb, offsets, n_fft, sign, min_split):
     split = order * (np.mean(pb - pa) + offsets[None, :] - offsets[:, None])
     power[split < min_split] = -np.inf
     ia, ib = np.unravel_index(int(np.argmax(power)), power.shape)
-    return float(offsets[ia]), float(offsets[ib]), float(power[ia, ib])
+    return (float(offsets[ia] + step * _vertex(power[:, ib], ia)), float(offsets[ib] + step * _vertex(power[ia], ib)),
+            float(power[ia, ib]))
+
+
+def _vertex(values: np.ndarray, k: int) -> float:
+    """Parabolic vertex offset (grid steps, within +-0.5) of ``values`` around its maximum ``k``."""
+    if not 0 < k < values.size - 1:
+        return 0.0
+    a, b, c = values[k - 1], values[k], values[k + 1]
+    curv = a - 2.0 * b + c
+    if not (np.isfinite(curv) and curv < 0):
+        return 0.0
+    return float(min(max(0.5 * (a - c) / curv, -0.5), 0.5))
 
 
 def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: ArrayLike, *, n_fft: int,
@@ -139,7 +155,7 @@ def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: A
     oa, ob, _ = _search(windowed, window, pa, pb, coarse, n_fft, sign, min_split)
     pa, pb = pa + oa, pb + ob
     step = coarse[1] - coarse[0]
-    for _ in range(3):  # to 0.02, 0.004, 0.0008 bin: leakage left by a position error ~ W'(dp) * error
+    for _ in range(2):  # to 0.04, 0.008 bin and a parabola: leakage left ~ W'(dp) * position error
         oa, ob, _ = _search(windowed, window, pa, pb, np.linspace(-step, step, 11), n_fft, sign, min_split)
         pa, pb = pa + oa, pb + ob
         step /= 5.0
