@@ -139,8 +139,10 @@ def velocity_resolution_mps(cfg: BenchConfig) -> float | None:
 
 
 def frame_duration_s(cfg: BenchConfig) -> float:
-    """Duration of one frame ``n_ticks / fs``, s."""
-    return _plan(cfg).n_ticks / cfg.timing.sample_rate_hz
+    """Duration of one frame ``n_ticks / fs``, s (with several tables preloaded for
+    per-frame selection, the longest: every table is padded to it, hil.table_select)."""
+    variants, _ = cfg.waveform.table_variants()
+    return max(w.tick_plan().n_ticks for w in variants) / cfg.timing.sample_rate_hz
 
 
 def frame_period_s(cfg: BenchConfig) -> float:

@@ -137,3 +137,24 @@ def test_table_delta_ticks_must_include_the_first_dt():
         config(tables=[250, 1000])
     with pytest.raises(ConfigError, match="table_delta_ticks.*increasing"):
         config(tables=[50, 50])
+
+
+def test_a_board_replugged_mid_run_gets_every_table_again_and_the_run_resumes_on_the_base(tmp_path):
+    """The ADC board unplugged after 5 frames (on table 2 by then): reconnect uploads all
+    three tables again, the re-armed run starts on table 0 and is switched again."""
+    d = tomllib.loads(EXAMPLE.read_text())
+    d["mock"].update(realtime=False, process="inline", noise_rms=0.01, seed=3,
+                     faults={"adc": {"unplug_after_frames": 5, "replug_after_s": 0.3}})
+    d["bench"].update(stall_timeout_s=0.3, reconnect_s=10.0)
+    cfg = load_config_text(tomli_w.dumps(d), source="<two_phase_variable replug>")
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(14, out_path=tmp_path / "r.h5")
+        committed = sorted(bench.mock.adc.tables.committed)
+    assert result.ok, result.error
+    assert result.reconnects == 1 and committed == [0, 1, 2]
+    with open_recording(tmp_path / "r.h5") as rec:
+        tables = [int(t) for t, ok in zip(rec.table, rec.valid) if ok]
+    assert tables[0] == 0 and tables[-1] == 2
+    # after the outage the run starts again on the base table, then goes back to table 2
+    resumed = tables[tables.index(2):]
+    assert 0 in resumed and resumed[-1] == 2, tables
