@@ -39,6 +39,7 @@ MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its 
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
 _ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less are one target
+_MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
 
 
 def _debug(*args: Any) -> None:
@@ -156,6 +157,15 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
     new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
     if new is None:
         return None
+    return _again(plan, up, dn, new, (float("nan"), float("nan")), window)
+
+
+def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float]) -> list:
+    """Refit once more from the refitted velocities if they moved by more than
+    ``_MIGRATION_MPS`` (the range migration the fit followed was off by that)."""
+    moved = [abs(row[1] - v) for (row, _), v in zip(new, before)]
+    if all(m <= _MIGRATION_MPS for m in moved):  # NaN (no first-pass velocity) compares False
+        return new
     again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2)
     return again if again is not None else new
 
@@ -191,10 +201,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         new = _refit_pair(plan, up, dn, (rows[i], used[i]), (rows[k], used[k]), window)
         if new is None:
             continue
-        # once more from the refitted velocities and positions: the range migration followed
-        # in the fit was the first pass's, off by the bias being removed
-        again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2)
-        new = again if again is not None else new
+        new = _again(plan, up, dn, new, (rows[i][1], rows[k][1]), window)
         taken.update((i, k))
         (rows[i], used[i]), (rows[k], used[k]) = new
         refitted += [rows[i][0], rows[k][0]]

@@ -75,41 +75,58 @@ def _demodulated(rows: np.ndarray, positions: np.ndarray, n_fft: int, sign: floa
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` without BLAS (numpy's own einsum loop): OpenBLAS threads even these small
-    complex products, and on a loaded 2-core host its threads made this fit 6-10 times
-    slower (measured: 317 vs 53 ms per frame of two close targets)."""
-    return np.einsum("jn,ng->jg", a, b)
+    """``a @ b`` as a batch of small products (rows in blocks): OpenBLAS threads complex
+    products above ~2.6e5 multiply-adds, and on the loaded 2-core host its threads made
+    this fit 6-10 times slower (317 vs 53 ms per frame of two close targets); numpy's
+    einsum loop, the other way round, was 5 times slower than BLAS on one thread."""
+    rows = max(1, 60_000 // max(1, a.shape[1] * b.shape[1]))
+    j = a.shape[0]
+    blocks = -(-j // rows)
+    padded = np.zeros((blocks * rows, a.shape[1]), dtype=a.dtype)
+    padded[:j] = a
+    return np.matmul(padded.reshape(blocks, rows, a.shape[1]), b).reshape(blocks * rows, b.shape[1])[:j]
 
 
-def _search(windowed, window, pa, pb, offsets, n_fft, sign, min_split):
-    """Best (offset_a, offset_b, explained power) over the grid ``offsets`` for both tones.
+class _Demodulated:
+    """The ramps demodulated once by each tone's starting positions, and the window by
+    their difference: ``D_j(p0_j + o)`` and ``W(dp0_j + o)`` for any common offset ``o``
+    are then one product with the shared offset phases (no per-stage exponentials)."""
 
-    ``D_j(p_j + o)`` for all ramps and offsets is one matrix product of the ramps, each
-    demodulated by its own position, with the shared offset phases (likewise ``W``).
-    """
-    g, n = offsets.size, windowed.shape[-1]
-    shifts = _shifts(offsets, n, n_fft, sign)
-    da = _matmul(_demodulated(windowed, pa, n_fft, sign), shifts).T  # (g, J)
-    db = _matmul(_demodulated(windowed, pb, n_fft, sign), shifts).T
+    def __init__(self, windowed, window, pa, pb, n_fft, sign):
+        self.n, self.n_fft, self.sign = windowed.shape[-1], n_fft, sign
+        self.a = _demodulated(windowed, pa, n_fft, sign)
+        self.b = _demodulated(windowed, pb, n_fft, sign)
+        self.w = _demodulated(np.broadcast_to(window, windowed.shape), pb - pa, n_fft, sign)
+        self.split0 = float(np.mean(pb - pa))
+
+    def shifts(self, offsets):
+        return _shifts(offsets, self.n, self.n_fft, self.sign)
+
+
+def _search(dm: _Demodulated, at_a: float, at_b: float, offsets, min_split):
+    """Best (offset_a, offset_b, explained power) of both tones around their current
+    offsets ``at_a``, ``at_b`` (from the starting positions) over the grid ``offsets``."""
+    g = offsets.size
+    da = _matmul(dm.a, dm.shifts(at_a + offsets)).T  # (g, J)
+    db = _matmul(dm.b, dm.shifts(at_b + offsets)).T
     step = offsets[1] - offsets[0]
     diffs = (np.arange(2 * g - 1) - (g - 1)) * step  # offset_b - offset_a
-    base = _demodulated(np.broadcast_to(window, windowed.shape), pb - pa, n_fft, sign)
-    k = _matmul(base, _shifts(diffs, n, n_fft, sign)).T  # (2g-1, J): W(pb - pa + diff)
+    k = _matmul(dm.w, dm.shifts(at_b - at_a + diffs)).T  # (2g-1, J): W(pb - pa + diff)
     idx = np.arange(g)[None, :] - np.arange(g)[:, None] + g - 1  # [ia, ib] -> diff index
     kk = k[idx]  # (g, g, J)
     det = np.maximum(1.0 - np.abs(kk) ** 2, 1e-12)
     pa2, pb2 = np.abs(da) ** 2, np.abs(db) ** 2
     cross = (kk * np.conj(da)[:, None, :] * db[None, :, :]).real
     power = ((pa2[:, None, :] + pb2[None, :, :] - 2.0 * cross) / det).sum(axis=-1)
-    # two nearly equal tones explain any one tone's neighbourhood (a tone and its derivative):
-    # keep them at least min_split apart
-    # apart, and in their order: tone a stays the one it was (its target's migration)
-    order = 1.0 if np.mean(pb - pa) >= 0 else -1.0
-    split = order * (np.mean(pb - pa) + offsets[None, :] - offsets[:, None])
+    # two nearly equal tones explain any one tone's neighbourhood (a tone and its
+    # derivative): keep them min_split apart, and in their order (tone a stays the one it
+    # was, with its target's migration)
+    order = 1.0 if dm.split0 >= 0 else -1.0
+    split = order * (dm.split0 + (at_b + offsets[None, :]) - (at_a + offsets[:, None]))
     power[split < min_split] = -np.inf
     ia, ib = np.unravel_index(int(np.argmax(power)), power.shape)
-    return (float(offsets[ia] + step * _vertex(power[:, ib], ia)), float(offsets[ib] + step * _vertex(power[ia], ib)),
-            float(power[ia, ib]))
+    return (at_a + float(offsets[ia] + step * _vertex(power[:, ib], ia)),
+            at_b + float(offsets[ib] + step * _vertex(power[ia], ib)), float(power[ia, ib]))
 
 
 def _vertex(values: np.ndarray, k: int) -> float:
@@ -151,14 +168,14 @@ def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: A
     (pa, pb, alpha) : positions per ramp (J,) each, and amplitudes (2, J)
     """
     pa, pb = np.asarray(pa, dtype=np.float64), np.asarray(pb, dtype=np.float64)
+    dm = _Demodulated(windowed, window, pa, pb, n_fft, sign)
     coarse = np.linspace(-reach, reach, 2 * max(1, int(round(5 * reach))) + 1)  # 0.2-bin steps
-    oa, ob, _ = _search(windowed, window, pa, pb, coarse, n_fft, sign, min_split)
-    pa, pb = pa + oa, pb + ob
+    oa, ob, _ = _search(dm, 0.0, 0.0, coarse, min_split)
     step = coarse[1] - coarse[0]
     for _ in range(2):  # to 0.04, 0.008 bin and a parabola: leakage left ~ W'(dp) * position error
-        oa, ob, _ = _search(windowed, window, pa, pb, np.linspace(-step, step, 11), n_fft, sign, min_split)
-        pa, pb = pa + oa, pb + ob
+        oa, ob, _ = _search(dm, oa, ob, np.linspace(-step, step, 11), min_split)
         step /= 5.0
+    pa, pb = pa + oa, pb + ob
     d = windowed_dtft(windowed, np.stack([pa, pb]), n_fft=n_fft, sign=sign)  # (2, J)
     k = window_kernel(window, pb - pa, n_fft=n_fft, sign=sign)  # (J,)
     det = 1.0 - np.abs(k) ** 2
