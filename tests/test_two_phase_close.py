@@ -54,3 +54,25 @@ def test_random_pairs_within_1p5m_mostly_measured():
     mod = _bench()
     failed = mod.run_bin(0, 30, seed=0)
     assert len(failed) <= 9, failed
+
+
+@pytest.mark.parametrize("noise", [1e-3, 0.02])
+def test_single_targets_are_never_split(noise):
+    """Guard on the split of velocity-less rows: 15 random single targets (amplitude
+    0.05-0.1; at noise 0.02 the per-sample SNR is 5-11 dB) give one row each, within
+    0.3 m, 0.5 km/h and 1.0 deg (the bound's 3 sigma at the lowest SNR is ~0.9 deg)."""
+    from mocks.rf import ArrayGeometry, PointTarget, RfWorld
+
+    mod = _bench()
+    mod.run_scene(2, 0)  # builds the shared setup
+    s = mod._SETUP
+    for i in range(15):
+        rng = np.random.default_rng([7, i])
+        r, v, az, amp = rng.uniform(8, 75), rng.uniform(-35, 95) / 3.6, rng.uniform(-18, 18), rng.uniform(0.05, 0.1)
+        world = RfWorld(targets=[PointTarget(r, v, az, amp)], array=ArrayGeometry(s.positions), vco=s.vco,
+                        noise_rms=noise, adc_bits=12, seed=100 + i)
+        rows = s.plan.process(world.synthesize_frame(s.tables, 0.0).iq, i)
+        assert rows.size == 1, (i, rows)
+        assert rows["range_m"][0] == pytest.approx(r + v * s.t_mid, abs=0.3)
+        assert rows["velocity_mps"][0] == pytest.approx(v, abs=0.5 / 3.6)
+        assert rows["azimuth_deg"][0] == pytest.approx(az, abs=1.0)

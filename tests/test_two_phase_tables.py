@@ -158,3 +158,17 @@ def test_a_board_replugged_mid_run_gets_every_table_again_and_the_run_resumes_on
     # after the outage the run starts again on the base table, then goes back to table 2
     resumed = tables[tables.index(2):]
     assert 0 in resumed and resumed[-1] == 2, tables
+
+
+def test_assembled_frames_carry_the_table_their_blocks_name():
+    from drivers.stream_assembly import FrameAssembler
+    from firmware_protocol.messages import SampleFormat, StreamBlock, StreamStatus
+
+    def block(counter, frame, table):
+        return StreamBlock(sample_format=int(SampleFormat.CI16), status=int(StreamStatus.FRAME_START | StreamStatus.FRAME_END),
+                           sample_count=4, block_counter=counter, first_sample_index=4 * frame, frame_index=frame,
+                           samples=bytes(16), table_id=table)
+
+    asm = FrameAssembler(4, 4)
+    out = asm.add(block(0, 0, 0)) + asm.add(block(1, 1, 2)) + asm.add(block(3, 3, 1))  # block 2 (frame 2) lost
+    assert [(f.index, f.table, f.valid) for f in out] == [(0, 0, True), (1, 2, True), (2, -1, False), (3, 1, True)]

@@ -39,6 +39,7 @@ MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its 
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
 _ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less are one target
+_WEAK_TONE = 0.03  # a second tone weaker than this (power ratio, Capon's peak floor) is noise
 _MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
 
 
@@ -143,8 +144,9 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
     if fit is None:
         return None
     moved, alpha, sines = fit
-    if abs(sines[0][0] - sines[1][0]) < _ONE_DIRECTION:
-        return None
+    power = np.mean(np.abs(alpha) ** 2, axis=1)
+    if abs(sines[0][0] - sines[1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+        return None  # one target (two halves of it, or it and noise)
     to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
     firsts = []
     for i in (0, 1):
