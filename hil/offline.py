@@ -59,9 +59,11 @@ __all__ = [
 _CSV_FIELDS = ("frame", "range_m", "velocity_mps", "azimuth_deg", "power_db")
 
 
-def schedule_of(rec: Recording) -> Schedule:
-    """The :class:`Schedule` a recording was acquired with."""
-    s = rec.schedule
+def schedule_of(rec: Recording, table: int | None = None) -> Schedule:
+    """The :class:`Schedule` a recording was acquired with; with ``table``, that preloaded
+    table's (``tables/<table>``; the recording's ``schedule`` if it preloaded only one)."""
+    recorded = rec.table_schedules if table is not None else []
+    s = recorded[int(table)] if recorded and 0 <= int(table) < len(recorded) else rec.schedule
     return Schedule.from_tables(
         s.ticks, s.labels, tick_period_s=s.attrs["tick_period_s"], gate_delay_s=s.attrs["gate_delay_s"],
         waveform=s.attrs.get("waveform", {}),

@@ -67,7 +67,7 @@ def _title(rec: Recording, what: str, frame: int | None = None) -> str:
 def reprocess(rec: Recording, frame: int):
     """Run the recording's own processing settings on one recorded frame; returns the plan."""
     options = load_config_text(rec.config_toml, source=str(rec.path)).processing.plan_options()
-    plan = processing_plan(schedule_of(rec), **options)
+    plan = processing_plan(schedule_of(rec, int(rec.table[frame])), **options)  # the frame's own table
     plan.process(np.asarray(rec.iq[frame]), frame % rec.n_frames)
     return plan
 
