@@ -75,6 +75,9 @@ def test_tracked_targets_switch_tables_on_the_boards_and_gain_velocity_resolutio
         assert dts == [50, 250, 1000]
     again = reprocess_recording(out)
     assert again.matches_recorded  # each frame with the table it was played from
+    from hil.recording.summary import summarize
+
+    assert f"Tables: 3 preloaded, frames per table [{first}, 0, {10 - first}]" in summarize(out)
 
 
 def test_reprocessing_with_one_schedule_for_every_frame_differs(tmp_path):

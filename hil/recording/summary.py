@@ -97,6 +97,7 @@ def summarize(path: str | os.PathLike[str]) -> str:
             f"{rec.positions_m.size} elements, labels {sorted(schedule.labels)}",
             f"Frames: {rec.n_frames} committed, {int(np.count_nonzero(~rec.valid))} invalid, "
             f"{int(np.sum(rec.dropped_samples))} dropped samples ({_status_counts(rec.status)})",
+            *_tables(rec),
             f"Targets: {rec.targets.size} rows",
             "Fault events: " + event_counts((e["board"].decode(), e["kind"].decode()) for e in rec.events),
             *(f"  {e['board'].decode()} link: {e['detail'].decode()}" for e in rec.events if e["kind"] == b"link_counts"),
@@ -111,6 +112,15 @@ def summarize(path: str | os.PathLike[str]) -> str:
             lines.append("Closed cleanly: no (writer killed or still running)")
         lines.extend(_outputs(session.get("outputs", "")))
     return "\n".join(lines)
+
+
+def _tables(rec) -> list[str]:
+    """Frames per preloaded table, when the session chose one per frame."""
+    recorded = rec.table_schedules
+    if not recorded:
+        return []
+    counts = np.bincount(np.asarray(rec.table, dtype=np.int64)[np.asarray(rec.table) >= 0], minlength=len(recorded))
+    return [f"Tables: {len(recorded)} preloaded, frames per table {[int(c) for c in counts]}"]
 
 
 def _outputs(text: str) -> list[str]:
