@@ -49,11 +49,11 @@ def test_random_pairs_1p5_to_3m_apart_are_all_measured():
 
 
 def test_random_pairs_within_1p5m_mostly_measured():
-    """30 fixed-seed scenes 0-1.5 m apart: 22 failed before the joint fit, 7 after (the
-    rest: pairs the first pass finds as one target, beats that coincide on both ramps)."""
+    """30 fixed-seed scenes 0-1.5 m apart: 22 failed before the joint fit, 6 after (the
+    rest: pairs the first pass finds as one target, residual azimuth errors of 0.5-2 deg)."""
     mod = _bench()
     failed = mod.run_bin(0, 30, seed=0)
-    assert len(failed) <= 9, failed
+    assert len(failed) <= 8, failed
 
 
 @pytest.mark.parametrize("noise", [1e-3, 0.02])
@@ -76,3 +76,50 @@ def test_single_targets_are_never_split(noise):
         assert rows["range_m"][0] == pytest.approx(r + v * s.t_mid, abs=0.3)
         assert rows["velocity_mps"][0] == pytest.approx(v, abs=0.5 / 3.6)
         assert rows["azimuth_deg"][0] == pytest.approx(az, abs=1.0)
+
+
+@pytest.mark.parametrize("coherent", [False, True])
+def test_two_plane_waves_from_a_covariance(coherent):
+    """Closed form: two plane waves 0.12 apart in sine on the seed's array (a beamwidth
+    is 0.137), 12 snapshots, noise 1e-3: both sines to 1e-3, incoherent or coherent."""
+    from hil.constants import C
+    from hil.processing.angle import mode_vectors, two_source_fit
+
+    lam = C / 76.5e9
+    x = np.arange(5) * 1.46 * lam
+    rng = np.random.default_rng(1)
+    a = mode_vectors([0.05, 0.17], x, lam).T
+    s = rng.normal(size=(2, 12)) + 1j * rng.normal(size=(2, 12))
+    if coherent:
+        s[1] = 0.7 * s[0]
+    snaps = a @ s + 1e-3 * (rng.normal(size=(5, 12)) + 1j * rng.normal(size=(5, 12)))
+    cov = snaps @ snaps.conj().T / 12
+    u, power = two_source_fit(cov, np.linspace(-0.342, 0.342, 128), positions_m=x, wavelength_m=lam,
+                              min_separation=0.03)
+    np.testing.assert_allclose(u, [0.05, 0.17], atol=1e-3)
+    np.testing.assert_allclose(power, np.mean(np.abs(s) ** 2, axis=1), rtol=0.05)
+
+
+SAME_CELL = {
+    "same-range-same-velocity": [(40.0, 10.0, -8.0, 0.08), (40.05, 10.0, 9.0, 0.07)],
+    "same-range-0.1mps": [(25.0, -5.0, 12.0, 0.08), (25.0, -5.1, -3.0, 0.06)],
+    "0.1m-0.2mps": [(60.0, 20.0, 0.0, 0.08), (60.1, 20.2, 14.0, 0.08)],
+}
+
+
+@pytest.mark.parametrize("scene", SAME_CELL)
+def test_targets_at_one_range_and_velocity_are_split_in_angle(scene):
+    """Beats that coincide on both ramp directions (cars side by side): the first pass
+    reports two velocity-less rows (each cell ambiguous); two plane waves fitted to each
+    phase's covariance give both targets (0.3 m, 0.5 km/h, 0.5 deg)."""
+    from mocks.rf import ArrayGeometry, PointTarget, RfWorld
+
+    mod = _bench()
+    mod.run_scene(2, 0)
+    s = mod._SETUP
+    targets = SAME_CELL[scene]
+    world = RfWorld(targets=[PointTarget(*t) for t in targets], array=ArrayGeometry(s.positions), vco=s.vco,
+                    noise_rms=1e-3, adc_bits=12, seed=5)
+    rows = s.plan.process(world.synthesize_frame(s.tables, 0.0).iq, 0)
+    failed, errs = mod.evaluate(rows, targets, s.t_mid)
+    assert not failed, (rows, errs)

@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from hil.processing import angle
 from hil.processing.tones import fit_two_tones
 
 __all__ = ["separate_close", "CLOSE_BINS"]
@@ -38,8 +39,12 @@ CLOSE_BINS = 4.0  # beats this close (FFT bins, either direction) are fitted joi
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its derivative fit anything)
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
+_LEFTOVER_BINS = 1.5  # ... or with a beat this close to a refitted target's (the first pass's merged beat)
 _ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less are one target
 _WEAK_TONE = 0.03  # a second tone weaker than this (power ratio, Capon's peak floor) is noise
+COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, split in angle
+_MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
+_SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
 _MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
 
 
@@ -72,6 +77,38 @@ def _fit_side(plan: Any, side: Any, pos: list[float], vel: list[float], reach: f
         _debug("no sines", side.sign, pos, moved)
         return None
     return moved, alpha, sines
+
+
+def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: float,
+                 window: tuple[float, float]) -> list | None:
+    """Two targets in one beat on both ramp directions (same range and velocity): two plane
+    waves fitted to each phase's covariance (:func:`hil.processing.angle.two_source_fit`),
+    paired across the phases by level within Eq. 18's window."""
+    m_up = plan._snapshots(up.windowed, pos_up, up.sign, up.times, v)
+    m_dn = plan._snapshots(dn.windowed, pos_dn, dn.sign, dn.times, v)
+    found = []
+    for p in (1, 2):
+        x = np.vstack([plan._per_phase(m_up, up.phases, p), plan._per_phase(m_dn, dn.phases, p)]).astype(np.complex128)
+        cov = x.T @ x.conj() / x.shape[0]
+        u, power = angle.two_source_fit(cov, plan.grid, positions_m=plan.calc_positions_m,
+                                        wavelength_m=plan.wavelength_m, min_separation=_MIN_ANGLE_SPLIT)
+        found.append((plan._to_real(plan._fold(u)), power))
+    (u1, p1), (u2, p2) = found
+    if min(p1.min() / p1.max(), p2.min() / p2.max()) < _WEAK_TONE:
+        return None
+    w = plan.waveform
+    pairs = angle.pair_peaks(u1, p1, np.ones(2), u2, p2, np.ones(2), spacing_m=w.element_spacing_m,
+                             delta_t_s=plan.delta_t_s, wavelength_m=plan.wavelength_m, v_min_mps=window[0],
+                             v_max_mps=window[1])
+    if len(pairs) != 2:
+        return None
+    out = []
+    for i, j in pairs:
+        vel = plan.velocity(float(u1[i]), float(u2[j]), window)
+        row = (0.5 * (pos_up + pos_dn) * plan.bin_m, vel, plan.true_azimuth_deg(float(u1[i]), vel),
+               10.0 * np.log10(max(float(p1[i]), 1e-30)))
+        out.append((row, (pos_up, pos_dn)))
+    return out
 
 
 def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[float, float], *,
@@ -116,6 +153,12 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
             out.append((row, pos))
         return out
     (pu, au, su), (pd, ad, sd) = fits
+    if max(abs(pu[0] - pu[1]), abs(pd[0] - pd[1])) < COINCIDENT_BINS:
+        # the fit found no real split on either direction: one beat, two directions
+        merged = _angle_split(plan, up, dn, 0.5 * (given[0][0] + given[0][1]), 0.5 * (given[1][0] + given[1][1]),
+                              0.5 * (vel[0] + vel[1]), window)
+        if merged is not None:
+            return merged
     vu = [plan.velocity(u1, u2, window) for u1, u2 in su]
     vd = [plan.velocity(u1, u2, window) for u1, u2 in sd]
 
@@ -224,8 +267,37 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         used.append(new[1][1])
         taken.update((n, len(rows) - 1))
         refitted += [new[0][0][0], new[1][0][0]]
+    # an up beat and a down beat both without a velocity, as far apart as a velocity of the
+    # window makes them: two targets at one range and velocity, split in angle
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    ups = [n for n in range(len(rows)) if n not in taken and np.isnan(rows[n][1]) and used[n][1] is None]
+    dns = [n for n in range(len(rows)) if n not in taken and np.isnan(rows[n][1]) and used[n][0] is None]
+    for n in ups:
+        for k in dns:
+            if k in taken:
+                continue
+            v = (used[n][0] - used[k][1]) / (2.0 * to_bins)
+            window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(rows[n][0])
+            if window is None or not window[0] <= v <= window[1]:
+                continue
+            new = _angle_split(plan, up, dn, used[n][0], used[k][1], v, window)
+            if new is None or any(abs(row[1] - v) > _SAME_VELOCITY_MPS for row, _ in new):
+                continue
+            (rows[n], used[n]), (rows[k], used[k]) = new
+            taken.update((n, k))
+            refitted += [rows[n][0], rows[k][0]]
+            break
     if not refitted:
         return rows, used
-    keep = [n for n, row in enumerate(rows)
-            if n in taken or np.isfinite(row[1]) or min(abs(row[0] - r) for r in refitted) > _LEFTOVER_M]
+    beats = [used[n] for n in taken]
+
+    def leftover(n: int) -> bool:  # a velocity-less row at a refitted target's range or beat
+        if n in taken or np.isfinite(rows[n][1]):
+            return False
+        if min(abs(rows[n][0] - r) for r in refitted) <= _LEFTOVER_M:
+            return True
+        return any(mine is not None and theirs is not None and abs(mine - theirs) < _LEFTOVER_BINS
+                   for b in beats for mine, theirs in zip(used[n], b))
+
+    keep = [n for n in range(len(rows)) if not leftover(n)]
     return [rows[n] for n in keep], [used[n] for n in keep]

@@ -380,3 +380,55 @@ def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLik
         c = np.sort(cost[i][ok[i]])
         ambiguous |= bool(c.size >= 2 and c[1] - c[0] < ambiguity_db)
     return pairs, ambiguous
+
+
+def two_source_fit(cov: np.ndarray, u_grid: ArrayLike, *, positions_m: ArrayLike, wavelength_m: float,
+                   min_separation: float, zooms: int = 3, points: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """Directions and powers of two plane waves from a covariance (deterministic ML).
+
+    Maximises ``tr(P_A R)`` over pairs ``A = [a(u), a(v)]`` (``P_A`` the projection on
+    their span): with ``r_uv = a_u^H R a_v`` and ``g_uv = a_u^H a_v``,
+
+        tr(P_A R) = (M (r_uu + r_vv) - 2 Re(g_uv r_vu)) / (M^2 - |g_uv|^2)
+
+    first on the grid ``u_grid`` (pairs at least ``min_separation`` apart), then by
+    ``zooms`` local grids of ``points`` per axis, each ``(points - 1) / 2`` times finer.
+    Works for coherent sources too (no covariance rank assumption).
+
+    Returns
+    -------
+    (u, power) : numpy.ndarray, shape (2,) each
+        Sines (``u[0] < u[1]``) and least-squares powers of the two waves.
+    """
+    x = np.asarray(positions_m, dtype=np.float64)
+    m = x.size
+
+    def score(ua: np.ndarray, ub: np.ndarray) -> np.ndarray:
+        a, b = mode_vectors(ua, x, wavelength_m), mode_vectors(ub, x, wavelength_m)
+        raa = np.einsum("ui,ij,uj->u", a.conj(), cov, a).real
+        rbb = np.einsum("ui,ij,uj->u", b.conj(), cov, b).real
+        rba = b.conj() @ cov @ a.T  # (len ub, len ua): a_v^H R a_u
+        g = a.conj() @ b.T  # (len ua, len ub)
+        num = m * (raa[:, None] + rbb[None, :]) - 2.0 * (g * rba.T).real
+        den = np.maximum(m * m - np.abs(g) ** 2, 1e-9)
+        out = num / den
+        out[np.abs(ua[:, None] - ub[None, :]) < min_separation] = -np.inf
+        return out
+
+    grid = np.asarray(u_grid, dtype=np.float64)
+    s = score(grid, grid)
+    s[np.tril_indices(grid.size)] = -np.inf
+    i, j = np.unravel_index(int(np.argmax(s)), s.shape)
+    ua, ub = float(grid[i]), float(grid[j])
+    h = float(grid[1] - grid[0])
+    offsets = np.linspace(-1.0, 1.0, points)
+    for _ in range(zooms):
+        ga, gb = ua + h * offsets, ub + h * offsets
+        s = score(ga, gb)
+        i, j = np.unravel_index(int(np.argmax(s)), s.shape)
+        ua, ub = float(ga[i]), float(gb[j])
+        h = 2.0 * h / (points - 1)
+    pair = mode_vectors([ua, ub], x, wavelength_m).T  # (M, 2)
+    pinv = np.linalg.pinv(pair)
+    power = np.einsum("ij,jk,ik->i", pinv, cov, pinv.conj()).real
+    return np.array([ua, ub]), power
