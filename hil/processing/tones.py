@@ -176,8 +176,9 @@ def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: A
         oa, ob, _ = _search(dm, oa, ob, np.linspace(-step, step, 11), min_split)
         step /= 5.0
     pa, pb = pa + oa, pb + ob
-    d = windowed_dtft(windowed, np.stack([pa, pb]), n_fft=n_fft, sign=sign)  # (2, J)
-    k = window_kernel(window, pb - pa, n_fft=n_fft, sign=sign)  # (J,)
+    # D_j and W_j at the fitted positions from the demodulated ramps (no new exponentials)
+    d = np.stack([_matmul(dm.a, dm.shifts(np.array([oa])))[:, 0], _matmul(dm.b, dm.shifts(np.array([ob])))[:, 0]])
+    k = _matmul(dm.w, dm.shifts(np.array([ob - oa])))[:, 0]  # (J,)
     det = 1.0 - np.abs(k) ** 2
     alpha = np.stack([(d[0] - k * d[1]) / det, (d[1] - np.conj(k) * d[0]) / det])
     return pa, pb, alpha
