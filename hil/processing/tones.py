@@ -75,16 +75,18 @@ def _demodulated(rows: np.ndarray, positions: np.ndarray, n_fft: int, sign: floa
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` as a batch of small products (rows in blocks): OpenBLAS threads complex
-    products above ~2.6e5 multiply-adds, and on the loaded 2-core host its threads made
-    this fit 6-10 times slower (317 vs 53 ms per frame of two close targets); numpy's
-    einsum loop, the other way round, was 5 times slower than BLAS on one thread."""
-    rows = max(1, 60_000 // max(1, a.shape[1] * b.shape[1]))
-    j = a.shape[0]
-    blocks = -(-j // rows)
-    padded = np.zeros((blocks * rows, a.shape[1]), dtype=a.dtype)
-    padded[:j] = a
-    return np.matmul(padded.reshape(blocks, rows, a.shape[1]), b).reshape(blocks * rows, b.shape[1])[:j]
+    """``a @ b`` as a loop of small products (row blocks of at most 7 ramps here).
+
+    OpenBLAS threads even small complex products (measured: blocks of 21 x 256 x 11
+    multiply-adds woke its threads, 7 x 256 x 11 did not), and its threads then spin: on
+    the loaded 2-core host that made this fit 6-10 times slower and doubled the session's
+    host CPU. A batched ``matmul`` of the blocks spins too; numpy's einsum loop does not
+    thread but was 5 times slower than the blocks.
+    """
+    rows = max(1, min(30_000 // max(1, a.shape[1] * b.shape[1]), 2_000 // max(1, a.shape[1])))
+    if a.shape[0] <= rows:
+        return a @ b
+    return np.vstack([a[i:i + rows] @ b for i in range(0, a.shape[0], rows)])
 
 
 class _Demodulated:
