@@ -36,6 +36,7 @@ from hil.methods import processing_plan
 from hil.output import SessionOutputs, open_outputs
 from hil.processing import TARGET_DTYPE
 from hil.recording import RecordingWriter, provenance
+from hil.table_select import table_records, table_selection
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +91,8 @@ class SessionResult:
     latency_s: dict[str, float] = field(default_factory=dict)
     batches: int = 0  #: batches the frames came in (``frames / batches`` frames per batch on average)
     max_batch: int = 0  #: the batch cap (:func:`batch_cap`)
+    #: Per-frame table selection (several tables preloaded): frames per table, requests sent.
+    tables: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -104,6 +107,8 @@ class _Session:
         self.bench, self.writer, self.result = bench, writer, result
         self.interval, self.on_frame = interval, on_frame
         self.plan = processing_plan(bench.schedule, **bench.config.processing.plan_options())
+        # several tables on the boards: each frame is processed with its own, the next chosen per frame
+        self.selection = table_selection(bench, interval, **bench.config.processing.plan_options())
         self.timing = {"link_decode": 0.0, "processing": 0.0, "recording": 0.0, "output": 0.0}
         self.outputs: SessionOutputs | None = None
         self.started = time.monotonic()
@@ -140,13 +145,13 @@ class _Session:
         # every sample arrived) but its harmonics must not become targets.
         usable = [f.valid and not f.status & FrameStatus.CLIPPING for f in batch]
         iq = batch[0].iq[None] if n == 1 else np.stack([f.iq for f in batch])
-        targets = self._process(iq, usable, first)
+        targets = self._process(iq, usable, first, batch)
         t1 = time.thread_time()
         if self.writer is not None:
             self.writer.write_frames(
                 t0_s=[(first + k) * self.interval for k in range(n)], iq=iq, valid=[f.valid for f in batch],
                 status=[int(f.status) for f in batch], dropped_samples=[f.dropped_samples for f in batch],
-                targets=targets,
+                targets=targets, table=[f.table for f in batch],
             )
         t2 = time.thread_time()
         if self.outputs is not None:  # an invalid or clipped frame is never output
@@ -177,16 +182,28 @@ class _Session:
                 r.targets_last_frame = targets[k]
         if events:
             self.events(events)
+        if self.selection is not None:
+            # ADC_TABLE_NEXT when the choice after the batch's last frame changed: asked once the
+            # batch is recorded and counted, so a link lost here resumes after these frames.
+            self.selection.request_next()
         if self.on_frame is not None:
             for k, frame in enumerate(batch):
                 index = first + k
                 self.on_frame(frame if frame.index == index else dataclasses.replace(frame, index=index), targets[k])
 
-    def _process(self, iq: np.ndarray, usable: list[bool], first: int) -> list[np.ndarray]:
+    def _process(self, iq: np.ndarray, usable: list[bool], first: int,
+                 batch: list[AcquiredFrame]) -> list[np.ndarray]:
         """Target rows of each frame of the batch (none for unusable frames); runs of usable
-        frames go to the plan's ``process_batch`` where it has one."""
+        frames go to the plan's ``process_batch`` where it has one. With several tables on
+        the boards each frame is processed with the table it played, frame by frame (the
+        tracker behind the selection needs every frame's rows before choosing the next)."""
         n = len(usable)
         out = [_NO_TARGETS] * n
+        if self.selection is not None:
+            for k in range(n):
+                if usable[k]:
+                    out[k] = self.selection.process(iq[k], first + k, (first + k) * self.interval, batch[k].table)
+            return out
         batched = getattr(self.plan, "process_batch", None)
         k = 0
         while k < n:
@@ -292,9 +309,12 @@ def _run(bench: Any, n_frames: int, *, out_path: str | Path | None, overwrite: b
             calibration=calibration_record(bench.vf_table), overwrite=overwrite,
             compression=None if cfg.recording.compression == "none" else cfg.recording.compression,
             flush_interval_s=cfg.recording.flush_interval_s,
+            table_schedules=table_records(bench),
         )
     session = _Session(bench, writer, result, interval, on_frame)
-    result.max_batch = batch_cap(schedule.n_samples)
+    # With tables chosen per frame the host asks for the next table after every frame, as
+    # early as it can: frames come one at a time (they are long: batching would gain nothing).
+    result.max_batch = 1 if session.selection is not None else batch_cap(schedule.n_samples)
     # While the stream is quiet the session looks in every quarter interval, so no recorded
     # frame waits longer than flush_interval_s for its commit (RecordingWriter.commit_due).
     idle_s = cfg.recording.flush_interval_s / 4 if writer is not None and cfg.recording.flush_interval_s > 0 else None
@@ -306,6 +326,8 @@ def _run(bench: Any, n_frames: int, *, out_path: str | Path | None, overwrite: b
             owed = n_frames - result.frames
             try:
                 bench.arm_all(owed)
+                if session.selection is not None:
+                    session.selection.armed(bench.adc)  # the run starts with the base table
                 bench.adc.trigger(owed)
                 session.interval = bench.adc.config.frame_interval_s or interval  # what the board plays
                 for batch in bench.adc.frame_batches(owed, schedule.n_samples, timeout=stall_timeout_s,
@@ -347,6 +369,8 @@ def _finish(session: _Session) -> None:
         session.timing["link_decode"] = session.decode_s + (adc.decode_s if adc is not None else 0.0)
         result.timing_s = session.timing
         result.latency_s = latency_summary(np.asarray(session.latencies))
+        if session.selection is not None:
+            result.tables = session.selection.summary()
     finally:
         if writer is not None:
             _close_recording(writer, result)

@@ -22,7 +22,8 @@ def check_batch_iq(path: Path, n_samples: int, iq: np.ndarray, first: int) -> np
     return np.ascontiguousarray(array, dtype=np.complex64)
 
 
-def batch_columns(path: Path, n: int, first: int, t0_s, valid, status, dropped_samples) -> dict[str, np.ndarray]:
+def batch_columns(path: Path, n: int, first: int, t0_s, valid, status, dropped_samples,
+                  table=None) -> dict[str, np.ndarray]:
     """The per-frame columns of a batch in their file dtypes, checked (nothing written)."""
     def column(name: str, values, dtype, default) -> np.ndarray:
         if values is None:
@@ -47,6 +48,7 @@ def batch_columns(path: Path, n: int, first: int, t0_s, valid, status, dropped_s
         "status": np.ascontiguousarray(status_raw, dtype="<u4"),
         "dropped_samples": np.ascontiguousarray(dropped, dtype="<i8"),
         "valid": np.ascontiguousarray(column("valid", valid, bool, False), dtype=bool),
+        "table": np.ascontiguousarray(column("table", table, np.int16, 0), dtype="<i2"),
     }
 
 

@@ -37,6 +37,7 @@ _FRAME_COLUMNS = (
     ("status", "<u4"),
     ("dropped_samples", "<i8"),
     ("n_targets", "<u4"),
+    ("table", "<i2"),
 )
 
 
@@ -87,6 +88,10 @@ class RecordingWriter:
     flush_interval_s : float, default 0.0
         The longest a frame stays uncommitted (``[recording] flush_interval_s``), i.e. what
         a crash can lose; 0 commits every write (see :meth:`write_frames`).
+    table_schedules : sequence of (labels, ticks, attrs), optional
+        Every table preloaded on the boards for per-frame selection (table id = index),
+        stored as ``tables/<id>`` like ``schedule``; ``frames/table`` says which one
+        each frame played. Empty (default): the session played ``schedule`` only.
 
     Raises
     ------
@@ -111,8 +116,10 @@ class RecordingWriter:
         overwrite: bool = False,
         compression: str | None = None,
         flush_interval_s: float = 0.0,
+        table_schedules: Sequence[tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray], Mapping[str, Any]]] = (),
     ) -> None:
         self.path = Path(path)
+        self._table_schedules = list(table_schedules)
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
             raise RecordingError(f"{self.path}: n_samples must be a positive integer, got {n_samples!r}")
         if compression not in (None, "gzip", "lzf"):
@@ -181,6 +188,10 @@ class RecordingWriter:
                 cal.create_dataset(fmt.check_name(name, where=f"{where} calibration"), data=np.asarray(table))
 
         self._build_schedule(f.create_group("schedule"), labels, ticks, schedule_attrs)
+        if self._table_schedules:
+            tables = f.create_group("tables")
+            for k, (t_labels, t_ticks, t_attrs) in enumerate(self._table_schedules):
+                self._build_schedule(tables.create_group(str(k)), t_labels, t_ticks, t_attrs)
 
         positions = np.asarray(positions_m, dtype=np.float64)
         if positions.ndim != 1 or positions.size == 0 or not np.all(np.isfinite(positions)):
@@ -265,6 +276,7 @@ class RecordingWriter:
         status: int = 0,
         dropped_samples: int = 0,
         targets: np.ndarray | None = None,
+        table: int = 0,
     ) -> int:
         """Append one frame; return its index (see :meth:`write_frames`).
 
@@ -284,6 +296,9 @@ class RecordingWriter:
             1-D structured array whose fields are a subset of ``range_m``,
             ``velocity_mps``, ``azimuth_deg``, ``power_db`` (and optionally ``frame``,
             which is overwritten); absent fields are stored as NaN.
+        table : int, default 0
+            Table the boards played the frame from (``tables/<table>``; -1 = unknown,
+            no block of the frame arrived).
 
         Returns
         -------
@@ -301,7 +316,7 @@ class RecordingWriter:
             raise RecordingError(f"{self.path}: write_frame after close")
         array = check_iq(self.path, self.n_samples, iq, self.frames_written)  # (n_samples,); write_frames takes a 2-D batch
         return self.write_frames(t0_s=[t0_s], iq=array[None], valid=[valid], status=[status],
-                                 dropped_samples=[dropped_samples], targets=[targets])
+                                 dropped_samples=[dropped_samples], targets=[targets], table=[table])
 
     def write_frames(
         self,
@@ -312,12 +327,13 @@ class RecordingWriter:
         status: Sequence[int] | np.ndarray | None = None,
         dropped_samples: Sequence[int] | np.ndarray | None = None,
         targets: Sequence[np.ndarray | None] | None = None,
+        table: Sequence[int] | np.ndarray | None = None,
     ) -> int:
         """Append a batch of consecutive frames, one HDF5 write per dataset; return the first index.
 
         The batch's data (phase 1) is written at once; its commit (flush, then the
         ``frames/valid`` marker, flushed) happens when the oldest uncommitted frame has
-        waited ``0.75 * flush_interval_s``, at once with ``flush_interval_s = 0``, else at
+        waited ``0.5 * flush_interval_s``, at once with ``flush_interval_s = 0``, else at
         a later write, :meth:`commit_due`, :meth:`commit` or close (docs/recording-format.md,
         "Write order and the commit rule").
 
@@ -330,6 +346,8 @@ class RecordingWriter:
             Complex samples, shape ``(n_frames, n_samples)``.
         targets : sequence of numpy.ndarray or None, optional
             Each frame's target rows, as for :meth:`write_frame`.
+        table : sequence of int, optional
+            Each frame's table, as for :meth:`write_frame` (default 0).
 
         Raises
         ------
@@ -342,7 +360,7 @@ class RecordingWriter:
         first = self.frames_written
         rows_iq = check_batch_iq(self.path, self.n_samples, iq, first)
         n = rows_iq.shape[0]
-        columns = batch_columns(self.path, n, first, t0_s, valid, status, dropped_samples)
+        columns = batch_columns(self.path, n, first, t0_s, valid, status, dropped_samples, table)
         targets = [None] * n if targets is None else list(targets)
         if len(targets) != n:
             raise RecordingError(f"{self.path} frames {first}..: {len(targets)} target lists for {n} frames")

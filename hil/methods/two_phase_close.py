@@ -1,0 +1,303 @@
+"""Targets close in range for the ``two_phase`` kind (US 7,928,897 B2, 5th embodiment).
+
+Two targets whose beats lie within the window's main lobe on the up or the down ramps
+(``CLOSE_BINS``) leak into each other's array snapshots: every ramp's DTFT at one beat
+holds a part of the other target, with its own direction, which biases both phases'
+apparent sines and, through ``T1 / dt`` (Eq. 12), the true azimuth by degrees. Here such
+a pair found by the first pass (:meth:`TwoPhasePlan.process`) is fitted again:
+
+1. on each ramp direction, both tones are fitted jointly in every ramp
+   (:func:`hil.processing.tones.fit_two_tones`, following each target's range migration):
+   positions and per-ramp amplitudes with the other tone removed;
+2. each separated tone gives its own two phases' apparent sines (the strongest peak of
+   each phase's spectrum, refined), hence an Eq. 1 velocity;
+3. the up and down tones are associated the way that makes velocity and beat positions
+   consistent (up - down = 2 f_D / bin);
+4. each target's up and down snapshots together give the final sines, velocity, true
+   azimuth; the range is the mean of its up and down positions.
+
+A direction on which the two beats coincide (closer than ``MIN_SPLIT_BINS``) cannot be
+split by frequency; the pair is then left as the first pass found it. Rows of the first
+pass without a velocity within half a metre of a refitted target are its leftovers (a
+merged beat counted once more) and are dropped.
+"""
+from __future__ import annotations
+
+import logging
+from typing import Any, Callable
+
+import numpy as np
+
+from hil.processing import angle
+from hil.processing.tones import fit_two_tones
+
+__all__ = ["separate_close", "CLOSE_BINS"]
+
+log = logging.getLogger(__name__)
+
+CLOSE_BINS = 4.0  # beats this close (FFT bins, either direction) are fitted jointly
+MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its derivative fit anything)
+SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
+_LEFTOVER_M = 0.5
+_LEFTOVER_BINS = 1.5  # ... or with a beat this close to a refitted target's (the first pass's merged beat)
+_ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less are one target
+_WEAK_TONE = 0.03  # a second tone weaker than this (power ratio, Capon's peak floor) is noise
+COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, split in angle
+_MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
+_SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
+_MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
+
+
+def _debug(*args: Any) -> None:
+    log.debug("two_phase close targets: %s", " ".join(map(str, args)))
+
+
+def _tone_sines(plan: Any, snaps: np.ndarray, phases: np.ndarray) -> tuple[float, float] | None:
+    """Apparent sines of one separated tone: the strongest peak of each phase, refined."""
+    s1, s2 = plan._per_phase(snaps, phases, 1), plan._per_phase(snaps, phases, 2)
+    (p1, p2), _ = plan.phase_peaks(s1, s2)
+    if not p1 or not p2:
+        return None
+    u1, u2, _ = plan.refine_pair(s1, s2, p1[0].u, p2[0].u)
+    return u1, u2
+
+
+def _fit_side(plan: Any, side: Any, pos: list[float], vel: list[float], reach: float):
+    """Both tones of one ramp direction: (positions at t_ref, per-ramp amplitudes (2, J),
+    apparent sines of each) or None."""
+    mig = plan._migration_bins_per_mps_s
+    if abs(pos[0] - pos[1]) < MIN_SPLIT_BINS:  # start them apart; the fit moves them
+        pos = [pos[0] - 0.5, pos[1] + 0.5]
+    track = [p + v * mig * (side.times - plan._t_ref) for p, v in zip(pos, vel)]
+    pa, pb, alpha = fit_two_tones(side.windowed, plan._window.astype(np.float64), track[0], track[1],
+                                  n_fft=plan.n_fft, sign=side.sign, reach=reach, min_split=MIN_SPLIT_BINS)
+    moved = [float(np.mean(pa - track[0])) + pos[0], float(np.mean(pb - track[1])) + pos[1]]
+    sines = [_tone_sines(plan, alpha[i], side.phases) for i in (0, 1)]
+    if sines[0] is None or sines[1] is None:
+        _debug("no sines", side.sign, pos, moved)
+        return None
+    return moved, alpha, sines
+
+
+def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: float,
+                 window: tuple[float, float]) -> list | None:
+    """Two targets in one beat on both ramp directions (same range and velocity): two plane
+    waves fitted to each phase's covariance (:func:`hil.processing.angle.two_source_fit`),
+    paired across the phases by level within Eq. 18's window."""
+    m_up = plan._snapshots(up.windowed, pos_up, up.sign, up.times, v)
+    m_dn = plan._snapshots(dn.windowed, pos_dn, dn.sign, dn.times, v)
+    found = []
+    for p in (1, 2):
+        x = np.vstack([plan._per_phase(m_up, up.phases, p), plan._per_phase(m_dn, dn.phases, p)]).astype(np.complex128)
+        cov = x.T @ x.conj() / x.shape[0]
+        u, power = angle.two_source_fit(cov, plan.grid, positions_m=plan.calc_positions_m,
+                                        wavelength_m=plan.wavelength_m, min_separation=_MIN_ANGLE_SPLIT)
+        found.append((plan._to_real(plan._fold(u)), power))
+    (u1, p1), (u2, p2) = found
+    if min(p1.min() / p1.max(), p2.min() / p2.max()) < _WEAK_TONE:
+        return None
+    w = plan.waveform
+    pairs = angle.pair_peaks(u1, p1, np.ones(2), u2, p2, np.ones(2), spacing_m=w.element_spacing_m,
+                             delta_t_s=plan.delta_t_s, wavelength_m=plan.wavelength_m, v_min_mps=window[0],
+                             v_max_mps=window[1])
+    if len(pairs) != 2:
+        return None
+    out = []
+    for i, j in pairs:
+        vel = plan.velocity(float(u1[i]), float(u2[j]), window)
+        row = (0.5 * (pos_up + pos_dn) * plan.bin_m, vel, plan.true_azimuth_deg(float(u1[i]), vel),
+               10.0 * np.log10(max(float(p1[i]), 1e-30)))
+        out.append((row, (pos_up, pos_dn)))
+    return out
+
+
+def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[float, float], *,
+                reach: float = 1.0) -> list | None:
+    """New (row, positions) of two first-pass targets ``a``, ``b`` = (row, (pos_up, pos_dn)).
+
+    A direction on which the two beats are predicted (from the other direction's
+    positions and the velocities: up - down = 2 f_D / bin) within ``SAME_BEAT_BINS`` is
+    not split by frequency; the targets are then measured on the other direction alone.
+    """
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    vel = [a[0][1], b[0][1]]
+    given = [[a[1][k], b[1][k]] for k in (0, 1)]
+    if None in given[0] or None in given[1]:
+        return None
+    predicted = [[given[1][i] + 2.0 * vel[i] * to_bins for i in (0, 1)],
+                 [given[0][i] - 2.0 * vel[i] * to_bins for i in (0, 1)]]
+    same = [abs(predicted[k][0] - predicted[k][1]) < SAME_BEAT_BINS
+            and abs(given[k][0] - given[k][1]) < SAME_BEAT_BINS for k in (0, 1)]
+    if all(same):  # merged on both: the positions say nothing, let the fit split both
+        same = [False, False]
+    fits = []
+    for k, side in ((0, up), (1, dn)):
+        start = given[k] if abs(given[k][0] - given[k][1]) >= MIN_SPLIT_BINS else predicted[k]
+        fits.append(None if same[k] else _fit_side(plan, side, start, vel, reach))
+    if fits[0] is None and fits[1] is None:
+        _debug("neither direction splits", given, predicted)
+        return None
+    if fits[0] is None or fits[1] is None:  # one direction only: its snapshots, its beat corrected by f_D
+        k = 0 if fits[0] is not None else 1
+        moved, alpha, sines = fits[k]
+        side = (up, dn)[k]
+        out = []
+        for i in (0, 1):
+            s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
+            u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
+            v = plan.velocity(u1, u2, window)
+            shift = 2.0 * v * to_bins
+            pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
+            row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
+                   10.0 * np.log10(max(level, 1e-30)))
+            out.append((row, pos))
+        return out
+    (pu, au, su), (pd, ad, sd) = fits
+    if max(abs(pu[0] - pu[1]), abs(pd[0] - pd[1])) < COINCIDENT_BINS:
+        # the fit found no real split on either direction: one beat, two directions
+        merged = _angle_split(plan, up, dn, 0.5 * (given[0][0] + given[0][1]), 0.5 * (given[1][0] + given[1][1]),
+                              0.5 * (vel[0] + vel[1]), window)
+        if merged is not None:
+            return merged
+    vu = [plan.velocity(u1, u2, window) for u1, u2 in su]
+    vd = [plan.velocity(u1, u2, window) for u1, u2 in sd]
+
+    def mismatch(i: int, j: int) -> float:  # up tone i with down tone j
+        v = 0.5 * (vu[i] + vd[j])
+        return abs(vu[i] - vd[j]) / 0.5 + abs(pu[i] - pd[j] - 2.0 * v * to_bins)
+
+    order = (0, 1) if mismatch(0, 0) + mismatch(1, 1) <= mismatch(0, 1) + mismatch(1, 0) else (1, 0)
+    out = []
+    for i, j in zip((0, 1), order):
+        m1 = np.vstack([plan._per_phase(au[i], up.phases, 1), plan._per_phase(ad[j], dn.phases, 1)])
+        m2 = np.vstack([plan._per_phase(au[i], up.phases, 2), plan._per_phase(ad[j], dn.phases, 2)])
+        u1, u2, level = plan.refine_pair(m1, m2, *su[i])
+        v = plan.velocity(u1, u2, window)
+        row = (0.5 * (pu[i] + pd[j]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
+               10.0 * np.log10(max(level, 1e-30)))
+        out.append((row, (pu[i], pd[j])))
+    return out
+
+
+def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, float]) -> list | None:
+    """Two targets from one up beat at ``pos`` (bins): its two tones, their velocities
+    from the separated snapshots, their down beats where those velocities put them; then
+    the pair refit. None if the tones share one direction (one target)."""
+    fit = _fit_side(plan, up, [pos - 0.5, pos + 0.5], [0.0, 0.0], 1.0)
+    if fit is None:
+        return None
+    moved, alpha, sines = fit
+    power = np.mean(np.abs(alpha) ** 2, axis=1)
+    if abs(sines[0][0] - sines[1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+        return None  # one target (two halves of it, or it and noise)
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    firsts = []
+    for i in (0, 1):
+        v = plan.velocity(*sines[i], window)
+        predicted = moved[i] - 2.0 * v * to_bins
+        level = float(np.mean(np.abs(alpha[i]) ** 2))
+        down = plan._other_position(dn, predicted, level)
+        down = predicted if down is None else down
+        firsts.append(((0.5 * (moved[i] + down) * plan.bin_m, v, float("nan"), 0.0), (moved[i], down)))
+    new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
+    if new is None:
+        return None
+    return _again(plan, up, dn, new, (float("nan"), float("nan")), window)
+
+
+def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float]) -> list:
+    """Refit once more from the refitted velocities if they moved by more than
+    ``_MIGRATION_MPS`` (the range migration the fit followed was off by that)."""
+    moved = [abs(row[1] - v) for (row, _), v in zip(new, before)]
+    if all(m <= _MIGRATION_MPS for m in moved):  # NaN (no first-pass velocity) compares False
+        return new
+    again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2)
+    return again if again is not None else new
+
+
+def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
+                   velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
+    """Refit pairs of first-pass targets whose beats are close (module docstring).
+
+    ``rows`` are (range, velocity, azimuth, power) tuples, ``used`` their (up, down) beat
+    positions; returns both lists with refitted pairs replaced and leftovers dropped.
+    """
+    if dn is None or not rows:
+        return rows, used
+    w = plan.waveform
+    cand = [i for i, (row, pos) in enumerate(zip(rows, used)) if np.isfinite(row[1]) and None not in pos]
+    pairs = []
+    for x in range(len(cand)):
+        for y in range(x + 1, len(cand)):
+            i, k = cand[x], cand[y]
+            gap = min(abs(used[i][0] - used[k][0]), abs(used[i][1] - used[k][1]))
+            if gap < CLOSE_BINS:
+                pairs.append((gap, i, k))
+    taken: set[int] = set()
+    refitted: list[float] = []
+    for _, i, k in sorted(pairs):
+        if i in taken or k in taken:
+            continue
+        window = (w.v_min_mps, w.v_max_mps)
+        if velocity_window is not None:
+            window = velocity_window(rows[i][0])
+            if window is None:
+                continue
+        new = _refit_pair(plan, up, dn, (rows[i], used[i]), (rows[k], used[k]), window)
+        if new is None:
+            continue
+        new = _again(plan, up, dn, new, (rows[i][1], rows[k][1]), window)
+        taken.update((i, k))
+        (rows[i], used[i]), (rows[k], used[k]) = new
+        refitted += [rows[i][0], rows[k][0]]
+    # a velocity-less row (its cell's pairing ambiguous): two targets in one up beat, split it
+    for n in range(len(rows)):
+        row, pos = rows[n], used[n]
+        if n in taken or np.isfinite(row[1]) or pos[0] is None or any(
+                abs(row[0] - r) <= _LEFTOVER_M for r in refitted):
+            continue
+        window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(row[0])
+        if window is None:
+            continue  # no velocity prior at this dt (variable dt): NaN by design
+        new = _split_beat(plan, up, dn, pos[0], window)
+        if new is None or any(plan._duplicate(r, [x for x in rows if np.isfinite(x[1])]) for r, _ in new):
+            continue
+        (rows[n], used[n]) = new[0]
+        rows.append(new[1][0])
+        used.append(new[1][1])
+        taken.update((n, len(rows) - 1))
+        refitted += [new[0][0][0], new[1][0][0]]
+    # an up beat and a down beat both without a velocity, as far apart as a velocity of the
+    # window makes them: two targets at one range and velocity, split in angle
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    ups = [n for n in range(len(rows)) if n not in taken and np.isnan(rows[n][1]) and used[n][1] is None]
+    dns = [n for n in range(len(rows)) if n not in taken and np.isnan(rows[n][1]) and used[n][0] is None]
+    for n in ups:
+        for k in dns:
+            if k in taken:
+                continue
+            v = (used[n][0] - used[k][1]) / (2.0 * to_bins)
+            window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(rows[n][0])
+            if window is None or not window[0] <= v <= window[1]:
+                continue
+            new = _angle_split(plan, up, dn, used[n][0], used[k][1], v, window)
+            if new is None or any(abs(row[1] - v) > _SAME_VELOCITY_MPS for row, _ in new):
+                continue
+            (rows[n], used[n]), (rows[k], used[k]) = new
+            taken.update((n, k))
+            refitted += [rows[n][0], rows[k][0]]
+            break
+    if not refitted:
+        return rows, used
+    beats = [used[n] for n in taken]
+
+    def leftover(n: int) -> bool:  # a velocity-less row at a refitted target's range or beat
+        if n in taken or np.isfinite(rows[n][1]):
+            return False
+        if min(abs(rows[n][0] - r) for r in refitted) <= _LEFTOVER_M:
+            return True
+        return any(mine is not None and theirs is not None and abs(mine - theirs) < _LEFTOVER_BINS
+                   for b in beats for mine, theirs in zip(used[n], b))
+
+    keep = [n for n in range(len(rows)) if not leftover(n)]
+    return [rows[n] for n in keep], [used[n] for n in keep]
