@@ -164,7 +164,10 @@ def _closed_form(cfg) -> dict[str, float | None]:
         n, b = w.samples_per_ramp, w.bandwidth_hz
         ramps = 2 if w.shape == "triangle" else 1
         cycle_slots = w.slots[-1] + 1
-        frame = w.cycles * cycle_slots * (2 * w.interval_ticks + w.delta_ticks) / fs  # phase 1 at T1, phase 2 at T2
+        # phase 1 at T1, phase 2 at T2 = T1 + dt; with several preloaded tables every table is
+        # padded to the longest (the largest dt), so each frame lasts that long
+        delta_max = max(getattr(w, "table_delta_ticks", None) or [w.delta_ticks])
+        frame = w.cycles * cycle_slots * (2 * w.interval_ticks + delta_max) / fs
         lam = C / (w.f_start_hz + b / 2)
         d = w.virtual_spacing_m or w.element_spacing_m
         dt = w.delta_ticks / fs
