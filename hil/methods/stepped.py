@@ -120,6 +120,10 @@ class SteppedPlan(ProcessingPlan):
         maximum (:mod:`hil.processing.ml`)."""
         return self.ml.refine_rows(iq, rows)
 
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
+        return self.ml.refine_rows_batch(iq, rows)
+
     @property
     def beat_hz(self) -> np.ndarray | None:
         """Beat frequency of each range bin, ``fp = 2 R (n df / T) / c`` (Eq. 9), Hz, or None."""

@@ -57,14 +57,27 @@ class _Grid:
                  with_rate: bool) -> None:
         self.dk, self.kt, self.m = dk, kt, int(m)
         self.with_rate = with_rate
-        self.run_to_group = None if np.array_equal(run_group, np.arange(n_groups)) else (
-            run_group[:, None] == np.arange(n_groups)[None, :]).astype(np.float64)
+        # Runs are contiguous per group (the refiner's sample order): group sums add
+        # consecutive runs (a reduction row by row, so a target's sums do not depend on
+        # the other targets refined with it, which a matrix product's blocking would).
+        self.group_starts = None if np.array_equal(run_group, np.arange(n_groups)) else (
+            np.flatnonzero(np.r_[True, run_group[1:] != run_group[:-1]]))
+        per_group = np.bincount(run_group, minlength=n_groups)
+        self.runs_per_group = int(per_group[0]) if np.all(per_group == per_group[0]) else 0
         u = [dk, kt] if with_rate else [dk]
         self.n_par = len(u)
         pairs = [(i, j) for i in range(self.n_par) for j in range(i, self.n_par)]
         self.pair_index = (np.array([i for i, _ in pairs]), np.array([j for _, j in pairs]))
         weights = [np.ones_like(dk)] + u + [u[i] * u[j] for i, j in pairs]
         self.w = np.stack(weights, axis=-1).reshape(-1, self.m, len(weights)).astype(np.complex64)  # (runs, m, q)
+
+    def _add_groups(self, runs: np.ndarray) -> np.ndarray:
+        """Runs' sums ``(n_t, n_runs, ...)`` added into groups ``(n_t, n_groups, ...)``."""
+        if self.group_starts is None:
+            return runs
+        if self.runs_per_group:  # equal groups: a reshape (reduceat is slow across an inner axis)
+            return runs.reshape(runs.shape[0], -1, self.runs_per_group, *runs.shape[2:]).sum(axis=2)
+        return np.add.reduceat(runs, self.group_starts, axis=1)
 
     def steer(self, r: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``exp(j psi)``, ``psi = dk r + kt v`` per target and sample, (n_t, n), complex64."""
@@ -82,14 +95,13 @@ class _Grid:
 
     def group_sums(self, y: np.ndarray) -> np.ndarray:
         """Plain group sums ``(n_t, n) -> (n_t, n_groups)``."""
-        runs = y.reshape(y.shape[0], -1, self.m).sum(axis=-1).astype(np.complex128)
-        return runs if self.run_to_group is None else runs @ self.run_to_group
+        return self._add_groups(y.reshape(y.shape[0], -1, self.m).sum(axis=-1).astype(np.complex128))
 
     def sums(self, y: np.ndarray) -> np.ndarray:
         """Weighted group sums ``sum_{n in g} w_q[n] y[t, n]``: (n_t, n) -> (n_t, n_groups, q)."""
-        runs = np.matmul(y.reshape(y.shape[0], -1, self.m).transpose(1, 0, 2), self.w)  # (runs, n_t, q)
-        runs = runs.astype(np.complex128).transpose(1, 0, 2)
-        return runs if self.run_to_group is None else np.einsum("trq,rg->tgq", runs, self.run_to_group)
+        # One (1, m) @ (m, q) product per target and run: each target's sums are the same
+        # whatever else is in the batch (bit for bit), at the speed of one batched product.
+        return self._add_groups(np.matmul(y.reshape(y.shape[0], -1, 1, self.m), self.w)[:, :, 0, :].astype(np.complex128))
 
 
 class MlRefiner:
@@ -171,12 +183,20 @@ class MlRefiner:
         self._scale = scale
         self._pair_scale = scale[self._full.pair_index[0]] * scale[self._full.pair_index[1]]
 
-    def _newton(self, z: np.ndarray, dr: np.ndarray, dv: np.ndarray) -> None:
-        """Newton steps on each target's demodulated block sums ``z`` (n_t, n_blocks), in place."""
+    def _newton(self, z: np.ndarray, dr: np.ndarray, dv: np.ndarray, live: np.ndarray, starts: np.ndarray,
+                counts: np.ndarray) -> None:
+        """Newton steps on each target's demodulated block sums ``z`` (n_t, n_blocks), in place.
+
+        Only ``live`` targets step (updated in place); a frame's targets (``starts``,
+        ``counts``: each frame's first target and number) stop together once every one of
+        them moved less than the tolerance.
+        """
         grid = self._blocks
         n_par = grid.n_par
         first, second = grid.pair_index
         for _ in range(_NEWTON):
+            if not live.any():
+                break
             y = z * np.conj(grid.steer(dr, dv))
             sums = grid.sums(y)  # (n_t, n_groups, 1 + n_par + n_pairs)
             conj_a = np.conj(sums[..., :1])
@@ -186,50 +206,64 @@ class MlRefiner:
             h *= self._pair_scale  # scaled Hessian entries (n_t, n_pairs): (0,0) [, (0,1), (1,1)]
             # Newton where the Hessian is negative definite (a maximum's basin), else a
             # gradient step; either at most a quarter bin (rate scale).
-            if n_par == 1:
-                definite = h[:, 0] < 0
-                newton_step = -g / np.where(definite, h[:, 0], -1.0)[:, None]
-                trace = np.abs(h[:, 0])
-            else:
-                h00, h01, h11 = h[:, 0], h[:, 1], h[:, 2]
-                det = h00 * h11 - h01 * h01
-                definite = (h00 < 0) & (det > 0)
-                det = np.where(definite, det, 1.0)
-                newton_step = -np.stack([h11 * g[:, 0] - h01 * g[:, 1], h00 * g[:, 1] - h01 * g[:, 0]],
-                                        axis=1) / det[:, None]
-                trace = np.abs(h00 + h11)
-            step = np.where(definite[:, None], newton_step, g / np.maximum(trace, 1e-300)[:, None])
-            step *= np.minimum(1.0, _MAX_STEP / np.maximum(np.abs(step).max(axis=1), 1e-300))[:, None]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                if n_par == 1:
+                    definite = h[:, 0] < 0
+                    newton_step = -g / np.where(definite, h[:, 0], -1.0)[:, None]
+                    trace = np.abs(h[:, 0])
+                else:
+                    h00, h01, h11 = h[:, 0], h[:, 1], h[:, 2]
+                    det = h00 * h11 - h01 * h01
+                    definite = (h00 < 0) & (det > 0)
+                    det = np.where(definite, det, 1.0)
+                    newton_step = -np.stack([h11 * g[:, 0] - h01 * g[:, 1], h00 * g[:, 1] - h01 * g[:, 0]],
+                                            axis=1) / det[:, None]
+                    trace = np.abs(h00 + h11)
+                step = np.where(definite[:, None], newton_step, g / np.maximum(trace, 1e-300)[:, None])
+                step *= np.minimum(1.0, _MAX_STEP / np.maximum(np.abs(step).max(axis=1), 1e-300))[:, None]
+            step = np.where(live[:, None], step, 0.0)
             dr += step[:, 0] * self.bin_m
             if self.with_rate:
                 dv += step[:, 1] * self.v_scale
-            if np.abs(step).max() < _TOL:
-                break
+            moving = np.maximum.reduceat(np.abs(step).max(axis=1), starts) >= _TOL  # per frame
+            live &= np.repeat(moving, counts)
 
-    def _pass(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, relax: bool) -> None:
-        """Demodulate at the current estimates (others' fits subtracted), block-sum, Newton; in place."""
+    def _pass(self, x: np.ndarray, fid: np.ndarray, starts: np.ndarray, counts: np.ndarray, r: np.ndarray,
+              v: np.ndarray, relax: np.ndarray, live: np.ndarray) -> None:
+        """Demodulate at the current estimates (others' fits subtracted where ``relax``),
+        block-sum, Newton; ``r``, ``v`` of the ``live`` targets updated in place.
+
+        ``x`` (n_frames, n) in the refiner's order, ``fid`` each target's frame (sorted).
+        """
         cs = self._full.steer(r, v)
         np.conjugate(cs, out=cs)  # conj(s_i)
         n_t, grid = r.size, self._full
-        if relax:  # z_i = (x - sum_{j != i} fit_j) conj(s_i) = (x - sum_j fit_j) conj(s_i) + a_i
-            amp = (grid.group_sums(x[None, :] * cs) / self._counts).astype(np.complex64)  # (n_t, groups)
-            # conj(sum_j a_j s_j), run by run: one pass over the targets' steering, no gather
+        xs = x[0][None, :] if x.shape[0] == 1 else x[fid]
+        z = xs * cs  # x conj(s_i)
+        fitted = bool(relax.any())
+        if fitted:  # z_i = (x - sum_{j != i} fit_j) conj(s_i) = (x - sum_j fit_j) conj(s_i) + a_i
+            amp = (grid.group_sums(z) / self._counts).astype(np.complex64)  # (n_t, groups)
+            amp[~relax] = 0.0  # a target alone in its frame: no fit to subtract
+            # conj(sum_j a_j s_j) over each frame's targets, run by run: one product per
+            # frame over its targets' steering (no gather; per frame, so batch = single)
+            weights = np.conj(amp[:, self._run_group]).T[:, None, :]  # (runs, 1, n_t)
             runs = cs.reshape(n_t, -1, grid.m).transpose(1, 0, 2)  # (runs, n_t, m)
-            total = np.matmul(np.conj(amp[:, self._run_group]).T[:, None, :], runs)[:, 0, :]  # (runs, m)
-            cs *= (x - np.conj(total.ravel()))[None, :]
-            z = cs
-        else:
-            cs *= x[None, :]
-            z = cs
+            for f, (a, n) in enumerate(zip(starts, counts)):
+                if n > 1:
+                    total = np.matmul(weights[:, :, a:a + n], runs[:, a:a + n])[:, 0, :].ravel()  # (n,)
+                    cs[a:a + n] *= np.conj(total)
+                    z[a:a + n] -= cs[a:a + n]
         if self.block > 1:
             z = z.reshape(n_t, -1, self.block).sum(axis=-1)
-        if relax:  # + a_i on every sample of its group: block sums of it are block * a_i
+        if fitted:  # + a_i on every sample of its group: block sums of it are block * a_i
             z += self.block * amp[:, self._block_group]
-        dr = np.zeros(r.size)
-        dv = np.zeros(r.size)
-        self._newton(z, dr, dv)
+        dr = np.zeros(n_t)
+        dv = np.zeros(n_t)
+        self._newton(z, dr, dv, live.copy(), starts, counts)
+        dr[~live] = 0.0
         r += dr
         if self.with_rate:
+            dv[~live] = 0.0
             v += dv
 
     def refine(self, iq: ArrayLike, range_m: ArrayLike,
@@ -251,16 +285,53 @@ class MlRefiner:
             Refined (``velocity_mps`` as given, or zeros, when rate is not refined).
             Ranges refer to ``t_ref_s``.
         """
-        x = np.asarray(iq).astype(np.complex64, copy=False)[self._perm]
+        r = np.array(range_m, dtype=np.float64, ndmin=1)
+        return self.refine_batch(np.asarray(iq)[None, :], r, np.zeros(r.size, dtype=np.intp), velocity_mps)
+
+    def refine_batch(self, iq: ArrayLike, range_m: ArrayLike, frame: ArrayLike,
+                     velocity_mps: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`refine` of the targets of several frames at once (vectorised over all).
+
+        Parameters
+        ----------
+        iq : array_like of complex, shape (n_frames, n_samples)
+            The frames in acquisition order, one per row.
+        range_m : array_like, shape (n_targets,)
+            Starting ranges of every frame's targets.
+        frame : array_like of int, shape (n_targets,)
+            Row of ``iq`` each target was detected in.
+        velocity_mps : array_like, optional
+            As in :meth:`refine`.
+
+        Returns
+        -------
+        range_m, velocity_mps : numpy.ndarray
+            As :meth:`refine` gives for each frame's targets alone (bit for bit: no sum
+            mixes frames, and a frame's Newton steps stop on its own targets' convergence).
+        """
         r = np.array(range_m, dtype=np.float64, ndmin=1)
         v = np.zeros(r.size) if velocity_mps is None else np.nan_to_num(
             np.array(velocity_mps, dtype=np.float64, ndmin=1))
         if r.size == 0:
             return r, v
-        for _ in range(self.iterations if r.size > 1 else 1):
-            self._pass(x, r, v, relax=r.size > 1)
-        if r.size == 1 and self.block > 1:  # re-centred: the block sums' approximation is second order
-            self._pass(x, r, v, relax=False)
+        frame = np.asarray(frame, dtype=np.intp).ravel()
+        if frame.shape != r.shape or v.shape != r.shape:
+            raise ValueError(f"range_m, frame and velocity_mps differ in shape: {r.shape}, {frame.shape}, {v.shape}")
+        order = None if np.all(frame[1:] >= frame[:-1]) else np.argsort(frame, kind="stable")
+        if order is not None:
+            r, v, frame = r[order], v[order], frame[order]
+        rows, fid, counts = np.unique(frame, return_inverse=True, return_counts=True)
+        x = np.asarray(iq)
+        x = (x if rows.size == x.shape[0] else x[rows]).astype(np.complex64, copy=False)[:, self._perm]
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        multi = np.repeat(counts > 1, counts)
+        # Several targets: alternating passes with the others' fits subtracted; one alone:
+        # one pass, re-centred once (the block sums' approximation is second order).
+        passes = np.where(multi, self.iterations, 1 + (self.block > 1))
+        for p in range(int(passes.max())):
+            self._pass(x, fid.ravel(), starts, counts, r, v, relax=multi, live=passes > p)
+        if order is not None:
+            r[order], v[order] = r.copy(), v.copy()
         return r, v
 
     def group_sums(self, iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike) -> np.ndarray:
@@ -286,18 +357,31 @@ class MlRefiner:
 
         Rows whose velocity is NaN while the refiner refines rate keep their values.
         """
-        if rows.size == 0:
-            return rows
-        if not self.with_rate:
-            rows["range_m"], _ = self.refine(iq, rows["range_m"])
-            return rows
-        ok = np.isfinite(rows["velocity_mps"])
-        if ok.any():
-            r, v = self.refine(iq, rows["range_m"][ok], rows["velocity_mps"][ok])
-            rows["range_m"][ok] = r
-            rows["velocity_mps"][ok] = v
-        return rows
+        return self.refine_rows_batch(np.asarray(iq)[None, :], [rows])[0]
 
+    def refine_rows_batch(self, iq: ArrayLike, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine_rows` of several frames at once: ``rows[k]`` are frame ``iq[k]``'s.
+
+        Each frame's rows come out as :meth:`refine_rows` gives them (bit for bit), all
+        refined in one vectorised :meth:`refine_batch`; the arrays are updated in place.
+        """
+        sizes = [r.size for r in rows]
+        if sum(sizes) == 0:
+            return rows
+        every = np.concatenate(rows)
+        frame = np.repeat(np.arange(len(rows)), sizes)
+        ok = np.isfinite(every["velocity_mps"]) if self.with_rate else np.ones(every.size, dtype=bool)
+        if not ok.any():
+            return rows
+        r, v = self.refine_batch(iq, every["range_m"][ok], frame[ok],
+                                 every["velocity_mps"][ok] if self.with_rate else None)
+        every["range_m"][ok] = r
+        if self.with_rate:
+            every["velocity_mps"][ok] = v
+        stop = np.cumsum(sizes)
+        for k, target in enumerate(rows):
+            target[...] = every[stop[k] - sizes[k]:stop[k]]
+        return rows
 
 def refine(iq: ArrayLike, freq_hz: ArrayLike, t_s: ArrayLike, groups: ArrayLike, range_m: ArrayLike,
            velocity_mps: ArrayLike | None = None, *, bin_m: float, iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:

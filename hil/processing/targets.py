@@ -166,6 +166,15 @@ class ProcessingPlan:
         """
         return rows
 
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of the frames of a batch (``rows[k]`` detected in ``iq[k]``).
+
+        :meth:`process_batch` calls this once per batch. The base plan loops over
+        :meth:`refine`; a method whose refinement vectorises over frames overrides both,
+        giving per frame what :meth:`refine` gives.
+        """
+        return [self.refine(iq[k], r) for k, r in enumerate(rows)]
+
     def _range_stage(self, iq: ArrayLike, frame_index: int):
         """Check ``iq``, range FFT, integrate, detect; keep :attr:`last_profile`.
 
@@ -218,7 +227,8 @@ class ProcessingPlan:
         out = []
         for k in range(x.shape[0]):
             found = self.detector.peaks(power[k])
-            out.append(self.refine(x[k], make_targets(first + k, found.range_m, found.power_db)))
+            out.append(make_targets(first + k, found.range_m, found.power_db))
+        out = self.refine_batch(x, out)
         self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
                                          power[-1].copy(), self.detector.cfar.threshold)
         return out
