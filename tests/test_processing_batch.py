@@ -12,7 +12,8 @@ import pytest
 from hil.errors import InputError
 from hil.methods import processing_plan
 from hil.processing import ProcessingPlan
-from test_processing import SCHEDULES, synthesize
+from hil.methods.bitreversed import BitReversed
+from test_processing import SCHEDULES, schedule_of, synthesize
 
 TARGETS = [(8.0, 0.1), (17.5, 0.03), (29.3, 0.01)]  # inside the stepped sweep's 37.5 m
 
@@ -53,8 +54,16 @@ def test_batch_rows_equal_per_frame_rows_bit_for_bit(name, n_fft):
 def test_the_range_stage_plan_is_vectorised_and_an_overriding_method_loops():
     stepped = processing_plan(SCHEDULES["stepped"])
     fmcw = processing_plan(SCHEDULES["fmcw"])
-    assert type(stepped).process is ProcessingPlan.process  # the vectorised path is the one tested above
-    assert type(fmcw).process is not ProcessingPlan.process  # FMCW adds its Doppler stage: frame by frame
+    own = schedule_of(BitReversed(76.3e9, 4e6, 64, sweeps=8, settle_ticks=1))
+    bitreversed = processing_plan(own)
+    # the vectorised path is the one tested above, FMCW's Doppler stage included (detected_rows)
+    assert type(stepped).process is ProcessingPlan.process
+    assert type(fmcw).process is ProcessingPlan.process
+    assert type(bitreversed).process is not ProcessingPlan.process  # its own process: frame by frame
+    frames = _frames(own, 4, seed=5)
+    single = processing_plan(own)
+    for k, rows in enumerate(bitreversed.process_batch(frames, 2)):
+        _same_rows(rows, single.process(frames[k], 2 + k))
 
 
 def test_batches_of_different_sizes_reuse_the_plan():

@@ -136,19 +136,35 @@ class FmcwPlan(ProcessingPlan):
         self.ml = plan_refiner(schedule, rp, coherent="element" if self.doppler is not None else "chirp",
                                with_rate=self.doppler is not None)
 
-    def process(self, iq, frame_index: int) -> np.ndarray:
-        """Process one frame (see :meth:`ProcessingPlan.process`); ``velocity_mps`` filled in."""
-        spectrum, power, found = self._range_stage(iq, frame_index)
-        velocity = self._velocity(spectrum, found.bin)
-        range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s
-        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+    def detected_rows(self, spectra: np.ndarray, found: list, first_index: int) -> list[np.ndarray]:
+        """The frames' detections with ``velocity_mps`` and the coupling-corrected range
+        (one Doppler stage over every peak of the batch; see :meth:`ProcessingPlan.detected_rows`)."""
+        sizes = [f.bin.size for f in found]
+        bins = np.concatenate([np.asarray(f.bin, dtype=np.intp) for f in found]) if found else np.zeros(0, np.intp)
+        velocity = self._velocity(spectra, np.repeat(np.arange(len(found)), sizes), bins)
+        out, stop = [], 0
+        for k, f in enumerate(found):
+            v = velocity[stop:stop + sizes[k]]
+            stop += sizes[k]
+            range_m = f.range_m - np.nan_to_num(v) * self.coupling_s
+            out.append(make_targets(first_index + k, range_m, f.power_db, velocity_mps=v))
+        return out
 
-    def _velocity(self, spectrum: np.ndarray, bins: np.ndarray) -> np.ndarray:
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Range and velocity refined to the likelihood's maximum (:mod:`hil.processing.ml`)."""
+        return self.ml.refine_rows(iq, rows)
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
+        return self.ml.refine_rows_batch(iq, rows)
+
+    def _velocity(self, spectra: np.ndarray, frame: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        """Velocity of each peak (``frame``: its row of ``spectra``, ``bins``: its range bin)."""
         if self.doppler is None or bins.size == 0:
             return np.full(bins.size, np.nan)
         # One gather of the 5 bins around each peak on every chirp; all else works on it.
         cols = (bins[:, None] + np.arange(-2, 3)) % self.range_plan.n_fft
-        near = spectrum[:, cols]  # (chirps, peaks, 5)
+        near = np.ascontiguousarray(np.moveaxis(spectra[frame[:, None], :, cols], 2, 0))  # (chirps, peaks, 5)
         v_alias = self.doppler.velocity(near[self._rows, :, 2].transpose(2, 0, 1))
         if not np.isfinite(self._walk_dt):
             return v_alias

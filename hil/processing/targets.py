@@ -154,8 +154,28 @@ class ProcessingPlan:
         InputError
             If ``iq`` is not complex or not of shape ``(n_samples,)``.
         """
-        _, _, found = self._range_stage(iq, frame_index)
-        return self.refine(np.asarray(iq), make_targets(int(frame_index), found.range_m, found.power_db))
+        spectrum, _, found = self._range_stage(iq, frame_index)
+        rows = self.detected_rows(spectrum[None], [found], int(frame_index))[0]
+        return self.refine(np.asarray(iq), rows)
+
+    def detected_rows(self, spectra: np.ndarray, found: list, first_index: int) -> list[np.ndarray]:
+        """Target rows of consecutive frames' detections (the stage between detection and
+        :meth:`refine`).
+
+        Parameters
+        ----------
+        spectra : numpy.ndarray of complex64, shape (n_frames, n_chirps, n_fft)
+            The frames' range spectra.
+        found : list of Detections
+            Each frame's detections (``range_m``, ``power_db``, ``bin``).
+        first_index : int
+            Frame index of the first.
+
+        The base plan gives range and level; a method that measures more from the spectra
+        (e.g. the FMCW Doppler stage) overrides this, vectorised over the frames, so
+        :meth:`process_batch` keeps its vectorised range stage.
+        """
+        return [make_targets(first_index + k, f.range_m, f.power_db) for k, f in enumerate(found)]
 
     def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The per-frame stage after detection (the frame's samples, its detected rows).
@@ -224,11 +244,8 @@ class ProcessingPlan:
             return []
         spectra = self._spectra(x)
         power = self.detector.integrate(spectra)
-        out = []
-        for k in range(x.shape[0]):
-            found = self.detector.peaks(power[k])
-            out.append(make_targets(first + k, found.range_m, found.power_db))
-        out = self.refine_batch(x, out)
+        found = [self.detector.peaks(power[k]) for k in range(x.shape[0])]
+        out = self.refine_batch(x, self.detected_rows(spectra, found, first))
         self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
                                          power[-1].copy(), self.detector.cfar.threshold)
         return out
