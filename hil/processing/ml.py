@@ -44,6 +44,7 @@ _MAX_STEP = 0.25  # bins (and rate scales) per Newton step
 _TOL = 1e-4  # bins (rate scales): converged
 _NEWTON = 5  # steps per pass (quadratic convergence from ~0.1 bin)
 _MIN_BLOCKS = 32  # blocks per chirp at least (phase across a block small)
+_CHUNK_SAMPLES = 1 << 16  # targets x samples refined at once (work arrays of 0.5 MB)
 
 
 class _Grid:
@@ -171,14 +172,18 @@ class MlRefiner:
         dk = (4 * np.pi * (f - f.mean()) / C)[self._perm]  # d phase / d R, without the common part
         kt = (self.k * t)[self._perm]  # d phase / d v
         run_group = inv[self._perm][::m]
-        self._full = _Grid(dk, kt, m, run_group, self.n_groups, self.with_rate)
-        self._full_group = inv[self._perm]
-        self._run_group = self._full_group[::m]  # group of each run (chirp)
+        self._run_group = run_group  # group of each run (chirp)
         d = max((q for q in range(1, m // _MIN_BLOCKS + 1) if m % q == 0), default=1)
         self.block = d
-        self._block_group = self._full_group[::d]  # group of each block
-        self._blocks = self._full if d == 1 else _Grid(dk.reshape(-1, d).mean(axis=1), kt.reshape(-1, d).mean(axis=1),
-                                                          m // d, run_group, self.n_groups, self.with_rate)
+        self._block_group = inv[self._perm][::d]  # group of each block
+        self._blocks = None if d == 1 else _Grid(dk.reshape(-1, d).mean(axis=1), kt.reshape(-1, d).mean(axis=1),
+                                                  m // d, run_group, self.n_groups, self.with_rate)
+        if d > 1:  # within each run, the j-th sample of every block in turn: block sums add
+            # contiguous rows (a reduction over an outer axis; 6x faster than one over 16-sample rows)
+            within = np.arange(dk.size).reshape(-1, m // d, d).transpose(0, 2, 1).ravel()
+            self._perm, dk, kt = self._perm[within], dk[within], kt[within]
+        self._full = _Grid(dk, kt, m, run_group, self.n_groups, self.with_rate)
+        self._blocks = self._blocks or self._full
         scale = np.array([self.bin_m, self.v_scale][: self._full.n_par])
         self._scale = scale
         self._pair_scale = scale[self._full.pair_index[0]] * scale[self._full.pair_index[1]]
@@ -253,8 +258,8 @@ class MlRefiner:
                     total = np.matmul(weights[:, :, a:a + n], runs[:, a:a + n])[:, 0, :].ravel()  # (n,)
                     cs[a:a + n] *= np.conj(total)
                     z[a:a + n] -= cs[a:a + n]
-        if self.block > 1:
-            z = z.reshape(n_t, -1, self.block).sum(axis=-1)
+        if self.block > 1:  # (targets, runs, sample in block, block) -> block sums
+            z = z.reshape(n_t, -1, self.block, grid.m // self.block).sum(axis=2).reshape(n_t, -1)
         if fitted:  # + a_i on every sample of its group: block sums of it are block * a_i
             z += self.block * amp[:, self._block_group]
         dr = np.zeros(n_t)
@@ -320,19 +325,35 @@ class MlRefiner:
         order = None if np.all(frame[1:] >= frame[:-1]) else np.argsort(frame, kind="stable")
         if order is not None:
             r, v, frame = r[order], v[order], frame[order]
-        rows, fid, counts = np.unique(frame, return_inverse=True, return_counts=True)
+        rows, counts = np.unique(frame, return_counts=True)
         x = np.asarray(iq)
-        x = (x if rows.size == x.shape[0] else x[rows]).astype(np.complex64, copy=False)[:, self._perm]
+        # Chunks of whole frames of at most _CHUNK_SAMPLES target-samples: the (targets,
+        # samples) work arrays stay in cache (one 16,384-sample frame alone is a chunk).
+        ends = np.cumsum(counts)
+        first_frame, first_target = 0, 0
+        while first_frame < rows.size:
+            stop = int(np.searchsorted(ends, first_target + max(1, _CHUNK_SAMPLES // self._full.dk.size), "right"))
+            stop = max(stop, first_frame + 1)
+            last_target = int(ends[stop - 1])
+            part = slice(first_target, last_target)
+            rr, vv = r[part], v[part]  # views: refined in place
+            self._refine_sorted(x[rows[first_frame:stop]], counts[first_frame:stop], rr, vv)
+            first_frame, first_target = stop, last_target
+        if order is not None:
+            r[order], v[order] = r.copy(), v.copy()
+        return r, v
+
+    def _refine_sorted(self, x: np.ndarray, counts: np.ndarray, r: np.ndarray, v: np.ndarray) -> None:
+        """Refine in place the targets of frames ``x`` (``counts[k]`` consecutive targets each)."""
+        x = x.astype(np.complex64, copy=False)[:, self._perm]
+        fid = np.repeat(np.arange(counts.size), counts)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         multi = np.repeat(counts > 1, counts)
         # Several targets: alternating passes with the others' fits subtracted; one alone:
         # one pass, re-centred once (the block sums' approximation is second order).
         passes = np.where(multi, self.iterations, 1 + (self.block > 1))
         for p in range(int(passes.max())):
-            self._pass(x, fid.ravel(), starts, counts, r, v, relax=multi, live=passes > p)
-        if order is not None:
-            r[order], v[order] = r.copy(), v.copy()
-        return r, v
+            self._pass(x, fid, starts, counts, r, v, relax=multi, live=passes > p)
 
     def group_sums(self, iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike) -> np.ndarray:
         """Matched sums ``sum_{n in g} x_n exp(-j phi_n(R, v))`` of each hypothesis and group.
