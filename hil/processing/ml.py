@@ -57,6 +57,7 @@ class _Grid:
     def __init__(self, dk: np.ndarray, kt: np.ndarray, m: int, run_group: np.ndarray, n_groups: int,
                  with_rate: bool) -> None:
         self.dk, self.kt, self.m = dk, kt, int(m)
+        self.dk32, self.kt32 = dk.astype(np.float32), kt.astype(np.float32)
         self.with_rate = with_rate
         # Runs are contiguous per group (the refiner's sample order): group sums add
         # consecutive runs (a reduction row by row, so a target's sums do not depend on
@@ -81,14 +82,19 @@ class _Grid:
         return np.add.reduceat(runs, self.group_starts, axis=1)
 
     def steer(self, r: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``exp(j psi)``, ``psi = dk r + kt v`` per target and sample, (n_t, n), complex64."""
-        psi = np.multiply.outer(r, self.dk)
-        if self.with_rate or np.any(v):
-            psi += np.multiply.outer(v, self.kt)
-        # Single precision: |psi| < ~2000 rad (the band's half-span over the range, and the
-        # Doppler over the frame), so the rounding is < 1.2e-4 rad, a phase noise 89 dB
+        """``exp(j psi)``, ``psi = dk r + kt v`` per target and sample, (n_t, n), complex64.
+
+        ``r`` and ``v`` are taken in single precision (the refiner rounds its estimates so
+        before demodulating, so no bias comes of it); ``exp(-j psi)`` is ``steer(-r, -v)``
+        exactly.
+        """
+        # Single precision throughout (10x faster than forming psi in double): |psi| <
+        # ~2000 rad (the band's half-span over the range, and the Doppler over the frame),
+        # so the rounding of dk, kt and the products is < 1.2e-4 rad, a phase noise 89 dB
         # below the signal (a reduction modulo 2 pi would cost 10x the cosine).
-        psi = psi.astype(np.float32)
+        psi = np.multiply.outer(np.asarray(r, dtype=np.float32), self.dk32)
+        if self.with_rate or np.any(v):
+            psi += np.multiply.outer(np.asarray(v, dtype=np.float32), self.kt32)
         out = np.empty(psi.shape, dtype=np.complex64)
         np.cos(psi, out=out.real)
         np.sin(psi, out=out.imag)
@@ -202,7 +208,8 @@ class MlRefiner:
         for _ in range(_NEWTON):
             if not live.any():
                 break
-            y = z * np.conj(grid.steer(dr, dv))
+            y = grid.steer(-dr, -dv)  # conj(steer(dr, dv))
+            y *= z
             sums = grid.sums(y)  # (n_t, n_groups, 1 + n_par + n_pairs)
             conj_a = np.conj(sums[..., :1])
             b = -1j * sums[..., 1:1 + n_par]
@@ -240,14 +247,14 @@ class MlRefiner:
 
         ``x`` (n_frames, n) in the refiner's order, ``fid`` each target's frame (sorted).
         """
-        cs = self._full.steer(r, v)
-        np.conjugate(cs, out=cs)  # conj(s_i)
+        r[live] = r[live].astype(np.float32)  # the demodulation's own values (see _Grid.steer)
+        v[live] = v[live].astype(np.float32)
+        cs = self._full.steer(-r, -v)  # conj(s_i)
         n_t, grid = r.size, self._full
-        xs = x[0][None, :] if x.shape[0] == 1 else x[fid]
-        z = xs * cs  # x conj(s_i)
         fitted = bool(relax.any())
         if fitted:  # z_i = (x - sum_{j != i} fit_j) conj(s_i) = (x - sum_j fit_j) conj(s_i) + a_i
-            amp = (grid.group_sums(z) / self._counts).astype(np.complex64)  # (n_t, groups)
+            xs = x[0][None, :] if x.shape[0] == 1 else x[fid]
+            amp = (grid.group_sums(xs * cs) / self._counts).astype(np.complex64)  # (n_t, groups)
             amp[~relax] = 0.0  # a target alone in its frame: no fit to subtract
             # conj(sum_j a_j s_j) over each frame's targets, run by run: one product per
             # frame over its targets' steering (no gather; per frame, so batch = single)
@@ -256,8 +263,12 @@ class MlRefiner:
             for f, (a, n) in enumerate(zip(starts, counts)):
                 if n > 1:
                     total = np.matmul(weights[:, :, a:a + n], runs[:, a:a + n])[:, 0, :].ravel()  # (n,)
-                    cs[a:a + n] *= np.conj(total)
-                    z[a:a + n] -= cs[a:a + n]
+                    cs[a:a + n] *= (x[f] - np.conj(total))[None, :]
+                else:
+                    cs[a] *= x[f]
+        else:
+            cs *= x[0][None, :] if x.shape[0] == 1 else x[fid]
+        z = cs
         if self.block > 1:  # (targets, runs, sample in block, block) -> block sums
             z = z.reshape(n_t, -1, self.block, grid.m // self.block).sum(axis=2).reshape(n_t, -1)
         if fitted:  # + a_i on every sample of its group: block sums of it are block * a_i
