@@ -2,11 +2,14 @@
 
 Compiles the config's waveform (ideal V-f table: the cost does not depend on it), plays
 ``--frames`` frames of the config's mock scene through the RF world, and times the
-method's ``plan.process`` per frame (``time.perf_counter``, after one warm-up frame).
-Prints the median and mean ms/frame, the frame duration and their ratio, and a JSON
-object on the last line.
+method's ``plan.process_batch`` over batches of ``--batch`` frames (the session hands
+short frames over in batches; 1 = ``plan.process`` frame by frame), after a warm-up, in
+CPU time (``time.process_time``, BLAS limited to one thread as in a session: the
+figure does not depend on the machine's other load as a wall clock would), ``--repeats``
+times. Prints the median over repeats of the CPU ms/frame, the frame duration and their
+ratio, and a JSON object on the last line.
 
-Usage: ``python bench/processing_cost_003.py examples/stepped.toml [--frames 50]``
+Usage: ``python bench/processing_cost_003.py examples/stepped.toml [--frames 64] [--batch 16] [--repeats 5]``
 """
 from __future__ import annotations
 
@@ -15,6 +18,8 @@ import json
 import time
 
 import numpy as np
+
+from threadpoolctl import threadpool_limits
 
 from hil.config import load_config
 from hil.methods import processing_plan
@@ -26,7 +31,9 @@ from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("config")
-    parser.add_argument("--frames", type=int, default=50)
+    parser.add_argument("--frames", type=int, default=64)
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     cfg = load_config(args.config)
     vco = VcoModel(ideal=True)
@@ -40,21 +47,31 @@ def main() -> None:
                for t in cfg.mock.targets]
     world = RfWorld(targets=targets, array=ArrayGeometry(np.asarray(cfg.array.positions_m, dtype=float)), vco=vco,
                     noise_rms=cfg.mock.noise_rms, adc_bits=16, seed=1)
-    frames = [world.synthesize_frame(tables, k * sched.frame_duration_s).iq for k in range(args.frames + 1)]
-    plan.process(frames[0], 0)
-    times, found = [], []
-    for k, iq in enumerate(frames[1:], 1):
-        t0 = time.perf_counter()
-        rows = plan.process(iq, k)
-        times.append(time.perf_counter() - t0)
-        found.append(rows.size)
-    ms = 1e3 * np.array(times)
+    frames = np.stack([world.synthesize_frame(tables, k * sched.frame_duration_s).iq
+                       for k in range(args.frames)]).astype(np.complex64)
+    batch = max(1, args.batch)
+
+    def run() -> list:
+        if batch == 1:
+            return [plan.process(iq, k) for k, iq in enumerate(frames)]
+        return [rows for first in range(0, args.frames, batch)
+                for rows in plan.process_batch(frames[first:first + batch], first)]
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        found = run()  # warm-up
+        per_frame = []
+        for _ in range(max(1, args.repeats)):
+            t0 = time.process_time()
+            run()
+            per_frame.append((time.process_time() - t0) / args.frames)
+    ms = 1e3 * np.array(per_frame)
     frame_ms = 1e3 * sched.frame_duration_s
-    out = {"config": args.config, "kind": sched.waveform["kind"], "frames": args.frames,
-           "median_ms_per_frame": round(float(np.median(ms)), 3), "mean_ms_per_frame": round(float(ms.mean()), 3),
+    out = {"config": args.config, "kind": sched.waveform["kind"], "frames": args.frames, "batch": batch,
+           "repeats": len(ms), "median_ms_per_frame": round(float(np.median(ms)), 3),
+           "min_ms_per_frame": round(float(ms.min()), 3),
            "frame_duration_ms": round(frame_ms, 3), "real_time_factor": round(frame_ms / float(np.median(ms)), 2),
-           "targets_per_frame": round(float(np.mean(found)), 2), "scene_targets": len(targets)}
-    print(f"{out['kind']}: {out['median_ms_per_frame']} ms/frame median ({out['mean_ms_per_frame']} mean), "
+           "targets_per_frame": round(float(np.mean([r.size for r in found])), 2), "scene_targets": len(targets)}
+    print(f"{out['kind']}: {out['median_ms_per_frame']} CPU ms/frame median of {len(ms)} ({out['min_ms_per_frame']} min), "
           f"frame {out['frame_duration_ms']} ms, real-time factor {out['real_time_factor']}")
     print(json.dumps(out))
 

@@ -260,12 +260,18 @@ class MlRefiner:
             # frame over its targets' steering (no gather; per frame, so batch = single)
             weights = np.conj(amp[:, self._run_group]).T[:, None, :]  # (runs, 1, n_t)
             runs = cs.reshape(n_t, -1, grid.m).transpose(1, 0, 2)  # (runs, n_t, m)
-            for f, (a, n) in enumerate(zip(starts, counts)):
-                if n > 1:
-                    total = np.matmul(weights[:, :, a:a + n], runs[:, a:a + n])[:, 0, :].ravel()  # (n,)
-                    cs[a:a + n] *= (x[f] - np.conj(total))[None, :]
-                else:
-                    cs[a] *= x[f]
+            n_f, c = counts.size, int(counts[0])
+            if c > 1 and np.all(counts == c):  # frames of equally many targets: one stacked product
+                total = np.matmul(weights.reshape(-1, 1, n_f, c).transpose(0, 2, 1, 3),
+                                  runs.reshape(-1, n_f, c, grid.m))[:, :, 0, :]  # (runs, frames, m)
+                cs.reshape(n_f, c, -1)[...] *= (x - np.conj(total.transpose(1, 0, 2).reshape(n_f, -1)))[:, None, :]
+            else:
+                for f, (a, n) in enumerate(zip(starts, counts)):
+                    if n > 1:
+                        total = np.matmul(weights[:, :, a:a + n], runs[:, a:a + n])[:, 0, :].ravel()  # (n,)
+                        cs[a:a + n] *= (x[f] - np.conj(total))[None, :]
+                    else:
+                        cs[a] *= x[f]
         else:
             cs *= x[0][None, :] if x.shape[0] == 1 else x[fid]
         z = cs
@@ -400,20 +406,24 @@ class MlRefiner:
         sizes = [r.size for r in rows]
         if sum(sizes) == 0:
             return rows
-        every = np.concatenate(rows)
+        # fields concatenated, not the rows (structured concatenation costs ~0.3 ms in dtype promotion)
+        range_m = np.concatenate([r["range_m"] for r in rows])
+        velocity = np.concatenate([r["velocity_mps"] for r in rows])
         frame = np.repeat(np.arange(len(rows)), sizes)
-        ok = np.isfinite(every["velocity_mps"]) if self.with_rate else np.ones(every.size, dtype=bool)
+        ok = np.isfinite(velocity) if self.with_rate else np.ones(range_m.size, dtype=bool)
         if not ok.any():
             return rows
-        r, v = self.refine_batch(iq, every["range_m"][ok], frame[ok],
-                                 every["velocity_mps"][ok] if self.with_rate else None)
-        every["range_m"][ok] = r
-        if self.with_rate:
-            every["velocity_mps"][ok] = v
+        r, v = self.refine_batch(iq, range_m[ok], frame[ok], velocity[ok] if self.with_rate else None)
+        range_m[ok] = r
+        velocity[ok] = v
         stop = np.cumsum(sizes)
         for k, target in enumerate(rows):
-            target[...] = every[stop[k] - sizes[k]:stop[k]]
+            part = slice(stop[k] - sizes[k], stop[k])
+            target["range_m"] = range_m[part]
+            if self.with_rate:
+                target["velocity_mps"] = velocity[part]
         return rows
+
 
 def refine(iq: ArrayLike, freq_hz: ArrayLike, t_s: ArrayLike, groups: ArrayLike, range_m: ArrayLike,
            velocity_mps: ArrayLike | None = None, *, bin_m: float, iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:
