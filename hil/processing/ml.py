@@ -212,27 +212,27 @@ class MlRefiner:
             y *= z
             sums = grid.sums(y)  # (n_t, n_groups, 1 + n_par + n_pairs)
             conj_a = np.conj(sums[..., :1])
-            b = -1j * sums[..., 1:1 + n_par]
-            g = 2.0 * (conj_a * b).real.sum(axis=1) * self._scale  # scaled gradient (n_t, n_par)
+            b = sums[..., 1:1 + n_par]  # b / (-j): Re(conj(a) b) = Im(conj(a) sums), conj(b_i) b_j unchanged
+            g = 2.0 * (conj_a * b).imag.sum(axis=1) * self._scale  # scaled gradient (n_t, n_par)
             h = 2.0 * (np.conj(b[..., first]) * b[..., second] - conj_a * sums[..., 1 + n_par:]).real.sum(axis=1)
             h *= self._pair_scale  # scaled Hessian entries (n_t, n_pairs): (0,0) [, (0,1), (1,1)]
             # Newton where the Hessian is negative definite (a maximum's basin), else a
-            # gradient step; either at most a quarter bin (rate scale).
-            with np.errstate(invalid="ignore", divide="ignore"):
-                if n_par == 1:
-                    definite = h[:, 0] < 0
-                    newton_step = -g / np.where(definite, h[:, 0], -1.0)[:, None]
-                    trace = np.abs(h[:, 0])
-                else:
-                    h00, h01, h11 = h[:, 0], h[:, 1], h[:, 2]
-                    det = h00 * h11 - h01 * h01
-                    definite = (h00 < 0) & (det > 0)
-                    det = np.where(definite, det, 1.0)
-                    newton_step = -np.stack([h11 * g[:, 0] - h01 * g[:, 1], h00 * g[:, 1] - h01 * g[:, 0]],
-                                            axis=1) / det[:, None]
-                    trace = np.abs(h00 + h11)
-                step = np.where(definite[:, None], newton_step, g / np.maximum(trace, 1e-300)[:, None])
-                step *= np.minimum(1.0, _MAX_STEP / np.maximum(np.abs(step).max(axis=1), 1e-300))[:, None]
+            # gradient step; either at most a quarter bin (rate scale). No division by zero:
+            # the divisors are replaced where they could be.
+            if n_par == 1:
+                definite = h[:, 0] < 0
+                newton_step = -g / np.where(definite, h[:, 0], -1.0)[:, None]
+                trace = np.abs(h[:, 0])
+            else:
+                h00, h01, h11 = h[:, 0], h[:, 1], h[:, 2]
+                det = h00 * h11 - h01 * h01
+                definite = (h00 < 0) & (det > 0)
+                det = np.where(definite, det, 1.0)
+                newton_step = -np.stack([h11 * g[:, 0] - h01 * g[:, 1], h00 * g[:, 1] - h01 * g[:, 0]],
+                                        axis=1) / det[:, None]
+                trace = np.abs(h00 + h11)
+            step = np.where(definite[:, None], newton_step, g / np.maximum(trace, 1e-300)[:, None])
+            step *= np.minimum(1.0, _MAX_STEP / np.maximum(np.abs(step).max(axis=1), 1e-300))[:, None]
             step = np.where(live[:, None], step, 0.0)
             dr += step[:, 0] * self.bin_m
             if self.with_rate:
