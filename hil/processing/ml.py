@@ -30,6 +30,9 @@ chirp in frequency order; sums of ``D`` consecutive such samples (``D`` up to 1/
 chirp) keep all of it (their phase moves < 0.05 rad across a block for a residual of a
 quarter bin) and the Newton steps run on the ``D`` times shorter sums, with the blocks'
 mean frequencies and instants. So a frame costs one cosine/sine pass per target and pass.
+:meth:`MlRefiner.refine_batch` runs the targets of several frames through the same passes
+at once (each frame's sums and convergence its own, so each gets what :meth:`refine`
+gives it), which is what a batch of short frames needs: one set of Python calls per batch.
 """
 from __future__ import annotations
 
