@@ -85,3 +85,19 @@ def test_batch_input_is_refused_when_real_or_misshaped():
         plan.process_batch(np.zeros(n, dtype=np.complex64), 0)
     with pytest.raises(InputError, match=f"{n} samples"):
         plan.process_batch(np.zeros((2, n + 1), dtype=np.complex64), 0)
+
+
+def test_permuted_sweep_plans_batch_their_doppler_and_ml_stages_bit_for_bit():
+    from hil.methods.band_hop import BandHop
+    from hil.methods.pn_stepped import PnStepped
+
+    for waveform in (PnStepped(76.3e9, 2e6, 64, sweeps=8, settle_ticks=1),
+                     BandHop(76.3e9, 2e6, 64, max_hop_hz=16e6, sweeps=8, settle_ticks=0, flyback_ticks=1)):
+        schedule = schedule_of(waveform)
+        frames = _frames(schedule, 6, seed=4)
+        batch, single = processing_plan(schedule), processing_plan(schedule)
+        assert type(batch).process is ProcessingPlan.process  # vectorised range stage, batched ML
+        got = batch.process_batch(frames, 10)
+        assert sum(r.size for r in got) >= 3 * 5  # five frames' targets found (frame 3 is empty)
+        for k, rows in enumerate(got):
+            _same_rows(rows, single.process(frames[k], 10 + k))

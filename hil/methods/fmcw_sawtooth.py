@@ -136,7 +136,8 @@ class FmcwPlan(ProcessingPlan):
         self.ml = plan_refiner(schedule, rp, coherent="element" if self.doppler is not None else "chirp",
                                with_rate=self.doppler is not None)
 
-    def detected_rows(self, spectra: np.ndarray, found: list, first_index: int) -> list[np.ndarray]:
+    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
+                      first_index: int) -> list[np.ndarray]:
         """The frames' detections with ``velocity_mps`` and the coupling-corrected range
         (one Doppler stage over every peak of the batch; see :meth:`ProcessingPlan.detected_rows`)."""
         sizes = [f.bin.size for f in found]

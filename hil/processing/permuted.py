@@ -67,10 +67,22 @@ class PermutedSweepPlan(ProcessingPlan):
         self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
                                with_rate=self.doppler is not None)
 
-    def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
-        """Process one frame; ``velocity_mps`` from the sweep-to-sweep phase (NaN with one sweep per element)."""
-        rp = self.range_plan
-        spectrum, power, found = self._range_stage(iq, frame_index)
-        found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
-        range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s
-        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
+                      first_index: int) -> list[np.ndarray]:
+        """Each frame's detections with ``velocity_mps`` from the sweep-to-sweep phase (NaN
+        with one sweep per element), motion sidelobes dropped, range coupling-corrected."""
+        rp, out = self.range_plan, []
+        for k, detections in enumerate(found):
+            detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp, self.doppler,
+                                                                 self._t_in_order)
+            range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
+            out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
+        return out
+
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Range (and rate) refined to the likelihood's maximum (:mod:`hil.processing.ml`)."""
+        return self.ml.refine_rows(iq, rows)
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
+        return self.ml.refine_rows_batch(iq, rows)

@@ -154,11 +154,12 @@ class ProcessingPlan:
         InputError
             If ``iq`` is not complex or not of shape ``(n_samples,)``.
         """
-        spectrum, _, found = self._range_stage(iq, frame_index)
-        rows = self.detected_rows(spectrum[None], [found], int(frame_index))[0]
+        spectrum, power, found = self._range_stage(iq, frame_index)
+        rows = self.detected_rows(spectrum[None], power[None], [found], int(frame_index))[0]
         return self.refine(np.asarray(iq), rows)
 
-    def detected_rows(self, spectra: np.ndarray, found: list, first_index: int) -> list[np.ndarray]:
+    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
+                      first_index: int) -> list[np.ndarray]:
         """Target rows of consecutive frames' detections (the stage between detection and
         :meth:`refine`).
 
@@ -166,6 +167,8 @@ class ProcessingPlan:
         ----------
         spectra : numpy.ndarray of complex64, shape (n_frames, n_chirps, n_fft)
             The frames' range spectra.
+        power : numpy.ndarray, shape (n_frames, n_fft)
+            Their integrated power profiles.
         found : list of Detections
             Each frame's detections (``range_m``, ``power_db``, ``bin``).
         first_index : int
@@ -245,7 +248,7 @@ class ProcessingPlan:
         spectra = self._spectra(x)
         power = self.detector.integrate(spectra)
         found = [self.detector.peaks(power[k]) for k in range(x.shape[0])]
-        out = self.refine_batch(x, self.detected_rows(spectra, found, first))
+        out = self.refine_batch(x, self.detected_rows(spectra, power, found, first))
         self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
                                          power[-1].copy(), self.detector.cfar.threshold)
         return out
