@@ -13,7 +13,9 @@ from hil.errors import InputError
 from hil.methods import processing_plan
 from hil.processing import ProcessingPlan
 from hil.methods.bitreversed import BitReversed
-from test_processing import SCHEDULES, schedule_of, synthesize
+from hil.methods.dual_cw import DualCw
+from hil.schedule import compile_schedule
+from test_processing import SCHEDULES, VF, schedule_of, synthesize
 
 TARGETS = [(8.0, 0.1), (17.5, 0.03), (29.3, 0.01)]  # inside the stepped sweep's 37.5 m
 
@@ -54,15 +56,18 @@ def test_batch_rows_equal_per_frame_rows_bit_for_bit(name, n_fft):
 def test_the_range_stage_plan_is_vectorised_and_an_overriding_method_loops():
     stepped = processing_plan(SCHEDULES["stepped"])
     fmcw = processing_plan(SCHEDULES["fmcw"])
-    own = schedule_of(BitReversed(76.3e9, 4e6, 64, sweeps=8, settle_ticks=1))
-    bitreversed = processing_plan(own)
+    own = compile_schedule(DualCw(76.3e9, 2e6, 64, 300e3, sweeps=2), vf_table=VF, sample_rate_hz=1e5,
+                           gate_delay_s=5e-6)
+    dual_cw = processing_plan(own)
     # the vectorised path is the one tested above, FMCW's Doppler stage included (detected_rows)
     assert type(stepped).process is ProcessingPlan.process
     assert type(fmcw).process is ProcessingPlan.process
-    assert type(bitreversed).process is not ProcessingPlan.process  # its own process: frame by frame
+    assert type(dual_cw).process is not ProcessingPlan.process  # its own process: frame by frame
     frames = _frames(own, 4, seed=5)
     single = processing_plan(own)
-    for k, rows in enumerate(bitreversed.process_batch(frames, 2)):
+    got = dual_cw.process_batch(frames, 2)
+    assert sum(r.size for r in got) >= 3  # something to compare
+    for k, rows in enumerate(got):
         _same_rows(rows, single.process(frames[k], 2 + k))
 
 
@@ -87,11 +92,12 @@ def test_batch_input_is_refused_when_real_or_misshaped():
         plan.process_batch(np.zeros((2, n + 1), dtype=np.complex64), 0)
 
 
-def test_permuted_sweep_plans_batch_their_doppler_and_ml_stages_bit_for_bit():
+def test_permuted_and_bitreversed_plans_batch_their_doppler_and_ml_stages_bit_for_bit():
     from hil.methods.band_hop import BandHop
     from hil.methods.pn_stepped import PnStepped
 
     for waveform in (PnStepped(76.3e9, 2e6, 64, sweeps=8, settle_ticks=1),
+                     BitReversed(76.3e9, 4e6, 64, sweeps=8, settle_ticks=1),
                      BandHop(76.3e9, 2e6, 64, max_hop_hz=16e6, sweeps=8, settle_ticks=0, flyback_ticks=1)):
         schedule = schedule_of(waveform)
         frames = _frames(schedule, 6, seed=4)

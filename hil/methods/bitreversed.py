@@ -118,19 +118,50 @@ class BitReversedPlan(ProcessingPlan):
         self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
                                with_rate=self.doppler is not None)
 
-    def process(self, iq, frame_index: int) -> np.ndarray:
-        """Process one frame (as :meth:`ProcessingPlan.process`; velocity from the sweeps)."""
+    def _fft(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Window and radix-2 FFT of frames ``x`` (n_frames, n_samples) in ``out`` (n_frames,
+        n_chirps, n_fft), returned (one butterfly pass over the whole batch, element-wise,
+        so each frame's spectrum does not depend on the others)."""
+        np.multiply(x.reshape(out.shape), self._arrival_window, out=out)
+        return fft_bitreversed_input(out, overwrite_x=True)
+
+    def _range_stage(self, iq, frame_index: int):
+        """As :meth:`ProcessingPlan._range_stage`, with the radix-2 FFT on the arrival order."""
         x = np.asarray(iq)
         check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         rp = self.range_plan
-        np.multiply(x.reshape(rp.n_chirps, rp.n_fft), self._arrival_window, out=self._spectrum)
-        spectrum = fft_bitreversed_input(self._spectrum, overwrite_x=True)
+        spectrum = self._fft(x, self._spectrum[None])[0]
         power = self.detector.integrate(spectrum)
         found = self.detector.peaks(power)
         self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
-        found, velocity = velocity_and_motion_sidelobes(found, spectrum, power, rp, self.doppler, self._t_in_order)
-        range_m = found.range_m - np.nan_to_num(velocity) * self.coupling_s  # range-Doppler coupling
-        return self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+        return spectrum, power, found
+
+    def _spectra(self, x: np.ndarray) -> np.ndarray:
+        """Range spectra of a batch of frames into the plan's batch buffer (radix-2 FFT)."""
+        rp, n_frames = self.range_plan, x.shape[0]
+        if self._batch_spectrum.shape[0] < n_frames:
+            self._batch_spectrum = np.zeros((n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+        return self._fft(x, self._batch_spectrum[:n_frames])
+
+    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
+                      first_index: int) -> list[np.ndarray]:
+        """Each frame's detections with velocity from the sweeps, motion sidelobes dropped,
+        range corrected for range-Doppler coupling."""
+        rp, out = self.range_plan, []
+        for k, detections in enumerate(found):
+            detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp, self.doppler,
+                                                                 self._t_in_order)
+            range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
+            out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
+        return out
+
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Range (and rate) refined to the likelihood's maximum (:mod:`hil.processing.ml`)."""
+        return self.ml.refine_rows(iq, rows)
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
+        return self.ml.refine_rows_batch(iq, rows)
 
 
 register_method(BitReversed, BitReversedPlan)
