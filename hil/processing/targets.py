@@ -154,8 +154,31 @@ class ProcessingPlan:
         InputError
             If ``iq`` is not complex or not of shape ``(n_samples,)``.
         """
-        _, _, found = self._range_stage(iq, frame_index)
-        return self.refine(np.asarray(iq), make_targets(int(frame_index), found.range_m, found.power_db))
+        spectrum, power, found = self._range_stage(iq, frame_index)
+        rows = self.detected_rows(spectrum[None], power[None], [found], int(frame_index))[0]
+        return self.refine(np.asarray(iq), rows)
+
+    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
+                      first_index: int) -> list[np.ndarray]:
+        """Target rows of consecutive frames' detections (the stage between detection and
+        :meth:`refine`).
+
+        Parameters
+        ----------
+        spectra : numpy.ndarray of complex64, shape (n_frames, n_chirps, n_fft)
+            The frames' range spectra.
+        power : numpy.ndarray, shape (n_frames, n_fft)
+            Their integrated power profiles.
+        found : list of Detections
+            Each frame's detections (``range_m``, ``power_db``, ``bin``).
+        first_index : int
+            Frame index of the first.
+
+        The base plan gives range and level; a method that measures more from the spectra
+        (e.g. the FMCW Doppler stage) overrides this, vectorised over the frames, so
+        :meth:`process_batch` keeps its vectorised range stage.
+        """
+        return [make_targets(first_index + k, f.range_m, f.power_db) for k, f in enumerate(found)]
 
     def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The per-frame stage after detection (the frame's samples, its detected rows).
@@ -165,6 +188,15 @@ class ProcessingPlan:
         :meth:`process`, so :meth:`process_batch` keeps its vectorised range stage.
         """
         return rows
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of the frames of a batch (``rows[k]`` detected in ``iq[k]``).
+
+        :meth:`process_batch` calls this once per batch. The base plan loops over
+        :meth:`refine`; a method whose refinement vectorises over frames overrides both,
+        giving per frame what :meth:`refine` gives.
+        """
+        return [self.refine(iq[k], r) for k, r in enumerate(rows)]
 
     def _range_stage(self, iq: ArrayLike, frame_index: int):
         """Check ``iq``, range FFT, integrate, detect; keep :attr:`last_profile`.
@@ -215,10 +247,8 @@ class ProcessingPlan:
             return []
         spectra = self._spectra(x)
         power = self.detector.integrate(spectra)
-        out = []
-        for k in range(x.shape[0]):
-            found = self.detector.peaks(power[k])
-            out.append(self.refine(x[k], make_targets(first + k, found.range_m, found.power_db)))
+        found = [self.detector.peaks(power[k]) for k in range(x.shape[0])]
+        out = self.refine_batch(x, self.detected_rows(spectra, power, found, first))
         self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
                                          power[-1].copy(), self.detector.cfar.threshold)
         return out
