@@ -118,7 +118,9 @@ def test_python_can_logger_tool_reaches_the_served_bus(hub):
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            proc.wait(timeout=10.0)
+            proc.wait(timeout=30.0)
+        except subprocess.TimeoutExpired:  # a loaded machine: the tool's exit is not what is tested
+            pass
         finally:
             if proc.poll() is None:
                 proc.kill()
