@@ -70,8 +70,9 @@ class MockBench:
         )
         self.modulator = MockModulator(self.vco, seed=scene.seed)
         self.switch = MockRfSwitch(len(scene.positions_m))
-        self.adc = MockAdcBoard(self._play_frame, bits=scene.adc_bits, realtime=scene.realtime)
+        self.adc = MockAdcBoard(self._play_frames, bits=scene.adc_bits, realtime=scene.realtime)
         self.adc.on_armed = self.world.restart_scene
+        self.adc.on_frame_out = self._frame_out
         self.served: dict[str, ServedBoard] = {}
         self._frames_played = 0
         self._faults = {name: LinkFaults(**dict(spec), seed=scene.seed) for name, spec in scene.faults.items()}
@@ -99,20 +100,30 @@ class MockBench:
         self._clip_rng = np.random.default_rng(np.random.SeedSequence(scene.seed, spawn_key=(0xC11B,)))
         self.clipped_frames = 0  #: frames saturated by the clip_prob fault
 
-    def _play_frame(self, mask: np.ndarray, tick_s: float, gate_delay_s: float, t0_s: float) -> FrameSamples:
-        self._frames_played += 1
-        for name, f in self._faults.items():
-            if f.unplug_after_frames and self._frames_played == f.unplug_after_frames:
-                self.unplug(name, replug_after_s=f.replug_after_s)
+    def _play_frames(self, mask: np.ndarray, tick_s: float, gate_delay_s: float,
+                     t0s_s: Sequence[float]) -> list[FrameSamples]:
+        """The samples of consecutive frames starting at ``t0s_s``, in one call of the RF world.
+
+        The modulator's and switch's tables cannot change during a run (table commands
+        need an idle board), so one set of tick tables serves the whole run of frames.
+        A clip burst (``clip_prob``) is drawn per frame, in frame order.
+        """
         n = mask.size
         tables = TickTables(
             tick_period_s=tick_s, dac_code=self.modulator.codes_for_frame(n),
             element=self.switch.elements_for_frame(n), sample_mask=mask, gate_delay_s=gate_delay_s,
         )
-        samples = self.world.synthesize_frame(tables, t0_s)
-        if self._clip_prob and self._clip_rng.random() < self._clip_prob:
-            samples = self._saturate(samples)
-        return samples
+        frames = self.world.synthesize_frames(tables, list(t0s_s))
+        if self._clip_prob:
+            frames = [self._saturate(s) if self._clip_rng.random() < self._clip_prob else s for s in frames]
+        return frames
+
+    def _frame_out(self) -> None:
+        """A frame leaves the ADC board: the unplug-after-N-frames fault counts it."""
+        self._frames_played += 1
+        for name, f in self._faults.items():
+            if f.unplug_after_frames and self._frames_played == f.unplug_after_frames:
+                self.unplug(name, replug_after_s=f.replug_after_s)
 
     def _saturate(self, samples: FrameSamples) -> FrameSamples:
         """A burst drives the ADC into saturation for a quarter of the frame (clip_prob fault)."""

@@ -27,9 +27,13 @@ def _codes(t0_s: float, n: int) -> np.ndarray:
     return codes
 
 
-def _player(mask, tick_s, gate_delay_s, t0_s):
-    codes = _codes(t0_s, int(mask.sum()))
-    return FrameSamples(iq=(codes[:, 0] + 1j * codes[:, 1]).astype(np.complex64) / 32768, codes=codes, clipped=False)
+def _player(mask, tick_s, gate_delay_s, t0s_s):
+    out = []
+    for t0_s in t0s_s:
+        codes = _codes(t0_s, int(mask.sum()))
+        out.append(FrameSamples(iq=(codes[:, 0] + 1j * codes[:, 1]).astype(np.complex64) / 32768, codes=codes,
+                                clipped=False))
+    return out
 
 
 @pytest.mark.parametrize("kind", ["serial", "usb", "can"])

@@ -64,16 +64,17 @@ def test_a_faulting_adc_ends_the_session_at_once_with_the_recording_intact(tmp_p
     cfg = config_with(waveform={"chirps": 8})
     with Bench.open(cfg) as bench:
         world = bench.mock.world
+        bench.mock.adc.MAX_BATCH = 2  # the board synthesises frames two at a time
         calls = {"n": 0}
-        real = world.synthesize_frame
+        real = world.synthesize_frames
 
-        def fail_on_third(tables, t0):
+        def fail_on_second_run(tables, t0s):  # frames 0 and 1 fine, then the simulator fails
             calls["n"] += 1
-            if calls["n"] == 3:
+            if calls["n"] == 2:
                 raise RuntimeError("simulated ADC fault")
-            return real(tables, t0)
+            return real(tables, t0s)
 
-        world.synthesize_frame = fail_on_third
+        world.synthesize_frames = fail_on_second_run
         result = bench.acquire(10, out_path=tmp_path / "r.h5", stall_timeout_s=30.0)
     assert not result.ok and "went to FAULT after 2 of 10 frames" in result.error
     from hil.recording import open_recording

@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -30,8 +30,9 @@ from mocks.rf.synth import FrameSamples, TickTables
 
 log = logging.getLogger(__name__)
 
-#: Called by the ADC for each frame: (sample mask, tick period, gate delay, frame t0) -> samples.
-FramePlayer = Callable[[np.ndarray, float, float, float], FrameSamples]
+#: Called by the ADC for a run of consecutive frames: (sample mask, tick period, gate delay,
+#: first-tick times of the frames) -> their samples, in order.
+FramePlayer = Callable[[np.ndarray, float, float, Sequence[float]], Sequence[FrameSamples]]
 
 
 class MockAdcBoard(MockFirmware):
@@ -42,12 +43,25 @@ class MockAdcBoard(MockFirmware):
     #: How far (s) streaming may fall behind the sample clock before the FIFO overflows.
     FIFO_S = 0.1
     MAX_BLOCK_SAMPLES = 16375  # (65535 - 32) / 4: one block per frame on a stream link
+    #: Frames are synthesised ahead in runs spanning at most this much sample-clock time
+    #: (and at most MAX_BATCH frames): the per-call cost of the simulation is paid per run,
+    #: and a run's first frame is late by at most its synthesis time, far inside FIFO_S.
+    BATCH_S = 0.02
+    MAX_BATCH = 64
 
-    def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True) -> None:
+    def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True,
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], bool] | None = None) -> None:
         super().__init__(board_kind=BoardKind.ADC, serial=serial, board_name="mock ADC board")
         self.player = player
         #: Called at ARM with the simulated time of the first frame (the bench restarts the scene).
         self.on_armed: Callable[[float], None] = lambda t_s: None
+        #: Called just before each frame leaves the board (streamed or lost in the FIFO):
+        #: per-frame faults of the bench (unplug after N frames) act here.
+        self.on_frame_out: Callable[[], None] = lambda: None
+        #: Wall clock (s) and wait (s -> True if the run was aborted meanwhile) of the
+        #: pacing; tests of real-time behaviour pass their own.
+        self.clock = clock
+        self._sleep = sleep if sleep is not None else self._abort_wait
         self.bits = bits
         self.realtime = realtime
         self.config: Any = None
@@ -59,6 +73,7 @@ class MockAdcBoard(MockFirmware):
         self._run: threading.Thread | None = None
         self._abort = threading.Event()
         self._answered = threading.Event()  # the TRIGGER response has gone out
+        self.max_lag_s = 0.0  #: largest lag of a frame behind its last tick in the last run (realtime)
         self.handlers.update({
             BoardMsgId.ADC_INFO: self.on_info,
             BoardMsgId.ADC_CONFIG: self.on_config,
@@ -157,38 +172,56 @@ class MockAdcBoard(MockFirmware):
         if run is None or not run.is_alive():
             self._run = None  # a thread that did not stop stays known, so ARM answers BUSY
 
+    def _abort_wait(self, seconds: float) -> bool:
+        return self._abort.wait(seconds)
+
+    def batch_frames(self, interval_s: float) -> int:
+        """Frames synthesised per call of the player for frames ``interval_s`` apart."""
+        return max(1, min(self.MAX_BATCH, int(self.BATCH_S / interval_s))) if interval_s > 0 else 1
+
     def _acquire(self, n_frames: int) -> None:
         cfg = self.config
         mask = self._mask()
+        n_samples = int(mask.sum())
         tick = 1.0 / cfg.sample_rate_hz
         interval = cfg.frame_interval_s or mask.size * tick
         duration = mask.size * tick
+        fifo_s = max(self.FIFO_S, 2 * interval)
+        batch = self.batch_frames(interval)
         # The board answers TRIGGER before its first block (if the answer was lost, it
         # starts anyway after a moment), so a host never finds its answer behind the stream.
         self._answered.wait(0.5)
-        wall0 = time.monotonic() - self.next_frame_s  # wall-clock time of simulated t = 0
+        wall0 = self.clock() - self.next_frame_s  # wall-clock time of simulated t = 0
+        self.max_lag_s = 0.0
+        left = n_frames
         try:
-            for _ in range(n_frames):
-                if self._abort.is_set():
-                    return
-                t0 = self.next_frame_s
-                self.next_frame_s += interval
-                if self.realtime:
-                    # Hardware has a frame's samples only once its last tick has passed.
-                    wait = wall0 + t0 + duration - time.monotonic()
-                    if wait > 0 and self._abort.wait(wait):
+            while left:
+                t0s = [self.next_frame_s + i * interval for i in range(min(batch, left))]
+                # Simulated time never goes back: frames synthesised but not sent (abort) are past.
+                self.next_frame_s = t0s[-1] + interval
+                frames = self.player(mask, tick, cfg.gate_delay_s, t0s)
+                for t0, samples in zip(t0s, frames):
+                    if self._abort.is_set():
                         return
-                samples = self.player(mask, tick, cfg.gate_delay_s, t0)
-                lag = time.monotonic() - (wall0 + t0 + duration)
-                if self.realtime and lag > max(self.FIFO_S, 2 * interval):
-                    # The link did not drain the FIFO in time: this frame's samples are
-                    # lost in the board, and the next block sent says how many.
-                    self._dropped_pending += int(mask.sum())
-                    log.info("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
-                else:
-                    self._stream_frame(samples, cfg.block_samples)
-                self.frame_index += 1
-                self.counters["frames_done"] += 1
+                    due = wall0 + t0 + duration
+                    if self.realtime:
+                        # Hardware has a frame's samples only once its last tick has passed.
+                        wait = due - self.clock()
+                        if wait > 0 and self._sleep(wait):
+                            return
+                    self.on_frame_out()
+                    lag = self.clock() - due
+                    if self.realtime and lag > fifo_s:
+                        # The link did not drain the FIFO in time: this frame's samples are
+                        # lost in the board, and the next block sent says how many.
+                        self._dropped_pending += n_samples
+                        log.info("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
+                    else:
+                        self.max_lag_s = max(self.max_lag_s, lag)
+                        self._stream_frame(samples, cfg.block_samples)
+                    self.frame_index += 1
+                    self.counters["frames_done"] += 1
+                    left -= 1
             if self._dropped_pending:
                 # Frames dropped after the last block sent: say so before going IDLE.
                 self.emit_block(np.zeros((0, 2), np.int16), StreamStatus.OVERFLOW | StreamStatus.FRAME_END,

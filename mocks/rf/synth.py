@@ -285,3 +285,8 @@ class RfWorld:
                 cyc = traj.beat_cycles(t_loc[seen], tau[seen], integral_at_t=i_t[seen])
                 out[seen] += tgt.amplitude * np.exp(2j * np.pi * cyc)
         return out
+
+    # placeholder until h11-synth lands
+    def synthesize_frames(self, tables: TickTables, frame_t0s_s: Sequence[float]) -> list[FrameSamples]:
+        """Consecutive frames with the same tick tables, as :meth:`synthesize_frame` for each t0 in order."""
+        return [self.synthesize_frame(tables, t0) for t0 in frame_t0s_s]
