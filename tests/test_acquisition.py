@@ -86,6 +86,7 @@ def test_default_bench_reports_the_scene_velocities_and_true_azimuths(tmp_path):
 def test_fmcw_bench_reports_the_scene_targets(tmp_path):
     d = tomllib.loads(FMCW_BENCH.read_text())
     d["mock"]["realtime"] = False  # unpaced: the outcome must not depend on the machine's load
+    d["mock"]["process"] = "inline"  # a test of content: the boards in this process, on [links]
     with Bench.open(load_config_text(tomli_w.dumps(d), source=str(FMCW_BENCH))) as bench:
         result = bench.acquire(3, out_path=tmp_path / "r.h5")
         bin_m = C / (2 * bench.config.waveform.bandwidth_hz)

@@ -52,7 +52,7 @@ def _expected_ranges(rec, frame: int) -> tuple[list[float], float]:
 def test_examples_acquire_and_print_the_scene_targets(tmp_path, capsys, name):
     # Unpaced: what is printed must not depend on how fast the machine is.
     assert main(["acquire", str(EXAMPLES / name), "--frames", "3", "--out", str(tmp_path),
-                 "--set", "mock.realtime=false"]) == 0
+                 "--set", "mock.realtime=false", "--set", "mock.process=inline"]) == 0
     out = capsys.readouterr().out
     assert "invalid frames  0" in out
     printed = _printed_ranges(out)

@@ -49,7 +49,7 @@ def _parse(text: str) -> _Collect:
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    assert main(["acquire", str(FMCW_BENCH), "--frames", "3", "--out", str(out), "--set", "mock.realtime=false",
+    assert main(["acquire", str(FMCW_BENCH), "--frames", "3", "--out", str(out), "--set", "mock.realtime=false", "--set", "mock.process=inline",
                  "--set", "waveform.chirps=16"]) == 0
     return out / "recording.h5"
 

@@ -20,7 +20,7 @@ from hil.offline import process_fmcw, read_targets_csv, reprocess_recording
 from hil.recording import open_recording
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-FAST = ["--set", "mock.realtime=false"]
+FAST = ["--set", "mock.realtime=false", "--set", "mock.process=inline"]  # content: unpaced, inline
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ UNIT = re.compile(r"\((m|s|dBFS|GHz|MHz|kHz|us|full scale|m/s, \+ receding|deg, 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     out = tmp_path_factory.mktemp("plots")
-    assert main(["acquire", str(FMCW_BENCH), "--frames", "3", "--out", str(out), "--plot", "--set", "mock.realtime=false",
+    assert main(["acquire", str(FMCW_BENCH), "--frames", "3", "--out", str(out), "--plot", "--set", "mock.realtime=false", "--set", "mock.process=inline",
                  "--set", "waveform.chirps=16"]) == 0
     return out / "recording.h5"
 

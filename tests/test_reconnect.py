@@ -43,7 +43,7 @@ def test_hil_acquire_completes_a_run_across_an_unplug_and_reports_the_outage(tmp
     from hil.cli import main
 
     out = tmp_path / "run"
-    assert main(["acquire", str(FMCW_BENCH), "--frames", "10", "--out", str(out), "--set", "mock.realtime=false",
+    assert main(["acquire", str(FMCW_BENCH), "--frames", "10", "--out", str(out), "--set", "mock.realtime=false", "--set", "mock.process=inline",
                  "--set", "waveform.chirps=8", "--set", "bench.stall_timeout_s=0.3",
                  "--set", "mock.faults.adc.unplug_after_frames=4", "--set", "mock.faults.adc.replug_after_s=0.3"]) == 0
     printed = capsys.readouterr().out

@@ -30,7 +30,7 @@ def _single_target_config(example: str | None, range_m: float):
         text = (EXAMPLES / example).read_text()
     d = tomllib.loads(text)
     # 0.3 full scale over 3e-4 RMS noise: ~60 dB SNR per chirp after the FFT.
-    d["mock"].update(realtime=False, noise_rms=3e-4,
+    d["mock"].update(realtime=False, process="inline", noise_rms=3e-4,
                      targets=[{"range_m": range_m, "velocity_mps": 0.0, "amplitude": 0.3}])
     d["processing"]["min_range_m"] = 0.5
     return load_config_text(tomli_w.dumps(d), source=f"<{example or 'default'} single target>")

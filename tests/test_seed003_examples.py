@@ -23,7 +23,7 @@ NAMES = {"stepped_seed": (0.05, 0.1), "pn_stepped": (0.05, 0.1), "bitreversed": 
 
 def run_example(name: str, frames: int = 2, **mock):
     d = tomllib.loads((EXAMPLES / f"{name}.toml").read_text())
-    d["mock"].update(realtime=False, **mock)
+    d["mock"].update(realtime=False, process="inline", **mock)
     cfg = load_config_text(tomli_w.dumps(d), source=f"examples/{name}.toml")
     with Bench.open(cfg) as bench:
         result = bench.acquire(frames)

@@ -6,6 +6,8 @@ pyserial's TCP handler is reached as ``socket://HOST:PORT`` (or ``serial://socke
 """
 from __future__ import annotations
 
+import socket
+
 import serial
 
 from drivers.errors import DeviceNotFoundError, LinkError
@@ -63,7 +65,33 @@ class SerialLink(ByteLink):
             raise LinkError(f"read from {self.url} failed: {exc}") from exc
 
     def _close(self) -> None:
+        if self._is_socket:
+            self._close_socket()
         try:
             self._port.close()
         except (serial.SerialException, OSError):
             pass  # closing a port whose device vanished: nothing left to release
+
+    def _close_socket(self) -> None:
+        """Close a ``socket://`` port's socket at once.
+
+        pyserial's socket handler sleeps 0.3 s in every ``close()`` ("give the server some
+        time" before a quick reconnect); a session on the mock server closes three such
+        links. The socket is shut down and closed here, and the port marked closed, so the
+        handler's ``close()`` has nothing left to do. A server that accepts the next
+        connection while the old one is still closing (``mocks.phy.tcp_end`` does) needs
+        no pause.
+        """
+        sock = getattr(self._port, "_socket", None)
+        if sock is None:
+            return
+        try:
+            sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass  # the peer is gone already
+        try:
+            sock.close()
+        except OSError:
+            pass
+        self._port._socket = None
+        self._port.is_open = False

@@ -103,7 +103,7 @@ class MockSection:
     vco: Mapping[str, float] = field(default_factory=lambda: MappingProxyType(dict(VCO_DEFAULTS)))
     targets: tuple[MockTarget, ...] = ()
     faults: Mapping[str, BoardFaults] = field(default_factory=lambda: MappingProxyType({}))
-    process: str = "inline"
+    process: str = "separate"
 
     @classmethod
     def from_table(cls, data: Any) -> MockSection:
