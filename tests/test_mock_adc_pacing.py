@@ -51,12 +51,14 @@ class Recorder:
     def __call__(self, frame) -> None:
         body = decode_body(frame)
         self.blocks.append((self.clock.now, body))
-        self.clock.sleep(self.link_s)
+        self.clock.sleep(self.link_s(body) if callable(self.link_s) else self.link_s)
 
 
-def _player(calls):
+def _player(calls, clock=None, cost_s=0.0):
     def play(mask, tick_s, gate_delay_s, t0s_s):
         calls.append(list(t0s_s))
+        if clock is not None:
+            clock.sleep(cost_s * len(t0s_s))  # synthesis takes this much wall time per frame
         out = []
         for t0 in t0s_s:
             codes = np.zeros((int(mask.sum()), 2), np.int16)
@@ -66,10 +68,10 @@ def _player(calls):
     return play
 
 
-def _run(n_frames: int, *, link_s: float, interval_s: float = 0.0, block_samples: int = 1000):
+def _run(n_frames: int, *, link_s, interval_s: float = 0.0, block_samples: int = 1000, synth_s: float = 0.0):
     clock = FakeClock()
     calls: list[list[float]] = []
-    fw = MockAdcBoard(_player(calls), realtime=True, clock=clock, sleep=clock.sleep)
+    fw = MockAdcBoard(_player(calls, clock, synth_s), realtime=True, clock=clock, sleep=clock.sleep)
     rec = Recorder(clock, link_s)
     fw.transmit = rec
     fw.on_config(AdcConfigRequest(sample_rate_hz=RATE_HZ, gate_delay_s=0.5e-6, ticks_per_frame=TICKS,
@@ -136,9 +138,29 @@ def test_a_link_slower_than_the_clock_overflows_the_fifo_and_every_lost_sample_i
 
 
 def test_frames_lost_at_the_end_of_a_run_are_announced_by_an_end_of_run_block():
-    fw, rec, calls, start = _run(400, link_s=1.5e-3)
+    # the link stalls for 0.3 s while frame 390 goes out: frames 391..399 overflow the FIFO
+    fw, rec, calls, start = _run(400, link_s=lambda b: 0.3 if b.frame_index == 390 else 1e-5)
+    streamed = {b.frame_index for _, b in rec.blocks if b.sample_count}
+    assert streamed == set(range(391))
     last = rec.blocks[-1][1]
-    if 399 in {b.frame_index for _, b in rec.blocks if b.sample_count}:
-        pytest.fail("the last frame went out: the test needs a run that ends in overflow")
-    assert last.sample_count == 0 and last.dropped > 0
+    assert last.sample_count == 0 and last.dropped == 9 * N_SAMPLES
     assert last.status & StreamStatus.OVERFLOW and last.status & StreamStatus.FRAME_END
+    assert fw.frames_overflowed == 9 and fw.state.name == "IDLE"
+
+
+def test_a_board_whose_synthesis_is_slower_than_its_clock_skips_lost_frames_and_keeps_streaming():
+    # 1.5 ms of synthesis per 1 ms frame: the board cannot keep up. Frames already lost in
+    # the FIFO are not synthesised, so it catches up and streams part of every stretch of
+    # the run instead of falling ever further behind and going silent (a host would see a
+    # stalled stream).
+    n = 2000
+    fw, rec, calls, start = _run(n, link_s=1e-5, synth_s=1.5e-3)
+    blocks = [b for _, b in rec.blocks]
+    streamed = sorted({b.frame_index for b in blocks if b.sample_count})
+    synthesised = sum(len(c) for c in calls)
+    assert synthesised < n and len(streamed) > n // 4
+    # never silent for long: at most a FIFO's and two runs' worth of frames in a row lost
+    assert max(np.diff(streamed)) <= (fw.FIFO_S + 2 * fw.BATCH_S * 1.5) / 1e-3 + 2
+    assert max(streamed) >= n - fw.BATCH_S / 1e-3 - 1  # streams to the end
+    assert sum(b.dropped for b in blocks) == (n - len(streamed)) * N_SAMPLES == fw.frames_overflowed * N_SAMPLES
+    assert fw.max_lag_s <= fw.FIFO_S

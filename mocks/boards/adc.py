@@ -73,7 +73,8 @@ class MockAdcBoard(MockFirmware):
         self._run: threading.Thread | None = None
         self._abort = threading.Event()
         self._answered = threading.Event()  # the TRIGGER response has gone out
-        self.max_lag_s = 0.0  #: largest lag of a frame behind its last tick in the last run (realtime)
+        self.max_lag_s = 0.0  #: largest lag of a streamed frame behind its last tick in the last run (realtime)
+        self.frames_overflowed = 0  #: frames lost in the FIFO in the last run
         self.handlers.update({
             BoardMsgId.ADC_INFO: self.on_info,
             BoardMsgId.ADC_CONFIG: self.on_config,
@@ -193,9 +194,14 @@ class MockAdcBoard(MockFirmware):
         self._answered.wait(0.5)
         wall0 = self.clock() - self.next_frame_s  # wall-clock time of simulated t = 0
         self.max_lag_s = 0.0
+        self.frames_overflowed = 0
         left = n_frames
         try:
             while left:
+                if self.realtime:
+                    left = self._drop_overdue(left, wall0, interval, duration, fifo_s, n_samples)
+                    if not left:
+                        break
                 t0s = [self.next_frame_s + i * interval for i in range(min(batch, left))]
                 # Simulated time never goes back: frames synthesised but not sent (abort) are past.
                 self.next_frame_s = t0s[-1] + interval
@@ -215,6 +221,7 @@ class MockAdcBoard(MockFirmware):
                         # The link did not drain the FIFO in time: this frame's samples are
                         # lost in the board, and the next block sent says how many.
                         self._dropped_pending += n_samples
+                        self.frames_overflowed += 1
                         log.info("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
                     else:
                         self.max_lag_s = max(self.max_lag_s, lag)
@@ -234,6 +241,29 @@ class MockAdcBoard(MockFirmware):
         finally:
             if self.state is DeviceState.RUNNING:
                 self.state = DeviceState.IDLE
+
+    def _drop_overdue(self, left: int, wall0: float, interval: float, duration: float, fifo_s: float,
+                      n_samples: int) -> int:
+        """Lose, unsynthesised, the frames whose samples the FIFO has already overflowed with.
+
+        A board more than the FIFO behind its clock has lost those frames whatever it does;
+        not synthesising them is how it catches up (a real FIFO keeps filling at the sample
+        rate and the firmware resumes at the next frame it can hold). Once overflowed, it
+        resumes with the frame being sampled now. Returns the frames still to play.
+        """
+        now = self.clock()
+        if not left or now - (wall0 + self.next_frame_s + duration) <= fifo_s:
+            return left
+        # Overflowed: every frame complete by now is lost; resume with the one being sampled.
+        while left and wall0 + self.next_frame_s + duration <= now:
+            self.on_frame_out()
+            self._dropped_pending += n_samples
+            self.next_frame_s += interval
+            self.frame_index += 1
+            self.counters["frames_done"] += 1
+            self.frames_overflowed += 1
+            left -= 1
+        return left
 
     def _stream_frame(self, samples: FrameSamples, block_samples: int) -> None:
         codes = samples.codes
