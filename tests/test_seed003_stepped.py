@@ -14,7 +14,8 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def test_stepped_seed_example_gives_1000_hz_and_15_m(tmp_path):
-    cfg = load_config(EXAMPLES / "stepped_seed.toml")
+    # a test of content: unpaced and inline, so the machine's load cannot change the outcome
+    cfg = load_config(EXAMPLES / "stepped_seed.toml", overrides=["mock.realtime=false", "mock.process=inline"])
     wf = cfg.waveform
     # The seed's numbers, as configured: 1000 steps of 1 MHz, one per sample, 100 ms.
     assert (wf.steps, wf.step_hz) == (1000, 1e6)

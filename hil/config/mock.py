@@ -88,8 +88,8 @@ class MockSection:
     process : {"separate", "inline"}
         Where the mock boards and the RF world run: a ``hil mock serve`` child process
         whose boards are all reached over TCP (``socket://`` URLs, whatever ``[links]``
-        says; the built-in default config's choice), or threads of the host's process on
-        the ``[links]`` kinds (the default of a config that does not say).
+        says; the default), or threads of the host's process on the ``[links]`` kinds
+        (what tests of content and of the USB and CAN links ask for).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "realtime", "vco",
