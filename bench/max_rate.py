@@ -18,8 +18,11 @@ fails (or the config's ceiling, where frames follow each other back to back):
   frames, ceiling 3,846 frames/s); ``bench.frame_interval_s`` = 1 / rate sets the rate;
   without the CAN object list, whose bus-load budget refuses frame periods this short;
 - MB/s of samples with large frames: ``examples/fmcw.toml`` (16,384 samples = 64 KiB per
-  frame, gzip recording as shipped) at a 10 MHz sample clock (1.65 ms frames, ceiling
-  39.7 MB/s); ``bench.frame_interval_s`` = frame bytes / rate.
+  frame) at a 10 MHz sample clock (1.65 ms frames, ceiling 39.7 MB/s), recorded without
+  compression (the example's gzip costs the host ~3 ms per such frame);
+  ``bench.frame_interval_s`` = frame bytes / rate.
+
+``--set KEY=VALUE`` (repeatable) applies to both searches' configs.
 
 Then the built-in default config, paced, for ``--duration`` seconds: host process CPU per
 frame (``time.process_time`` of the whole ``hil`` process, every thread) and the real-time
@@ -51,14 +54,21 @@ FRAMES_CONFIG = (str(EXAMPLES / "stepped.toml"), ["timing.sample_rate_hz=4e6", "
                                                    "output.can.enabled=false"])
 FRAMES_TICKS, FRAMES_RATE_HZ = 1040, 4e6
 #: Large frames: the FMCW example at 10 MHz (16,512 ticks = 1.65 ms, 16,384 samples = 64 KiB).
-BYTES_CONFIG = (str(EXAMPLES / "fmcw.toml"), ["timing.sample_rate_hz=10e6", "timing.gate_delay_s=0.06e-6"])
+#: Recorded without compression: gzip alone costs the host ~3 ms per 64 KiB frame (measured
+#: 7.4 against 4.2 ms host CPU per frame at 50 frames/s, load average 7), which caps any
+#: stream near 20 MB/s on one core; ``--set recording.compression=gzip`` measures it.
+BYTES_CONFIG = (str(EXAMPLES / "fmcw.toml"), ["timing.sample_rate_hz=10e6", "timing.gate_delay_s=0.06e-6",
+                                               "recording.compression=none"])
 BYTES_TICKS, BYTES_RATE_HZ, BYTES_PER_FRAME = 16512, 10e6, 16384 * 4
+
+
+EXTRA: list[str] = []  #: --set overrides for both searches
 
 
 def _trial(label: str, config: tuple[str, list[str]], interval_s: float, duration_s: float, max_behind_s: float,
            trials: list[dict]) -> bool:
     n = max(20, int(round(duration_s / interval_s)))
-    run: PacedRun = run_paced(config[0], n, overrides=[*config[1], f"bench.frame_interval_s={interval_s!r}",
+    run: PacedRun = run_paced(config[0], n, overrides=[*config[1], *EXTRA, f"bench.frame_interval_s={interval_s!r}",
                                                         f"bench.frames={n}"])
     ok = run.frames_lost == 0 and not run.error and run.behind_s <= max_behind_s
     row = {"search": label, "interval_s": interval_s, "ok": ok, **run.as_dict()}
@@ -92,7 +102,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=6, help="bisection steps per search after the two ends")
     parser.add_argument("--max-behind", type=float, default=1.0, help="seconds the last frame may be late")
     parser.add_argument("--only", choices=("frames", "bytes", "default"), action="append")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="for both searches")
     args = parser.parse_args()
+    EXTRA[:] = args.set
     only = set(args.only or ("frames", "bytes", "default"))
     trials: list[dict] = []
     load0 = load_average()
@@ -121,6 +133,7 @@ def main() -> None:
         out["real_time_factor_default"] = run.frame_duration_s * 1e3 / run.host_cpu_ms_per_frame
         out["frames_lost_default"] = run.frames_lost
     out["duration_s"] = args.duration
+    out["overrides"] = args.set
     out["load_average"] = [round(load0, 2), round(load_average(), 2)]
     out["trials"] = trials
     for key in ("max_frames_per_s", "max_sample_MBps", "host_ms_per_frame_default", "real_time_factor_default"):

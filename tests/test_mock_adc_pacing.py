@@ -146,6 +146,7 @@ def test_frames_lost_at_the_end_of_a_run_are_announced_by_an_end_of_run_block():
     assert last.sample_count == 0 and last.dropped == 9 * N_SAMPLES
     assert last.status & StreamStatus.OVERFLOW and last.status & StreamStatus.FRAME_END
     assert fw.frames_overflowed == 9 and fw.state.name == "IDLE"
+    assert fw.frames_skipped == 0  # frames 380..399 were one run, synthesised before the stall: lost when sent
 
 
 def test_a_board_whose_synthesis_is_slower_than_its_clock_skips_lost_frames_and_keeps_streaming():
@@ -159,6 +160,7 @@ def test_a_board_whose_synthesis_is_slower_than_its_clock_skips_lost_frames_and_
     streamed = sorted({b.frame_index for b in blocks if b.sample_count})
     synthesised = sum(len(c) for c in calls)
     assert synthesised < n and len(streamed) > n // 4
+    assert fw.frames_skipped == n - synthesised > 0  # frames found lost before synthesis were never synthesised
     # never silent for long: at most a FIFO's and two runs' worth of frames in a row lost
     assert max(np.diff(streamed)) <= (fw.FIFO_S + 2 * fw.BATCH_S * 1.5) / 1e-3 + 2
     assert max(streamed) >= n - fw.BATCH_S / 1e-3 - 1  # streams to the end

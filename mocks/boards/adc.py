@@ -74,7 +74,8 @@ class MockAdcBoard(MockFirmware):
         self._abort = threading.Event()
         self._answered = threading.Event()  # the TRIGGER response has gone out
         self.max_lag_s = 0.0  #: largest lag of a streamed frame behind its last tick in the last run (realtime)
-        self.frames_overflowed = 0  #: frames lost in the FIFO in the last run
+        self.frames_overflowed = 0  #: frames lost in the FIFO in the last run ...
+        self.frames_skipped = 0  #: ... of which found overdue before synthesis (the simulation behind its clock)
         self.handlers.update({
             BoardMsgId.ADC_INFO: self.on_info,
             BoardMsgId.ADC_CONFIG: self.on_config,
@@ -194,7 +195,7 @@ class MockAdcBoard(MockFirmware):
         self._answered.wait(0.5)
         wall0 = self.clock() - self.next_frame_s  # wall-clock time of simulated t = 0
         self.max_lag_s = 0.0
-        self.frames_overflowed = 0
+        self.frames_overflowed = self.frames_skipped = 0
         left = n_frames
         try:
             while left:
@@ -222,13 +223,18 @@ class MockAdcBoard(MockFirmware):
                         # lost in the board, and the next block sent says how many.
                         self._dropped_pending += n_samples
                         self.frames_overflowed += 1
-                        log.info("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
+                        log.debug("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
                     else:
                         self.max_lag_s = max(self.max_lag_s, lag)
                         self._stream_frame(samples, cfg.block_samples)
                     self.frame_index += 1
                     self.counters["frames_done"] += 1
                     left -= 1
+            if self.frames_overflowed:
+                log.warning("mock ADC board: %d of %d frames lost in its FIFO (%d overdue before synthesis: the"
+                            " simulation behind the clock; %d overdue when sent: the link or the run's synthesis"
+                            " behind); largest lag of a frame sent %.0f ms", self.frames_overflowed, n_frames,
+                            self.frames_skipped, self.frames_overflowed - self.frames_skipped, self.max_lag_s * 1e3)
             if self._dropped_pending:
                 # Frames dropped after the last block sent: say so before going IDLE.
                 self.emit_block(np.zeros((0, 2), np.int16), StreamStatus.OVERFLOW | StreamStatus.FRAME_END,
@@ -262,6 +268,7 @@ class MockAdcBoard(MockFirmware):
             self.frame_index += 1
             self.counters["frames_done"] += 1
             self.frames_overflowed += 1
+            self.frames_skipped += 1
             left -= 1
         return left
 
