@@ -57,8 +57,8 @@ class Recorder:
 def _player(calls, clock=None, cost_s=0.0):
     def play(mask, tick_s, gate_delay_s, t0s_s):
         calls.append(list(t0s_s))
-        if clock is not None:
-            clock.sleep(cost_s * len(t0s_s))  # synthesis takes this much wall time per frame
+        if clock is not None:  # synthesis takes this much wall time per frame (or per call)
+            clock.sleep(cost_s(len(calls)) if callable(cost_s) else cost_s * len(t0s_s))
         out = []
         for t0 in t0s_s:
             codes = np.zeros((int(mask.sum()), 2), np.int16)
@@ -68,10 +68,13 @@ def _player(calls, clock=None, cost_s=0.0):
     return play
 
 
-def _run(n_frames: int, *, link_s, interval_s: float = 0.0, block_samples: int = 1000, synth_s: float = 0.0):
+def _run(n_frames: int, *, link_s, interval_s: float = 0.0, block_samples: int = 1000, synth_s=0.0,
+         sim_slack_s: float | None = None):
     clock = FakeClock()
     calls: list[list[float]] = []
     fw = MockAdcBoard(_player(calls, clock, synth_s), realtime=True, clock=clock, sleep=clock.sleep)
+    if sim_slack_s is not None:
+        fw.SIM_SLACK_S = sim_slack_s
     rec = Recorder(clock, link_s)
     fw.transmit = rec
     fw.on_config(AdcConfigRequest(sample_rate_hz=RATE_HZ, gate_delay_s=0.5e-6, ticks_per_frame=TICKS,
@@ -149,20 +152,32 @@ def test_frames_lost_at_the_end_of_a_run_are_announced_by_an_end_of_run_block():
     assert fw.frames_skipped == 0  # frames 380..399 were one run, synthesised before the stall: lost when sent
 
 
-def test_a_board_whose_synthesis_is_slower_than_its_clock_skips_lost_frames_and_keeps_streaming():
-    # 1.5 ms of synthesis per 1 ms frame: the board cannot keep up. Frames already lost in
-    # the FIFO are not synthesised, so it catches up and streams part of every stretch of
-    # the run instead of falling ever further behind and going silent (a host would see a
-    # stalled stream).
+def test_a_simulation_late_for_a_while_loses_nothing_when_the_link_keeps_up():
+    # the machine is busy: the 10th run of frames takes 0.6 s to synthesise. A board
+    # sampling on time would have sent those frames over the idle link long ago, so the
+    # FIFO is not charged: every frame arrives, late, and the board catches up.
+    fw, rec, calls, start = _run(1000, link_s=1e-5, synth_s=lambda k: 0.6 if k == 10 else 1e-4)
+    streamed = [b.frame_index for _, b in rec.blocks if b.sample_count]
+    assert streamed == list(range(1000)) and fw.frames_overflowed == 0
+    assert 0.5 < fw.max_lag_s < fw.SIM_SLACK_S and fw.max_backlog_s < 1e-3
+    last_t, last = rec.blocks[-1]
+    assert last_t - (start + 1000 * 1e-3) < 1e-3  # back on the clock by the end
+
+
+def test_a_board_whose_synthesis_is_slower_than_its_clock_skips_frames_and_keeps_streaming():
+    # 1.5 ms of synthesis per 1 ms frame: the board cannot keep up. More than SIM_SLACK_S
+    # behind, it gives up (unsynthesised) the frames complete by then and resumes with the
+    # one being sampled: it streams part of every stretch of the run instead of falling
+    # ever further behind (a host would see a stream slower than its clock).
     n = 2000
-    fw, rec, calls, start = _run(n, link_s=1e-5, synth_s=1.5e-3)
+    fw, rec, calls, start = _run(n, link_s=1e-5, synth_s=1.5e-3, sim_slack_s=0.1)
     blocks = [b for _, b in rec.blocks]
     streamed = sorted({b.frame_index for b in blocks if b.sample_count})
     synthesised = sum(len(c) for c in calls)
     assert synthesised < n and len(streamed) > n // 4
-    assert fw.frames_skipped == n - synthesised > 0  # frames found lost before synthesis were never synthesised
-    # never silent for long: at most a FIFO's and two runs' worth of frames in a row lost
-    assert max(np.diff(streamed)) <= (fw.FIFO_S + 2 * fw.BATCH_S * 1.5) / 1e-3 + 2
+    assert fw.frames_skipped == n - synthesised > 0  # frames given up were never synthesised
+    assert fw.frames_skipped == fw.frames_overflowed  # the link kept up: nothing lost in the FIFO
+    # never silent for long: at most the slack's and two runs' worth of frames in a row lost
+    assert max(np.diff(streamed)) <= (fw.SIM_SLACK_S + 2 * fw.BATCH_S * 1.5) / 1e-3 + 2
     assert max(streamed) >= n - fw.BATCH_S / 1e-3 - 1  # streams to the end
     assert sum(b.dropped for b in blocks) == (n - len(streamed)) * N_SAMPLES == fw.frames_overflowed * N_SAMPLES
-    assert fw.max_lag_s <= fw.FIFO_S

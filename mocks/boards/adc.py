@@ -4,6 +4,7 @@ and streams the digitised I/Q as STREAM_BLOCKs."""
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from typing import Any, Callable, Sequence
@@ -40,8 +41,12 @@ class MockAdcBoard(MockFirmware):
 
     MIN_RATE_HZ = 1e3
     MAX_RATE_HZ = 20e6
-    #: How far (s) streaming may fall behind the sample clock before the FIFO overflows.
+    #: How far (s) the link may fall behind the sample clock before the FIFO overflows.
     FIFO_S = 0.1
+    #: How far (s) the simulation itself may fall behind its clock (a busy machine) before
+    #: the board gives up frames to catch up. Hardware samples on time whatever else its
+    #: CPU does, so the FIFO is charged only with what the link could not carry.
+    SIM_SLACK_S = 1.0
     MAX_BLOCK_SAMPLES = 16375  # (65535 - 32) / 4: one block per frame on a stream link
     #: Frames are synthesised ahead in runs spanning at most this much sample-clock time
     #: (and at most MAX_BATCH frames): the per-call cost of the simulation is paid per run,
@@ -73,9 +78,10 @@ class MockAdcBoard(MockFirmware):
         self._run: threading.Thread | None = None
         self._abort = threading.Event()
         self._answered = threading.Event()  # the TRIGGER response has gone out
-        self.max_lag_s = 0.0  #: largest lag of a streamed frame behind its last tick in the last run (realtime)
-        self.frames_overflowed = 0  #: frames lost in the FIFO in the last run ...
-        self.frames_skipped = 0  #: ... of which found overdue before synthesis (the simulation behind its clock)
+        self.max_lag_s = 0.0  #: largest lag of a sent frame behind its last tick in the last run (realtime)
+        self.max_backlog_s = 0.0  #: largest time a sent frame would have waited in the FIFO (the link's part)
+        self.frames_overflowed = 0  #: frames lost in the last run (FIFO overflow or skipped) ...
+        self.frames_skipped = 0  #: ... of which skipped: the simulation more than SIM_SLACK_S behind
         self.handlers.update({
             BoardMsgId.ADC_INFO: self.on_info,
             BoardMsgId.ADC_CONFIG: self.on_config,
@@ -194,13 +200,18 @@ class MockAdcBoard(MockFirmware):
         # starts anyway after a moment), so a host never finds its answer behind the stream.
         self._answered.wait(0.5)
         wall0 = self.clock() - self.next_frame_s  # wall-clock time of simulated t = 0
-        self.max_lag_s = 0.0
+        self.max_lag_s = self.max_backlog_s = 0.0
         self.frames_overflowed = self.frames_skipped = 0
+        # FIFO model: a board sampling on time starts sending a frame once it is complete
+        # and the link has taken the previous one; the wait is how long the frame sits in
+        # the FIFO. The link's time per frame is measured (a send waits while the host's
+        # window is full), the mock's own lateness (synthesis, a busy machine) is not charged.
+        link_free = -math.inf  # when that board's link would have finished the previous frame
         left = n_frames
         try:
             while left:
                 if self.realtime:
-                    left = self._drop_overdue(left, wall0, interval, duration, fifo_s, n_samples)
+                    left = self._skip_overdue(left, wall0, interval, duration, n_samples)
                     if not left:
                         break
                 t0s = [self.next_frame_s + i * interval for i in range(min(batch, left))]
@@ -217,24 +228,29 @@ class MockAdcBoard(MockFirmware):
                         if wait > 0 and self._sleep(wait):
                             return
                     self.on_frame_out()
-                    lag = self.clock() - due
-                    if self.realtime and lag > fifo_s:
+                    start = max(due, link_free)
+                    if self.realtime and start - due > fifo_s:
                         # The link did not drain the FIFO in time: this frame's samples are
                         # lost in the board, and the next block sent says how many.
                         self._dropped_pending += n_samples
                         self.frames_overflowed += 1
-                        log.debug("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
+                        log.debug("mock ADC: FIFO overflow, frame %d dropped (link %.3f s behind)",
+                                  self.frame_index, start - due)
                     else:
-                        self.max_lag_s = max(self.max_lag_s, lag)
+                        sent = self.clock()
+                        self.max_lag_s = max(self.max_lag_s, sent - due)
+                        self.max_backlog_s = max(self.max_backlog_s, start - due)
                         self._stream_frame(samples, cfg.block_samples)
+                        link_free = start + (self.clock() - sent)
                     self.frame_index += 1
                     self.counters["frames_done"] += 1
                     left -= 1
-            if self.frames_overflowed:
-                log.warning("mock ADC board: %d of %d frames lost in its FIFO (%d overdue before synthesis: the"
-                            " simulation behind the clock; %d overdue when sent: the link or the run's synthesis"
-                            " behind); largest lag of a frame sent %.0f ms", self.frames_overflowed, n_frames,
-                            self.frames_skipped, self.frames_overflowed - self.frames_skipped, self.max_lag_s * 1e3)
+            if self.frames_overflowed or self.max_lag_s > fifo_s:
+                log.warning("mock ADC board: %d of %d frames lost (%d in the FIFO: the link behind by more than %.0f ms;"
+                            " %d skipped: the simulation more than %.1f s behind its clock); frames sent up to %.0f ms"
+                            " after their last tick", self.frames_overflowed, n_frames,
+                            self.frames_overflowed - self.frames_skipped, fifo_s * 1e3, self.frames_skipped,
+                            self.SIM_SLACK_S, self.max_lag_s * 1e3)
             if self._dropped_pending:
                 # Frames dropped after the last block sent: say so before going IDLE.
                 self.emit_block(np.zeros((0, 2), np.int16), StreamStatus.OVERFLOW | StreamStatus.FRAME_END,
@@ -248,19 +264,18 @@ class MockAdcBoard(MockFirmware):
             if self.state is DeviceState.RUNNING:
                 self.state = DeviceState.IDLE
 
-    def _drop_overdue(self, left: int, wall0: float, interval: float, duration: float, fifo_s: float,
-                      n_samples: int) -> int:
-        """Lose, unsynthesised, the frames whose samples the FIFO has already overflowed with.
+    def _skip_overdue(self, left: int, wall0: float, interval: float, duration: float, n_samples: int) -> int:
+        """Give up, unsynthesised, frames the simulation is hopelessly late for.
 
-        A board more than the FIFO behind its clock has lost those frames whatever it does;
-        not synthesising them is how it catches up (a real FIFO keeps filling at the sample
-        rate and the firmware resumes at the next frame it can hold). Once overflowed, it
-        resumes with the frame being sampled now. Returns the frames still to play.
+        More than ``SIM_SLACK_S`` behind its clock (a machine too busy, or a simulation
+        slower than real time), the board skips every frame complete by now and resumes
+        with the one being sampled, announcing the skipped samples as dropped (OVERFLOW),
+        so a run stays near real time instead of falling ever further behind. Returns the
+        frames still to play.
         """
         now = self.clock()
-        if not left or now - (wall0 + self.next_frame_s + duration) <= fifo_s:
+        if not left or now - (wall0 + self.next_frame_s + duration) <= self.SIM_SLACK_S:
             return left
-        # Overflowed: every frame complete by now is lost; resume with the one being sampled.
         while left and wall0 + self.next_frame_s + duration <= now:
             self.on_frame_out()
             self._dropped_pending += n_samples
