@@ -245,7 +245,7 @@ class MockAdcBoard(MockFirmware):
                     self.frame_index += 1
                     self.counters["frames_done"] += 1
                     left -= 1
-            if self.frames_overflowed or self.max_lag_s > fifo_s:
+            if self.realtime and (self.frames_overflowed or self.max_lag_s > fifo_s):
                 log.warning("mock ADC board: %d of %d frames lost (%d in the FIFO: the link behind by more than %.0f ms;"
                             " %d skipped: the simulation more than %.1f s behind its clock); frames sent up to %.0f ms"
                             " after their last tick", self.frames_overflowed, n_frames,
