@@ -1,0 +1,59 @@
+"""The host's CPU cost per frame, as a model: ``cost = per_frame + per_sample x n_samples`` seconds.
+
+``hil config show`` divides the cost by the frame period to estimate the host load (the
+fraction of one core the host pipeline needs: link decoding, frame assembly, processing,
+recording, CAN output). A load above 1 cannot keep up: frames would be lost.
+
+The constants are measured, per waveform kind (its processing differs), by
+``bench/host_cost_model.py``: for each kind it runs ``hil`` sessions unpaced with the mock
+boards in their own process at two frame sizes, takes the host process's CPU time per
+frame and fits the line through both. ``python bench/host_cost_model.py --write``
+measures again and rewrites the block below (nothing else reads or writes it). A kind
+not measured uses ``"default"`` (the largest of the measured constants).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
+
+# BEGIN MEASURED (bench/host_cost_model.py --write)
+MEASURED = '2026-12-16 on vm (2 cores, load average 4.2 at the start), 30 frames x 2 per size, x1 and x4'
+COSTS: dict[str, tuple[float, float]] = {
+    'stepped': (0.001208, 3.508e-08),
+    'pn_stepped': (0.001117, 1.21e-07),
+    'bitreversed': (0.001227, 1.476e-07),
+    'band_hop': (0.00115, 8.95e-08),
+    'dual_cw': (0.001178, 1.216e-07),
+    'dual_cw_random': (0.001289, 1.161e-07),
+    'two_period': (0.001157, 4.988e-08),
+    'fmcw_pattern': (0.0008678, 2.222e-07),
+    'fmcw_sawtooth': (0.001679, 2.986e-07),
+    'two_phase': (0.004092, 6.451e-08),
+    'default': (0.004092, 2.986e-07),
+}
+# END MEASURED
+
+
+@dataclass(frozen=True)
+class HostLoad:
+    """Estimated host load: ``load`` (fraction of one core), the cost per frame (s) and how."""
+
+    load: float
+    cost_s: float
+    how: str
+
+
+def host_cost_s(kind: str, samples_per_frame: int) -> tuple[float, str]:
+    """Host CPU seconds per frame of ``kind`` with ``samples_per_frame`` samples, and the model used."""
+    key = kind if kind in COSTS else "default"
+    per_frame, per_sample = COSTS[key]
+    how = (f"{per_frame * 1e3:.3g} ms + {per_sample * 1e9:.3g} ns x {samples_per_frame} samples per frame "
+           f"({key!r} constants, {MEASURED})")
+    return per_frame + per_sample * samples_per_frame, how
+
+
+def host_load(kind: str, samples_per_frame: int, frame_period_s: float) -> HostLoad:
+    """The host load of frames of ``kind`` every ``frame_period_s`` seconds."""
+    cost, how = host_cost_s(kind, samples_per_frame)
+    return HostLoad(cost / frame_period_s, cost, how)
