@@ -7,10 +7,10 @@ cannot change the outcome."""
 from __future__ import annotations
 
 import threading
+import time
 import zlib
 
 import numpy as np
-import pytest
 
 from firmware_protocol import decode_body
 from firmware_protocol.boards import AdcConfigRequest, TableKind
@@ -181,3 +181,72 @@ def test_a_board_whose_synthesis_is_slower_than_its_clock_skips_frames_and_keeps
     assert max(np.diff(streamed)) <= (fw.SIM_SLACK_S + 2 * fw.BATCH_S * 1.5) / 1e-3 + 2
     assert max(streamed) >= n - fw.BATCH_S / 1e-3 - 1  # streams to the end
     assert sum(b.dropped for b in blocks) == (n - len(streamed)) * N_SAMPLES == fw.frames_overflowed * N_SAMPLES
+
+
+def test_on_a_link_that_measures_its_waits_only_the_waits_charge_the_fifo():
+    # every send takes 1.5 ms of the board's clock (the mock descheduled mid-send), but
+    # the link says it made the writes wait only 0.2 ms: nothing is charged to the FIFO
+    waits = {"s": 0.0}
+
+    def link(body):
+        waits["s"] += 2e-4
+        return 1.5e-3
+
+    clock = FakeClock()
+    fw = MockAdcBoard(_player([]), realtime=True, clock=clock, sleep=clock.sleep)
+    fw.link_wait_s = lambda: waits["s"]
+    rec = Recorder(clock, link)
+    fw.transmit = rec
+    fw.on_config(AdcConfigRequest(sample_rate_hz=RATE_HZ, gate_delay_s=0.5e-6, ticks_per_frame=TICKS,
+                                  frame_interval_s=0.0, block_samples=1000, sample_format=1))
+    table = MASK.astype(np.uint8).tobytes()
+    fw.tables.begin(0, TableKind.SAMPLE_MASK, 1, TICKS)
+    fw.tables.chunk(0, 0, table)
+    fw.tables.commit(0, zlib.crc32(table), check=fw.on_table_committed)
+    fw.on_arm(ArmRequest(n_frames=600))
+    fw.on_trigger(TriggerRequest(n_frames=600))
+    fw._answered.set()
+    fw._run.join(10.0)
+    streamed = [b.frame_index for _, b in rec.blocks if b.sample_count]
+    assert streamed == list(range(600)) and fw.frames_overflowed == 0 and fw.max_backlog_s == 0.0
+    # the same board on a link whose waits are 1.5 ms per frame overflows (as test 3)
+    waits["s"] = 0.0
+    rec.blocks.clear()
+
+    def slow(body):
+        waits["s"] += 1.5e-3
+        return 1.5e-3
+
+    rec.link_s = slow
+    fw.on_arm(ArmRequest(n_frames=600))
+    fw.on_trigger(TriggerRequest(n_frames=600))
+    fw._answered.set()
+    fw._run.join(10.0)
+    assert fw.frames_overflowed > 0
+
+
+def test_the_tcp_end_counts_the_time_its_writes_wait_for_a_host_that_does_not_read():
+    import socket
+
+    from mocks.phy.tcp_end import TcpDeviceEnd
+
+    end = TcpDeviceEnd()
+    host = socket.create_connection(("127.0.0.1", end.port))
+    try:
+        for _ in range(100):
+            end.read(0.05)  # accepts the host
+            if end.connected:
+                break
+        done = threading.Event()
+        payload = b"\x01" * (16 << 20)  # far more than the socket buffers hold
+        writer = threading.Thread(target=lambda: (end.write(payload), done.set()), daemon=True)
+        writer.start()
+        time.sleep(0.5)  # the host reads nothing for 0.5 s: the board's write waits
+        got = 0
+        while got < len(payload):
+            got += len(host.recv(1 << 20))
+        assert done.wait(10.0)
+        assert end.write_wait_s >= 0.2  # it waited at least most of the host's 0.5 s pause
+    finally:
+        host.close()
+        end.close()

@@ -205,7 +205,9 @@ class MockAdcBoard(MockFirmware):
         # FIFO model: a board sampling on time starts sending a frame once it is complete
         # and the link has taken the previous one; the wait is how long the frame sits in
         # the FIFO. The link's time per frame is measured (a send waits while the host's
-        # window is full), the mock's own lateness (synthesis, a busy machine) is not charged.
+        # window is full; on TCP only that wait counts, so the mock being descheduled in
+        # the middle of a send is not charged either); the mock's own lateness
+        # (synthesis, a busy machine) is not charged.
         link_free = -math.inf  # when that board's link would have finished the previous frame
         left = n_frames
         try:
@@ -240,8 +242,13 @@ class MockAdcBoard(MockFirmware):
                         sent = self.clock()
                         self.max_lag_s = max(self.max_lag_s, sent - due)
                         self.max_backlog_s = max(self.max_backlog_s, start - due)
+                        waited = self.link_wait_s() if self.link_wait_s is not None else None
                         self._stream_frame(samples, cfg.block_samples)
-                        link_free = start + (self.clock() - sent)
+                        # the link's time for the frame: what it made the writes wait, where
+                        # the end measures it (TCP), else the send's wall time
+                        took = (self.link_wait_s() - waited if waited is not None and self.link_wait_s is not None
+                                else self.clock() - sent)
+                        link_free = start + took
                     self.frame_index += 1
                     self.counters["frames_done"] += 1
                     left -= 1

@@ -103,6 +103,9 @@ class MockFirmware:
         self.executed: dict[int, int] = {}  # msg_id -> times executed (not replayed)
         self.counters = {"requests": 0, "replays": 0, "rx_errors": 0, "naks": 0, "frames_done": 0}
         self.transmit: Callable[[Frame], None] = lambda frame: None  # set by the runner
+        #: Total time (s) the link has made transmits wait for the host, if the link's end
+        #: measures it (set by the runner); None: not known.
+        self.link_wait_s: Callable[[], float] | None = None
         self.lock = threading.RLock()
         self._started = time.monotonic()
         self._replay: OrderedDict[int, tuple[int, int, Frame]] = OrderedDict()

@@ -37,6 +37,8 @@ class BoardRunner:
         else:
             self._decoder = StreamDecoder(on_error=self._on_rx_error)
         firmware.transmit = self.transmit
+        if hasattr(end, "write_wait_s"):
+            firmware.link_wait_s = lambda: self.end.write_wait_s  # type: ignore[union-attr]
         self._thread = threading.Thread(target=self._serve, name=f"mock {firmware.board_name}", daemon=True)
 
     def wrap_end(self, wrap) -> None:

@@ -15,6 +15,7 @@ import logging
 import select
 import socket
 import threading
+import time
 
 from mocks.phy.base import DeviceByteEnd
 
@@ -45,6 +46,8 @@ class TcpDeviceEnd(DeviceByteEnd):
         Host connections served so far.
     refused : int
         Connections turned away because another host was connected.
+    write_wait_s : float
+        Total time writes have waited for room in the host's window.
     """
 
     def __init__(self, port: int = 0) -> None:
@@ -68,6 +71,9 @@ class TcpDeviceEnd(DeviceByteEnd):
         self._unplugged = False
         self.connections = 0
         self.refused = 0
+        #: Total time (s) writes have waited for room in the host's window: the link's own
+        #: slowness, apart from the board's (the mock ADC's FIFO model uses it).
+        self.write_wait_s = 0.0
 
     @property
     def url(self) -> str:
@@ -191,10 +197,13 @@ class TcpDeviceEnd(DeviceByteEnd):
                 n = conn.send(view)
                 view = view[n:]
             except BlockingIOError:
+                waited = time.monotonic()
                 try:
                     select.select([], [conn], [], _WRITE_POLL_S)
                 except (OSError, ValueError):
                     return False
+                finally:
+                    self.write_wait_s += time.monotonic() - waited
             except OSError as exc:
                 if exc.errno in _GONE:
                     self._drop(conn)
