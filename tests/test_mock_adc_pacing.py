@@ -111,8 +111,10 @@ def test_a_frame_interval_paces_the_stream_at_that_interval():
     fw, rec, calls, start = _run(30, link_s=1e-5, interval_s=5e-3)
     assert [len(c) for c in calls] == [4] * 7 + [2]  # 20 ms / 5 ms per run, the rest last
     times = [t - start for t, b in rec.blocks if b.status & StreamStatus.FRAME_START]
-    # frame k ends at k * 5 ms + 1 ms; with a fast link it goes out right then
-    np.testing.assert_allclose(times, np.arange(30) * 5e-3 + 1e-3, atol=1e-4)
+    # frame k ends at k * 5 ms + 1 ms; with a fast link it goes out then, or at most one
+    # shortest pacing sleep (WAKE_S) later, never earlier
+    late = np.asarray(times) - (np.arange(30) * 5e-3 + 1e-3)
+    assert late.min() >= -1e-9 and late.max() <= fw.WAKE_S + 1e-4
 
 
 def test_a_link_slower_than_the_clock_overflows_the_fifo_and_every_lost_sample_is_announced():
@@ -133,11 +135,12 @@ def test_a_link_slower_than_the_clock_overflows_the_fifo_and_every_lost_sample_i
         assert b.first_sample_index == index
         index += b.sample_count
         assert bool(b.dropped) == bool(b.status & StreamStatus.OVERFLOW)
-    # every frame that did go out was within the FIFO's reach of its last tick
+    # every frame that did go out was within the FIFO's reach of its last tick (plus at
+    # most one shortest pacing sleep)
     for t, b in rec.blocks:
         if b.sample_count:
-            assert t - (start + (b.frame_index + 1) * 1e-3) <= fw.FIFO_S + 1e-9
-    assert fw.max_lag_s <= fw.FIFO_S
+            assert t - (start + (b.frame_index + 1) * 1e-3) <= fw.FIFO_S + fw.WAKE_S + 1e-9
+    assert fw.max_lag_s <= fw.FIFO_S + fw.WAKE_S and fw.max_backlog_s <= fw.FIFO_S
 
 
 def test_frames_lost_at_the_end_of_a_run_are_announced_by_an_end_of_run_block():

@@ -53,6 +53,8 @@ class MockAdcBoard(MockFirmware):
     #: and a run's first frame is late by at most its synthesis time, far inside FIFO_S.
     BATCH_S = 0.02
     MAX_BATCH = 64
+    #: Shortest pacing sleep (s): a frame goes out at most this late after its last tick.
+    WAKE_S = 0.002
 
     def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True,
                  clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], bool] | None = None) -> None:
@@ -226,8 +228,10 @@ class MockAdcBoard(MockFirmware):
                     due = wall0 + t0 + duration
                     if self.realtime:
                         # Hardware has a frame's samples only once its last tick has passed.
+                        # Sleeping at least WAKE_S at a time lets frames shorter than that go
+                        # out a few at a time (never early), instead of one wake-up per frame.
                         wait = due - self.clock()
-                        if wait > 0 and self._sleep(wait):
+                        if wait > 0 and self._sleep(max(wait, self.WAKE_S)):
                             return
                     self.on_frame_out()
                     start = max(due, link_free)
