@@ -107,14 +107,17 @@ class MockBench:
                      t0s_s: Sequence[float]) -> list[FrameSamples]:
         """The samples of consecutive frames starting at ``t0s_s``, in one call of the RF world.
 
-        The modulator's and switch's tables cannot change during a run (table commands
-        need an idle board), so one set of tick tables serves the whole run of frames.
-        A clip burst (``clip_prob``) is drawn per frame, in frame order.
+        The tables cannot be replaced during a run (table commands need an idle board), and
+        the ADC plays a run of several frames only when it holds a single table (with
+        several, ADC_TABLE_NEXT may switch at any frame and it plays one frame at a time),
+        so one set of tick tables serves every frame of a call. A clip burst
+        (``clip_prob``) is drawn per frame, in frame order.
         """
         n = mask.size
+        line = self.adc.tick_line_table(t0s_s[0])  # the table id the clock master drives
         tables = TickTables(
-            tick_period_s=tick_s, dac_code=self.modulator.codes_for_frame(n),
-            element=self.switch.elements_for_frame(n), sample_mask=mask, gate_delay_s=gate_delay_s,
+            tick_period_s=tick_s, dac_code=self.modulator.codes_for_frame(n, line),
+            element=self.switch.elements_for_frame(n, line), sample_mask=mask, gate_delay_s=gate_delay_s,
         )
         frames = self.world.synthesize_frames(tables, list(t0s_s))
         if self._clip_prob:

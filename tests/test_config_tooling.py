@@ -164,7 +164,10 @@ def _closed_form(cfg) -> dict[str, float | None]:
         n, b = w.samples_per_ramp, w.bandwidth_hz
         ramps = 2 if w.shape == "triangle" else 1
         cycle_slots = w.slots[-1] + 1
-        frame = w.cycles * cycle_slots * (2 * w.interval_ticks + w.delta_ticks) / fs  # phase 1 at T1, phase 2 at T2
+        # phase 1 at T1, phase 2 at T2 = T1 + dt; with several preloaded tables every table is
+        # padded to the longest (the largest dt), so each frame lasts that long
+        delta_max = max(getattr(w, "table_delta_ticks", None) or [w.delta_ticks])
+        frame = w.cycles * cycle_slots * (2 * w.interval_ticks + delta_max) / fs
         lam = C / (w.f_start_hz + b / 2)
         d = w.virtual_spacing_m or w.element_spacing_m
         dt = w.delta_ticks / fs
@@ -274,10 +277,16 @@ def test_can_bus_load_is_the_outputs_own_budget_rule():
 
     cfg = load_config(str(EXAMPLES / "stepped.toml"))  # 1.04 ms frames at 500 kbit/s, 60 % budget
     load, cap = derived.can_bus_load(cfg)
-    # budget 312 bits: the 4-byte Obj_0_Status (95 bits worst case) and one 8-byte Obj_1_General (135)
-    budget = 0.6 * 500_000 * 1.04e-3
-    assert cap == int((budget - worst_case_bits(4)) // worst_case_bits(8)) == 1
-    assert load == pytest.approx((95 + 135 * cap) / (500_000 * 1.04e-3))
+    # One cycle per max(frame, min_cycle_s = 5 ms): budget 1500 bits for the 4-byte Obj_0_Status
+    # (95 bits worst case) and the 8-byte Obj_1_General (135 each).
+    cycle_s = max(1.04e-3, cfg.output.can.min_cycle_s)
+    budget = 0.6 * 500_000 * cycle_s
+    assert cap == int((budget - worst_case_bits(4)) // worst_case_bits(8)) == 10
+    assert load == pytest.approx((95 + 135 * cap) / (500_000 * cycle_s))
+    # without the cycle limit the 1.04 ms frame leaves room for one object
+    load1, cap1 = derived.can_bus_load(load_config(str(EXAMPLES / "stepped.toml"),
+                                                   overrides=["output.can.min_cycle_s=0"]))
+    assert cap1 == 1 and load1 == pytest.approx((95 + 135) / (500_000 * 1.04e-3))
     assert derived.can_bus_load(load_config(str(EXAMPLES / "stepped.toml"),
                                             overrides=["output.can.enabled=false"])) is None
 

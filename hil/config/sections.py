@@ -300,10 +300,13 @@ class ProcessingSection(_Section):
         Report peaks only in this range interval (``max_range_m`` ``None``: no limit).
     max_targets : int or None
         Keep only the strongest peaks (``None``: all).
+    dac_spur_screen : bool or None
+        ``False`` turns off the detector's screen of peaks explained by a stronger peak's
+        DAC-quantisation spurs (``None``: on; see :mod:`hil.processing.spurs`).
     """
 
     KEYS: ClassVar[tuple[str, ...]] = ("window", "n_fft", "pfa", "guard_cells", "train_cells", "train_spacing",
-                                       "min_range_m", "max_range_m", "max_targets")
+                                       "min_range_m", "max_range_m", "max_targets", "dac_spur_screen")
 
     window: str = "hann"
     n_fft: int | None = None
@@ -314,6 +317,7 @@ class ProcessingSection(_Section):
     min_range_m: float = 0.0
     max_range_m: float | None = None
     max_targets: int | None = None
+    dac_spur_screen: bool | None = None
 
     @classmethod
     def from_table(cls, data: Any) -> ProcessingSection:
@@ -333,7 +337,8 @@ class ProcessingSection(_Section):
                    train_spacing=t.integer("train_spacing", cls.train_spacing, ge=1),
                    min_range_m=min_range,
                    max_range_m=t.number("max_range_m", None, gt=min_range),
-                   max_targets=t.integer("max_targets", None, ge=1))
+                   max_targets=t.integer("max_targets", None, ge=1),
+                   dac_spur_screen=None if t.boolean("dac_spur_screen", True) else False)
 
     def plan_options(self) -> dict[str, Any]:
         """Keyword arguments of :class:`hil.processing.ProcessingPlan` (``None`` values omitted)."""
@@ -350,19 +355,24 @@ class RecordingSection(_Section):
         Directory of ``recording.h5`` unless ``--out`` is given.
     compression : {"none", "gzip", "lzf"}
         HDF5 compression of the I/Q data.
+    flush_interval_s : float
+        Longest time a recorded frame waits for its commit, i.e. the most a crash can lose
+        (0 commits every batch of frames); at most 10 s.
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("out_dir", "compression")
+    KEYS: ClassVar[tuple[str, ...]] = ("out_dir", "compression", "flush_interval_s")
 
     out_dir: str = "runs"
     compression: str = "none"
+    flush_interval_s: float = 0.1
 
     @classmethod
     def from_table(cls, data: Any) -> RecordingSection:
         """Validate ``[recording]``."""
         t = TableReader(data, "recording", cls.KEYS)
         return cls(out_dir=t.string("out_dir", cls.out_dir),
-                   compression=t.string("compression", cls.compression, choices=COMPRESSIONS))
+                   compression=t.string("compression", cls.compression, choices=COMPRESSIONS),
+                   flush_interval_s=t.number("flush_interval_s", cls.flush_interval_s, ge=0.0, le=10.0))
 
     @property
     def h5_compression(self) -> str | None:

@@ -5,10 +5,14 @@ rows. It gives each row the stable ID of its track (:class:`hil.tracking.Tracker
 the highest-priority objects that fit the bus-load budget, encodes the cycle with cantools
 from the project's DBC and hands it to the sending thread. Nothing here blocks on the bus.
 
+Cycle: every frame updates the tracker, but a cycle is encoded and sent only when
+``min_cycle_s`` of frame time has passed since the last one (with 1 ms frames a 500 kbit/s
+bus could not carry one per frame; encoding them would only cost host time).
+
 Budget: the worst-case cycle (``Obj_0_Status`` plus ``k`` times the per-object messages,
 each at its worst-case stuffed length, :func:`hil.output.busload.worst_case_bits`) must
-fit ``max_bus_load * bitrate * frame_period_s``; ``k`` is capped at the largest count that
-fits (and at 255, the range of ``Obj_NofObjects``).
+fit ``max_bus_load * bitrate * max(frame_period_s, min_cycle_s)``; ``k`` is capped at the
+largest count that fits (and at 255, the range of ``Obj_NofObjects``).
 """
 from __future__ import annotations
 
@@ -61,7 +65,7 @@ def planned_bus_load(section: CanOutputSection, *, frame_period_s: float) -> tup
     """Worst-case bus load of one cycle and the object cap of ``[output.can]`` at this frame period.
 
     The load is :func:`~hil.output.busload.worst_case_cycle_bits` of a cycle with the capped
-    number of objects over ``bitrate x frame_period_s`` (at most ``max_bus_load``), as in
+    number of objects over ``bitrate x max(frame_period_s, min_cycle_s)`` (at most ``max_bus_load``), as in
     the session summary's ``worst_case_bus_load``.
 
     Raises
@@ -70,10 +74,11 @@ def planned_bus_load(section: CanOutputSection, *, frame_period_s: float) -> tup
         If not even the status message fits the budget.
     """
     encoder = ObjectListEncoder(quality=section.quality, extended=section.extended)
-    cap = object_cap(bitrate=section.bitrate, frame_period_s=frame_period_s, max_bus_load=section.max_bus_load,
+    cycle_s = max(frame_period_s, section.min_cycle_s)  # one cycle per min_cycle_s at most, as the output sends
+    cap = object_cap(bitrate=section.bitrate, frame_period_s=cycle_s, max_bus_load=section.max_bus_load,
                      status_bytes=encoder.status_length, object_bytes=encoder.messages_per_object)
     worst = worst_case_cycle_bits(encoder.status_length, encoder.messages_per_object, cap)
-    return worst / (section.bitrate * frame_period_s), cap
+    return worst / (section.bitrate * cycle_s), cap
 
 
 def open_can_bus(section: CanOutputSection) -> can.BusABC:
@@ -110,16 +115,20 @@ class CanObjectOutput:
             raise OutputError(f"output.can: frame period must be > 0 s, got {frame_period_s!r}")
         self.section = section
         self.frame_period_s = float(frame_period_s)
+        #: Time budgeted per cycle: the frame period, or ``min_cycle_s`` when frames are shorter.
+        self.cycle_period_s = max(self.frame_period_s, float(section.min_cycle_s))
         self.encoder = ObjectListEncoder(quality=section.quality, extended=section.extended,
                                          rcs_offset_db=section.rcs_offset_db, stationary_mps=section.stationary_mps)
-        self.max_objects = object_cap(bitrate=section.bitrate, frame_period_s=self.frame_period_s,
+        self.max_objects = object_cap(bitrate=section.bitrate, frame_period_s=self.cycle_period_s,
                                       max_bus_load=section.max_bus_load, status_bytes=self.encoder.status_length,
                                       object_bytes=self.encoder.messages_per_object)
         self.tracker = tracker or Tracker()
         if self.tracker.max_tracks > _MAX_OBJECTS + 1:
             raise OutputError(f"output.can: tracker IDs go up to {self.tracker.max_tracks - 1}, "
                               f"Obj_ID carries 0..{_MAX_OBJECTS}")
-        self.cycles = 0            #: frames offered
+        self.frames = 0            #: frames offered (each one updates the tracker)
+        self.cycles = 0            #: cycles encoded and submitted (one per frame unless min_cycle_s skips some)
+        self._last_slot = -np.inf  # min_cycle_s slot of the frame time of the last cycle
         self.objects_queued = 0    #: objects in cycles the transmit queue accepted
         self.objects_capped = 0    #: objects left out by the bus-load cap
         self.untracked = 0         #: rows without a track ID (ID pool full)
@@ -144,8 +153,17 @@ class CanObjectOutput:
                 log.exception("CAN output of frame %s failed", frame_index)
 
     def _frame(self, frame_index: int, t_s: float, rows: np.ndarray) -> None:
-        self.cycles += 1
+        self.frames += 1
         ids = self.tracker.update(rows, t_s)
+        # At most one cycle per min_cycle_s slot of frame time (the bus could not carry more):
+        # a fixed grid, so a frame left out (invalid, clipped) does not shift later cycles;
+        # the tolerance keeps a frame time on a slot boundary in its slot.
+        step = self.section.min_cycle_s
+        slot = np.floor(t_s / step + 1e-9) if step > 0 else np.inf
+        if step > 0 and slot <= self._last_slot:
+            return
+        self._last_slot = slot
+        self.cycles += 1
         keep = np.flatnonzero(ids >= 0)
         self.untracked += rows.size - keep.size
         if self.section.priority == "nearest":
@@ -172,17 +190,19 @@ class CanObjectOutput:
         st = self.sender.close()
         s = self.section
         worst = worst_case_cycle_bits(self.encoder.status_length, self.encoder.messages_per_object, self.max_objects)
-        budget_bits = s.bitrate * self.frame_period_s
+        budget_bits = s.bitrate * self.cycle_period_s
         return {
             "interface": s.interface, "channel": s.channel, "bitrate": s.bitrate,
             "log": str(self.sender.log_path) if self.sender.log_path is not None else "",
+            "frames": self.frames, "min_cycle_s": s.min_cycle_s,
             "cycles": self.cycles, "cycles_sent": st.cycles_sent,
             "dropped_queue_full": st.dropped_queue_full, "dropped_bus_error": st.dropped_bus_error,
             "truncated_bus_error": st.truncated_bus_error,
             "frames_sent": st.frames_sent, "objects_queued": self.objects_queued,
             "objects_capped": self.objects_capped, "max_objects": self.max_objects,
             "untracked": self.untracked, "clipped": dict(self.encoder.clipped),
-            "bus_load": st.bits_sent / (budget_bits * self.cycles) if self.cycles else 0.0,
+            # the bus's share over the frames' time (cycles skipped by min_cycle_s carry nothing)
+            "bus_load": st.bits_sent / (s.bitrate * self.frame_period_s * self.frames) if self.frames else 0.0,
             "worst_case_bus_load": worst / budget_bits,
             "speed_messages": st.speed_messages,
             "errors": st.errors + [f"{name} x{n}" for name, n in self.errors.items()],

@@ -11,7 +11,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from firmware_protocol.boards import AdcConfigResponse, AdcInfoResponse, BoardMsgId, TableKind
+from firmware_protocol.boards import AdcConfigResponse, AdcInfoResponse, AdcTableNextResponse, BoardMsgId, TableKind
 from firmware_protocol.messages import (
     STREAM_BLOCK_OVERHEAD,
     ArmResponse,
@@ -47,7 +47,7 @@ class MockAdcBoard(MockFirmware):
     #: the board gives up frames to catch up. Hardware samples on time whatever else its
     #: CPU does, so the FIFO is charged only with what the link could not carry.
     SIM_SLACK_S = 1.0
-    MAX_BLOCK_SAMPLES = 16375  # (65535 - 32) / 4: one block per frame on a stream link
+    MAX_BLOCK_SAMPLES = 16375  # (65535 - 33) / 4: one block per frame on a stream link
     #: Frames are synthesised ahead in runs spanning at most this much sample-clock time
     #: (and at most MAX_BATCH frames): the per-call cost of the simulation is paid per run,
     #: and a run's first frame is late by at most its synthesis time, far inside FIFO_S.
@@ -89,7 +89,9 @@ class MockAdcBoard(MockFirmware):
             BoardMsgId.ADC_CONFIG: self.on_config,
             MsgId.ARM: self.on_arm,
             MsgId.TRIGGER: self.on_trigger,
+            BoardMsgId.ADC_TABLE_NEXT: self.on_table_next,
         })
+        self._reset_tick_line()
 
     # ------------------------------------------------------------------ requests
     def on_info(self, req: Any) -> AdcInfoResponse:
@@ -147,6 +149,7 @@ class MockAdcBoard(MockFirmware):
         if self._run is not None and self._run.is_alive():
             raise NakReply(NakCode.BUSY, 0, "the previous run is still stopping")
         self.sample_index = self.block_counter = self.frame_index = self._dropped_pending = 0
+        self._reset_tick_line()
         self.on_armed(self.next_frame_s)
         self.state = DeviceState.ARMED
         return ArmResponse(state=int(self.state))
@@ -218,7 +221,13 @@ class MockAdcBoard(MockFirmware):
                     left = self._skip_overdue(left, wall0, interval, duration, n_samples)
                     if not left:
                         break
-                t0s = [self.next_frame_s + i * interval for i in range(min(batch, left))]
+                if len(self.tables.committed) > 1:
+                    # Several tables: ADC_TABLE_NEXT may choose the next frame's at any frame
+                    # boundary, so frames are played one at a time, each latched at its start.
+                    t0s = [self.next_frame_s]
+                    mask = self._latch_table(t0s[0], mask)
+                else:
+                    t0s = [self.next_frame_s + i * interval for i in range(min(batch, left))]
                 # Simulated time never goes back: frames synthesised but not sent (abort) are past.
                 self.next_frame_s = t0s[-1] + interval
                 frames = self.player(mask, tick, cfg.gate_delay_s, t0s)
@@ -322,7 +331,60 @@ class MockAdcBoard(MockFirmware):
             stream_id=0, sample_format=int(SampleFormat.CI16), status=int(status), sample_count=part.shape[0],
             block_counter=self.block_counter & 0xFFFFFFFF, first_sample_index=self.sample_index,
             dropped=dropped, frame_index=self.frame_index, samples=part.astype("<i2").tobytes(),
+            table_id=self._frame_tables.get(self.frame_index, self.selected_table),
         )
         self.send_stream(block, seq=self.block_counter)
         self.block_counter += 1
         self.sample_index += part.shape[0]
+
+    # ------------------------------------------------------------------ per-frame table select
+    def _reset_tick_line(self) -> None:
+        self._next_table: int | None = None  # chosen by ADC_TABLE_NEXT, latched at the next frame start
+        self._line_table: int | None = None  # driven on the tick line's select lines (None: not driven)
+        self._frame_tables: dict[int, int] = {}  # frame index -> table it played (stream blocks say so)
+        self._line_by_tick: dict[int, int] = {}  # frame start (ticks since t = 0) -> table on the line
+        self._masks: dict[int, np.ndarray] = {}
+
+    def on_table_next(self, req: Any) -> AdcTableNextResponse:
+        """ADC_TABLE_NEXT: checked now, played from the next frame boundary (docs/protocol.md 8.1)."""
+        if self.state not in (DeviceState.ARMED, DeviceState.RUNNING):
+            raise NakReply(NakCode.BAD_STATE, int(self.state),
+                           f"ADC_TABLE_NEXT while {self.state.name} (a run's tables; TABLE_SELECT when IDLE)")
+        table = self.tables.get(req.table_id)  # NO_SUCH_TABLE unless committed
+        mask = table.as_array("u1") != 0
+        if mask.size != self.config.ticks_per_frame:
+            raise NakReply(NakCode.OUT_OF_RANGE, self.config.ticks_per_frame,
+                           f"table {req.table_id} has {mask.size} ticks, the run plays {self.config.ticks_per_frame} per frame")
+        armed = int(self._mask().sum())
+        if int(mask.sum()) != armed:
+            raise NakReply(NakCode.OUT_OF_RANGE, armed,
+                           f"table {req.table_id} opens the gate {int(mask.sum())} times per frame, the run {armed}")
+        with self.lock:
+            self._next_table = int(req.table_id)
+            self._masks[int(req.table_id)] = mask
+        return AdcTableNextResponse(table_id=req.table_id, first_frame=self.frame_index + (self.state is DeviceState.RUNNING))
+
+    def _latch_table(self, t0_s: float, mask: np.ndarray) -> np.ndarray:
+        """At a frame boundary: take the table chosen by ADC_TABLE_NEXT (if any) onto the
+        tick line and return the gate mask this frame plays."""
+        with self.lock:
+            if self._next_table is not None:
+                self._line_table, self._next_table = self._next_table, None
+            table = self._line_table if self._line_table is not None else self.selected_table
+            self._frame_tables[self.frame_index] = table
+            self._frame_tables.pop(self.frame_index - 64, None)
+            if self._line_table is None:
+                return mask
+            start = int(round(t0_s * self.config.sample_rate_hz))
+            self._line_by_tick[start] = table
+            if len(self._line_by_tick) > 64:
+                self._line_by_tick.pop(next(iter(self._line_by_tick)))
+            return self._masks[table]
+
+    def tick_line_table(self, t0_s: float) -> int | None:
+        """Table id the ADC drives on the tick line for the frame starting at ``t0_s``
+        (None: no run-time selection yet, every board plays its own selected table)."""
+        if not self._line_by_tick:
+            return None
+        start = int(round(t0_s * self.config.sample_rate_hz))
+        return self._line_by_tick.get(start)

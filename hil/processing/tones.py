@@ -1,0 +1,186 @@
+"""Two tones closer than the window's main lobe: joint least-squares fit across ramps.
+
+Each ramp ``j`` (samples ``x_j[n]``, ``n = 0..N-1``) is modelled as two complex tones of
+free amplitudes ``alpha_aj``, ``alpha_bj`` at beat positions ``p_a[j]``, ``p_b[j]`` (FFT bins
+of an ``n_fft``-point transform, per ramp so that range migration can be followed) plus
+white noise. With the normalised window ``w`` (``sum w = 1``) as weights, the weighted
+least-squares amplitudes for given positions are
+
+    alpha_j = G_j^-1 d_j,   d_j = [D_j(p_a), D_j(p_b)],   D_j(p) = sum_n w_n x_j[n] e^{-i 2 pi s p (n - N/2) / n_fft}
+    G_j = [[1, k_j], [conj(k_j), 1]],   k_j = W(p_b[j] - p_a[j]),   W(v) = sum_n w_n e^{-i 2 pi s v (n - N/2) / n_fft}
+
+(``D`` is the windowed DTFT the single-target processing uses, so for one tone the fit
+reduces to it), and the positions maximise the explained power ``sum_j d_j^H G_j^-1 d_j``.
+They are found by a grid search of common offsets of both positions followed by finer
+ones and a parabolic vertex. The fitted ``alpha`` are each tone's per-ramp amplitudes with the other removed: the
+clean array snapshots of two targets whose beats merge (US 7,928,897 B2, 5th embodiment).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["windowed_dtft", "window_kernel", "fit_two_tones"]
+
+
+def windowed_dtft(windowed: np.ndarray, positions: ArrayLike, *, n_fft: int, sign: float = 1.0) -> np.ndarray:
+    """``D_j(p_j)`` for every ramp ``j`` and every row of ``positions``.
+
+    Parameters
+    ----------
+    windowed : numpy.ndarray, shape (J, N)
+        Ramps multiplied by the normalised window.
+    positions : array_like, shape (..., J)
+        Beat positions per ramp, FFT bins.
+    n_fft : int
+    sign : float
+        ``-1`` for ramps whose beat is negative (read on the reversed axis).
+
+    Returns
+    -------
+    numpy.ndarray of complex, shape (..., J)
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    n = windowed.shape[-1]
+    centred = np.arange(n) - n / 2.0
+    cycles = np.multiply.outer(sign * p / n_fft, centred)
+    cycles -= np.round(cycles)
+    return np.einsum("...jn,jn->...j", np.exp(-2j * np.pi * cycles), windowed)
+
+
+def window_kernel(window: np.ndarray, offsets: ArrayLike, *, n_fft: int, sign: float = 1.0) -> np.ndarray:
+    """``W(v) = sum_n w_n exp(-i 2 pi s v (n - N/2) / n_fft)`` at the offsets ``v`` (bins)."""
+    v = np.asarray(offsets, dtype=np.float64)
+    n = window.size
+    centred = np.arange(n) - n / 2.0
+    return np.einsum("...n,n->...", np.exp(-2j * np.pi * np.multiply.outer(sign * v / n_fft, centred)), window)
+
+
+def _cis(cycles: np.ndarray) -> np.ndarray:
+    """``exp(-i 2 pi cycles)`` (whole cycles removed first). Double precision: in single
+    precision the fit's explained power is too coarse at its finest grid (measured: 12
+    instead of 7 of 30 close pairs failed in bench/close_targets_000.py)."""
+    return np.exp(-2j * np.pi * (cycles - np.rint(cycles)))
+
+
+def _shifts(offsets: np.ndarray, n: int, n_fft: int, sign: float) -> np.ndarray:
+    """``exp(-i 2 pi s o (n - N/2) / n_fft)`` for each offset ``o``: shape (N, n_offsets)."""
+    return _cis(np.multiply.outer(np.arange(n) - n / 2.0, sign * offsets / n_fft))
+
+
+def _demodulated(rows: np.ndarray, positions: np.ndarray, n_fft: int, sign: float) -> np.ndarray:
+    """Each row ``j`` times ``exp(-i 2 pi s p_j (n - N/2) / n_fft)``."""
+    n = rows.shape[-1]
+    return rows * _cis(np.multiply.outer(sign * positions / n_fft, np.arange(n) - n / 2.0))
+
+
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` as a loop of small products (row blocks of at most 7 ramps here).
+
+    OpenBLAS threads even small complex products (measured: blocks of 21 x 256 x 11
+    multiply-adds woke its threads, 7 x 256 x 11 did not), and its threads then spin: on
+    the loaded 2-core host that made this fit 6-10 times slower and doubled the session's
+    host CPU. A batched ``matmul`` of the blocks spins too; numpy's einsum loop does not
+    thread but was 5 times slower than the blocks.
+    """
+    rows = max(1, min(30_000 // max(1, a.shape[1] * b.shape[1]), 2_000 // max(1, a.shape[1])))
+    if a.shape[0] <= rows:
+        return a @ b
+    return np.vstack([a[i:i + rows] @ b for i in range(0, a.shape[0], rows)])
+
+
+class _Demodulated:
+    """The ramps demodulated once by each tone's starting positions, and the window by
+    their difference: ``D_j(p0_j + o)`` and ``W(dp0_j + o)`` for any common offset ``o``
+    are then one product with the shared offset phases (no per-stage exponentials)."""
+
+    def __init__(self, windowed, window, pa, pb, n_fft, sign):
+        self.n, self.n_fft, self.sign = windowed.shape[-1], n_fft, sign
+        self.a = _demodulated(windowed, pa, n_fft, sign)
+        self.b = _demodulated(windowed, pb, n_fft, sign)
+        self.w = _demodulated(np.broadcast_to(window, windowed.shape), pb - pa, n_fft, sign)
+        self.split0 = float(np.mean(pb - pa))
+
+    def shifts(self, offsets):
+        return _shifts(offsets, self.n, self.n_fft, self.sign)
+
+
+def _search(dm: _Demodulated, at_a: float, at_b: float, offsets, min_split):
+    """Best (offset_a, offset_b, explained power) of both tones around their current
+    offsets ``at_a``, ``at_b`` (from the starting positions) over the grid ``offsets``."""
+    g = offsets.size
+    da = _matmul(dm.a, dm.shifts(at_a + offsets)).T  # (g, J)
+    db = _matmul(dm.b, dm.shifts(at_b + offsets)).T
+    step = offsets[1] - offsets[0]
+    diffs = (np.arange(2 * g - 1) - (g - 1)) * step  # offset_b - offset_a
+    k = _matmul(dm.w, dm.shifts(at_b - at_a + diffs)).T  # (2g-1, J): W(pb - pa + diff)
+    idx = np.arange(g)[None, :] - np.arange(g)[:, None] + g - 1  # [ia, ib] -> diff index
+    kk = k[idx]  # (g, g, J)
+    det = np.maximum(1.0 - np.abs(kk) ** 2, 1e-12)
+    pa2, pb2 = np.abs(da) ** 2, np.abs(db) ** 2
+    cross = (kk * np.conj(da)[:, None, :] * db[None, :, :]).real
+    power = ((pa2[:, None, :] + pb2[None, :, :] - 2.0 * cross) / det).sum(axis=-1)
+    # two nearly equal tones explain any one tone's neighbourhood (a tone and its
+    # derivative): keep them min_split apart, and in their order (tone a stays the one it
+    # was, with its target's migration)
+    order = 1.0 if dm.split0 >= 0 else -1.0
+    split = order * (dm.split0 + (at_b + offsets[None, :]) - (at_a + offsets[:, None]))
+    power[split < min_split] = -np.inf
+    ia, ib = np.unravel_index(int(np.argmax(power)), power.shape)
+    return (at_a + float(offsets[ia] + step * _vertex(power[:, ib], ia)),
+            at_b + float(offsets[ib] + step * _vertex(power[ia], ib)), float(power[ia, ib]))
+
+
+def _vertex(values: np.ndarray, k: int) -> float:
+    """Parabolic vertex offset (grid steps, within +-0.5) of ``values`` around its maximum ``k``."""
+    if not 0 < k < values.size - 1:
+        return 0.0
+    a, b, c = values[k - 1], values[k], values[k + 1]
+    curv = a - 2.0 * b + c
+    if not (np.isfinite(curv) and curv < 0):
+        return 0.0
+    return float(min(max(0.5 * (a - c) / curv, -0.5), 0.5))
+
+
+def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: ArrayLike, *, n_fft: int,
+                  sign: float = 1.0, reach: float = 1.0,
+                  min_split: float = 0.35) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint fit of two tones in every ramp (module docstring).
+
+    Parameters
+    ----------
+    windowed : numpy.ndarray, shape (J, N)
+        Ramps times the normalised window.
+    window : numpy.ndarray, shape (N,)
+        The normalised window (``sum = 1``).
+    pa, pb : array_like, shape (J,)
+        Starting positions of the two tones per ramp, FFT bins.
+    n_fft : int
+    sign : float
+        ``-1`` for ramps read on the reversed axis.
+    reach : float
+        Half-width of the search of each position's common offset, bins. Default 1.
+    min_split : float
+        Least distance of the two positions, bins (two nearly equal tones fit any single
+        tone's neighbourhood, a tone and its derivative). Default 0.35. The tones keep
+        their order (``pb - pa`` its sign).
+
+    Returns
+    -------
+    (pa, pb, alpha) : positions per ramp (J,) each, and amplitudes (2, J)
+    """
+    pa, pb = np.asarray(pa, dtype=np.float64), np.asarray(pb, dtype=np.float64)
+    dm = _Demodulated(windowed, window, pa, pb, n_fft, sign)
+    coarse = np.linspace(-reach, reach, 2 * max(1, int(round(5 * reach))) + 1)  # 0.2-bin steps
+    oa, ob, _ = _search(dm, 0.0, 0.0, coarse, min_split)
+    step = coarse[1] - coarse[0]
+    for _ in range(2):  # to 0.04, 0.008 bin and a parabola: leakage left ~ W'(dp) * position error
+        oa, ob, _ = _search(dm, oa, ob, np.linspace(-step, step, 11), min_split)
+        step /= 5.0
+    pa, pb = pa + oa, pb + ob
+    # D_j and W_j at the fitted positions from the demodulated ramps (no new exponentials)
+    d = np.stack([_matmul(dm.a, dm.shifts(np.array([oa])))[:, 0], _matmul(dm.b, dm.shifts(np.array([ob])))[:, 0]])
+    k = _matmul(dm.w, dm.shifts(np.array([ob - oa])))[:, 0]  # (J,)
+    det = 1.0 - np.abs(k) ** 2
+    alpha = np.stack([(d[0] - k * d[1]) / det, (d[1] - np.conj(k) * d[0]) / det])
+    return pa, pb, alpha
