@@ -6,6 +6,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
@@ -22,7 +23,7 @@ from hil.cli import main
 from hil.mockserver import read_board_urls
 from hil.output.decode import decode_messages
 from hil.recording import open_recording
-from hil.socketcand import SocketcandServer, format_frame, parse_send
+from hil.socketcand import RAWMODE_HOLD_S, SocketcandServer, format_frame, parse_send
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -184,6 +185,14 @@ def test_hil_acquire_hardware_mode_reaches_the_switch_and_sends_the_object_list_
         hw.write_text(tomli_w.dumps(d))
         assert main(["acquire", str(hw), "--frames", "3", "--out", str(tmp_path / "run")]) == 0
         assert "invalid frames  0" in capsys.readouterr().out
+        # The server holds a new raw-mode client's frames up to RAWMODE_HOLD_S after its
+        # "< ok >" (the listener never sends): a session shorter than that ends before the
+        # listener has heard it. Wait for the switch's traffic and the 3 cycles' 0x60A.
+        deadline = time.monotonic() + RAWMODE_HOLD_S + 10.0
+        while time.monotonic() < deadline and not (
+                {0x610, 0x611} <= {m.arbitration_id for m in heard}
+                and sum(m.arbitration_id == 0x60A for m in heard) >= 3):
+            time.sleep(0.05)
         notifier.stop(timeout=2.0)
 
         # the switch's ISO-TP traffic went over the served bus too

@@ -4,9 +4,10 @@ and streams the digitised I/Q as STREAM_BLOCKs."""
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -30,8 +31,9 @@ from mocks.rf.synth import FrameSamples, TickTables
 
 log = logging.getLogger(__name__)
 
-#: Called by the ADC for each frame: (sample mask, tick period, gate delay, frame t0) -> samples.
-FramePlayer = Callable[[np.ndarray, float, float, float], FrameSamples]
+#: Called by the ADC for a run of consecutive frames: (sample mask, tick period, gate delay,
+#: first-tick times of the frames) -> their samples, in order.
+FramePlayer = Callable[[np.ndarray, float, float, Sequence[float]], Sequence[FrameSamples]]
 
 
 class MockAdcBoard(MockFirmware):
@@ -39,15 +41,34 @@ class MockAdcBoard(MockFirmware):
 
     MIN_RATE_HZ = 1e3
     MAX_RATE_HZ = 20e6
-    #: How far (s) streaming may fall behind the sample clock before the FIFO overflows.
+    #: How far (s) the link may fall behind the sample clock before the FIFO overflows.
     FIFO_S = 0.1
+    #: How far (s) the simulation itself may fall behind its clock (a busy machine) before
+    #: the board gives up frames to catch up. Hardware samples on time whatever else its
+    #: CPU does, so the FIFO is charged only with what the link could not carry.
+    SIM_SLACK_S = 1.0
     MAX_BLOCK_SAMPLES = 16375  # (65535 - 33) / 4: one block per frame on a stream link
+    #: Frames are synthesised ahead in runs spanning at most this much sample-clock time
+    #: (and at most MAX_BATCH frames): the per-call cost of the simulation is paid per run,
+    #: and a run's first frame is late by at most its synthesis time, far inside FIFO_S.
+    BATCH_S = 0.02
+    MAX_BATCH = 64
+    #: Shortest pacing sleep (s): a frame goes out at most this late after its last tick.
+    WAKE_S = 0.002
 
-    def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True) -> None:
+    def __init__(self, player: FramePlayer, *, bits: int = 12, serial: str = "ADC-0001", realtime: bool = True,
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], bool] | None = None) -> None:
         super().__init__(board_kind=BoardKind.ADC, serial=serial, board_name="mock ADC board")
         self.player = player
         #: Called at ARM with the simulated time of the first frame (the bench restarts the scene).
         self.on_armed: Callable[[float], None] = lambda t_s: None
+        #: Called just before each frame leaves the board (streamed or lost in the FIFO):
+        #: per-frame faults of the bench (unplug after N frames) act here.
+        self.on_frame_out: Callable[[], None] = lambda: None
+        #: Wall clock (s) and wait (s -> True if the run was aborted meanwhile) of the
+        #: pacing; tests of real-time behaviour pass their own.
+        self.clock = clock
+        self._sleep = sleep if sleep is not None else self._abort_wait
         self.bits = bits
         self.realtime = realtime
         self.config: Any = None
@@ -59,6 +80,10 @@ class MockAdcBoard(MockFirmware):
         self._run: threading.Thread | None = None
         self._abort = threading.Event()
         self._answered = threading.Event()  # the TRIGGER response has gone out
+        self.max_lag_s = 0.0  #: largest lag of a sent frame behind its last tick in the last run (realtime)
+        self.max_backlog_s = 0.0  #: largest time a sent frame would have waited in the FIFO (the link's part)
+        self.frames_overflowed = 0  #: frames lost in the last run (FIFO overflow or skipped) ...
+        self.frames_skipped = 0  #: ... of which skipped: the simulation more than SIM_SLACK_S behind
         self.handlers.update({
             BoardMsgId.ADC_INFO: self.on_info,
             BoardMsgId.ADC_CONFIG: self.on_config,
@@ -160,39 +185,92 @@ class MockAdcBoard(MockFirmware):
         if run is None or not run.is_alive():
             self._run = None  # a thread that did not stop stays known, so ARM answers BUSY
 
+    def _abort_wait(self, seconds: float) -> bool:
+        return self._abort.wait(seconds)
+
+    def batch_frames(self, interval_s: float) -> int:
+        """Frames synthesised per call of the player for frames ``interval_s`` apart."""
+        return max(1, min(self.MAX_BATCH, int(self.BATCH_S / interval_s))) if interval_s > 0 else 1
+
     def _acquire(self, n_frames: int) -> None:
         cfg = self.config
         mask = self._mask()
+        n_samples = int(mask.sum())
         tick = 1.0 / cfg.sample_rate_hz
         interval = cfg.frame_interval_s or mask.size * tick
         duration = mask.size * tick
+        fifo_s = max(self.FIFO_S, 2 * interval)
+        batch = self.batch_frames(interval)
         # The board answers TRIGGER before its first block (if the answer was lost, it
         # starts anyway after a moment), so a host never finds its answer behind the stream.
         self._answered.wait(0.5)
-        wall0 = time.monotonic() - self.next_frame_s  # wall-clock time of simulated t = 0
+        wall0 = self.clock() - self.next_frame_s  # wall-clock time of simulated t = 0
+        self.max_lag_s = self.max_backlog_s = 0.0
+        self.frames_overflowed = self.frames_skipped = 0
+        # FIFO model: a board sampling on time starts sending a frame once it is complete
+        # and the link has taken the previous one; the wait is how long the frame sits in
+        # the FIFO. The link's time per frame is measured (a send waits while the host's
+        # window is full; on TCP only that wait counts, so the mock being descheduled in
+        # the middle of a send is not charged either); the mock's own lateness
+        # (synthesis, a busy machine) is not charged.
+        link_free = -math.inf  # when that board's link would have finished the previous frame
+        left = n_frames
         try:
-            for _ in range(n_frames):
-                if self._abort.is_set():
-                    return
-                t0 = self.next_frame_s
-                mask = self._latch_table(t0, mask)  # frame boundary: a table chosen by ADC_TABLE_NEXT
-                self.next_frame_s += interval
+            while left:
                 if self.realtime:
-                    # Hardware has a frame's samples only once its last tick has passed.
-                    wait = wall0 + t0 + duration - time.monotonic()
-                    if wait > 0 and self._abort.wait(wait):
-                        return
-                samples = self.player(mask, tick, cfg.gate_delay_s, t0)
-                lag = time.monotonic() - (wall0 + t0 + duration)
-                if self.realtime and lag > max(self.FIFO_S, 2 * interval):
-                    # The link did not drain the FIFO in time: this frame's samples are
-                    # lost in the board, and the next block sent says how many.
-                    self._dropped_pending += int(mask.sum())
-                    log.info("mock ADC: FIFO overflow, frame %d dropped (%.3f s behind)", self.frame_index, lag)
+                    left = self._skip_overdue(left, wall0, interval, duration, n_samples)
+                    if not left:
+                        break
+                if len(self.tables.committed) > 1:
+                    # Several tables: ADC_TABLE_NEXT may choose the next frame's at any frame
+                    # boundary, so frames are played one at a time, each latched at its start.
+                    t0s = [self.next_frame_s]
+                    mask = self._latch_table(t0s[0], mask)
                 else:
-                    self._stream_frame(samples, cfg.block_samples)
-                self.frame_index += 1
-                self.counters["frames_done"] += 1
+                    t0s = [self.next_frame_s + i * interval for i in range(min(batch, left))]
+                # Simulated time never goes back: frames synthesised but not sent (abort) are past.
+                self.next_frame_s = t0s[-1] + interval
+                frames = self.player(mask, tick, cfg.gate_delay_s, t0s)
+                for t0, samples in zip(t0s, frames):
+                    if self._abort.is_set():
+                        return
+                    due = wall0 + t0 + duration
+                    if self.realtime:
+                        # Hardware has a frame's samples only once its last tick has passed.
+                        # Sleeping at least WAKE_S at a time lets frames shorter than that go
+                        # out a few at a time (never early), instead of one wake-up per frame.
+                        wait = due - self.clock()
+                        if wait > 0 and self._sleep(max(wait, self.WAKE_S)):
+                            return
+                    self.on_frame_out()
+                    start = max(due, link_free)
+                    if self.realtime and start - due > fifo_s:
+                        # The link did not drain the FIFO in time: this frame's samples are
+                        # lost in the board, and the next block sent says how many.
+                        self._dropped_pending += n_samples
+                        self.frames_overflowed += 1
+                        log.debug("mock ADC: FIFO overflow, frame %d dropped (link %.3f s behind)",
+                                  self.frame_index, start - due)
+                    else:
+                        sent = self.clock()
+                        self.max_lag_s = max(self.max_lag_s, sent - due)
+                        self.max_backlog_s = max(self.max_backlog_s, start - due)
+                        waited = self.link_wait_s() if self.link_wait_s is not None else None
+                        self._stream_frame(samples, cfg.block_samples)
+                        # the link's time for the frame: what it made the writes wait, where
+                        # the end measures it (TCP), else the send's wall time
+                        took = (self.link_wait_s() - waited if waited is not None and self.link_wait_s is not None
+                                else self.clock() - sent)
+                        link_free = start + took
+                    self.frame_index += 1
+                    self.counters["frames_done"] += 1
+                    left -= 1
+            if self.realtime and (self.frames_overflowed or self.max_lag_s > fifo_s):
+                log.warning("mock ADC board: %d of %d frames lost (%d in the FIFO: the link behind by more than %.0f ms;"
+                            " %d skipped: the simulation more than %.1f s behind its clock); frames sent up to %.0f ms"
+                            " after their last tick", self.frames_overflowed, n_frames,
+                            self.frames_overflowed - self.frames_skipped, fifo_s * 1e3, self.frames_skipped,
+                            self.SIM_SLACK_S, self.max_lag_s * 1e3)
             if self._dropped_pending:
                 # Frames dropped after the last block sent: say so before going IDLE.
                 self.emit_block(np.zeros((0, 2), np.int16), StreamStatus.OVERFLOW | StreamStatus.FRAME_END,
@@ -205,6 +283,29 @@ class MockAdcBoard(MockFirmware):
         finally:
             if self.state is DeviceState.RUNNING:
                 self.state = DeviceState.IDLE
+
+    def _skip_overdue(self, left: int, wall0: float, interval: float, duration: float, n_samples: int) -> int:
+        """Give up, unsynthesised, frames the simulation is hopelessly late for.
+
+        More than ``SIM_SLACK_S`` behind its clock (a machine too busy, or a simulation
+        slower than real time), the board skips every frame complete by now and resumes
+        with the one being sampled, announcing the skipped samples as dropped (OVERFLOW),
+        so a run stays near real time instead of falling ever further behind. Returns the
+        frames still to play.
+        """
+        now = self.clock()
+        if not left or now - (wall0 + self.next_frame_s + duration) <= self.SIM_SLACK_S:
+            return left
+        while left and wall0 + self.next_frame_s + duration <= now:
+            self.on_frame_out()
+            self._dropped_pending += n_samples
+            self.next_frame_s += interval
+            self.frame_index += 1
+            self.counters["frames_done"] += 1
+            self.frames_overflowed += 1
+            self.frames_skipped += 1
+            left -= 1
+        return left
 
     def _stream_frame(self, samples: FrameSamples, block_samples: int) -> None:
         codes = samples.codes
