@@ -17,12 +17,12 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.processing.ml import plan_refiner
+from hil.processing.ml import MlRefinedPlan, plan_refiner
+from hil.processing.permuted import SweepDopplerRows
 from hil.processing.range import check_iq
-from hil.processing import ProcessingPlan, RangeProfile, make_targets
+from hil.processing import ProcessingPlan, RangeProfile
 from hil.processing.doppler import coupling_s, element_doppler
 from hil.processing.radix2 import bit_reverse_permutation, fft_bitreversed_input
-from hil.processing.spurs import velocity_and_motion_sidelobes
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
@@ -90,7 +90,7 @@ class BitReversed(Waveform):
         return repeat_period(sweep, self.sweeps, self.elements)
 
 
-class BitReversedPlan(ProcessingPlan):
+class BitReversedPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
     """Range spectra by an in-place radix-2 DIT FFT on the samples as they arrive.
 
     Parameters are those of :class:`~hil.processing.ProcessingPlan`; ``n_fft`` must be
@@ -143,25 +143,7 @@ class BitReversedPlan(ProcessingPlan):
             self._batch_spectrum = np.zeros((n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
         return self._fft(x, self._batch_spectrum[:n_frames])
 
-    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
-                      first_index: int) -> list[np.ndarray]:
-        """Each frame's detections with velocity from the sweeps, motion sidelobes dropped,
-        range corrected for range-Doppler coupling."""
-        rp, out = self.range_plan, []
-        for k, detections in enumerate(found):
-            detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp, self.doppler,
-                                                                 self._t_in_order)
-            range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
-            out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
-        return out
 
-    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Range (and rate) refined to the likelihood's maximum (:mod:`hil.processing.ml`)."""
-        return self.ml.refine_rows(iq, rows)
-
-    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
-        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
-        return self.ml.refine_rows_batch(iq, rows)
 
 
 register_method(BitReversed, BitReversedPlan)

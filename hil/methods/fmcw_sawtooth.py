@@ -16,7 +16,7 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.processing.ml import plan_refiner
+from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import DopplerPlan, peak_offset, unfold
 from hil.schedule.types import TickPlan
@@ -91,7 +91,7 @@ class FmcwSawtooth(Waveform):
         return repeat_period(chirp, self.chirps, self.elements)
 
 
-class FmcwPlan(ProcessingPlan):
+class FmcwPlan(MlRefinedPlan, ProcessingPlan):
     """Range, radial velocity and coupling-corrected range of a sawtooth FMCW frame.
 
     Parameters are those of :class:`~hil.processing.ProcessingPlan`; the Doppler FFT uses
@@ -151,13 +151,6 @@ class FmcwPlan(ProcessingPlan):
             out.append(make_targets(first_index + k, range_m, f.power_db, velocity_mps=v))
         return out
 
-    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Range and velocity refined to the likelihood's maximum (:mod:`hil.processing.ml`)."""
-        return self.ml.refine_rows(iq, rows)
-
-    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
-        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
-        return self.ml.refine_rows_batch(iq, rows)
 
     def _velocity(self, spectra: np.ndarray, frame: np.ndarray, bins: np.ndarray) -> np.ndarray:
         """Velocity of each peak (``frame``: its row of ``spectra``, ``bins``: its range bin)."""

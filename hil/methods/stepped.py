@@ -14,7 +14,7 @@ import numpy as np
 from hil.constants import C
 from hil.methods import register_method
 from hil.processing import ProcessingPlan
-from hil.processing.ml import plan_refiner
+from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
@@ -92,7 +92,7 @@ class SteppedSweep(Waveform):
 
 
 
-class SteppedPlan(ProcessingPlan):
+class SteppedPlan(MlRefinedPlan, ProcessingPlan):
     """:class:`~hil.processing.ProcessingPlan` of a stepped sweep, with the Eq. 9 beat axis.
 
     With one step per sample the received tone ``exp(j 2 pi f_n tau)`` advances by
@@ -115,14 +115,6 @@ class SteppedPlan(ProcessingPlan):
         self.sweep_rate_hz_per_s = self.range_plan.step_hz / float(dt.flat[0]) if uniform else float("nan")
         self.ml = plan_refiner(schedule, self.range_plan, coherent="chirp", with_rate=False)
 
-    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Each target's range refined from the detector's estimate to the likelihood's
-        maximum (:mod:`hil.processing.ml`)."""
-        return self.ml.refine_rows(iq, rows)
-
-    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
-        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
-        return self.ml.refine_rows_batch(iq, rows)
 
     @property
     def beat_hz(self) -> np.ndarray | None:

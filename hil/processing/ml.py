@@ -459,3 +459,20 @@ def plan_refiner(schedule, range_plan, *, coherent: str, with_rate: bool, iterat
               "element": lambda: schedule.sample_element}[coherent]()
     return MlRefiner(schedule.freq_hz, schedule.t_s, groups, bin_m=range_plan.bin_m, with_rate=with_rate,
                      iterations=iterations, chirps=schedule.chirp)
+
+
+class MlRefinedPlan:
+    """Mixin of a :class:`~hil.processing.ProcessingPlan` whose per-frame stage is the ML
+    refinement: ``self.ml`` (an :class:`MlRefiner`, from :func:`plan_refiner`) refines each
+    frame's rows, and a batch's rows in one vectorised pass."""
+
+    ml: "MlRefiner"
+
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Each target's range (and rate, where the plan measures it) refined from the
+        detector's estimate to the likelihood's maximum."""
+        return self.ml.refine_rows(iq, rows)
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
+        return self.ml.refine_rows_batch(iq, rows)

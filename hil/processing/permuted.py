@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 
 from hil.errors import ConfigError
 from hil.processing.doppler import coupling_s, element_doppler
-from hil.processing.ml import plan_refiner
+from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.processing.rearrange import rearrangement_index
 from hil.processing.spurs import velocity_and_motion_sidelobes
 from hil.processing.targets import ProcessingPlan, make_targets
@@ -24,7 +24,26 @@ from hil.schedule.types import Schedule
 __all__ = ["PermutedSweepPlan"]
 
 
-class PermutedSweepPlan(ProcessingPlan):
+class SweepDopplerRows:
+    """Mixin of a plan whose sweeps repeat per element: ``detected_rows`` gives each
+    frame's detections ``velocity_mps`` from the sweep-to-sweep phase (NaN with one sweep
+    per element), drops motion sidelobes and corrects range for range-Doppler coupling.
+    Needs ``range_plan``, ``doppler``, ``_t_in_order`` and ``coupling_s``."""
+
+    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
+                      first_index: int) -> list[np.ndarray]:
+        """Each frame's detections with ``velocity_mps`` from the sweep-to-sweep phase (NaN
+        with one sweep per element), motion sidelobes dropped, range coupling-corrected."""
+        rp, out = self.range_plan, []
+        for k, detections in enumerate(found):
+            detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp, self.doppler,
+                                                                 self._t_in_order)
+            range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
+            out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
+        return out
+
+
+class PermutedSweepPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
     """Stepped-sweep processing after rearranging each sweep by ``pattern``; range corrected for coupling.
 
     Parameters
@@ -67,22 +86,4 @@ class PermutedSweepPlan(ProcessingPlan):
         self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
                                with_rate=self.doppler is not None)
 
-    def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
-                      first_index: int) -> list[np.ndarray]:
-        """Each frame's detections with ``velocity_mps`` from the sweep-to-sweep phase (NaN
-        with one sweep per element), motion sidelobes dropped, range coupling-corrected."""
-        rp, out = self.range_plan, []
-        for k, detections in enumerate(found):
-            detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp, self.doppler,
-                                                                 self._t_in_order)
-            range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
-            out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
-        return out
 
-    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Range (and rate) refined to the likelihood's maximum (:mod:`hil.processing.ml`)."""
-        return self.ml.refine_rows(iq, rows)
-
-    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
-        """:meth:`refine` of every frame of a batch in one vectorised ML refinement."""
-        return self.ml.refine_rows_batch(iq, rows)
