@@ -199,6 +199,18 @@ class TwoPhasePlan:
             return u
         return (u + self.search_sine) % (2 * self.search_sine) - self.search_sine
 
+    def _pair(self, peaks1: list, peaks2: list, window: tuple[float, float]) -> tuple[list, bool]:
+        """Pair the two phases' peaks by level and shape within the velocity ``window``
+        (FIG. 13, :func:`hil.processing.angle.pair_peaks`); an ambiguous pairing is noted
+        in :attr:`last_ambiguous` (a narrower dt is then asked for)."""
+        pairs, ambiguous = angle.pair_peaks(
+            [p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
+            [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
+            spacing_m=self.waveform.element_spacing_m, delta_t_s=self.delta_t_s, wavelength_m=self.wavelength_m,
+            v_min_mps=window[0], v_max_mps=window[1], ambiguity_db=_AMBIGUITY_DB)
+        self.last_ambiguous |= ambiguous
+        return pairs, ambiguous
+
     def phase_peaks(self, s1: np.ndarray, s2: np.ndarray) -> tuple[list[list[PhasePeak]], np.ndarray]:
         """Peaks of both phases' directional spectra, strongest first.
 
@@ -384,13 +396,7 @@ class TwoPhasePlan:
         nothing = [((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))]
         if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
             return nothing
-        w = self.waveform
-        pairs, ambiguous = angle.pair_peaks(
-            [p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
-            [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
-            spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s, wavelength_m=self.wavelength_m,
-            v_min_mps=window[0], v_max_mps=window[1], ambiguity_db=_AMBIGUITY_DB)
-        self.last_ambiguous |= ambiguous
+        pairs, ambiguous = self._pair(peaks1, peaks2, window)
         if not pairs or ambiguous:  # level and shape cannot pair them: claim no velocity (narrow dt)
             return nothing
         out = []
@@ -440,12 +446,7 @@ class TwoPhasePlan:
             s2 = self._per_phase(dn.spectrum[:, int(round(pos_dn)) % self.n_fft], dn.phases, 2)
             (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
             self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
-            pairs, ambiguous = angle.pair_peaks(
-                [p.u for p in peaks1], [p.level for p in peaks1], [p.width for p in peaks1],
-                [p.u for p in peaks2], [p.level for p in peaks2], [p.width for p in peaks2],
-                spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s, wavelength_m=self.wavelength_m,
-                v_min_mps=window[0], v_max_mps=window[1], ambiguity_db=_AMBIGUITY_DB)
-            self.last_ambiguous |= ambiguous
+            pairs, ambiguous = self._pair(peaks1, peaks2, window)
             for i, j in pairs:
                 u1, u2 = peaks1[i].u, peaks2[j].u
                 v = self.velocity(u1, u2, window)
