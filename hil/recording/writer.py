@@ -10,7 +10,6 @@ for the layout and the ordering argument.
 
 from __future__ import annotations
 
-import datetime as _dt
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -24,6 +23,7 @@ import numpy as np
 from hil.errors import RecordingError
 from hil.recording import format as fmt
 from hil.recording._append import Appender
+from hil.recording._metadata import utc_now, write_metadata
 from hil.recording._validate import batch_columns, check_batch_iq, check_iq, target_rows
 
 #: File format bounds: the HDF5 1.10 format, the oldest with SWMR, which the HDF5 1.10
@@ -44,8 +44,6 @@ _FRAME_COLUMNS = (
 _clock = time.monotonic  # when frames were written (commit deadlines); tests control it
 
 
-def _utc_now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")
 
 
 class RecordingWriter:
@@ -171,32 +169,10 @@ class RecordingWriter:
         calibration: Mapping[str, np.ndarray] | None,
         compression: str | None,
     ) -> None:
-        f, where = self._file, str(self.path)
-        f.attrs["format"] = fmt.FORMAT_NAME
-        f.attrs["format_version"] = np.int64(fmt.FORMAT_VERSION)
-        f.attrs["config_toml"] = config_toml
-        fmt.write_attrs(f.attrs, self._provenance_attrs(provenance), where=f"{where} provenance")
-
-        hello_group = f.create_group("hello")
-        for board, reply in hello.items():
-            fmt.check_name(board, where=f"{where} hello")
-            hello_group.attrs[board] = fmt.to_json(dict(reply), where=f"{where} hello[{board!r}]")
-
-        if calibration is not None:
-            cal = f.create_group("calibration")
-            for name, table in calibration.items():
-                cal.create_dataset(fmt.check_name(name, where=f"{where} calibration"), data=np.asarray(table))
-
-        self._build_schedule(f.create_group("schedule"), labels, ticks, schedule_attrs)
-        if self._table_schedules:
-            tables = f.create_group("tables")
-            for k, (t_labels, t_ticks, t_attrs) in enumerate(self._table_schedules):
-                self._build_schedule(tables.create_group(str(k)), t_labels, t_ticks, t_attrs)
-
-        positions = np.asarray(positions_m, dtype=np.float64)
-        if positions.ndim != 1 or positions.size == 0 or not np.all(np.isfinite(positions)):
-            raise RecordingError(f"{where}: positions_m must be a non-empty finite 1-D array, got shape {positions.shape}")
-        f.create_group("array").create_dataset("positions_m", data=positions)
+        f = self._file
+        write_metadata(f, self.path, self.n_samples, config_toml=config_toml, provenance=provenance, hello=hello,
+                       calibration=calibration, schedule=(labels, ticks, schedule_attrs),
+                       table_schedules=self._table_schedules, positions_m=positions_m)
 
         frames = f.create_group("frames")
         n = self.n_samples
@@ -225,46 +201,6 @@ class RecordingWriter:
         self._closed_utc = session.create_dataset("closed_utc", data=np.bytes_(b""), dtype=f"S{fmt.UTC_LEN}")
         self._end_error = session.create_dataset("end_error", data=np.bytes_(b""), dtype=f"S{fmt.ERROR_LEN}")
         self._outputs = session.create_dataset("outputs", data=np.bytes_(b""), dtype=f"S{fmt.OUTPUTS_LEN}")
-
-    def _provenance_attrs(self, provenance: Mapping[str, Any]) -> dict[str, Any]:
-        attrs = {k: v for k, v in provenance.items() if v is not None}
-        clash = sorted(set(attrs) & fmt.RESERVED_ROOT_ATTRS)
-        if clash:
-            raise RecordingError(f"{self.path}: provenance keys {clash} are reserved root attributes")
-        attrs.setdefault("created_utc", _utc_now())
-        attrs.setdefault("mock_seed", -1)
-        return attrs
-
-    def _build_schedule(
-        self,
-        group: h5py.Group,
-        labels: Mapping[str, np.ndarray],
-        ticks: Mapping[str, np.ndarray],
-        attrs: Mapping[str, Any],
-    ) -> None:
-        where = f"{self.path} schedule"
-        missing = [name for name in fmt.REQUIRED_LABELS if name not in labels]
-        if missing:
-            raise RecordingError(f"{where}: labels {missing} are required (got {sorted(labels)})")
-        for name, values in labels.items():
-            if fmt.check_name(name, where=f"{where} labels") == "ticks":
-                raise RecordingError(f"{where}: label name 'ticks' is reserved for the per-tick group")
-            array = np.asarray(values)
-            if array.shape != (self.n_samples,):
-                raise RecordingError(
-                    f"{where}: label {name!r} has shape {array.shape}, expected ({self.n_samples},) (n_samples)")
-            group.create_dataset(name, data=array)
-        tick_group = group.create_group("ticks")
-        lengths = {}
-        for name, values in ticks.items():
-            array = np.asarray(values)
-            if array.ndim == 0:
-                raise RecordingError(f"{where}: tick table {name!r} is a scalar, expected one row per tick")
-            lengths[name] = array.shape[0]
-            tick_group.create_dataset(fmt.check_name(name, where=f"{where} ticks"), data=array)
-        if len(set(lengths.values())) > 1:
-            raise RecordingError(f"{where}: tick tables disagree on the number of ticks: {lengths}")
-        fmt.write_attrs(group.attrs, attrs, where=where)
 
     # ------------------------------------------------------------------ frames
     def write_frame(
@@ -494,7 +430,7 @@ class RecordingWriter:
         try:
             self.commit()
             self._frames_committed[()] = np.int64(self.frames_written)
-            self._closed_utc[()] = np.bytes_(_utc_now().encode("ascii")[: fmt.UTC_LEN])
+            self._closed_utc[()] = np.bytes_(utc_now().encode("ascii")[: fmt.UTC_LEN])
             if error is not None:
                 self._end_error[()] = np.bytes_(error.encode("utf-8", "replace")[: fmt.ERROR_LEN])
             self._file.flush()
