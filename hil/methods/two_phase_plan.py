@@ -52,6 +52,17 @@ _DOWN_MIN_LEVEL = 0.1  # a down peak must reach this fraction of the up peak's p
 _AMBIGUITY_DB = 3.0  # pairings whose level/shape costs differ by less are ambiguous (Eq. 18, 5th embodiment)
 
 
+def _cis32(cycles: np.ndarray) -> np.ndarray:
+    """``exp(-j 2 pi cycles)`` in complex64: whole cycles removed in float64, then float32
+    cos and sin (vectorised; numpy's complex exp is ~20 times slower)."""
+    phi = (2.0 * np.pi) * (cycles - np.rint(cycles)).astype(np.float32)
+    out = np.empty(phi.shape, dtype=np.complex64)
+    np.cos(phi, out=out.real)
+    np.sin(phi, out=out.imag)
+    np.negative(out.imag, out=out.imag)
+    return out
+
+
 @dataclass(frozen=True)
 class _RampAxis:
     """What :class:`~hil.processing.detect.Detector` reads of a range plan."""
@@ -66,7 +77,8 @@ class _RampAxis:
 @dataclass(frozen=True)
 class _Ramps:
     """One ramp direction of a frame: windowed samples, range spectra (down ramps on the
-    reversed axis), their non-coherent power, phase labels, start times, beat sign."""
+    reversed axis), their non-coherent power, phase labels, start times, beat sign, and
+    the ramps of phase 1 and of phase 2 (indices, in time order)."""
 
     windowed: np.ndarray
     spectrum: np.ndarray
@@ -74,6 +86,7 @@ class _Ramps:
     phases: np.ndarray
     times: np.ndarray
     sign: float
+    pick: tuple[np.ndarray, np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -174,6 +187,14 @@ class TwoPhasePlan:
             self.grid = np.linspace(-self.search_sine, self.search_sine, g)
         self.grid_step = float(self.grid[1] - self.grid[0])
         self._modes = angle.mode_vectors(self.grid, self.calc_positions_m, self.wavelength_m)
+        self._pick_up = tuple(np.flatnonzero(self._phase_up == p) for p in (1, 2))
+        self._pick_dn = tuple(np.flatnonzero(self._phase_dn == p) for p in (1, 2))
+        # the DTFT kernel exp(-j 2 pi f (n - N/2)) as a product of a coarse and a fine factor,
+        # n - N/2 = block offset + b, b < block: 2 sqrt(N) exponentials per ramp instead of N
+        block = next((b for b in range(int(np.ceil(np.sqrt(n))), n + 1) if n % b == 0), n)
+        self._dtft_block = block
+        self._dtft_coarse = np.arange(n // block) * block - n / 2
+        self._dtft_fine = np.arange(block, dtype=np.float64)
         self.last_profile: RangeProfile | None = None
         self.last_spectra: list[dict[str, np.ndarray]] = []
         self.last_ambiguous = False
@@ -181,7 +202,11 @@ class TwoPhasePlan:
     # -- array DSP of one range cell ---------------------------------------------------
     def _covs(self, *phase_snapshots: np.ndarray) -> np.ndarray:
         """Loaded sample covariances (:func:`hil.processing.angle.sample_covariance`), stacked."""
-        x = np.stack(phase_snapshots).astype(np.complex128)  # (P, K, M), same K in both phases
+        return self._cov_stack(np.stack(phase_snapshots))  # (P, K, M), same K in both phases
+
+    def _cov_stack(self, x: np.ndarray) -> np.ndarray:
+        """Loaded sample covariances of snapshot stacks ``x``, shape (B, K, M) -> (B, M, M)."""
+        x = x.astype(np.complex128)
         r = np.matmul(x.transpose(0, 2, 1), x.conj()) / x.shape[1]
         loading = self.waveform.diagonal_loading
         if loading:
@@ -228,45 +253,54 @@ class TwoPhasePlan:
         spectra : numpy.ndarray, shape (2, grid_points)
             The spectra on :attr:`grid`.
         """
+        spectra = angle.batch_spectra(self.waveform.spectrum, self._covs(s1, s2), self._modes)
+        return self._grid_peaks(spectra), spectra
+
+    def _grid_peaks(self, spectra: np.ndarray) -> list[list[PhasePeak]]:
+        """Peaks of each row of ``spectra`` (B, grid_points), strongest first: parabolic
+        vertex on the grid (enough to pair and to seed pass 2), its level and width."""
         w = self.waveform
-        covs = self._covs(s1, s2)
-        spectra = angle.batch_spectra(w.spectrum, covs, self._modes)
-        which, where = [], []
-        g = self.grid.size
-        for p in (0, 1):
-            spec = spectra[p]
-            if not self.periodic:
-                spec = spec.copy()
-                spec[[0, -1]] = -np.inf
-            idx = angle.spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
-                                       min_relative=_MIN_RELATIVE[w.spectrum])
-            which.extend([p] * idx.size)
-            where.extend(int(i) for i in idx)
-        peaks: list[list[PhasePeak]] = [[], []]
-        for p, i in zip(which, where):  # parabolic vertex on the grid: enough to pair and to
-            a, b, c = spectra[p, (i - 1) % g], spectra[p, i], spectra[p, (i + 1) % g]  # seed pass 2
-            curv = a - 2.0 * b + c
-            off = min(max(0.5 * (a - c) / curv, -0.5), 0.5) if curv < 0 else 0.0
-            u = float(self._fold(np.array([self.grid[i] + off * self.grid_step]))[0])
-            level = float(b - 0.25 * (a - c) * off)
-            width = self.grid_step * float(np.sqrt(max(level, 0.0) / -curv)) if curv < 0 else 10 * self.grid_step
-            peaks[p].append(PhasePeak(float(self._to_real(u)), level, width))
-        return peaks, spectra
+        g, step = self.grid.size, self.grid_step
+        spec = spectra
+        if not self.periodic:  # a peak at the end of a bounded grid is no peak (FIG. 8(B))
+            spec = spectra.copy()
+            spec[:, [0, -1]] = -np.inf
+        rows, i = angle.batch_spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
+                                             min_relative=_MIN_RELATIVE[w.spectrum])
+        a, b, c = spectra[rows, (i - 1) % g], spectra[rows, i], spectra[rows, (i + 1) % g]
+        curv = a - 2.0 * b + c
+        sharp = curv < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            off = np.where(sharp, np.clip(0.5 * (a - c) / curv, -0.5, 0.5), 0.0)
+            level = b - 0.25 * (a - c) * off
+            width = np.where(sharp, step * np.sqrt(np.maximum(level, 0.0) / -curv), 10 * step)
+        u = self._to_real(self._fold(self.grid[i] + off * step))
+        peaks: list[list[PhasePeak]] = [[] for _ in range(spectra.shape[0])]
+        for r, uu, lv, wd in zip(rows.tolist(), u.tolist(), level.tolist(), width.tolist()):
+            peaks[r].append(PhasePeak(uu, lv, wd))
+        return peaks
 
     def refine_pair(self, m1: np.ndarray, m2: np.ndarray, u1: float, u2: float) -> tuple[float, float, float]:
         """Second pass: both phases' peaks refined near ``u1``, ``u2`` on new snapshots.
 
         Returns the refined apparent sines and the phase-1 level.
         """
+        u1r, u2r, level = self._refine_batch(self._covs(m1, m2)[None], np.array([u1]), np.array([u2]))
+        return float(u1r[0]), float(u2r[0]), float(level[0])
+
+    def _refine_batch(self, covs: np.ndarray, u1: np.ndarray, u2: np.ndarray):
+        """:meth:`refine_pair` of ``T`` targets at once: ``covs`` (T, 2, M, M) of the two
+        phases, starting sines (T,) each -> refined sines (T,) each, phase-1 levels (T,)."""
         w = self.waveform
         to_calc = w.element_spacing_m / w.calc_spacing_m
+        m = covs.shape[-1]
         # two zooms of 9 points end at 1/16 of a grid step: the parabola there is exact to
         # ~1e-6 in sine even for a sharp Capon peak (bench/accuracy_000.py: at the bound)
-        u, level = angle.refine_peaks(w.spectrum, self._covs(m1, m2), [u1 * to_calc, u2 * to_calc],
+        u, level = angle.refine_peaks(w.spectrum, covs.reshape(-1, m, m), np.stack([u1, u2], axis=1).ravel() * to_calc,
                                       self.grid_step, positions_m=self.calc_positions_m,
                                       wavelength_m=self.wavelength_m, zooms=2)
-        ur = self._to_real(self._fold(u))
-        return float(ur[0]), float(ur[1]), float(level[0])
+        ur = self._to_real(self._fold(u)).reshape(-1, 2)
+        return ur[:, 0], ur[:, 1], level.reshape(-1, 2)[:, 0]
 
     def _snapshots(self, windowed: np.ndarray, position: float, sign: float, ramp_t: np.ndarray,
                    velocity: float = 0.0) -> np.ndarray:
@@ -278,15 +312,23 @@ class TwoPhasePlan:
         error leaves the element phases alone.
         """
         pos = position + velocity * self._migration_bins_per_mps_s * (ramp_t - self._t_ref)
-        cycles = np.multiply.outer(sign * pos / self.n_fft, self._n_centred)
-        cycles -= np.round(cycles)  # whole cycles off in float64, then single precision is enough
-        phi = (2.0 * np.pi) * cycles.astype(np.float32)
-        kernel = np.empty(phi.shape, dtype=np.complex64)  # exp(-j phi) from float32 cos and sin
-        np.cos(phi, out=kernel.real)
-        np.sin(phi, out=kernel.imag)
-        np.negative(kernel.imag, out=kernel.imag)
-        kernel *= windowed
-        return kernel.sum(axis=1)
+        return self._dtft(windowed, pos[None, :], sign)[0]
+
+    def _dtft(self, windowed: np.ndarray, pos: np.ndarray, sign: float) -> np.ndarray:
+        """Windowed DTFT of each ramp ``j`` (rows of ``windowed``, (J, N)) at ``sign *
+        pos[t, j]`` FFT bins, phase referred to the window's centre: (T, J) complex64.
+
+        ``exp(-j 2 pi f (n - N/2))`` is the product of a coarse factor (one per block of
+        samples) and a fine one (within a block), each from float32 cos and sin of phases
+        reduced to whole cycles in float64: the kernel agrees with the direct one to float32
+        rounding (~2e-7 relative), at 2 sqrt(N) instead of N cos/sin pairs per ramp.
+        """
+        f = (sign / self.n_fft) * pos
+        coarse = _cis32(np.multiply.outer(f, self._dtft_coarse))  # (T, J, A)
+        fine = _cis32(np.multiply.outer(f, self._dtft_fine))  # (T, J, B)
+        blocks = windowed.reshape(windowed.shape[0], -1, self._dtft_block)  # (J, A, B)
+        # tiny batched products (J x T of A x B by B): numpy's matmul loop, 4 times einsum's speed
+        return np.matmul(coarse[:, :, None, :], np.matmul(blocks, fine[..., None]))[..., 0, 0]
 
     def _per_phase(self, snaps: np.ndarray, phases: np.ndarray, p: int) -> np.ndarray:
         return snaps[phases == p].reshape(self.waveform.cycles, self.n_elements)
@@ -340,15 +382,20 @@ class TwoPhasePlan:
             keep = np.ones(found.bin.size, dtype=bool)
             if self.waveform.dynamic_range_db and found.bin.size:
                 keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
-            for b, delta in zip(found.bin[keep], found.delta[keep]):
-                pos = float(b + delta)
+            cells = [(float(b + delta), float(primary.power[b])) for b, delta in zip(found.bin[keep], found.delta[keep])]
+            if primary is up and not self.split:  # the up ramps' cells at once (vectorised array DSP)
+                windows = [self._window_at(velocity_window, pos) for pos, _ in cells]
+                done = zip(cells, self._cells(primary, other, [(*c, wd) for c, wd in zip(cells, windows)]))
+            else:  # one by one: a down beat an earlier one explains is skipped before its work
+                done = ((c, None) for c in cells)
+            for (pos, level), out in done:
                 if primary is dn and any(abs(pos - d) < self._same_bins for _, d in used if d is not None):
                     continue
-                window = (self.waveform.v_min_mps, self.waveform.v_max_mps)
-                if velocity_window is not None:
-                    window = velocity_window(pos * self.bin_m)
-                cell = self._cell_split if self.split else self._cell
-                for row, positions in cell(primary, other, pos, float(primary.power[b]), window):
+                if out is None:
+                    window = self._window_at(velocity_window, pos)
+                    out = (self._cell_split(primary, other, pos, level, window) if self.split
+                           else self._cells(primary, other, [(pos, level, window)])[0])
+                for row, positions in out:
                     if primary is dn and self._duplicate(row, rows):
                         continue
                     rows.append(row)
@@ -366,7 +413,8 @@ class TwoPhasePlan:
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
         if sign < 0:  # down ramps: negative beat, bin k <- -k
             spectrum = spectrum[:, self._reverse]
-        return _Ramps(windowed, spectrum, self.detector.integrate(spectrum), phases, times, sign)
+        pick = self._pick_up if sign > 0 else self._pick_dn
+        return _Ramps(windowed, spectrum, self.detector.integrate(spectrum), phases, times, sign, pick)
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
@@ -374,53 +422,102 @@ class TwoPhasePlan:
 
     def _other_position(self, other: _Ramps, predicted: float, level: float) -> float | None:
         """Sub-bin position of the other ramps' peak near ``predicted`` (FFT bins), or None."""
-        reach = _DOWN_SEARCH_BINS * self.n_fft / self.waveform.samples_per_ramp
-        lo, hi = int(np.floor(predicted - reach)), int(np.ceil(predicted + reach))
-        cells = np.arange(lo, hi + 1)
-        vals = other.power[cells % self.n_fft]
-        k = int(np.argmax(vals))
-        if k in (0, cells.size - 1) or vals[k] < _DOWN_MIN_LEVEL * level:
-            return None
-        delta, _ = self.kernel.sub_bin(other.power, np.array([int(cells[k] % self.n_fft)]))
-        return float(cells[k] + delta[0])
+        return self._other_positions(other, np.array([predicted]), np.array([level]))[0]
 
-    def _cell(self, primary: _Ramps, other: _Ramps | None, pos: float, level: float,
-              window: tuple[float, float] | None) -> list[tuple[tuple[float, float, float, float], tuple]]:
-        """Targets of one detected beat of the ``primary`` ramps (several when several
-        targets share the range cell), each with (primary, other) positions in FFT bins."""
-        # first pass: the FFT bin nearest the beat (its offset is common to all ramps)
-        snaps = primary.spectrum[:, int(round(pos)) % self.n_fft]
-        s1, s2 = (self._per_phase(snaps, primary.phases, p) for p in (1, 2))
-        (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
-        self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
-        nothing = [((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))]
-        if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
-            return nothing
-        pairs, ambiguous = self._pair(peaks1, peaks2, window)
-        if not pairs or ambiguous:  # level and shape cannot pair them: claim no velocity (narrow dt)
-            return nothing
-        out = []
-        for i, j in pairs:  # pairing by level and shape within Eq. 18's window
-            u1, u2 = peaks1[i].u, peaks2[j].u
-            v = self.velocity(u1, u2, window)
-            # up beat S tau + f_D, reversed down beat S tau - f_D
-            doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz * primary.sign
-            pos_other = None if other is None else self._other_position(other, pos - 2.0 * doppler_bins, level)
-            # second pass: snapshots that follow the range migration at v, the other ramps joined
-            m = self._snapshots(primary.windowed, pos, primary.sign, primary.times, v)
-            m1, m2 = (self._per_phase(m, primary.phases, p) for p in (1, 2))
-            if pos_other is None:
-                range_m = (pos - doppler_bins) * self.bin_m
-            else:
-                range_m = 0.5 * (pos + pos_other) * self.bin_m
-                d = self._snapshots(other.windowed, pos_other, other.sign, other.times, v)
-                d1, d2 = (self._per_phase(d, other.phases, p) for p in (1, 2))
-                m1, m2 = np.vstack([m1, d1]), np.vstack([m2, d2])
-            u1, u2, lv = self.refine_pair(m1, m2, u1, u2)
-            v = self.velocity(u1, u2, window)
-            row = (float(range_m), v, self.true_azimuth_deg(u1, v), 10.0 * np.log10(max(lv, 1e-30)))
-            out.append((row, (pos, pos_other)))
+    def _other_positions(self, other: _Ramps, predicted: np.ndarray, level: np.ndarray) -> list[float | None]:
+        """:meth:`_other_position` of several predictions at once."""
+        reach = _DOWN_SEARCH_BINS * self.n_fft / self.waveform.samples_per_ramp
+        lo, hi = np.floor(predicted - reach).astype(int), np.ceil(predicted + reach).astype(int)
+        cells = lo[:, None] + np.arange(int(np.max(hi - lo)) + 1)
+        vals = np.where(cells <= hi[:, None], other.power[cells % self.n_fft], -np.inf)
+        k = np.argmax(vals, axis=1)
+        rows = np.arange(k.size)
+        found = (k > 0) & (k < hi - lo) & (vals[rows, k] >= _DOWN_MIN_LEVEL * level)
+        out: list[float | None] = [None] * k.size
+        if found.any():
+            at = cells[rows[found], k[found]]
+            delta, _ = self.kernel.sub_bin(other.power, at % self.n_fft)
+            for t, p in zip(np.flatnonzero(found).tolist(), (at + delta).tolist()):
+                out[t] = p
         return out
+
+    def _window_at(self, velocity_window, pos: float) -> tuple[float, float] | None:
+        """The velocity interval of a detection at ``pos`` FFT bins (:meth:`process`)."""
+        if velocity_window is None:
+            return (self.waveform.v_min_mps, self.waveform.v_max_mps)
+        return velocity_window(pos * self.bin_m)
+
+    def _cells(self, primary: _Ramps, other: _Ramps | None,
+               cells: list[tuple[float, float, tuple[float, float] | None]]) -> list[list]:
+        """Targets of detected beats ``(pos, level, window)`` of the ``primary`` ramps, all
+        cells at once: per cell a list of (row, (primary, other) positions in FFT bins),
+        several when several targets share the range cell."""
+        if not cells:
+            return []
+        m, cycles = self.n_elements, self.waveform.cycles
+        # first pass: the FFT bin nearest each beat (its offset is common to all ramps)
+        snaps = primary.spectrum[:, [int(round(pos)) % self.n_fft for pos, _, _ in cells]]  # (J, D)
+        x = np.stack([snaps[sel].T.reshape(-1, cycles, m) for sel in primary.pick], axis=1)  # (D, 2, K, M)
+        spectra = angle.batch_spectra(self.waveform.spectrum, self._cov_stack(x.reshape(-1, cycles, m)), self._modes)
+        peaks = self._grid_peaks(spectra)
+        spectra = spectra.reshape(len(cells), 2, -1)
+        out: list[list] = []
+        jobs: list[tuple[int, float, float]] = []  # (cell, u1, u2) of each pair
+        for c, (pos, level, window) in enumerate(cells):
+            self.last_spectra.append({"sine": self.grid, "phase1": spectra[c, 0], "phase2": spectra[c, 1]})
+            peaks1, peaks2 = peaks[2 * c], peaks[2 * c + 1]
+            out.append([((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))])
+            if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
+                continue
+            pairs, ambiguous = self._pair(peaks1, peaks2, window)
+            if not pairs or ambiguous:  # level and shape cannot pair them: claim no velocity (narrow dt)
+                continue
+            out[c] = []
+            jobs += [(c, peaks1[i].u, peaks2[j].u) for i, j in pairs]  # pairing by level and shape within Eq. 18's window
+        if jobs:
+            self._second_pass(primary, other, cells, jobs, out)
+        return out
+
+    def _second_pass(self, primary: _Ramps, other: _Ramps | None, cells: list, jobs: list, out: list) -> None:
+        """Refine every paired target of :meth:`_cells` at once on snapshots that follow
+        its range migration at its velocity, the other ramps' joined where they have its
+        peak; append its row to ``out[cell]``."""
+        m, cycles, w = self.n_elements, self.waveform.cycles, self.waveform
+        c = np.array([job[0] for job in jobs])
+        pos_c, level_c = np.array([cells[k][0] for k in c]), np.array([cells[k][1] for k in c])
+        lo, hi = np.array([cells[k][2] for k in c]).T
+        v = angle.select_velocity(np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs]),
+                                  spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
+                                  wavelength_m=self.wavelength_m, v_min_mps=lo, v_max_mps=hi)
+        # up beat S tau + f_D, reversed down beat S tau - f_D
+        doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz * primary.sign
+        range_alone = (pos_c - doppler_bins) * self.bin_m
+        others = [None] * len(jobs) if other is None else self._other_positions(other, pos_c - 2.0 * doppler_bins, level_c)
+        mig = self._migration_bins_per_mps_s * v[:, None]
+        snaps = self._dtft(primary.windowed, pos_c[:, None] + mig * (primary.times - self._t_ref), primary.sign)
+        x = [np.stack([snaps[:, sel].reshape(-1, cycles, m) for sel in primary.pick], axis=1)]  # (T, 2, K, M)
+        joined = [t for t, p in enumerate(others) if p is not None]
+        if joined:
+            pos_o = np.array([others[t] for t in joined])[:, None] + mig[joined] * (other.times - self._t_ref)
+            snaps_o = self._dtft(other.windowed, pos_o, other.sign)
+            x.append(np.stack([snaps_o[:, sel].reshape(-1, cycles, m) for sel in other.pick], axis=1))
+        covs = np.empty((len(jobs), 2, m, m), dtype=np.complex128)
+        alone = [t for t, p in enumerate(others) if p is None]
+        if alone:
+            covs[alone] = self._cov_stack(x[0][alone].reshape(-1, cycles, m)).reshape(-1, 2, m, m)
+        if joined:
+            both = np.concatenate([x[0][joined], x[1]], axis=2)  # (T', 2, 2K, M): up and down snapshots
+            covs[joined] = self._cov_stack(both.reshape(-1, 2 * cycles, m)).reshape(-1, 2, m, m)
+        u1, u2, level = self._refine_batch(covs, np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs]))
+        vel = angle.select_velocity(u1, u2, spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
+                                    wavelength_m=self.wavelength_m, v_min_mps=lo, v_max_mps=hi)
+        az = angle.select_true_azimuth(u1, vel, interval_s=self.interval_s, spacing_m=w.element_spacing_m,
+                                       wavelength_m=self.wavelength_m, azimuth_min_deg=w.azimuth_min_deg,
+                                       azimuth_max_deg=w.azimuth_max_deg)
+        for t, (k, pos_other) in enumerate(zip(c.tolist(), others)):
+            range_m = range_alone[t] if pos_other is None else 0.5 * (pos_c[t] + pos_other) * self.bin_m
+            row = (float(range_m), float(vel[t]), float(az[t]), 10.0 * np.log10(max(float(level[t]), 1e-30)))
+            out[k].append((row, (float(pos_c[t]), pos_other)))
 
     def _cell_split(self, up: _Ramps, dn: _Ramps, pos: float, level: float,
                     window: tuple[float, float] | None) -> list[tuple[tuple[float, float, float, float], tuple]]:

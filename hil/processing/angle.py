@@ -23,6 +23,7 @@ two measurement phases (switching intervals ``T1`` and ``T2 = T1 + dt``, spacing
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -37,6 +38,7 @@ __all__ = [
     "capon_spectrum",
     "directional_spectrum",
     "spectrum_peaks",
+    "batch_spectrum_peaks",
     "refine_peak",
     "batch_spectra",
     "refine_peaks",
@@ -152,6 +154,40 @@ def spectrum_peaks(spectrum: ArrayLike, *, periodic: bool, max_peaks: int | None
     if idx.size and min_relative > 0.0:
         idx = idx[p[idx] >= min_relative * p[idx[0]]]
     return idx if max_peaks is None else idx[:max_peaks]
+
+
+def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int | None = None,
+                         min_relative: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`spectrum_peaks` of every row of ``spectra`` at once.
+
+    Parameters
+    ----------
+    spectra : array_like, shape (B, n)
+        Spectra on one grid (``-inf`` where no peak may be).
+    periodic, max_peaks, min_relative :
+        As for :func:`spectrum_peaks`.
+
+    Returns
+    -------
+    (rows, idx) : numpy.ndarray of int each
+        The peaks: row ``rows[k]``, index ``idx[k]``; rows ascending, each row's peaks
+        strongest first.
+    """
+    p = np.asarray(spectra, dtype=np.float64)
+    if p.ndim != 2:
+        raise ConfigError(f"spectra must be a (B, n) array, got shape {p.shape}")
+    edge = np.full((p.shape[0], 1), -np.inf)
+    ring = np.concatenate((p[:, -1:] if periodic else edge, p, p[:, :1] if periodic else edge), axis=1)
+    vals = np.where((p > ring[:, :-2]) & (p >= ring[:, 2:]), p, -np.inf)
+    order = np.argsort(-vals, axis=1, kind="stable")
+    if max_peaks is not None:
+        order = order[:, :max_peaks]
+    top = np.take_along_axis(vals, order, axis=1)
+    ok = top > -np.inf
+    if min_relative > 0.0:
+        ok &= top >= min_relative * top[:, :1]
+    rows, k = np.nonzero(ok)
+    return rows, order[rows, k]
 
 
 def refine_peak(fun, u0: float, step: float, *, zooms: int = 3, points: int = 9) -> tuple[float, float]:
@@ -277,15 +313,30 @@ def batch_spectra(kind: str, covs: np.ndarray, modes: np.ndarray) -> np.ndarray:
     -------
     numpy.ndarray, shape (P, G)
     """
+    return _quadratic_spectra(kind, _spectrum_matrices(kind, covs), modes)
+
+
+def _spectrum_matrices(kind: str, covs: np.ndarray) -> np.ndarray:
+    """The matrices whose quadratic forms make the spectrum: ``R^-1`` (Capon) or ``R``."""
     if kind not in SPECTRA:
         raise ConfigError(f"spectrum = {kind!r} must be one of {list(SPECTRA)}")
-    mats = np.linalg.inv(covs) if kind == "capon" else covs
+    return np.linalg.inv(covs) if kind == "capon" else covs
+
+
+def _quadratic_spectra(kind: str, mats: np.ndarray, modes: np.ndarray) -> np.ndarray:
     # a^H A a for every mode vector: (conj(a) @ A) * a summed over elements (matmul, no einsum)
     left = np.matmul(modes.conj(), mats)  # (P, G, M), broadcasting one grid over P
     q = (left * modes).sum(axis=-1).real
     if kind == "capon":
         return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
     return q / (modes.shape[-1] ** 2)
+
+
+@functools.lru_cache(maxsize=8)
+def _zoom_offsets(points: int) -> np.ndarray:
+    offsets = np.linspace(-1.0, 1.0, points)
+    offsets.flags.writeable = False
+    return offsets
 
 
 def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, positions_m: ArrayLike,
@@ -308,13 +359,14 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
     (u, level) : numpy.ndarray, shape (Q,) each
     """
     u = np.array(u0, dtype=np.float64, ndmin=1)
-    offsets = np.linspace(-1.0, 1.0, points)
+    offsets = _zoom_offsets(points)
     h = float(step)
     rows = np.arange(u.size)
+    mats = _spectrum_matrices(kind, covs)  # one inverse for every zoom
     for _ in range(zooms):
         grid = u[:, None] + h * offsets
-        vals = batch_spectra(kind, covs, mode_vectors(grid.ravel(), positions_m, wavelength_m)
-                             .reshape(u.size, points, -1))
+        vals = _quadratic_spectra(kind, mats, mode_vectors(grid.ravel(), positions_m, wavelength_m)
+                                  .reshape(u.size, points, -1))
         k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
         u = grid[rows, k]
         h = 2.0 * h / (points - 1)
@@ -356,8 +408,11 @@ def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLik
     list of (i, j)
         Index pairs, phase-1 strongest first; with ``ambiguity_db``, ``(pairs, ambiguous)``.
     """
-    from scipy.optimize import linear_sum_assignment
-
+    if len(u1) == 1 and len(u2) == 1:  # the common case: nothing to assign, scalar arithmetic
+        ok = _admissible(float(u1[0]), float(u2[0]), spacing_m, delta_t_s, wavelength_m, v_min_mps, v_max_mps)
+        ok &= all(math.isfinite(float(x[0])) for x in (level1, level2, width1, width2))
+        pairs = [(0, 0)] if ok else []
+        return pairs if ambiguity_db is None else (pairs, False)
     u1, l1, w1 = (np.asarray(a, dtype=np.float64) for a in (u1, level1, width1))
     u2, l2, w2 = (np.asarray(a, dtype=np.float64) for a in (u2, level2, width2))
     if u1.size == 0 or u2.size == 0:
@@ -370,6 +425,8 @@ def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLik
     span = v_max_mps - v_min_mps
     ok = (v >= v_min_mps - 0.05 * span) & (v <= v_max_mps + 0.05 * span)  # Eq. 18, a little slack for noise
     ok &= np.isfinite(cost)
+    from scipy.optimize import linear_sum_assignment
+
     big = 1e6
     rows, cols = linear_sum_assignment(np.where(ok & np.isfinite(cost), cost, big))
     pairs = sorted([(int(i), int(j)) for i, j in zip(rows, cols) if ok[i, j]], key=lambda ij: -l1[ij[0]])
@@ -380,6 +437,16 @@ def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLik
         c = np.sort(cost[i][ok[i]])
         ambiguous |= bool(c.size >= 2 and c[1] - c[0] < ambiguity_db)
     return pairs, ambiguous
+
+
+def _admissible(u1: float, u2: float, spacing_m: float, delta_t_s: float, wavelength_m: float,
+                v_min_mps: float, v_max_mps: float) -> bool:
+    """:func:`pair_peaks`' window test of one pair in scalar arithmetic (as :func:`select_velocity`)."""
+    period = wavelength_m / (2.0 * delta_t_s)
+    v0 = spacing_m * (u1 - u2) / (2.0 * delta_t_s)
+    v = v0 + round((0.5 * (v_min_mps + v_max_mps) - v0) / period) * period
+    span = v_max_mps - v_min_mps
+    return v_min_mps - 0.05 * span <= v <= v_max_mps + 0.05 * span
 
 
 def two_source_fit(cov: np.ndarray, u_grid: ArrayLike, *, positions_m: ArrayLike, wavelength_m: float,
