@@ -17,6 +17,8 @@ clean array snapshots of two targets whose beats merge (US 7,928,897 B2, 5th emb
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -59,8 +61,24 @@ def window_kernel(window: np.ndarray, offsets: ArrayLike, *, n_fft: int, sign: f
 def _cis(cycles: np.ndarray) -> np.ndarray:
     """``exp(-i 2 pi cycles)`` (whole cycles removed first). Double precision: in single
     precision the fit's explained power is too coarse at its finest grid (measured: 12
-    instead of 7 of 30 close pairs failed in bench/close_targets_000.py)."""
-    return np.exp(-2j * np.pi * (cycles - np.rint(cycles)))
+    instead of 7 of 30 close pairs failed in bench/close_targets_000.py). From float64 cos
+    and sin: numpy's complex exp is several times slower, for the same values."""
+    phi = (2.0 * np.pi) * (cycles - np.rint(cycles))
+    out = np.empty(phi.shape, dtype=np.complex128)
+    np.cos(phi, out=out.real)
+    np.sin(phi, out=out.imag)
+    np.negative(out.imag, out=out.imag)
+    return out
+
+
+def _cis_ramps(f: np.ndarray, n: int) -> np.ndarray:
+    """``exp(-i 2 pi f_j (n - N/2))`` for each row ``j``: shape (J, N). As the product of a
+    factor per block of samples and one within a block (``n - N/2 = block offset + b``):
+    2 sqrt(N) exponentials per row instead of N, equal to ~1e-16."""
+    block = next((b for b in range(int(np.ceil(np.sqrt(n))), n + 1) if n % b == 0), n)
+    coarse = _cis(np.multiply.outer(f, np.arange(n // block) * block - n / 2.0))  # (J, A)
+    fine = _cis(np.multiply.outer(f, np.arange(block, dtype=np.float64)))  # (J, B)
+    return (coarse[:, :, None] * fine[:, None, :]).reshape(f.shape[0], n)
 
 
 def _shifts(offsets: np.ndarray, n: int, n_fft: int, sign: float) -> np.ndarray:
@@ -70,8 +88,16 @@ def _shifts(offsets: np.ndarray, n: int, n_fft: int, sign: float) -> np.ndarray:
 
 def _demodulated(rows: np.ndarray, positions: np.ndarray, n_fft: int, sign: float) -> np.ndarray:
     """Each row ``j`` times ``exp(-i 2 pi s p_j (n - N/2) / n_fft)``."""
-    n = rows.shape[-1]
-    return rows * _cis(np.multiply.outer(sign * positions / n_fft, np.arange(n) - n / 2.0))
+    return rows * _cis_ramps(sign * positions / n_fft, rows.shape[-1])
+
+
+@functools.lru_cache(maxsize=32)
+def _grid_shifts(n: int, n_fft: int, sign: float, offsets: bytes) -> np.ndarray:
+    """:func:`_shifts` of a grid of offsets (float64 bytes), kept: the fit's stages reuse
+    the same grids around moving centres."""
+    out = _cis(np.multiply.outer(np.arange(n) - n / 2.0, sign * np.frombuffer(offsets) / n_fft))
+    out.flags.writeable = False
+    return out
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -104,16 +130,21 @@ class _Demodulated:
     def shifts(self, offsets):
         return _shifts(offsets, self.n, self.n_fft, self.sign)
 
+    def grid_shifts(self, centre: float, offsets: np.ndarray) -> np.ndarray:
+        """``shifts(centre + offsets)`` as ``shifts(centre)`` times the kept grid's."""
+        grid = _grid_shifts(self.n, self.n_fft, float(self.sign), np.ascontiguousarray(offsets, dtype=np.float64).tobytes())
+        return self.shifts(np.array([centre])) * grid
+
 
 def _search(dm: _Demodulated, at_a: float, at_b: float, offsets, min_split):
     """Best (offset_a, offset_b, explained power) of both tones around their current
     offsets ``at_a``, ``at_b`` (from the starting positions) over the grid ``offsets``."""
     g = offsets.size
-    da = _matmul(dm.a, dm.shifts(at_a + offsets)).T  # (g, J)
-    db = _matmul(dm.b, dm.shifts(at_b + offsets)).T
+    da = _matmul(dm.a, dm.grid_shifts(at_a, offsets)).T  # (g, J)
+    db = _matmul(dm.b, dm.grid_shifts(at_b, offsets)).T
     step = offsets[1] - offsets[0]
     diffs = (np.arange(2 * g - 1) - (g - 1)) * step  # offset_b - offset_a
-    k = _matmul(dm.w, dm.shifts(at_b - at_a + diffs)).T  # (2g-1, J): W(pb - pa + diff)
+    k = _matmul(dm.w, dm.grid_shifts(at_b - at_a, diffs)).T  # (2g-1, J): W(pb - pa + diff)
     idx = np.arange(g)[None, :] - np.arange(g)[:, None] + g - 1  # [ia, ib] -> diff index
     kk = k[idx]  # (g, g, J)
     det = np.maximum(1.0 - np.abs(kk) ** 2, 1e-12)
