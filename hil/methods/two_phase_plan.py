@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import scipy.fft
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike
 from scipy.signal import get_window
 
@@ -168,7 +169,9 @@ class TwoPhasePlan:
         self.kernel = WindowKernel(win, self.n_fft)
         axis = _RampAxis(self.n_fft, int(self._up.shape[0]), self.n_fft / n, self.kernel, self.bin_m)
         self.detector = Detector(axis, **detector_options)  # type: ignore[arg-type]
-        self._reverse = (-np.arange(self.n_fft)) % self.n_fft
+        # ramps whose samples follow each other in the frame: gathered as rows of a strided view
+        self._starts = {sign: (r[:, 0] if r.size and np.array_equal(r, r[:, :1] + np.arange(n)) else None)
+                        for sign, r in ((1.0, self._up), (-1.0, self._dn))}
         self._n_centred = np.arange(n) - n / 2  # the periodic window's centre of symmetry
         self._t_up = schedule.t_s[self._up[:, 0]]
         self._t_dn = schedule.t_s[self._dn[:, 0]] if self._dn.size else np.zeros(0)
@@ -187,6 +190,7 @@ class TwoPhasePlan:
             self.grid = np.linspace(-self.search_sine, self.search_sine, g)
         self.grid_step = float(self.grid[1] - self.grid[0])
         self._modes = angle.mode_vectors(self.grid, self.calc_positions_m, self.wavelength_m)
+        self._mode_products = angle.mode_products(self._modes)
         self._pick_up = tuple(np.flatnonzero(self._phase_up == p) for p in (1, 2))
         self._pick_dn = tuple(np.flatnonzero(self._phase_dn == p) for p in (1, 2))
         # the DTFT kernel exp(-j 2 pi f (n - N/2)) as a product of a coarse and a fine factor,
@@ -207,11 +211,14 @@ class TwoPhasePlan:
     def _cov_stack(self, x: np.ndarray) -> np.ndarray:
         """Loaded sample covariances of snapshot stacks ``x``, shape (B, K, M) -> (B, M, M)."""
         x = x.astype(np.complex128)
-        r = np.matmul(x.transpose(0, 2, 1), x.conj()) / x.shape[1]
+        # sum over snapshots of the outer products: a few hundred products, no BLAS call per matrix
+        r = (x[:, :, :, None] * x.conj()[:, :, None, :]).sum(axis=1)
+        r /= x.shape[1]
         loading = self.waveform.diagonal_loading
         if loading:
-            diag = np.einsum("pii->pi", r)
-            diag += (loading * np.trace(r, axis1=1, axis2=2).real / r.shape[1])[:, None]
+            m = r.shape[1]
+            diag = r.reshape(r.shape[0], m * m)[:, ::m + 1]  # a view of the diagonals
+            diag += loading * diag.real.sum(axis=1, keepdims=True) / m
         return r
 
     def _to_real(self, u_calc: np.ndarray) -> np.ndarray:
@@ -253,7 +260,7 @@ class TwoPhasePlan:
         spectra : numpy.ndarray, shape (2, grid_points)
             The spectra on :attr:`grid`.
         """
-        spectra = angle.batch_spectra(self.waveform.spectrum, self._covs(s1, s2), self._modes)
+        spectra = angle.product_spectra(self.waveform.spectrum, self._covs(s1, s2), self._mode_products)
         return self._grid_peaks(spectra), spectra
 
     def _grid_peaks(self, spectra: np.ndarray) -> list[list[PhasePeak]]:
@@ -383,18 +390,17 @@ class TwoPhasePlan:
             if self.waveform.dynamic_range_db and found.bin.size:
                 keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
             cells = [(float(b + delta), float(primary.power[b])) for b, delta in zip(found.bin[keep], found.delta[keep])]
-            if primary is up and not self.split:  # the up ramps' cells at once (vectorised array DSP)
-                windows = [self._window_at(velocity_window, pos) for pos, _ in cells]
-                done = zip(cells, self._cells(primary, other, [(*c, wd) for c, wd in zip(cells, windows)]))
-            else:  # one by one: a down beat an earlier one explains is skipped before its work
-                done = ((c, None) for c in cells)
-            for (pos, level), out in done:
+            if primary is dn:  # a down beat an up-ramp target explains is no new target
+                cells = [c for c in cells if not any(abs(c[0] - d) < self._same_bins for _, d in used if d is not None)]
+            windows = [self._window_at(velocity_window, pos) for pos, _ in cells]
+            if self.split:
+                done = [self._cell_split(primary, other, *c, wd) for c, wd in zip(cells, windows)]
+            else:  # all cells of the pass at once (vectorised array DSP)
+                done = self._cells(primary, other, [(*c, wd) for c, wd in zip(cells, windows)])
+            for (pos, _), out in zip(cells, done):
+                # ... nor one an earlier down beat of this pass explains
                 if primary is dn and any(abs(pos - d) < self._same_bins for _, d in used if d is not None):
                     continue
-                if out is None:
-                    window = self._window_at(velocity_window, pos)
-                    out = (self._cell_split(primary, other, pos, level, window) if self.split
-                           else self._cells(primary, other, [(pos, level, window)])[0])
                 for row, positions in out:
                     if primary is dn and self._duplicate(row, rows):
                         continue
@@ -409,10 +415,15 @@ class TwoPhasePlan:
         return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
 
     def _side(self, x: np.ndarray, idx: np.ndarray, phases: np.ndarray, times: np.ndarray, sign: float) -> _Ramps:
-        windowed = x[idx] * self._window
+        starts = self._starts[sign]
+        rows = x[idx] if starts is None else sliding_window_view(x, idx.shape[1])[starts]
+        windowed = np.multiply(rows, self._window, out=rows)
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
-        if sign < 0:  # down ramps: negative beat, bin k <- -k
-            spectrum = spectrum[:, self._reverse]
+        if sign < 0:  # down ramps: negative beat, bin k <- -k (0 stays, the rest reversed)
+            reverse = np.empty_like(spectrum)
+            reverse[:, 0] = spectrum[:, 0]
+            reverse[:, 1:] = spectrum[:, :0:-1]
+            spectrum = reverse
         pick = self._pick_up if sign > 0 else self._pick_dn
         return _Ramps(windowed, spectrum, self.detector.integrate(spectrum), phases, times, sign, pick)
 
@@ -458,7 +469,8 @@ class TwoPhasePlan:
         # first pass: the FFT bin nearest each beat (its offset is common to all ramps)
         snaps = primary.spectrum[:, [int(round(pos)) % self.n_fft for pos, _, _ in cells]]  # (J, D)
         x = np.stack([snaps[sel].T.reshape(-1, cycles, m) for sel in primary.pick], axis=1)  # (D, 2, K, M)
-        spectra = angle.batch_spectra(self.waveform.spectrum, self._cov_stack(x.reshape(-1, cycles, m)), self._modes)
+        spectra = angle.product_spectra(self.waveform.spectrum, self._cov_stack(x.reshape(-1, cycles, m)),
+                                        self._mode_products)
         peaks = self._grid_peaks(spectra)
         spectra = spectra.reshape(len(cells), 2, -1)
         out: list[list] = []

@@ -41,6 +41,8 @@ __all__ = [
     "batch_spectrum_peaks",
     "refine_peak",
     "batch_spectra",
+    "mode_products",
+    "product_spectra",
     "refine_peaks",
     "pair_peaks",
     "velocity_candidates",
@@ -314,6 +316,33 @@ def batch_spectra(kind: str, covs: np.ndarray, modes: np.ndarray) -> np.ndarray:
     numpy.ndarray, shape (P, G)
     """
     return _quadratic_spectra(kind, _spectrum_matrices(kind, covs), modes)
+
+
+def mode_products(modes: np.ndarray) -> np.ndarray:
+    """Products ``conj(a_i) a_j`` of each mode vector's elements, row-major: (..., M * M).
+
+    With them the quadratic form ``a^H A a`` of every mode vector is one dot product with
+    ``A.ravel()`` (:func:`product_spectra`): compute them once per grid.
+    """
+    m = modes.shape[-1]
+    return (modes.conj()[..., :, None] * modes[..., None, :]).reshape(*modes.shape[:-1], m * m)
+
+
+def product_spectra(kind: str, covs: np.ndarray, products: np.ndarray, *, chunk: int = 8) -> np.ndarray:
+    """:func:`batch_spectra` on one grid given its :func:`mode_products` (G, M * M).
+
+    One (P, M^2) x (M^2, G) product per ``chunk`` covariances: products of this size stay
+    on one OpenBLAS thread (larger ones wake its threads, which then spin; see
+    :func:`hil.processing.tones._matmul`).
+    """
+    mats = _spectrum_matrices(kind, covs)
+    flat = mats.reshape(mats.shape[0], -1)
+    prod_t = products.T
+    q = np.concatenate([(flat[i:i + chunk] @ prod_t).real for i in range(0, flat.shape[0], chunk)]) \
+        if flat.shape[0] > chunk else (flat @ prod_t).real
+    if kind == "capon":
+        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
+    return q / (covs.shape[-1] ** 2)
 
 
 def _spectrum_matrices(kind: str, covs: np.ndarray) -> np.ndarray:
