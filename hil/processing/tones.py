@@ -17,6 +17,7 @@ clean array snapshots of two targets whose beats merge (US 7,928,897 B2, 5th emb
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 
 import numpy as np
@@ -101,18 +102,29 @@ def _grid_shifts(n: int, n_fft: int, sign: float, offsets: bytes) -> np.ndarray:
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` as a loop of small products (row blocks of at most 7 ramps here).
+    """``a @ b``, called inside :func:`_one_blas_thread` (the fit holds it).
 
-    OpenBLAS threads even small complex products (measured: blocks of 21 x 256 x 11
-    multiply-adds woke its threads, 7 x 256 x 11 did not), and its threads then spin: on
-    the loaded 2-core host that made this fit 6-10 times slower and doubled the session's
-    host CPU. A batched ``matmul`` of the blocks spins too; numpy's einsum loop does not
-    thread but was 5 times slower than the blocks.
+    OpenBLAS threads even small complex products (measured: 21 x 256 x 11 multiply-adds
+    woke its threads, 7 x 256 x 11 did not), and its threads then spin: on the loaded
+    2-core host that made this fit 6-10 times slower and doubled the session's host CPU.
+    Row blocks small enough not to wake them cost 3-5 times the one product on one thread
+    (measured: 30 x 256 x 21 in blocks of 5 rows 90-150 us, one product 24-28 us).
     """
-    rows = max(1, min(30_000 // max(1, a.shape[1] * b.shape[1]), 2_000 // max(1, a.shape[1])))
-    if a.shape[0] <= rows:
-        return a @ b
-    return np.vstack([a[i:i + rows] @ b for i in range(0, a.shape[0], rows)])
+    return a @ b
+
+
+_BLAS: list = []  # threadpoolctl's controller, made on first use (it inspects the loaded libraries)
+
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    """BLAS on one thread meanwhile (as a session has it, :mod:`hil.acquisition`)."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    with _BLAS[0].limit(limits=1, user_api="blas"):
+        yield
 
 
 class _Demodulated:
@@ -122,6 +134,7 @@ class _Demodulated:
 
     def __init__(self, windowed, window, pa, pb, n_fft, sign):
         self.n, self.n_fft, self.sign = windowed.shape[-1], n_fft, sign
+        self.centred = np.arange(self.n) - self.n / 2.0
         self.a = _demodulated(windowed, pa, n_fft, sign)
         self.b = _demodulated(windowed, pb, n_fft, sign)
         self.w = _demodulated(np.broadcast_to(window, windowed.shape), pb - pa, n_fft, sign)
@@ -133,7 +146,9 @@ class _Demodulated:
     def grid_shifts(self, centre: float, offsets: np.ndarray) -> np.ndarray:
         """``shifts(centre + offsets)`` as ``shifts(centre)`` times the kept grid's."""
         grid = _grid_shifts(self.n, self.n_fft, float(self.sign), np.ascontiguousarray(offsets, dtype=np.float64).tobytes())
-        return self.shifts(np.array([centre])) * grid
+        if centre == 0.0:
+            return grid
+        return _cis(self.centred * (self.sign * centre / self.n_fft))[:, None] * grid
 
 
 def _search(dm: _Demodulated, at_a: float, at_b: float, offsets, min_split):
@@ -200,7 +215,13 @@ def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: A
     -------
     (pa, pb, alpha) : positions per ramp (J,) each, and amplitudes (2, J)
     """
-    pa, pb = np.asarray(pa, dtype=np.float64), np.asarray(pb, dtype=np.float64)
+    with _one_blas_thread():
+        return _fit(windowed, window, np.asarray(pa, dtype=np.float64), np.asarray(pb, dtype=np.float64),
+                    n_fft, sign, reach, min_split)
+
+
+def _fit(windowed, window, pa, pb, n_fft, sign, reach, min_split):
+    """The body of :func:`fit_two_tones`."""
     dm = _Demodulated(windowed, window, pa, pb, n_fft, sign)
     coarse = np.linspace(-reach, reach, 2 * max(1, int(round(5 * reach))) + 1)  # 0.2-bin steps
     oa, ob, _ = _search(dm, 0.0, 0.0, coarse, min_split)
