@@ -5,7 +5,9 @@ example's ``[mock]`` VCO, noise and ADC; every frame at ``t = 0`` with its own n
 so the geometry stays what the scene says), then processed one after the other by the
 kind's plan built from the example's ``[processing]`` options; the figure is the median
 over frames of the process CPU time of ``plan.process`` (``time.process_time``: the host
-CPU that ``real_time_factor`` counts, all threads; the wall-clock median is printed too).
+CPU that ``real_time_factor`` counts, all threads; the wall-clock median is printed too),
+BLAS on one thread as in a session. On the shared 2-core VM the figures of one run can
+be 1.5 times those of another: compare versions in alternating runs.
 Scenes:
 
 * every ``examples/two_phase*.toml`` with its own targets (``two_phase_variable``: its base
@@ -29,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from hil.config import load_config
 from hil.methods import processing_plan
@@ -82,6 +85,11 @@ def frames_and_plan(name: str, n_frames: int, seed: int):
 
 
 def measure(name: str, n_frames: int, seed: int) -> dict:
+    with threadpool_limits(limits=1, user_api="blas"):  # as in a session (hil.acquisition)
+        return _measure(name, n_frames, seed)
+
+
+def _measure(name: str, n_frames: int, seed: int) -> dict:
     plan, iq, n_targets = frames_and_plan(name, n_frames, seed)
     plan.process(iq[0], 0)  # warm-up (imports, caches)
     cpu, wall, rows = [], [], []

@@ -199,6 +199,7 @@ class TwoPhasePlan:
         self._dtft_block = block
         self._dtft_coarse = np.arange(n // block) * block - n / 2
         self._dtft_fine = np.arange(block, dtype=np.float64)
+        self._dtft_offsets = np.concatenate([self._dtft_coarse, self._dtft_fine])
         self.last_profile: RangeProfile | None = None
         self.last_spectra: list[dict[str, np.ndarray]] = []
         self.last_ambiguous = False
@@ -321,18 +322,20 @@ class TwoPhasePlan:
         pos = position + velocity * self._migration_bins_per_mps_s * (ramp_t - self._t_ref)
         return self._dtft(windowed, pos[None, :], sign)[0]
 
-    def _dtft(self, windowed: np.ndarray, pos: np.ndarray, sign: float) -> np.ndarray:
+    def _dtft(self, windowed: np.ndarray, pos: np.ndarray, sign) -> np.ndarray:
         """Windowed DTFT of each ramp ``j`` (rows of ``windowed``, (J, N)) at ``sign *
-        pos[t, j]`` FFT bins, phase referred to the window's centre: (T, J) complex64.
+        pos[t, j]`` FFT bins (``sign`` one for all rows or one per row), phase referred to
+        the window's centre: (T, J) complex64.
 
         ``exp(-j 2 pi f (n - N/2))`` is the product of a coarse factor (one per block of
         samples) and a fine one (within a block), each from float32 cos and sin of phases
         reduced to whole cycles in float64: the kernel agrees with the direct one to float32
         rounding (~2e-7 relative), at 2 sqrt(N) instead of N cos/sin pairs per ramp.
         """
-        f = (sign / self.n_fft) * pos
-        coarse = _cis32(np.multiply.outer(f, self._dtft_coarse))  # (T, J, A)
-        fine = _cis32(np.multiply.outer(f, self._dtft_fine))  # (T, J, B)
+        f = (np.asarray(sign) / self.n_fft) * pos
+        both = _cis32(np.multiply.outer(f, self._dtft_offsets))  # (T, J, A + B)
+        a = self._dtft_coarse.size
+        coarse, fine = both[..., :a], both[..., a:]
         blocks = windowed.reshape(windowed.shape[0], -1, self._dtft_block)  # (J, A, B)
         # tiny batched products (J x T of A x B by B): numpy's matmul loop, 4 times einsum's speed
         return np.matmul(coarse[:, :, None, :], np.matmul(blocks, fine[..., None]))[..., 0, 0]
@@ -506,12 +509,19 @@ class TwoPhasePlan:
         range_alone = (pos_c - doppler_bins) * self.bin_m
         others = [None] * len(jobs) if other is None else self._other_positions(other, pos_c - 2.0 * doppler_bins, level_c)
         mig = self._migration_bins_per_mps_s * v[:, None]
-        snaps = self._dtft(primary.windowed, pos_c[:, None] + mig * (primary.times - self._t_ref), primary.sign)
-        x = [np.stack([snaps[:, sel].reshape(-1, cycles, m) for sel in primary.pick], axis=1)]  # (T, 2, K, M)
+        pos = pos_c[:, None] + mig * (primary.times - self._t_ref)
         joined = [t for t, p in enumerate(others) if p is not None]
+        if joined:  # one DTFT call for both ramp directions (rows of the other unused where not joined)
+            at = np.array([pos_c[t] if p is None else p for t, p in enumerate(others)])
+            pos = np.concatenate([pos, at[:, None] + mig * (other.times - self._t_ref)], axis=1)
+            rows = np.concatenate([primary.windowed, other.windowed])
+            signs = np.repeat([primary.sign, other.sign], [primary.windowed.shape[0], other.windowed.shape[0]])
+            snaps = self._dtft(rows, pos, signs)
+            snaps, snaps_o = snaps[:, :primary.windowed.shape[0]], snaps[joined, primary.windowed.shape[0]:]
+        else:
+            snaps = self._dtft(primary.windowed, pos, primary.sign)  # (T, J)
+        x = [np.stack([snaps[:, sel].reshape(-1, cycles, m) for sel in primary.pick], axis=1)]  # (T, 2, K, M)
         if joined:
-            pos_o = np.array([others[t] for t in joined])[:, None] + mig[joined] * (other.times - self._t_ref)
-            snaps_o = self._dtft(other.windowed, pos_o, other.sign)
             x.append(np.stack([snaps_o[:, sel].reshape(-1, cycles, m) for sel in other.pick], axis=1))
         covs = np.empty((len(jobs), 2, m, m), dtype=np.complex128)
         alone = [t for t, p in enumerate(others) if p is None]

@@ -368,6 +368,15 @@ def _zoom_offsets(points: int) -> np.ndarray:
     return offsets
 
 
+@functools.lru_cache(maxsize=32)
+def _zoom_products(positions: bytes, wavelength_m: float, h: float, points: int) -> np.ndarray:
+    """:func:`mode_products` of the offsets ``h * linspace(-1, 1, points)``, transposed: (M^2, points)."""
+    out = np.ascontiguousarray(mode_products(mode_vectors(h * _zoom_offsets(points), np.frombuffer(positions),
+                                                          wavelength_m)).T)
+    out.flags.writeable = False
+    return out
+
+
 def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, positions_m: ArrayLike,
                  wavelength_m: float, zooms: int = 3, points: int = 9) -> tuple[np.ndarray, np.ndarray]:
     """:func:`refine_peak` for several peaks at once, peak ``q`` on the spectrum of ``covs[q]``.
@@ -392,10 +401,16 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
     h = float(step)
     rows = np.arange(u.size)
     mats = _spectrum_matrices(kind, covs)  # one inverse for every zoom
+    x = np.ascontiguousarray(positions_m, dtype=np.float64)
+    m = x.size
     for _ in range(zooms):
         grid = u[:, None] + h * offsets
-        vals = _quadratic_spectra(kind, mats, mode_vectors(grid.ravel(), positions_m, wavelength_m)
-                                  .reshape(u.size, points, -1))
+        # a(u + h o) = a(u) * a(h o): a^H A a = sum_ij [conj(a_i(u)) a_j(u) A_ij] conj(a_i(h o)) a_j(h o),
+        # the second factor kept per zoom width (no exponentials per grid point)
+        centre = mode_vectors(u, x, wavelength_m)
+        scaled = (mats * (centre.conj()[:, :, None] * centre[:, None, :])).reshape(u.size, m * m)
+        q = (scaled @ _zoom_products(x.tobytes(), float(wavelength_m), h, points)).real  # (Q, points)
+        vals = 1.0 / np.maximum(q, np.finfo(np.float64).tiny) if kind == "capon" else q / (m * m)
         k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
         u = grid[rows, k]
         h = 2.0 * h / (points - 1)
