@@ -275,13 +275,13 @@ class TwoPhasePlan:
             spec[:, [0, -1]] = -np.inf
         rows, i = angle.batch_spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
                                              min_relative=_MIN_RELATIVE[w.spectrum])
-        a, b, c = spectra[rows, (i - 1) % g], spectra[rows, i], spectra[rows, (i + 1) % g]
+        a, b, c = np.take(spectra, rows * g + (i + np.array([[-1], [0], [1]])) % g)  # one gather
         curv = a - 2.0 * b + c
         sharp = curv < 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            off = np.where(sharp, np.clip(0.5 * (a - c) / curv, -0.5, 0.5), 0.0)
-            level = b - 0.25 * (a - c) * off
-            width = np.where(sharp, step * np.sqrt(np.maximum(level, 0.0) / -curv), 10 * step)
+        off = np.clip(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=sharp), -0.5, 0.5)
+        level = b - 0.25 * (a - c) * off
+        width = np.divide(np.maximum(level, 0.0), -curv, out=np.zeros_like(curv), where=sharp)
+        width = np.where(sharp, step * np.sqrt(width), 10 * step)
         u = self._to_real(self._fold(self.grid[i] + off * step))
         peaks: list[list[PhasePeak]] = [[] for _ in range(spectra.shape[0])]
         for r, uu, lv, wd in zip(rows.tolist(), u.tolist(), level.tolist(), width.tolist()):
