@@ -136,8 +136,9 @@ class _Demodulated:
         self.n, self.n_fft, self.sign = windowed.shape[-1], n_fft, sign
         self.centred = np.arange(self.n) - self.n / 2.0
         self.a = _demodulated(windowed, pa, n_fft, sign)
-        self.b = _demodulated(windowed, pb, n_fft, sign)
-        self.w = _demodulated(np.broadcast_to(window, windowed.shape), pb - pa, n_fft, sign)
+        apart = _cis_ramps(sign * (pb - pa) / n_fft, self.n)  # b's demodulation from a's (to ~1e-16)
+        self.b = self.a * apart
+        self.w = window * apart
         self.split0 = float(np.mean(pb - pa))
 
     def shifts(self, offsets):
