@@ -24,7 +24,7 @@ Per frame:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.fft
@@ -90,10 +90,10 @@ class _Ramps:
     pick: tuple[np.ndarray, np.ndarray]
 
 
-@dataclass(frozen=True)
-class PhasePeak:
+class PhasePeak(NamedTuple):
     """One peak of a phase's directional spectrum: apparent sine (real array), level and
-    width (``sqrt(level / |curvature|)`` on the computing array's sine axis: its shape)."""
+    width (``sqrt(level / |curvature|)`` on the computing array's sine axis: its shape).
+    A named tuple: made by the dozen per frame, four times cheaper than a dataclass."""
 
     u: float
     level: float
@@ -170,9 +170,11 @@ class TwoPhasePlan:
         axis = _RampAxis(self.n_fft, int(self._up.shape[0]), self.n_fft / n, self.kernel, self.bin_m)
         self.detector = Detector(axis, **detector_options)  # type: ignore[arg-type]
         # ramps whose samples follow each other in the frame: gathered as rows of a strided view
-        self._starts = {sign: (r[:, 0] if r.size and np.array_equal(r, r[:, :1] + np.arange(n)) else None)
-                        for sign, r in ((1.0, self._up), (-1.0, self._dn))}
-        self._n_centred = np.arange(n) - n / 2  # the periodic window's centre of symmetry
+        self._idx_all = np.vstack([self._up, self._dn])
+        contiguous = np.array_equal(self._idx_all, self._idx_all[:, :1] + np.arange(n))
+        self._starts_all = self._idx_all[:, 0] if contiguous else None
+        self._signs_both = np.repeat([1.0, -1.0], [self._up.shape[0], self._dn.shape[0]])
+        self._windowed_both = np.zeros((0, n), dtype=np.complex64)
         self._t_up = schedule.t_s[self._up[:, 0]]
         self._t_dn = schedule.t_s[self._dn[:, 0]] if self._dn.size else np.zeros(0)
         self._t_ref = float(self._t_up.mean())  # the detection's centroid in time
@@ -376,8 +378,7 @@ class TwoPhasePlan:
         x = np.asarray(iq)
         check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         x = x.astype(np.complex64, copy=False)
-        up = self._side(x, self._up, self._phase_up, self._t_up, 1.0)
-        dn = self._side(x, self._dn, self._phase_dn, self._t_dn, -1.0) if self._dn.size else None
+        up, dn = self._sides(x)
         self.last_profile = RangeProfile(int(frame_index), self.range_m, up.spectrum, up.power,
                                          self.detector.cfar.threshold)
         self.last_spectra = []
@@ -417,18 +418,23 @@ class TwoPhasePlan:
         order = np.argsort(r, kind="stable")
         return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
 
-    def _side(self, x: np.ndarray, idx: np.ndarray, phases: np.ndarray, times: np.ndarray, sign: float) -> _Ramps:
-        starts = self._starts[sign]
-        rows = x[idx] if starts is None else sliding_window_view(x, idx.shape[1])[starts]
+    def _sides(self, x: np.ndarray) -> tuple[_Ramps, _Ramps | None]:
+        """Both ramp directions of a frame, from one gather, one window product and one FFT."""
+        starts = self._starts_all
+        rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
         windowed = np.multiply(rows, self._window, out=rows)
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
-        if sign < 0:  # down ramps: negative beat, bin k <- -k (0 stays, the rest reversed)
-            reverse = np.empty_like(spectrum)
-            reverse[:, 0] = spectrum[:, 0]
-            reverse[:, 1:] = spectrum[:, :0:-1]
-            spectrum = reverse
-        pick = self._pick_up if sign > 0 else self._pick_dn
-        return _Ramps(windowed, spectrum, self.detector.integrate(spectrum), phases, times, sign, pick)
+        self._windowed_both = windowed  # (up ramps, down ramps): the second pass's joint DTFT
+        j = self._up.shape[0]
+        up = _Ramps(windowed[:j], spectrum[:j], self.detector.integrate(spectrum[:j]), self._phase_up, self._t_up,
+                    1.0, self._pick_up)
+        if not self._dn.size:
+            return up, None
+        down = np.empty_like(spectrum[j:])  # negative beat, bin k <- -k (0 stays, the rest reversed)
+        down[:, 0] = spectrum[j:, 0]
+        down[:, 1:] = spectrum[j:, :0:-1]
+        dn = _Ramps(windowed[j:], down, self.detector.integrate(down), self._phase_dn, self._t_dn, -1.0, self._pick_dn)
+        return up, dn
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
@@ -513,11 +519,11 @@ class TwoPhasePlan:
         joined = [t for t, p in enumerate(others) if p is not None]
         if joined:  # one DTFT call for both ramp directions (rows of the other unused where not joined)
             at = np.array([pos_c[t] if p is None else p for t, p in enumerate(others)])
-            pos = np.concatenate([pos, at[:, None] + mig * (other.times - self._t_ref)], axis=1)
-            rows = np.concatenate([primary.windowed, other.windowed])
-            signs = np.repeat([primary.sign, other.sign], [primary.windowed.shape[0], other.windowed.shape[0]])
-            snaps = self._dtft(rows, pos, signs)
-            snaps, snaps_o = snaps[:, :primary.windowed.shape[0]], snaps[joined, primary.windowed.shape[0]:]
+            pos_o = at[:, None] + mig * (other.times - self._t_ref)
+            j = self._up.shape[0]
+            snaps = self._dtft(self._windowed_both, np.concatenate([pos, pos_o] if primary.sign > 0 else [pos_o, pos],
+                                                                   axis=1), self._signs_both)
+            snaps, snaps_o = (snaps[:, :j], snaps[joined, j:]) if primary.sign > 0 else (snaps[:, j:], snaps[joined, :j])
         else:
             snaps = self._dtft(primary.windowed, pos, primary.sign)  # (T, J)
         x = [np.stack([snaps[:, sel].reshape(-1, cycles, m) for sel in primary.pick], axis=1)]  # (T, 2, K, M)

@@ -178,9 +178,10 @@ def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int |
     p = np.asarray(spectra, dtype=np.float64)
     if p.ndim != 2:
         raise ConfigError(f"spectra must be a (B, n) array, got shape {p.shape}")
-    edge = np.full((p.shape[0], 1), -np.inf)
-    ring = np.concatenate((p[:, -1:] if periodic else edge, p, p[:, :1] if periodic else edge), axis=1)
-    vals = np.where((p > ring[:, :-2]) & (p >= ring[:, 2:]), p, -np.inf)
+    left, right = np.roll(p, 1, axis=1), np.roll(p, -1, axis=1)
+    if not periodic:
+        left[:, 0] = right[:, -1] = -np.inf
+    vals = np.where((p > left) & (p >= right), p, -np.inf)
     order = np.argsort(-vals, axis=1, kind="stable")
     if max_peaks is not None:
         order = order[:, :max_peaks]
@@ -399,22 +400,20 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
     u = np.array(u0, dtype=np.float64, ndmin=1)
     offsets = _zoom_offsets(points)
     h = float(step)
-    rows = np.arange(u.size)
     mats = _spectrum_matrices(kind, covs)  # one inverse for every zoom
     x = np.ascontiguousarray(positions_m, dtype=np.float64)
     m = x.size
     for _ in range(zooms):
-        grid = u[:, None] + h * offsets
         # a(u + h o) = a(u) * a(h o): a^H A a = sum_ij [conj(a_i(u)) a_j(u) A_ij] conj(a_i(h o)) a_j(h o),
         # the second factor kept per zoom width (no exponentials per grid point)
         centre = mode_vectors(u, x, wavelength_m)
         scaled = (mats * (centre.conj()[:, :, None] * centre[:, None, :])).reshape(u.size, m * m)
         q = (scaled @ _zoom_products(x.tobytes(), float(wavelength_m), h, points)).real  # (Q, points)
         vals = 1.0 / np.maximum(q, np.finfo(np.float64).tiny) if kind == "capon" else q / (m * m)
-        k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
-        u = grid[rows, k]
+        k = np.clip(np.argmax(vals, axis=1), 1, points - 2)
+        u = u + h * offsets[k]  # the grid point u + h o_k
         h = 2.0 * h / (points - 1)
-        a, b, c = vals[rows, k - 1], vals[rows, k], vals[rows, k + 1]
+    a, b, c = np.take_along_axis(vals, k[:, None] + np.arange(-1, 2), axis=1).T
     curv = a - 2.0 * b + c
     offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0),
                                    -1.0), 1.0)
