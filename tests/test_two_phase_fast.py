@@ -7,7 +7,7 @@ import pytest
 
 from hil.constants import C
 from hil.methods import processing_plan
-from hil.processing import angle, tones
+from hil.processing import angle, angle_batch, tones
 from two_phase_world import frames, seed_waveform
 
 LAM = C / 76.5e9
@@ -24,7 +24,7 @@ def test_batch_spectrum_peaks_are_spectrum_peaks_row_by_row(periodic):
     rng = np.random.default_rng(7)
     spectra = rng.random((40, 64)) ** 3  # many local maxima of different heights
     spectra[3] = 1.0  # flat: no peak
-    rows, idx = angle.batch_spectrum_peaks(spectra, periodic=periodic, max_peaks=3, min_relative=0.2)
+    rows, idx = angle_batch.batch_spectrum_peaks(spectra, periodic=periodic, max_peaks=3, min_relative=0.2)
     for r in range(spectra.shape[0]):
         want = angle.spectrum_peaks(spectra[r], periodic=periodic, max_peaks=3, min_relative=0.2)
         assert idx[rows == r].tolist() == want.tolist()
@@ -35,7 +35,7 @@ def test_product_spectra_are_the_spectra_of_each_covariance(kind):
     rng = np.random.default_rng(8)
     covs = _covs(rng, 19)  # more than one chunk of 8
     modes = angle.mode_vectors(np.linspace(-0.4, 0.4, 97), X, LAM)
-    got = angle.product_spectra(kind, covs, angle.mode_products(modes))
+    got = angle_batch.product_spectra(kind, covs, angle_batch.mode_products(modes))
     want = np.stack([angle.directional_spectrum(kind, c, modes) for c in covs])
     np.testing.assert_allclose(got, want, rtol=1e-10)
 
@@ -48,7 +48,7 @@ def test_refine_peaks_is_refine_peak_on_each_covariance(kind):
     step = grid[1] - grid[0]
     modes = angle.mode_vectors(grid, X, LAM)
     starts = [grid[int(np.argmax(angle.directional_spectrum(kind, c, modes)))] for c in covs]
-    u, level = angle.refine_peaks(kind, covs, starts, step, positions_m=X, wavelength_m=LAM, zooms=2)
+    u, level = angle_batch.refine_peaks(kind, covs, starts, step, positions_m=X, wavelength_m=LAM, zooms=2)
     for q, c in enumerate(covs):
         fun = lambda s: angle.directional_spectrum(kind, c, angle.mode_vectors(s, X, LAM))  # noqa: E731
         u_ref, level_ref = angle.refine_peak(fun, starts[q], step, zooms=2)

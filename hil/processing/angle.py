@@ -23,7 +23,6 @@ two measurement phases (switching intervals ``T1`` and ``T2 = T1 + dt``, spacing
 """
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -38,12 +37,7 @@ __all__ = [
     "capon_spectrum",
     "directional_spectrum",
     "spectrum_peaks",
-    "batch_spectrum_peaks",
     "refine_peak",
-    "batch_spectra",
-    "mode_products",
-    "product_spectra",
-    "refine_peaks",
     "pair_peaks",
     "velocity_candidates",
     "select_velocity",
@@ -158,41 +152,6 @@ def spectrum_peaks(spectrum: ArrayLike, *, periodic: bool, max_peaks: int | None
     return idx if max_peaks is None else idx[:max_peaks]
 
 
-def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int | None = None,
-                         min_relative: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`spectrum_peaks` of every row of ``spectra`` at once.
-
-    Parameters
-    ----------
-    spectra : array_like, shape (B, n)
-        Spectra on one grid (``-inf`` where no peak may be).
-    periodic, max_peaks, min_relative :
-        As for :func:`spectrum_peaks`.
-
-    Returns
-    -------
-    (rows, idx) : numpy.ndarray of int each
-        The peaks: row ``rows[k]``, index ``idx[k]``; rows ascending, each row's peaks
-        strongest first.
-    """
-    p = np.asarray(spectra, dtype=np.float64)
-    if p.ndim != 2:
-        raise ConfigError(f"spectra must be a (B, n) array, got shape {p.shape}")
-    left, right = np.roll(p, 1, axis=1), np.roll(p, -1, axis=1)
-    if not periodic:
-        left[:, 0] = right[:, -1] = -np.inf
-    vals = np.where((p > left) & (p >= right), p, -np.inf)
-    order = np.argsort(-vals, axis=1, kind="stable")
-    if max_peaks is not None:
-        order = order[:, :max_peaks]
-    top = np.take_along_axis(vals, order, axis=1)
-    ok = top > -np.inf
-    if min_relative > 0.0:
-        ok &= top >= min_relative * top[:, :1]
-    rows, k = np.nonzero(ok)
-    return rows, order[rows, k]
-
-
 def refine_peak(fun, u0: float, step: float, *, zooms: int = 3, points: int = 9) -> tuple[float, float]:
     """Maximise a spectrum near a grid peak by repeated zooming and a final parabola.
 
@@ -299,125 +258,6 @@ def virtual_to_real_sine(u_virtual: ArrayLike, *, spacing_m: float, virtual_spac
     which is why the spectrum is computed with the virtual spacing ``d'`` in the first place.
     """
     return np.asarray(u_virtual, dtype=np.float64) * (virtual_spacing_m / spacing_m)
-
-
-def batch_spectra(kind: str, covs: np.ndarray, modes: np.ndarray) -> np.ndarray:
-    """Spectra of several covariances on one grid (or on one grid each).
-
-    Parameters
-    ----------
-    kind : {"capon", "beamformer"}
-    covs : numpy.ndarray, shape (P, M, M)
-        Covariances (well conditioned for Capon).
-    modes : numpy.ndarray, shape (G, M) or (P, G, M)
-        Mode vectors: one grid for all, or one grid per covariance.
-
-    Returns
-    -------
-    numpy.ndarray, shape (P, G)
-    """
-    return _quadratic_spectra(kind, _spectrum_matrices(kind, covs), modes)
-
-
-def mode_products(modes: np.ndarray) -> np.ndarray:
-    """Products ``conj(a_i) a_j`` of each mode vector's elements, row-major: (..., M * M).
-
-    With them the quadratic form ``a^H A a`` of every mode vector is one dot product with
-    ``A.ravel()`` (:func:`product_spectra`): compute them once per grid.
-    """
-    m = modes.shape[-1]
-    return (modes.conj()[..., :, None] * modes[..., None, :]).reshape(*modes.shape[:-1], m * m)
-
-
-def product_spectra(kind: str, covs: np.ndarray, products: np.ndarray, *, chunk: int = 8) -> np.ndarray:
-    """:func:`batch_spectra` on one grid given its :func:`mode_products` (G, M * M).
-
-    One (P, M^2) x (M^2, G) product per ``chunk`` covariances: products of this size stay
-    on one OpenBLAS thread (larger ones wake its threads, which then spin; see
-    :func:`hil.processing.tones._matmul`).
-    """
-    mats = _spectrum_matrices(kind, covs)
-    flat = mats.reshape(mats.shape[0], -1)
-    prod_t = products.T
-    q = np.concatenate([(flat[i:i + chunk] @ prod_t).real for i in range(0, flat.shape[0], chunk)]) \
-        if flat.shape[0] > chunk else (flat @ prod_t).real
-    if kind == "capon":
-        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
-    return q / (covs.shape[-1] ** 2)
-
-
-def _spectrum_matrices(kind: str, covs: np.ndarray) -> np.ndarray:
-    """The matrices whose quadratic forms make the spectrum: ``R^-1`` (Capon) or ``R``."""
-    if kind not in SPECTRA:
-        raise ConfigError(f"spectrum = {kind!r} must be one of {list(SPECTRA)}")
-    return np.linalg.inv(covs) if kind == "capon" else covs
-
-
-def _quadratic_spectra(kind: str, mats: np.ndarray, modes: np.ndarray) -> np.ndarray:
-    # a^H A a for every mode vector: (conj(a) @ A) * a summed over elements (matmul, no einsum)
-    left = np.matmul(modes.conj(), mats)  # (P, G, M), broadcasting one grid over P
-    q = (left * modes).sum(axis=-1).real
-    if kind == "capon":
-        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
-    return q / (modes.shape[-1] ** 2)
-
-
-@functools.lru_cache(maxsize=8)
-def _zoom_offsets(points: int) -> np.ndarray:
-    offsets = np.linspace(-1.0, 1.0, points)
-    offsets.flags.writeable = False
-    return offsets
-
-
-@functools.lru_cache(maxsize=32)
-def _zoom_products(positions: bytes, wavelength_m: float, h: float, points: int) -> np.ndarray:
-    """:func:`mode_products` of the offsets ``h * linspace(-1, 1, points)``, transposed: (M^2, points)."""
-    out = np.ascontiguousarray(mode_products(mode_vectors(h * _zoom_offsets(points), np.frombuffer(positions),
-                                                          wavelength_m)).T)
-    out.flags.writeable = False
-    return out
-
-
-def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, positions_m: ArrayLike,
-                 wavelength_m: float, zooms: int = 3, points: int = 9) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`refine_peak` for several peaks at once, peak ``q`` on the spectrum of ``covs[q]``.
-
-    Parameters
-    ----------
-    kind : {"capon", "beamformer"}
-    covs : numpy.ndarray, shape (Q, M, M)
-    u0 : array_like, shape (Q,)
-        Starting sines (grid peaks).
-    step : float
-        Half-width of the first zoom.
-    positions_m, wavelength_m :
-        The array of the mode vectors.
-
-    Returns
-    -------
-    (u, level) : numpy.ndarray, shape (Q,) each
-    """
-    u = np.array(u0, dtype=np.float64, ndmin=1)
-    offsets = _zoom_offsets(points)
-    h = float(step)
-    mats = _spectrum_matrices(kind, covs)  # one inverse for every zoom
-    x = np.ascontiguousarray(positions_m, dtype=np.float64)
-    m = x.size
-    for _ in range(zooms):
-        # a(u + h o) = a(u) * a(h o): a^H A a = sum_ij [conj(a_i(u)) a_j(u) A_ij] conj(a_i(h o)) a_j(h o),
-        # the second factor kept per zoom width (no exponentials per grid point)
-        centre = mode_vectors(u, x, wavelength_m)
-        scaled = (mats * (centre.conj()[:, :, None] * centre[:, None, :])).reshape(u.size, m * m)
-        q = (scaled @ _zoom_products(x.tobytes(), float(wavelength_m), h, points)).real  # (Q, points)
-        vals = 1.0 / np.maximum(q, np.finfo(np.float64).tiny) if kind == "capon" else q / (m * m)
-        k = np.clip(np.argmax(vals, axis=1), 1, points - 2)
-        u = u + h * offsets[k]  # the grid point u + h o_k
-        h = 2.0 * h / (points - 1)
-    a, b, c = np.take_along_axis(vals, k[:, None] + np.arange(-1, 2), axis=1).T
-    curv = a - 2.0 * b + c
-    offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0),
-                                   -1.0), 1.0)
-    return u + offset * h, b - 0.25 * (a - c) * offset
 
 
 def pair_peaks(u1: ArrayLike, level1: ArrayLike, width1: ArrayLike, u2: ArrayLike, level2: ArrayLike,
