@@ -15,6 +15,9 @@ Scenes:
 * ``two_phase_60s``: the default config as ``bench/max_rate.py`` runs it for 60 s (its
   targets move on and on: they cross, leave the unambiguous range and alias), one world,
   the frames taken evenly over those 60 s;
+* ``two_phase_run``: the first frames of a default run, back to back from ``t = 0`` as
+  ``hil acquire`` plays them (the first two targets cross at ~1.5 s: frames 21-25 take the
+  close-pair path; ``--frames 300`` for the 18 s of ``hil acquire --frames 300``);
 * ``close_*``: the default schedule with two targets whose beats share the window's main
   lobe (the close-pair path of :mod:`hil.methods.two_phase_close`).
 
@@ -51,7 +54,7 @@ CLOSE = {
 
 def _scene(name: str):
     """(config, targets) of a scene name."""
-    if name == "two_phase_60s":
+    if name in ("two_phase_60s", "two_phase_run"):
         name = "two_phase"
     if name in CLOSE:
         return load_config(ROOT / "examples" / "two_phase.toml"), CLOSE[name]
@@ -76,6 +79,10 @@ def frames_and_plan(name: str, n_frames: int, seed: int):
         duration = tables.duration_s
         starts = np.linspace(0.0, 60.0 - duration, n_frames) // duration * duration
         iq = [world.synthesize_frame(tables, float(t)).iq for t in starts]
+    if name == "two_phase_run":
+        world = RfWorld(targets=[PointTarget(*t) for t in targets], array=ArrayGeometry(cfg.array.positions_m),
+                        vco=vco, noise_rms=m.noise_rms, adc_bits=m.adc_bits, seed=int(seed))
+        iq = [f.iq for f in world.synthesize_frames(tables, [k * tables.duration_s for k in range(n_frames)])]
     for k in range(n_frames if not iq else 0):
         world = RfWorld(targets=[PointTarget(*t) for t in targets],
                         array=ArrayGeometry(cfg.array.positions_m, tx_positions_m=cfg.array.tx_positions_m),
@@ -109,9 +116,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="two_phase: processing cost per frame")
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--scene", action="append", help=f"one of {list(EXAMPLES) + ['two_phase_60s'] + list(CLOSE)} (default all)")
+    parser.add_argument("--scene", action="append", help=f"one of {list(EXAMPLES) + ['two_phase_60s', 'two_phase_run'] + list(CLOSE)} (default all)")
     args = parser.parse_args()
-    names = args.scene or list(EXAMPLES) + ["two_phase_60s"] + list(CLOSE)
+    names = args.scene or list(EXAMPLES) + ["two_phase_60s", "two_phase_run"] + list(CLOSE)
     med, mean, p90 = {}, {}, {}
     for name in names:
         r = measure(name, args.frames, args.seed)
