@@ -106,6 +106,25 @@ class TwoPhaseCells:
         spectra = angle_batch.product_spectra(self.waveform.spectrum, self._covs(s1, s2), self._mode_products)
         return self._grid_peaks(spectra), spectra
 
+    def strongest_sines(self, snaps: np.ndarray, phases: np.ndarray) -> list[tuple[float, float] | None]:
+        """:meth:`phase_peaks` then :meth:`refine_pair` of the strongest peak of each phase,
+        for several ramp-snapshot vectors at once (rows of ``snaps``, (T, J) with the
+        ``phases`` labels of the ramps): the apparent sines ``(u1, u2)`` of each, or None
+        where a phase has no peak."""
+        m, cycles = self.n_elements, self.waveform.cycles
+        picks = [np.flatnonzero(phases == p) for p in (1, 2)]
+        x = np.stack([snaps[:, sel].reshape(-1, cycles, m) for sel in picks], axis=1)  # (T, 2, K, M)
+        covs = self._cov_stack(x.reshape(-1, cycles, m))
+        peaks = self._grid_peaks(angle_batch.product_spectra(self.waveform.spectrum, covs, self._mode_products))
+        found = [t for t in range(snaps.shape[0]) if peaks[2 * t] and peaks[2 * t + 1]]
+        out: list[tuple[float, float] | None] = [None] * snaps.shape[0]
+        if found:
+            u1, u2, _ = self._refine_batch(covs.reshape(-1, 2, m, m)[found], np.array([peaks[2 * t][0].u for t in found]),
+                                           np.array([peaks[2 * t + 1][0].u for t in found]))
+            for t, a, b in zip(found, u1.tolist(), u2.tolist()):
+                out[t] = (a, b)
+        return out
+
     def _grid_peaks(self, spectra: np.ndarray) -> list[list[PhasePeak]]:
         """Peaks of each row of ``spectra`` (B, grid_points), strongest first: parabolic
         vertex on the grid (enough to pair and to seed pass 2), its level and width."""

@@ -54,12 +54,7 @@ def _debug(*args: Any) -> None:
 
 def _tone_sines(plan: Any, snaps: np.ndarray, phases: np.ndarray) -> tuple[float, float] | None:
     """Apparent sines of one separated tone: the strongest peak of each phase, refined."""
-    s1, s2 = plan._per_phase(snaps, phases, 1), plan._per_phase(snaps, phases, 2)
-    (p1, p2), _ = plan.phase_peaks(s1, s2)
-    if not p1 or not p2:
-        return None
-    u1, u2, _ = plan.refine_pair(s1, s2, p1[0].u, p2[0].u)
-    return u1, u2
+    return plan.strongest_sines(np.asarray(snaps)[None], phases)[0]
 
 
 def _fit_side(plan: Any, side: Any, pos: list[float], vel: list[float], reach: float):
@@ -72,7 +67,7 @@ def _fit_side(plan: Any, side: Any, pos: list[float], vel: list[float], reach: f
     pa, pb, alpha = fit_two_tones(side.windowed, plan._window.astype(np.float64), track[0], track[1],
                                   n_fft=plan.n_fft, sign=side.sign, reach=reach, min_split=MIN_SPLIT_BINS)
     moved = [float(np.mean(pa - track[0])) + pos[0], float(np.mean(pb - track[1])) + pos[1]]
-    sines = [_tone_sines(plan, alpha[i], side.phases) for i in (0, 1)]
+    sines = plan.strongest_sines(alpha, side.phases)  # _tone_sines of both tones at once
     if sines[0] is None or sines[1] is None:
         _debug("no sines", side.sign, pos, moved)
         return None
