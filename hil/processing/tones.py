@@ -23,7 +23,7 @@ import functools
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["windowed_dtft", "window_kernel", "fit_two_tones"]
+__all__ = ["windowed_dtft", "window_kernel", "fit_two_tones", "blas_controller"]
 
 
 def windowed_dtft(windowed: np.ndarray, positions: ArrayLike, *, n_fft: int, sign: float = 1.0) -> np.ndarray:
@@ -113,17 +113,24 @@ def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a @ b
 
 
-_BLAS: list = []  # threadpoolctl's controller, made on first use (it inspects the loaded libraries)
+_BLAS: list = []  # threadpoolctl's controller, made once
+
+
+def blas_controller():
+    """threadpoolctl's controller of the loaded BLAS, made on the first call (~10 ms of CPU:
+    it inspects the loaded libraries; the two_phase plan makes it when it is built, so the
+    first frame with a close pair does not pay it)."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0]
 
 
 @contextlib.contextmanager
 def _one_blas_thread():
     """BLAS on one thread meanwhile (as a session has it, :mod:`hil.acquisition`)."""
-    if not _BLAS:
-        from threadpoolctl import ThreadpoolController
-
-        _BLAS.append(ThreadpoolController())
-    with _BLAS[0].limit(limits=1, user_api="blas"):
+    with blas_controller().limit(limits=1, user_api="blas"):
         yield
 
 
