@@ -140,7 +140,9 @@ class KindBench:
         return tr, tv
 
     def classify(self, targets) -> str:
-        """"ok", "unresolvable" (readings within RESOLUTION_BINS in every look) or "masked"."""
+        """"ok", "unresolvable" (readings within RESOLUTION_BINS in every look), "masked", or
+        "coincident" (within RESOLUTION_BINS in some looks, not all)."""
+        out = "ok"
         for i in range(len(targets)):
             for j in range(i + 1, len(targets)):
                 (ri, vi, ai), (rj, vj, aj) = targets[i][:3], targets[j][:3]
@@ -150,7 +152,9 @@ class KindBench:
                 weak_db = 20 * np.log10(max(ai, aj) / min(ai, aj))
                 if weak_db > MASK_DB and np.any(sep < RESOLUTION_BINS):
                     return "masked"
-        return "ok"
+                if np.any(sep < RESOLUTION_BINS):
+                    out = "coincident"
+        return out
 
     def run_direct(self, targets, seed: int) -> np.ndarray:
         world = RfWorld(targets=[PointTarget(r, v, 0.0, a) for r, v, a in targets], array=self.array,
@@ -258,7 +262,7 @@ def main() -> None:
                 cls = "session" if cls == "ok" else cls
             else:
                 rows, t_mid = kb.run_direct(scene, seed), kb.t_mid
-                if family == "coincident" and cls == "ok":
+                if family == "coincident" and cls == "ok":  # the draw's coincidence was more than RESOLUTION_BINS
                     cls = "coincident"
             s = kb.score(scene, rows, t_mid)
             tl = tally[cls]

@@ -183,12 +183,14 @@ class PatternPlan(TwoLookPlan):
         cost = np.abs(a.power_db[:, None] - b.power_db[None, :]) + np.abs(v) / self.max_speed_mps
         cost[~np.any(ok, axis=0)] = np.inf
         cost += _COHERENCE_WEIGHT * (1.0 - self._coherence(x, a.range_m, r2, c1, c2, np.isfinite(cost)))
+        feasible = np.isfinite(cost)
         pairs = []
         while np.isfinite(cost).any():
             i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
             pairs.append((i, j))
             cost[i, :] = np.inf
             cost[:, j] = np.inf
+        pairs += shared_peak_pairs(pairs, feasible, a.power_db, b.power_db, np.abs(v) / self.max_speed_mps)
         if not pairs:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
         i, j = (np.array(t) for t in zip(*pairs))
@@ -220,6 +222,63 @@ class PatternPlan(TwoLookPlan):
         total = np.abs(sums.sum(axis=1)) ** 2
         coh[i, j] = total / np.maximum(sums.shape[1] * np.sum(np.abs(sums) ** 2, axis=1), 1e-300)
         return coh
+
+
+def shared_peak_pairs(pairs: list[tuple[int, int]], feasible: np.ndarray, level_a: np.ndarray,
+                      level_b: np.ndarray, speed_cost: np.ndarray) -> list[tuple[int, int]]:
+    """Second partners for peaks that hold two targets: pairs of each peak left unpaired.
+
+    Two targets whose readings in one period coincide within a bin (fp+ of one at fp+ of
+    the other, while their fp- lie apart) give one peak there and two in the other period;
+    one-to-one pairing leaves one of the two unpaired. A peak left over in one period is
+    paired with an already paired peak of the other that can hold it: the implied rate
+    within ``max_speed_mps`` (``feasible``) and that peak's level at least the leftover's
+    less 3 dB (it holds the leftover's power plus its own partner's, give or take their
+    relative phase). Of those, the one whose level is nearest the sum of its two partners'
+    levels (two tones in one bin add in power on average), then the slowest. Each peak
+    holds at most two targets.
+
+    Parameters
+    ----------
+    pairs : list of (int, int)
+        One-to-one pairs (index into period 1's, period 2's peaks).
+    feasible : numpy.ndarray of bool, shape (n_a, n_b)
+    level_a, level_b : numpy.ndarray
+        Peak levels, dB.
+    speed_cost : numpy.ndarray, shape (n_a, n_b)
+        ``|v| / max_speed_mps`` of each pair.
+
+    Returns
+    -------
+    list of (int, int)
+        The extra pairs.
+    """
+    extra: list[tuple[int, int]] = []
+    partner = [dict(pairs), {j: i for i, j in pairs}]  # per period: peak -> its partner in the other
+    levels = (np.asarray(level_a, dtype=np.float64), np.asarray(level_b, dtype=np.float64))
+    for side in (0, 1):  # leftovers of period 1 (side 0), then of period 2
+        other = 1 - side
+        ok = feasible if side == 0 else feasible.T  # [leftover, candidate]
+        speed = speed_cost if side == 0 else speed_cost.T
+        doubled: set[int] = set()
+        for left in np.argsort(levels[side])[::-1]:  # strongest leftover first
+            if int(left) in partner[side]:
+                continue
+            best, best_cost = None, np.inf
+            for cand, its_partner in partner[other].items():
+                if cand in doubled or not ok[left, cand] or levels[other][cand] < levels[side][left] - 3.0:
+                    continue
+                both = 10.0 * np.log10(10.0 ** (levels[side][left] / 10.0) + 10.0 ** (levels[side][its_partner] / 10.0))
+                c = abs(levels[other][cand] - both) + speed[left, cand]
+                if c < best_cost:
+                    best, best_cost = cand, c
+            if best is not None:
+                doubled.add(best)
+                extra.append((int(left), best) if side == 0 else (best, int(left)))
+        for i, j in extra:
+            partner[0].setdefault(i, j)
+            partner[1].setdefault(j, i)
+    return extra
 
 
 def plan(schedule, **options) -> PatternPlan:
