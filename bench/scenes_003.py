@@ -183,10 +183,11 @@ class KindBench:
         keep = cost[ti, ri] < 1e6
         ti, ri = ti[keep], ri[keep]
         out = {"missed": len(targets) - ti.size, "ghosts": got.size - ri.size, "range_err": 0, "rate_err": 0,
-               "worst_dr_over_tol": 0.0, "worst_dv_over_tol": 0.0, "detail": []}
+               "worst_dr_over_tol": 0.0, "worst_dv_over_tol": 0.0, "detail": [], "dr": [], "dv": []}
         for t, r in zip(ti, ri):
             tr, tv = self.tolerances(targets[t][2])
             dr = float(got[r] - truth[t])
+            out["dr"].append(abs(dr))
             out["worst_dr_over_tol"] = max(out["worst_dr_over_tol"], abs(dr) / tr)
             if abs(dr) > tr:
                 out["range_err"] += 1
@@ -196,6 +197,7 @@ class KindBench:
                 if not np.isfinite(dv) or abs(dv) > tv:
                     out["rate_err"] += 1
                     out["detail"].append(f"target {t}: rate off {dv:+.3f} m/s (tol {tv:.3f})")
+                out["dv"].append(abs(dv) if np.isfinite(dv) else np.inf)
                 if np.isfinite(dv):
                     out["worst_dv_over_tol"] = max(out["worst_dv_over_tol"], abs(dv) / tv)
         return out
@@ -248,7 +250,7 @@ def main() -> None:
         kb = KindBench(name)
         rng = np.random.default_rng([args.seed, sum(map(ord, name))])
         tally = {c: {"scenes": 0, "targets": 0, "missed": 0, "ghosts": 0, "range_err": 0, "rate_err": 0,
-                     "failed_scenes": 0} for c in ("ok", "coincident", "unresolvable", "masked", "session")}
+                     "failed_scenes": 0, "dr": [], "dv": []} for c in ("ok", "coincident", "unresolvable", "masked", "session")}
         worst = {"dr_over_tol": 0.0, "dv_over_tol": 0.0}
         jobs = [("random", draw_scene(rng, kb.spec)) for _ in range(args.scenes)]
         if name == "fmcw_pattern":
@@ -268,7 +270,7 @@ def main() -> None:
             tl = tally[cls]
             tl["scenes"] += 1
             tl["targets"] += len(scene)
-            for key in ("missed", "ghosts", "range_err", "rate_err"):
+            for key in ("missed", "ghosts", "range_err", "rate_err", "dr", "dv"):
                 tl[key] += s[key]
             bad = s["missed"] or s["ghosts"] or s["range_err"] or s["rate_err"]
             tl["failed_scenes"] += bool(bad)
@@ -279,17 +281,23 @@ def main() -> None:
                 got = [(round(float(r), 3), round(float(v), 3)) for r, v in zip(rows["range_m"], rows["velocity_mps"])]
                 print(f"  {name} {family}/{cls} #{k}: scene {[(round(r, 2), round(v, 2), round(a, 3)) for r, v, a in scene]}"
                       f" -> {got}; missed {s['missed']} ghosts {s['ghosts']} {s['detail']}", file=sys.stderr)
+        for tl in tally.values():  # matched targets' |error|: 95th percentile and worst
+            for key in ("dr", "dv"):
+                e = np.array(tl.pop(key), dtype=float)
+                tl[f"{key}_p95"] = float(np.percentile(e, 95)) if e.size else float("nan")
+                tl[f"{key}_max"] = float(e.max()) if e.size else float("nan")
         summary[name] = {"info_only": kb.spec.info, "vmax_mps": kb.spec.vmax_mps, **worst,
                          **{c: v for c, v in tally.items() if v["scenes"]}}
-    print(f"{'kind':15s} {'class':13s} {'scenes':>6s} {'tgts':>5s} {'miss':>5s} {'ghost':>5s} {'R err':>5s} "
-          f"{'v err':>5s} {'failed':>6s}")
+    print(f"{'kind':18s} {'class':13s} {'scenes':>6s} {'tgts':>5s} {'miss':>5s} {'ghost':>5s} {'R err':>5s} "
+          f"{'v err':>5s} {'failed':>6s} {'dR p95/max m':>13s} {'dv p95/max m/s':>15s}")
     for name, s in summary.items():
         for c in ("ok", "coincident", "session", "unresolvable", "masked"):
             if c in s:
                 t = s[c]
                 tag = f"{name}{' (info)' if s['info_only'] else ''}"
-                print(f"{tag:15s} {c:13s} {t['scenes']:6d} {t['targets']:5d} {t['missed']:5d} {t['ghosts']:5d} "
-                      f"{t['range_err']:5d} {t['rate_err']:5d} {t['failed_scenes']:6d}")
+                print(f"{tag:18s} {c:13s} {t['scenes']:6d} {t['targets']:5d} {t['missed']:5d} {t['ghosts']:5d} "
+                      f"{t['range_err']:5d} {t['rate_err']:5d} {t['failed_scenes']:6d} "
+                      f"{t['dr_p95']:6.3f}/{t['dr_max']:6.3f} {t['dv_p95']:7.3f}/{t['dv_max']:7.3f}")
     print(f"elapsed {time.perf_counter() - t0:.1f} s")
     print(json.dumps({"seed": args.seed, "scenes": args.scenes, "kinds": summary}))
 

@@ -39,6 +39,9 @@ _MAX_SPEED_MPS = 100.0  # a reading beyond this is not a target's rate (reported
 # The sweep-to-sweep rate is used only if its folds are at least this far apart: the
 # two-look rate that picks the fold has ~0.1-1 m/s noise at the examples' levels.
 _MIN_DOPPLER_SPAN_MPS = 3.0
+# A peak of the residual (found targets subtracted) this many resolution bins from every
+# found target is a new one; nearer, it is what remains of a found one (model error).
+_NEW_TARGET_BINS = 1.5
 
 
 class DualCwPlan(ProcessingPlan):
@@ -63,6 +66,11 @@ class DualCwPlan(ProcessingPlan):
     """
 
     def __init__(self, schedule: Schedule, **options: Any) -> None:
+        # The range limits apply to the solved range, not to the peak's reading R + v c_b
+        # (an approaching target near the radar reads below min_range_m, or folds).
+        self.min_range_m = float(options.pop("min_range_m", 0.0))
+        upper = options.pop("max_range_m", None)
+        self.max_range_m = np.inf if upper is None else float(upper)
         super().__init__(schedule, **options)
         rp = self.range_plan
         kind = schedule.waveform.get("kind")
@@ -112,7 +120,30 @@ class DualCwPlan(ProcessingPlan):
                                with_rate=True)
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
-        """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
+        """Process one frame: targets with ``range_m`` and ``velocity_mps``.
+
+        The detections are refined (ML), their fitted signals subtracted, and the residual
+        searched once more: a weaker target under a stronger one's motion sidelobes (a
+        pseudo-random order scrambles a moving target's Doppler phase into a floor over
+        the whole axis) is found there, at least ``_NEW_TARGET_BINS`` resolution bins from
+        every target already found, and all are refined together.
+        """
+        x = np.asarray(iq)
+        rows = self.ml.refine_rows(x, self._detect(x, frame_index))
+        if rows.size:
+            profile = self.last_profile  # the frame's own profile, not the residual's
+            residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
+            more = self._detect(residual, frame_index)
+            self.last_profile = profile
+            gap = np.abs(more["range_m"][:, None] - rows["range_m"][None, :]).min(axis=1, initial=np.inf)
+            new = more[gap > _NEW_TARGET_BINS * self.range_plan.bin_m * self.range_plan.zero_pad]
+            if new.size:
+                rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
+        rows = rows[(rows["range_m"] >= self.min_range_m) & (rows["range_m"] <= self.max_range_m)]
+        return rows[np.argsort(rows["range_m"], kind="stable")]
+
+    def _detect(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
+        """Detection, the two looks and the motion-sidelobe screen: rows before refinement."""
         rp = self.range_plan
         spectrum, power, found = self._range_stage(iq, frame_index)
         if found.bin.size == 0:
@@ -151,6 +182,5 @@ class DualCwPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        rows = self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
-        return rows[np.argsort(rows["range_m"], kind="stable")]
+        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
 

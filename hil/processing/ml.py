@@ -393,6 +393,39 @@ class MlRefiner:
         np.conjugate(steer, out=steer)
         return self._full.group_sums(x[None, :] * steer)
 
+    def fitted(self, iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike | None = None) -> np.ndarray:
+        """The targets' fitted signal: per group, the least-squares amplitudes of their models.
+
+        ``sum_i a_{i,g} exp(j (4 pi / c) f_n (R_i + v_i (t_n - t_ref)))`` with the
+        ``a_{., g}`` solving the group's normal equations jointly (so close targets share
+        their group's energy as the data say), in acquisition order: ``iq - fitted`` is the
+        residual in which weaker targets their motion sidelobes hid can be detected.
+
+        Parameters
+        ----------
+        iq : array_like of complex, shape (n_samples,)
+        range_m, velocity_mps : array_like, shape (n_targets,)
+            Ranges at ``t_ref_s`` and rates (NaN or None: 0).
+
+        Returns
+        -------
+        numpy.ndarray of complex128, shape (n_samples,)
+        """
+        x = np.asarray(iq).astype(np.complex128)
+        r = np.array(range_m, dtype=np.float64, ndmin=1)
+        v = np.zeros(r.size) if velocity_mps is None else np.nan_to_num(np.array(velocity_mps, dtype=np.float64, ndmin=1))
+        out = np.zeros(x.shape, dtype=np.complex128)
+        if r.size == 0:
+            return out
+        steer = np.exp(1j * (np.multiply.outer(r, self.k) + np.multiply.outer(v, self.k * self.t)))  # (n_t, n)
+        for g in range(self.n_groups):
+            idx = np.flatnonzero(self._inv == g)
+            s = steer[:, idx]
+            gram = np.conj(s) @ s.T
+            a = np.linalg.lstsq(gram, np.conj(s) @ x[idx], rcond=1e-9)[0]
+            out[idx] = a @ s
+        return out
+
     def refine_rows(self, iq: ArrayLike, rows: np.ndarray) -> np.ndarray:
         """Refine target rows in place (``range_m``; ``velocity_mps`` where finite, if refining rate).
 

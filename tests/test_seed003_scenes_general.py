@@ -1,0 +1,101 @@
+"""Scenes the examples' tests do not use, for the classes of fault ``bench/scenes_003.py``
+found (seeded RF world of each kind's example, the kind's own plan; one through the
+session): targets whose readings coincide in one ``fmcw_pattern`` period, weak targets
+under a stronger one's motion sidelobes (``dual_cw_random``), an approaching target near
+the radar whose reading falls below ``min_range_m`` (``dual_cw``)."""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.config import load_config_text
+from hil.methods import processing_plan
+from hil.processing.doppler import coupling_s
+from hil.schedule import compile_schedule
+from hil.vf_table import VfTable
+from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
+from test_seed003_examples import check_scene, run_example
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+class ExampleWorld:
+    """A kind's example: its schedule (exact V-f table of its VCO), plan and RF world."""
+
+    def __init__(self, name: str) -> None:
+        cfg = load_config_text((EXAMPLES / f"{name}.toml").read_text(), source=f"examples/{name}.toml")
+        self.cfg = cfg
+        self.vco = VcoModel(ideal=cfg.mock.ideal_vco, **dict(cfg.mock.vco))
+        codes = np.unique(np.round(np.linspace(0, self.vco.max_code, 4097))).astype(np.int64)
+        vf = VfTable(codes, self.vco.static_frequency(codes))
+        rate, gate = cfg.timing.sample_rate_hz, cfg.timing.gate_delay_s
+        self.sched = s = compile_schedule(cfg.waveform, vf_table=vf, sample_rate_hz=rate, gate_delay_s=gate)
+        self.plan = processing_plan(s, **cfg.processing.plan_options())
+        self.tables = TickTables(tick_period_s=1 / rate, dac_code=s.dac_code, element=s.element,
+                                 sample_mask=s.sample_mask, gate_delay_s=gate)
+
+    def rows(self, targets, seed: int) -> np.ndarray:
+        world = RfWorld(targets=[PointTarget(r, v, 0.0, a) for r, v, a in targets], array=ArrayGeometry(np.zeros(1)),
+                        vco=self.vco, noise_rms=self.cfg.mock.noise_rms, adc_bits=self.cfg.mock.adc_bits, seed=seed)
+        return self.plan.process(world.synthesize_frame(self.tables, 0.0).iq, 0)
+
+    def check(self, targets, rows, *, range_tol_m: float, rate_tol_mps: float) -> None:
+        """Exactly one row per target, at its range at the frame's mean sample time, and its rate."""
+        t_mid = float(self.sched.t_s.mean())
+        assert rows.size == len(targets), rows
+        for r, v, _ in targets:
+            k = int(np.argmin(np.abs(rows["range_m"] - (r + v * t_mid))))
+            assert abs(rows["range_m"][k] - (r + v * t_mid)) < range_tol_m, ((r, v), rows)
+            assert abs(rows["velocity_mps"][k] - v) < rate_tol_mps, ((r, v), rows)
+
+
+@pytest.fixture(scope="module")
+def pattern():
+    return ExampleWorld("fmcw_pattern")
+
+
+def _coincident(w: ExampleWorld, look: int, r1: float, v1: float, v2: float) -> float:
+    """Range of a target at ``v2`` whose reading in period ``look`` is that of (r1, v1)."""
+    rp = w.plan.range_plan
+    t = w.sched.t_s[rp.index_map]
+    t_mid = float(w.sched.t_s.mean())
+    c = np.mean([coupling_s(row, rp.center_freq_hz, rp.step_hz) + row.mean() - t_mid
+                 for row in t[rp.chirp_phase == look]])
+    return r1 + (v1 - v2) * c
+
+
+# The two targets' readings coincide (within 0.1 bin) in one period and lie 10-30 bins apart
+# in the other: one peak there, two here. Before, one-to-one pairing reported one target.
+@pytest.mark.parametrize("look, first, v2, a2", [(1, (20.0, 10.0, 0.05), -5.0, 0.03),
+                                                 (0, (35.0, -20.0, 0.04), 6.0, 0.06),
+                                                 (1, (50.0, 3.0, 0.1), 20.0, 0.02)])
+def test_fmcw_pattern_reports_both_targets_of_a_shared_peak(pattern, look, first, v2, a2):
+    r2 = _coincident(pattern, look, first[0], first[1], v2)
+    scene = [first, (r2, v2, a2), (12.0, 0.0, 0.03)]
+    rows = pattern.rows(scene, seed=11)
+    # One period's reading of each is the shared peak's: the readings are a bin apart at
+    # worst, so the rate is to ~0.3 m/s and the range to ~0.12 m (bench/scenes_003.py:
+    # 95 % of such targets within 0.16 m / 0.42 m/s).
+    pattern.check(scene, rows, range_tol_m=0.25, rate_tol_mps=0.6)
+
+
+def test_dual_cw_random_finds_weak_targets_under_a_moving_ones_sidelobes():
+    # A strong target moving at 0.65-1.8 m/s: the random order scrambles its Doppler phase
+    # into spurs and a floor over the whole axis, which hid (or, by the motion-sidelobe
+    # screen, dropped) targets 20 dB weaker; they are found in the residual.
+    w = ExampleWorld("dual_cw_random")
+    for scene, seed in (([(19.06, -0.65, 0.196), (26.01, -0.04, 0.018)], 3),
+                        ([(42.4, 1.78, 0.13), (20.57, 0.04, 0.015), (57.59, 1.65, 0.029)], 4)):
+        w.check(scene, w.rows(scene, seed), range_tol_m=0.05, rate_tol_mps=0.1)
+
+
+def test_dual_cw_reports_an_approaching_target_whose_reading_is_below_min_range():
+    # 10.5 m at -13 m/s reads R + v c_b = 0.4 m (c_b = 0.77 s): min_range_m = 1 applied to
+    # the reading dropped it; it applies to the solved range. Through the session.
+    scene = [{"range_m": 10.5, "velocity_mps": -13.0, "amplitude": 0.03},
+             {"range_m": 52.6, "velocity_mps": 0.0, "amplitude": 0.036}]
+    cfg, result = run_example("dual_cw", targets=scene)
+    check_scene(cfg, result, 2, range_tol_m=0.3, velocity_tol_mps=0.6)
