@@ -42,6 +42,9 @@ _MIN_DOPPLER_SPAN_MPS = 3.0
 # A peak of the residual (found targets subtracted) this many resolution bins from every
 # found target is a new one; nearer, it is what remains of a found one (model error).
 _NEW_TARGET_BINS = 1.5
+# ... and at most this far below the strongest found target: the fits leave what the model
+# lacks (calibration error, VCO settling, DAC floor: 49-55 dB SFDR, docs/methods.md) less 6 dB.
+_RESIDUAL_RANGE_DB = 40.0
 
 
 class DualCwPlan(ProcessingPlan):
@@ -126,7 +129,8 @@ class DualCwPlan(ProcessingPlan):
         searched once more: a weaker target under a stronger one's motion sidelobes (a
         pseudo-random order scrambles a moving target's Doppler phase into a floor over
         the whole axis) is found there, at least ``_NEW_TARGET_BINS`` resolution bins from
-        every target already found, and all are refined together.
+        every target already found and at most ``_RESIDUAL_RANGE_DB`` below the strongest,
+        and all are refined together.
         """
         x = np.asarray(iq)
         rows = self.ml.refine_rows(x, self._detect(x, frame_index))
@@ -136,7 +140,9 @@ class DualCwPlan(ProcessingPlan):
             more = self._detect(residual, frame_index)
             self.last_profile = profile
             gap = np.abs(more["range_m"][:, None] - rows["range_m"][None, :]).min(axis=1, initial=np.inf)
-            new = more[gap > _NEW_TARGET_BINS * self.range_plan.bin_m * self.range_plan.zero_pad]
+            floor_db = rows["power_db"].max() - _RESIDUAL_RANGE_DB  # the fits' model error, spurs
+            new = more[(gap > _NEW_TARGET_BINS * self.range_plan.bin_m * self.range_plan.zero_pad)
+                       & (more["power_db"] >= floor_db)]
             if new.size:
                 rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
         rows = rows[(rows["range_m"] >= self.min_range_m) & (rows["range_m"] <= self.max_range_m)]
