@@ -122,7 +122,8 @@ class TwoLookPlan(ProcessingPlan):
             raise ConfigError(f"{key}: the periods read range and rate alike (coefficients "
                               f"{self.coefficients_s.tolist()!r} s); no rate can be separated")
         # Period by period: the phase between periods folds the rate far below its spread here.
-        self.ml = plan_refiner(schedule, rp, coherent="chirp", with_rate=True)
+        # Joint amplitudes: two targets may share a reading in one period (fmcw_pattern).
+        self.ml = plan_refiner(schedule, rp, coherent="chirp", with_rate=True, joint_amplitudes=True)
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame: targets with ``range_m`` and ``velocity_mps``."""

@@ -120,7 +120,7 @@ class DualCwPlan(ProcessingPlan):
         # ML refinement: a sweep's two sequences share one amplitude (their phase difference
         # is the range); with the sweep-to-sweep rate in use, all sweeps do.
         self.ml = plan_refiner(schedule, rp, coherent="element" if self.doppler is not None else "pair",
-                               with_rate=True)
+                               with_rate=True, joint_amplitudes=True)
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
         """Process one frame: targets with ``range_m`` and ``velocity_mps``.

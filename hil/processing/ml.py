@@ -47,7 +47,8 @@ _MAX_STEP = 0.25  # bins (and rate scales) per Newton step
 _TOL = 1e-4  # bins (rate scales): converged
 _NEWTON = 5  # steps per pass (quadratic convergence from ~0.1 bin)
 _MIN_BLOCKS = 32  # blocks per chirp at least (phase across a block small)
-_CHUNK_SAMPLES = 1 << 16  # targets x samples refined at once (work arrays of 0.5 MB)
+_CHUNK_SAMPLES = 1 << 16
+_RIDGE = 1e-3  # of a group's size, on the Gram matrix's diagonal  # targets x samples refined at once (work arrays of 0.5 MB)
 
 
 class _Grid:
@@ -130,6 +131,11 @@ class MlRefiner:
         Refine rate as well as range (else rate is held at the value given, 0 by default).
     iterations : int, optional
         Alternating passes over several targets (each fitted with the others subtracted).
+    joint_amplitudes : bool, optional
+        Subtract the others' joint least-squares fits in those passes (per frame and
+        group, ``G a = b``), not their matched sums: right for targets whose models overlap
+        within a group (a reading shared in one period), at ``n_targets^2`` products per
+        sample and pass. Default False.
     chirps : array_like of int, shape (n_samples,), optional
         Chirp/sweep of each sample, each within one group and all equally long (the
         schedule's ``chirp`` labels). Default: the groups.
@@ -149,7 +155,8 @@ class MlRefiner:
     """
 
     def __init__(self, freq_hz: ArrayLike, t_s: ArrayLike, groups: ArrayLike, *, bin_m: float,
-                 with_rate: bool, iterations: int = 2, chirps: ArrayLike | None = None) -> None:
+                 with_rate: bool, iterations: int = 2, chirps: ArrayLike | None = None,
+                 joint_amplitudes: bool = False) -> None:
         f = np.asarray(freq_hz, dtype=np.float64)
         t = np.asarray(t_s, dtype=np.float64)
         self.t_ref_s = float(t.mean())
@@ -164,6 +171,7 @@ class MlRefiner:
         span_s = float(t.max() - t.min()) or 1.0
         self.v_scale = self.bin_m / span_s  # a rate that moves the target a bin over the frame
         self.iterations = max(1, int(iterations))
+        self.joint_amplitudes = bool(joint_amplitudes)
         self.k = 4 * np.pi * f / C
         self.t = t
         self._inv = inv
@@ -243,6 +251,26 @@ class MlRefiner:
             moving = np.maximum.reduceat(np.abs(step).max(axis=1), starts) >= _TOL  # per frame
             live &= np.repeat(moving, counts)
 
+    def _joint_amplitudes(self, b: np.ndarray, cs: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> None:
+        """Matched sums ``b`` (n_t, groups) -> each frame's least-squares amplitudes, in place.
+
+        Per frame and group, ``G a = b`` with ``G_ij = sum_{n in g} s_i^* s_j``: close
+        targets' models overlap, and a matched sum holds the neighbour's share too, which
+        subtracting it would take from the target (RELAX then converges to a biased pair).
+        """
+        grid = self._full
+        n_runs = cs.shape[1] // grid.m
+        for a, n in zip(starts, counts):
+            if n < 2:
+                b[a] /= self._counts
+                continue
+            c = cs[a:a + n].reshape(n, n_runs, grid.m).transpose(1, 0, 2)  # (runs, n, m)
+            gram_runs = np.matmul(c, np.conj(c).transpose(0, 2, 1)).astype(np.complex128)  # (runs, n, n)
+            gram = np.zeros((self.n_groups, n, n), dtype=np.complex128)
+            np.add.at(gram, self._run_group, gram_runs)
+            gram += _RIDGE * self._counts[:, None, None] * np.eye(n)  # coincident models: split evenly
+            b[a:a + n] = np.linalg.solve(gram, b[a:a + n].T[:, :, None])[:, :, 0].T
+
     def _pass(self, x: np.ndarray, fid: np.ndarray, starts: np.ndarray, counts: np.ndarray, r: np.ndarray,
               v: np.ndarray, relax: np.ndarray, live: np.ndarray) -> None:
         """Demodulate at the current estimates (others' fits subtracted where ``relax``),
@@ -257,7 +285,12 @@ class MlRefiner:
         fitted = bool(relax.any())
         if fitted:  # z_i = (x - sum_{j != i} fit_j) conj(s_i) = (x - sum_j fit_j) conj(s_i) + a_i
             xs = x[0][None, :] if x.shape[0] == 1 else x[fid]
-            amp = (grid.group_sums(xs * cs) / self._counts).astype(np.complex64)  # (n_t, groups)
+            amp = grid.group_sums(xs * cs)  # matched sums b_i (n_t, groups)
+            if self.joint_amplitudes:
+                self._joint_amplitudes(amp, cs, starts, counts)
+            else:
+                amp /= self._counts
+            amp = amp.astype(np.complex64)
             amp[~relax] = 0.0  # a target alone in its frame: no fit to subtract
             # conj(sum_j a_j s_j) over each frame's targets, run by run: one product per
             # frame over its targets' steering (no gather; per frame, so batch = single)
@@ -472,7 +505,8 @@ def refine(iq: ArrayLike, freq_hz: ArrayLike, t_s: ArrayLike, groups: ArrayLike,
     return refiner.refine(iq, range_m, velocity_mps)
 
 
-def plan_refiner(schedule, range_plan, *, coherent: str, with_rate: bool, iterations: int = 2) -> MlRefiner:
+def plan_refiner(schedule, range_plan, *, coherent: str, with_rate: bool, iterations: int = 2,
+                 joint_amplitudes: bool = False) -> MlRefiner:
     """The :class:`MlRefiner` of a method's plan.
 
     Parameters
@@ -487,11 +521,13 @@ def plan_refiner(schedule, range_plan, *, coherent: str, with_rate: bool, iterat
         sweep-to-sweep Doppler phase is used).
     with_rate : bool
         Refine rate too.
+    iterations, joint_amplitudes :
+        As for :class:`MlRefiner`.
     """
     groups = {"chirp": lambda: schedule.chirp, "pair": lambda: schedule.chirp // 2,
               "element": lambda: schedule.sample_element}[coherent]()
     return MlRefiner(schedule.freq_hz, schedule.t_s, groups, bin_m=range_plan.bin_m, with_rate=with_rate,
-                     iterations=iterations, chirps=schedule.chirp)
+                     iterations=iterations, chirps=schedule.chirp, joint_amplitudes=joint_amplitudes)
 
 
 class MlRefinedPlan:
