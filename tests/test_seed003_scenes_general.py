@@ -67,8 +67,8 @@ def _coincident(w: ExampleWorld, look: int, r1: float, v1: float, v2: float) -> 
     return r1 + (v1 - v2) * c
 
 
-# The two targets' readings coincide (within 0.1 bin) in one period and lie 10-30 bins apart
-# in the other: one peak there, two here. Before, one-to-one pairing reported one target.
+# The two targets' readings coincide in one period and lie 10-30 bins apart in the other:
+# one peak there, two here. Before, one-to-one pairing reported one of the two.
 @pytest.mark.parametrize("look, first, v2, a2", [(1, (20.0, 10.0, 0.05), -5.0, 0.03),
                                                  (0, (35.0, -20.0, 0.04), 6.0, 0.06),
                                                  (1, (50.0, 3.0, 0.1), 20.0, 0.02)])
@@ -76,10 +76,10 @@ def test_fmcw_pattern_reports_both_targets_of_a_shared_peak(pattern, look, first
     r2 = _coincident(pattern, look, first[0], first[1], v2)
     scene = [first, (r2, v2, a2), (12.0, 0.0, 0.03)]
     rows = pattern.rows(scene, seed=11)
-    # One period's reading of each is the shared peak's: the readings are a bin apart at
-    # worst, so the rate is to ~0.3 m/s and the range to ~0.12 m (bench/scenes_003.py:
-    # 95 % of such targets within 0.16 m / 0.42 m/s).
-    pattern.check(scene, rows, range_tol_m=0.25, rate_tol_mps=0.6)
+    # Both partners starting at the shared peak's reading left them 0.1-0.3 m / 0.3-0.8 m/s
+    # off (the ML cannot split a peak from a symmetric start); from the split that best
+    # explains the peak as two tones, within 0.006 m / 0.017 m/s here.
+    pattern.check(scene, rows, range_tol_m=0.03, rate_tol_mps=0.08)
 
 
 def test_dual_cw_random_finds_weak_targets_under_a_moving_ones_sidelobes():

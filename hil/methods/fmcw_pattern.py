@@ -194,13 +194,51 @@ class PatternPlan(TwoLookPlan):
         if not pairs:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
         i, j = (np.array(t) for t in zip(*pairs))
-        range_m, velocity = solve_two_looks(a.range_m[i], r2[i, j], c1, c2)
+        readings = [a.range_m[i].astype(np.float64), r2[i, j].astype(np.float64)]
+        for side, (peaks, partners, other) in enumerate(((i, j, b), (j, i, a))):
+            for shared in np.flatnonzero(np.bincount(peaks) == 2):  # one peak, two targets
+                two = np.flatnonzero(peaks == shared)
+                self._split_shared(x, side, two, readings, 10.0 ** (other.power_db[partners[two]] / 10.0), c1, c2)
+        range_m, velocity = solve_two_looks(readings[0], readings[1], c1, c2)
         range_m = np.mod(range_m, self.span_m)
         order = np.argsort(range_m)
         level = 0.5 * (a.power_db[i] + b.power_db[j])
         return self._limit(self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
                                                                velocity_mps=velocity[order])))
 
+
+    def _split_shared(self, x, side: int, two: np.ndarray, readings: list, levels: np.ndarray, c1: float,
+                      c2: float) -> None:
+        """The two readings of one peak of period ``side`` that holds two targets, in place.
+
+        The targets' readings in the other period are their own peaks; in this one both sit
+        within about a bin of the peak's reading ``m``, at ``m - w_2 d`` and ``m + w_1 d``
+        (``w`` their power shares, from the other period: the peak is their power-weighted
+        centroid). ``d`` is the split, within +-1.5 bins, that lets the two tones' joint
+        least-squares fit over this period's samples explain the most energy; the ML
+        refinement then starts from it (from ``d = 0`` it cannot tell the two apart).
+        """
+        rp = self.range_plan
+        rows = np.flatnonzero(rp.chirp_phase == side)
+        samples = np.flatnonzero(np.isin(self.schedule.chirp, rows))
+        group = np.searchsorted(rows, self.schedule.chirp[samples])
+        k, t = self.ml.k[samples], self.ml.t[samples]
+        xs = np.asarray(x)[samples].astype(np.complex128)
+        w = levels / levels.sum()
+        m = readings[side][two].mean()
+        d = np.linspace(-1.5, 1.5, 61) * rp.bin_m * rp.zero_pad
+        shared = np.stack([m - w[1] * d, m + w[0] * d])  # (2, n_d)
+        own = readings[1 - side][two][:, None]
+        r, v = solve_two_looks(*((shared, own) if side == 0 else (own, shared)), c1, c2)
+        steer = np.exp(1j * k[None, None, :] * (r[..., None] + v[..., None] * t[None, None, :]))  # (2, n_d, n)
+        energy = np.zeros(d.size)
+        for g in range(rows.size):
+            s_g = steer[:, :, group == g]  # (2, n_d, m)
+            b_g = np.einsum("tdn,n->dt", np.conj(s_g), xs[group == g])
+            gram = np.einsum("tdn,udn->dtu", np.conj(s_g), s_g)
+            gram += 1e-6 * gram[:, :1, :1].real * np.eye(2)
+            energy += np.einsum("dt,dt->d", np.conj(b_g), np.linalg.solve(gram, b_g[..., None])[..., 0]).real
+        readings[side][two] = shared[:, int(np.argmax(energy))]
 
     def _coherence(self, x, r1, r2, c1, c2, mask) -> np.ndarray:
         """Coherence across the periods of each candidate pair's target, 0..1.
