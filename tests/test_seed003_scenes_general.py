@@ -2,7 +2,8 @@
 found (seeded RF world of each kind's example, the kind's own plan; one through the
 session): targets whose readings coincide in one ``fmcw_pattern`` period, weak targets
 under a stronger one's motion sidelobes (``dual_cw_random``), an approaching target near
-the radar whose reading falls below ``min_range_m`` (``dual_cw``)."""
+the radar whose reading falls below ``min_range_m`` (``dual_cw``), the Doppler fold of a
+target next to another (``fmcw_sawtooth``)."""
 from __future__ import annotations
 
 import tomllib
@@ -38,7 +39,8 @@ class ExampleWorld:
                                  sample_mask=s.sample_mask, gate_delay_s=gate)
 
     def rows(self, targets, seed: int) -> np.ndarray:
-        world = RfWorld(targets=[PointTarget(r, v, 0.0, a) for r, v, a in targets], array=ArrayGeometry(np.zeros(1)),
+        array = ArrayGeometry(np.asarray(self.cfg.array.positions_m, dtype=float))
+        world = RfWorld(targets=[PointTarget(r, v, 0.0, a) for r, v, a in targets], array=array,
                         vco=self.vco, noise_rms=self.cfg.mock.noise_rms, adc_bits=self.cfg.mock.adc_bits, seed=seed)
         return self.plan.process(world.synthesize_frame(self.tables, 0.0).iq, 0)
 
@@ -99,3 +101,14 @@ def test_dual_cw_reports_an_approaching_target_whose_reading_is_below_min_range(
              {"range_m": 52.6, "velocity_mps": 0.0, "amplitude": 0.036}]
     cfg, result = run_example("dual_cw", targets=scene)
     check_scene(cfg, result, 2, range_tol_m=0.3, velocity_tol_mps=0.6)
+
+
+@pytest.mark.parametrize("seed", [1_000_081, 7])
+def test_fmcw_sawtooth_fold_of_a_target_next_to_another(seed):
+    # Peaks 2.5 bins apart, 11 dB: the stronger's leakage biased the range walk that picks
+    # the weaker's Doppler fold, which read one fold (1.89 m/s) off and its range 0.074 m
+    # off with it (12 seeds of 12). With the neighbour's fit subtracted the walk picks the
+    # right fold (0 of 12 off).
+    scene = [(32.64, -7.15, 0.02), (5.5, 5.12, 0.034), (33.64, -13.83, 0.071)]
+    w = ExampleWorld("fmcw")
+    w.check(scene, w.rows(scene, seed), range_tol_m=0.03, rate_tol_mps=0.05)

@@ -24,6 +24,10 @@ from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
 __all__ = ["FmcwSawtooth", "FmcwPlan"]
 
+# A target with another peaking within this many resolution bins has its fold checked
+# with the neighbour subtracted (its leakage biases the range walk).
+_CLOSE_BINS = 6.0
+
 
 @register_waveform
 @dataclasses.dataclass(frozen=True)
@@ -151,6 +155,46 @@ class FmcwPlan(MlRefinedPlan, ProcessingPlan):
             out.append(make_targets(first_index + k, range_m, f.power_db, velocity_mps=v))
         return out
 
+
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """ML refinement of the frame's rows, then the fold of targets with a close neighbour
+        checked on the residual (see :meth:`refine_batch`)."""
+        return self.refine_batch(np.asarray(iq)[None, :], [rows])[0]
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """ML refinement of a batch's rows; then each target with a neighbour within
+        ``_CLOSE_BINS`` resolution bins has its velocity's fold chosen again, by the range
+        walk of the residual with the other targets' fits subtracted (a neighbour's leakage
+        biases the walk by a fold and more), and is refined again if it changed."""
+        rows = self.ml.refine_rows_batch(iq, rows)
+        if self.doppler is None or not np.isfinite(self._walk_dt):
+            return rows
+        for k, r in enumerate(rows):
+            if r.size > 1:
+                self._refold_close(np.asarray(iq[k]), r)
+        return rows
+
+    def _refold_close(self, x: np.ndarray, rows: np.ndarray) -> None:
+        """:meth:`refine_batch`'s fold check on one frame's rows, in place."""
+        rp = self.range_plan
+        v = np.nan_to_num(rows["velocity_mps"])
+        apparent = rows["range_m"] + v * self.coupling_s  # where each peaks in the range FFT
+        gap = np.abs(apparent[:, None] - apparent[None, :]) + np.diag(np.full(rows.size, np.inf))
+        close = np.flatnonzero(gap.min(axis=1) < _CLOSE_BINS * rp.bin_m * rp.zero_pad)
+        changed = False
+        for i in close:
+            others = np.arange(rows.size) != i
+            residual = (x - self.ml.fitted(x, rows["range_m"][others], v[others])).astype(np.complex64)
+            b = np.array([int(round(apparent[i] / rp.bin_m)) % rp.n_fft])
+            v_residual = self._velocity(rp.spectrum(residual)[None], np.zeros(1, dtype=np.intp), b)[0]
+            folds = np.round((v_residual - v[i]) / self.doppler.span_mps)
+            if np.isfinite(folds) and folds != 0:
+                dv = folds * self.doppler.span_mps
+                rows["velocity_mps"][i] = v[i] + dv
+                rows["range_m"][i] -= dv * self.coupling_s  # the same peak, read with the new rate
+                changed = True
+        if changed:
+            self.ml.refine_rows(x, rows)
 
     def _velocity(self, spectra: np.ndarray, frame: np.ndarray, bins: np.ndarray) -> np.ndarray:
         """Velocity of each peak (``frame``: its row of ``spectra``, ``bins``: its range bin)."""
