@@ -112,3 +112,14 @@ def test_fmcw_sawtooth_fold_of_a_target_next_to_another(seed):
     scene = [(32.64, -7.15, 0.02), (5.5, 5.12, 0.034), (33.64, -13.83, 0.071)]
     w = ExampleWorld("fmcw")
     w.check(scene, w.rows(scene, seed), range_tol_m=0.03, rate_tol_mps=0.05)
+
+
+@pytest.mark.parametrize("seed", [3, 1_000_075])
+def test_two_period_weak_target_next_to_a_strong_fast_one(seed):
+    # 42.3 m at -1.7 m/s (0.021 FS) reads 1.1 m (3.8 bins) from a 0.147 FS target at
+    # 11.6 m/s: its leakage biased the readings, and the refinement, started 5 m/s off,
+    # ended at 44.4 m, -7.2 m/s (12 seeds of 12). Read again with the neighbour's fit
+    # subtracted, it is within the kind's tolerances (0 of 12 off).
+    scene = [(42.32, -1.69, 0.021), (31.6, 14.51, 0.022), (36.22, 11.63, 0.147)]
+    w = ExampleWorld("two_period")
+    w.check(scene, w.rows(scene, seed), range_tol_m=0.2, rate_tol_mps=0.4)

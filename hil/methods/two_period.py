@@ -27,6 +27,10 @@ from hil.schedule.waveforms import Waveform, register_waveform
 
 __all__ = ["TwoPeriod", "TwoLookPlan"]
 
+# A target with another reading within this many resolution bins is read again with the
+# other's fit subtracted (its leakage biases the readings, hence the rate).
+_CLOSE_BINS = 6.0
+
 
 @register_waveform
 @dataclasses.dataclass(frozen=True)
@@ -145,7 +149,36 @@ class TwoLookPlan(ProcessingPlan):
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
         rows = self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
+        if rows.size > 1:
+            self._restart_close(np.asarray(iq), rows)
         return self._limit(rows)
+
+    def _restart_close(self, x: np.ndarray, rows: np.ndarray) -> None:
+        """Targets with a neighbour within ``_CLOSE_BINS``: readings again with the others' fits
+        subtracted, and all refined again from there (in place).
+
+        A neighbour's leakage biases a weak target's readings in every period alike but not
+        equally, and the rate is their difference over one period: started 1.4 m/s off, the
+        refinement stays on the likelihood's ridge ``R + v c`` short of the maximum.
+        """
+        rp = self.range_plan
+        # Each target's reading in each period, R + v c_p (unwrapped: it may lie below 0).
+        reading = rows["range_m"][None, :] + rows["velocity_mps"][None, :] * self.coefficients_s[:, None]
+        gap = np.abs(reading[:, :, None] - reading[:, None, :]).min(axis=0) + np.diag(np.full(rows.size, np.inf))
+        close = np.flatnonzero(gap.min(axis=1) < _CLOSE_BINS * rp.bin_m * rp.zero_pad)
+        periods = np.arange(self.coefficients_s.size)
+        for i in close:
+            others = np.arange(rows.size) != i
+            residual = x - self.ml.fitted(x, rows["range_m"][others], rows["velocity_mps"][others])
+            spectrum = rp.spectrum(residual.astype(np.complex64))
+            b = np.round(reading[:, i] / rp.bin_m).astype(np.int64)  # (periods,)
+            near = spectrum[periods[:, None], (b[:, None] + np.arange(-2, 3)) % rp.n_fft]
+            near_power = near.real.astype(np.float64) ** 2 + near.imag.astype(np.float64) ** 2
+            readings = (b + look_positions(near_power, rp.kernel)) * rp.bin_m
+            r_i, v_i = solve_looks(readings[:, None], self.coefficients_s)
+            rows["range_m"][i], rows["velocity_mps"][i] = r_i[0], v_i[0]
+        if close.size:
+            self.ml.refine_rows(x, rows)
 
     def _limit(self, rows: np.ndarray) -> np.ndarray:
         """Rows with a solved range within [min_range_m, max_range_m], range ascending."""
