@@ -176,6 +176,9 @@ class MlRefiner:
         self.t = t
         self._inv = inv
         self._counts = np.bincount(inv).astype(np.float64)
+        self._group_order = np.argsort(inv, kind="stable")  # samples group by group (fitted)
+        self._dk32 = (self.k - self.k.mean()).astype(np.float32)
+        self._kt32 = (self.k * self.t).astype(np.float32)
         # Samples in (group, chirp, frequency) order: chirps contiguous, slowly varying phase.
         self._perm = np.lexsort((t, f, runs, inv))
         lengths = np.bincount(runs)
@@ -450,7 +453,24 @@ class MlRefiner:
         out = np.zeros(x.shape, dtype=np.complex128)
         if r.size == 0:
             return out
-        steer = np.exp(1j * (np.multiply.outer(r, self.k) + np.multiply.outer(v, self.k * self.t)))  # (n_t, n)
+        # Without the common 4 pi mean(f) R / c (a constant phase per target: the amplitudes
+        # take it), |psi| < ~400 rad: single precision leaves < 3e-5 rad (a residual 90 dB down).
+        psi = np.multiply.outer(r.astype(np.float32), self._dk32)
+        psi += np.multiply.outer(v.astype(np.float32), self._kt32)
+        steer = np.empty(psi.shape, dtype=np.complex64)
+        np.cos(psi, out=steer.real)
+        np.sin(psi, out=steer.imag)
+        if np.all(self._counts == self._counts[0]):  # equal groups: all solved at once
+            order = self._group_order
+            s = steer[:, order].reshape(r.size, self.n_groups, -1).transpose(1, 0, 2)  # (groups, n_t, m)
+            sh = np.conj(s)
+            gram = np.matmul(sh, s.transpose(0, 2, 1)).astype(np.complex128)  # (groups, n_t, n_t)
+            b = np.matmul(sh, x[order].astype(np.complex64).reshape(self.n_groups, -1, 1)).astype(np.complex128)
+            gram += 1e-9 * self._counts[:, None, None] * np.eye(r.size)  # coincident models: split evenly
+            a = np.linalg.solve(gram, b).astype(np.complex64)  # (groups, n_t, 1)
+            out[order] = np.matmul(a.transpose(0, 2, 1), s).ravel()
+            return out
+        steer = steer.astype(np.complex128)
         for g in range(self.n_groups):
             idx = np.flatnonzero(self._inv == g)
             s = steer[:, idx]
