@@ -3,7 +3,8 @@ found (seeded RF world of each kind's example, the kind's own plan; one through 
 session): targets whose readings coincide in one ``fmcw_pattern`` period, weak targets
 under a stronger one's motion sidelobes (``dual_cw_random``), an approaching target near
 the radar whose reading falls below ``min_range_m`` (``dual_cw``), the Doppler fold of a
-target next to another (``fmcw_sawtooth``)."""
+target next to another (``fmcw_sawtooth``), a weak target's readings next to a strong one
+(``two_period``), a weaker target on a stronger one's main lobe (``stepped``)."""
 from __future__ import annotations
 
 import tomllib
@@ -123,3 +124,15 @@ def test_two_period_weak_target_next_to_a_strong_fast_one(seed):
     scene = [(42.32, -1.69, 0.021), (31.6, 14.51, 0.022), (36.22, 11.63, 0.147)]
     w = ExampleWorld("two_period")
     w.check(scene, w.rows(scene, seed), range_tol_m=0.2, rate_tol_mps=0.4)
+
+
+@pytest.mark.parametrize("scene", [[(40.0, 0.0, 0.05), (38.6, 0.0, 0.02)], [(5.73, 0.0, 0.104), (7.31, 0.0, 0.023)]])
+def test_stepped_reports_a_weaker_target_on_a_stronger_ones_main_lobe(scene):
+    # 2.4-2.7 bins apart, 8-13 dB weaker: on the Hann main lobe of the stronger, no local
+    # maximum of its own on the 128-bin grid, so never detected (12 seeds of 12); it is a
+    # peak of the residual once the stronger one's fit is subtracted.
+    w = ExampleWorld("stepped")
+    rows = w.rows(scene, seed=5)
+    assert rows.size == 2, rows
+    for r, _, _ in scene:
+        assert np.min(np.abs(rows["range_m"] - r)) < 0.05, (r, rows)
