@@ -13,8 +13,8 @@ upload, links, assembly), scored the same way.
 ``fmcw_pattern`` also gets constructed scenes: two targets whose readings in one period
 (fp+ or fp-) coincide within a bin while the other period separates them.
 
-Scoring per scene: rows are matched to targets (one-to-one, by range, within
-``max(1 m, 3 bins)``). A target with no row is *missed*; a row with no target is a
+Scoring per scene: rows are matched to targets (one-to-one, within ``max(1 m, 3 bins)``
+in range, by range and 0.1 m per m/s of rate difference). A target with no row is *missed*; a row with no target is a
 *ghost*; a matched row whose range (or rate, where the kind measures one) is off by more
 than the tolerance is an *error*. The tolerance is the larger of the kind's stated one
 (that of its example test) and 6 Cramér-Rao bounds at the target's SNR. Range-only kinds
@@ -177,8 +177,12 @@ class KindBench:
         truth = np.array([self.expected_range(r, v, t_mid) for r, v, _ in targets])
         got = np.asarray(rows["range_m"], dtype=float)
         gate = max(1.0, 3 * self.bin_m)
-        cost = np.abs(truth[:, None] - got[None, :])
-        cost = np.where(cost <= gate, cost, 1e6)
+        dist = np.abs(truth[:, None] - got[None, :])
+        cost = dist.copy()
+        if self.spec.rate:  # two targets at one range apart in rate: match the rates too
+            dv = np.abs(np.array([t[1] for t in targets])[:, None] - np.asarray(rows["velocity_mps"])[None, :])
+            cost += 0.1 * np.nan_to_num(dv, nan=10.0)
+        cost = np.where(dist <= gate, cost, 1e6)
         ti, ri = linear_sum_assignment(cost) if got.size else (np.zeros(0, int), np.zeros(0, int))
         keep = cost[ti, ri] < 1e6
         ti, ri = ti[keep], ri[keep]

@@ -32,6 +32,9 @@ __all__ = ["FmcwPattern", "plan"]
 PATTERNS = ("triangle", "up_down", "pn", "custom")
 # Weight of (1 - coherence across periods) in the pairing cost, in dB of level mismatch.
 _COHERENCE_WEIGHT = 6.0
+# A peak holding two targets is split by up to this many resolution bins: two readings that
+# close merge into one peak under the Hann window (a weak one up to ~3 bins from a strong).
+_SPLIT_BINS = 3.0
 
 
 @register_waveform
@@ -195,16 +198,21 @@ class PatternPlan(TwoLookPlan):
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
         i, j = (np.array(t) for t in zip(*pairs))
         readings = [a.range_m[i].astype(np.float64), r2[i, j].astype(np.float64)]
+        sharing = np.zeros(i.size, dtype=bool)
         for side, (peaks, partners, other) in enumerate(((i, j, b), (j, i, a))):
             for shared in np.flatnonzero(np.bincount(peaks) == 2):  # one peak, two targets
                 two = np.flatnonzero(peaks == shared)
                 self._split_shared(x, side, two, readings, 10.0 ** (other.power_db[partners[two]] / 10.0), c1, c2)
+                sharing[two] = True
         range_m, velocity = solve_two_looks(readings[0], readings[1], c1, c2)
         range_m = np.mod(range_m, self.span_m)
         order = np.argsort(range_m)
         level = 0.5 * (a.power_db[i] + b.power_db[j])
-        return self._limit(self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
-                                                               velocity_mps=velocity[order])))
+        rows = self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
+                                                   velocity_mps=velocity[order]))
+        if rows.size > 1:  # a shared peak's pair keeps its split: read alone, each would take the whole peak
+            self._restart_close(x, rows, skip=sharing[order])
+        return self._limit(rows)
 
 
     def _split_shared(self, x, side: int, two: np.ndarray, readings: list, levels: np.ndarray, c1: float,
@@ -212,9 +220,9 @@ class PatternPlan(TwoLookPlan):
         """The two readings of one peak of period ``side`` that holds two targets, in place.
 
         The targets' readings in the other period are their own peaks; in this one both sit
-        within about a bin of the peak's reading ``m``, at ``m - w_2 d`` and ``m + w_1 d``
+        within a few bins of the peak's reading ``m``, at ``m - w_2 d`` and ``m + w_1 d``
         (``w`` their power shares, from the other period: the peak is their power-weighted
-        centroid). ``d`` is the split, within +-1.5 bins, that lets the two tones' joint
+        centroid). ``d`` is the split, within ``+-_SPLIT_BINS``, that lets the two tones' joint
         least-squares fit over this period's samples explain the most energy; the ML
         refinement then starts from it (from ``d = 0`` it cannot tell the two apart).
         """
@@ -226,7 +234,7 @@ class PatternPlan(TwoLookPlan):
         xs = np.asarray(x)[samples].astype(np.complex128)
         w = levels / levels.sum()
         m = readings[side][two].mean()
-        d = np.linspace(-1.5, 1.5, 61) * rp.bin_m * rp.zero_pad
+        d = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 20 * int(_SPLIT_BINS) + 1) * rp.bin_m * rp.zero_pad
         shared = np.stack([m - w[1] * d, m + w[0] * d])  # (2, n_d)
         own = readings[1 - side][two][:, None]
         r, v = solve_two_looks(*((shared, own) if side == 0 else (own, shared)), c1, c2)

@@ -153,9 +153,10 @@ class TwoLookPlan(ProcessingPlan):
             self._restart_close(np.asarray(iq), rows)
         return self._limit(rows)
 
-    def _restart_close(self, x: np.ndarray, rows: np.ndarray) -> None:
-        """Targets with a neighbour within ``_CLOSE_BINS``: readings again with the others' fits
-        subtracted, and all refined again from there (in place).
+    def _restart_close(self, x: np.ndarray, rows: np.ndarray, skip: np.ndarray | None = None) -> None:
+        """Targets with a neighbour within ``_CLOSE_BINS`` in some period (``skip``: those
+        not to touch): readings again with the others' fits subtracted, and all refined
+        again from there (in place).
 
         A neighbour's leakage biases a weak target's readings in every period alike but not
         equally, and the rate is their difference over one period: started 1.4 m/s off, the
@@ -165,7 +166,8 @@ class TwoLookPlan(ProcessingPlan):
         # Each target's reading in each period, R + v c_p (unwrapped: it may lie below 0).
         reading = rows["range_m"][None, :] + rows["velocity_mps"][None, :] * self.coefficients_s[:, None]
         gap = np.abs(reading[:, :, None] - reading[:, None, :]).min(axis=0) + np.diag(np.full(rows.size, np.inf))
-        close = np.flatnonzero(gap.min(axis=1) < _CLOSE_BINS * rp.bin_m * rp.zero_pad)
+        close = gap.min(axis=1) < _CLOSE_BINS * rp.bin_m * rp.zero_pad
+        close = np.flatnonzero(close if skip is None else close & ~skip)
         periods = np.arange(self.coefficients_s.size)
         for i in close:
             others = np.arange(rows.size) != i
