@@ -4,7 +4,7 @@ session): targets whose readings coincide in one ``fmcw_pattern`` period, weak t
 under a stronger one's motion sidelobes (``dual_cw_random``), an approaching target near
 the radar whose reading falls below ``min_range_m`` (``dual_cw``), the Doppler fold of a
 target next to another (``fmcw_sawtooth``), a weak target's readings next to a strong one
-(``two_period``), a weaker target on a stronger one's main lobe (``stepped``)."""
+(``two_period``), a weaker target on a stronger one's main lobe (``stepped``, ``two_period``)."""
 from __future__ import annotations
 
 import tomllib
@@ -136,3 +136,13 @@ def test_stepped_reports_a_weaker_target_on_a_stronger_ones_main_lobe(scene):
     assert rows.size == 2, rows
     for r, _, _ in scene:
         assert np.min(np.abs(rows["range_m"] - r)) < 0.05, (r, rows)
+
+
+@pytest.mark.parametrize("scene", [[(35.89, -12.89, 0.197), (31.96, -4.96, 0.012)],
+                                   [(30.0, -12.0, 0.2), (26.4, -4.0, 0.014)]])
+def test_two_period_finds_a_weak_target_on_a_strong_ones_main_lobe(scene):
+    # Readings 3.2 bins apart, 23-24 dB weaker: no peak of its own (12 seeds of 12 missed);
+    # a peak of the residual. Tolerances: 6 Cramér-Rao bounds at its SNR (0.012 FS over
+    # 0.001 RMS), as bench/scenes_003.py scores.
+    w = ExampleWorld("two_period")
+    w.check(scene, w.rows(scene, seed=2), range_tol_m=0.3, rate_tol_mps=0.8)

@@ -30,6 +30,10 @@ __all__ = ["TwoPeriod", "TwoLookPlan"]
 # A target with another reading within this many resolution bins is read again with the
 # other's fit subtracted (its leakage biases the readings, hence the rate).
 _CLOSE_BINS = 6.0
+# Residual search (TwoLookPlan.process), as hil.processing.dualcw's: new if this many
+# resolution bins from every found target and at most _RESIDUAL_RANGE_DB below the strongest.
+_NEW_TARGET_BINS = 1.5
+_RESIDUAL_RANGE_DB = 40.0
 
 
 @register_waveform
@@ -130,7 +134,33 @@ class TwoLookPlan(ProcessingPlan):
         self.ml = plan_refiner(schedule, rp, coherent="chirp", with_rate=True, joint_amplitudes=True)
 
     def process(self, iq, frame_index: int) -> np.ndarray:
-        """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
+        """Process one frame: targets with ``range_m`` and ``velocity_mps``.
+
+        Detected, solved and refined; targets next to another read again
+        (:meth:`_restart_close`); then the residual (all fits subtracted) searched once for
+        targets the others' main lobes hid (at least ``_NEW_TARGET_BINS`` from every found
+        target, at most ``_RESIDUAL_RANGE_DB`` below the strongest), and the frame refined
+        again with them.
+        """
+        x = np.asarray(iq)
+        rows = self.ml.refine_rows(x, self._detect(x, frame_index))
+        if rows.size > 1:
+            self._restart_close(x, rows)
+        if rows.size:
+            profile = self.last_profile
+            residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
+            more = self._detect(residual, frame_index)
+            self.last_profile = profile
+            rp = self.range_plan
+            gap = np.abs(more["range_m"][:, None] - rows["range_m"][None, :]).min(axis=1, initial=np.inf)
+            new = more[(gap > _NEW_TARGET_BINS * rp.bin_m * rp.zero_pad)
+                       & (more["power_db"] >= rows["power_db"].max() - _RESIDUAL_RANGE_DB)]
+            if new.size:
+                rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
+        return self._limit(rows)
+
+    def _detect(self, iq, frame_index: int) -> np.ndarray:
+        """Detection, the readings solved, the motion-sidelobe screen: rows before refinement."""
         rp = self.range_plan
         spectrum, power, found = self._range_stage(iq, frame_index)
         if found.bin.size == 0:
@@ -148,10 +178,7 @@ class TwoLookPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        rows = self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
-        if rows.size > 1:
-            self._restart_close(np.asarray(iq), rows)
-        return self._limit(rows)
+        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
 
     def _restart_close(self, x: np.ndarray, rows: np.ndarray, skip: np.ndarray | None = None) -> None:
         """Targets with a neighbour within ``_CLOSE_BINS`` in some period (``skip``: those
