@@ -146,3 +146,27 @@ def test_two_period_finds_a_weak_target_on_a_strong_ones_main_lobe(scene):
     # 0.001 RMS), as bench/scenes_003.py scores.
     w = ExampleWorld("two_period")
     w.check(scene, w.rows(scene, seed=2), range_tol_m=0.3, rate_tol_mps=0.8)
+
+
+def test_joint_fit_removes_overlapping_targets_and_only_them():
+    # Noise-free closed form on the two_period schedule (4 periods, one amplitude each per
+    # target): two targets 0.3 bin apart, whose matched sums would each hold the other's
+    # share, and a third far away. The joint fit at the true (R, v) leaves < -80 dB; at a
+    # third's wrong rate it leaves that target's energy.
+    from hil.constants import C
+
+    w = ExampleWorld("two_period")
+    s, ml = w.sched, w.plan.ml
+    rng = np.random.default_rng(4)
+    truth = [(30.0, 2.0, 0.1), (30.09, -1.0, 0.05), (50.0, 0.0, 0.02)]
+    t = s.t_s - ml.t_ref_s
+    x = np.zeros(s.freq_hz.size, dtype=np.complex128)
+    for r, v, a in truth:  # an amplitude of its own per period
+        amp = a * np.exp(1j * rng.uniform(0, 2 * np.pi, s.chirp.max() + 1))[s.chirp]
+        x += amp * np.exp(1j * 4 * np.pi * s.freq_hz * (r + v * t) / C)
+    r, v = np.array([p[0] for p in truth]), np.array([p[1] for p in truth])
+    residual = x - ml.fitted(x, r, v)
+    assert np.sum(np.abs(residual) ** 2) < 1e-8 * np.sum(np.abs(x) ** 2)
+    v_wrong = v + np.array([0.0, 0.0, 5.0])
+    left = x - ml.fitted(x, r[:2], v[:2])
+    assert np.sum(np.abs(x - ml.fitted(x, r, v_wrong)) ** 2) > 0.5 * np.sum(np.abs(left) ** 2)

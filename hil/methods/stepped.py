@@ -15,16 +15,11 @@ from hil.constants import C
 from hil.methods import register_method
 from hil.processing import ProcessingPlan, make_targets
 from hil.processing.ml import MlRefinedPlan, plan_refiner
+from hil.processing.residual import new_targets
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
 __all__ = ["SteppedSweep", "SteppedPlan"]
-
-# Residual search (SteppedPlan.refine_batch): a residual peak this many resolution bins
-# from every found target is a new one, if at most _RESIDUAL_RANGE_DB below the strongest
-# (the fits leave the model's error: calibration, VCO settling, DAC floor at 46-57 dB SFDR).
-_NEW_TARGET_BINS = 1.5
-_RESIDUAL_RANGE_DB = 40.0
 
 
 @register_waveform
@@ -130,9 +125,8 @@ class SteppedPlan(MlRefinedPlan, ProcessingPlan):
         """ML refinement of a batch's rows; then in each frame with targets the residual
         (their fits subtracted) is searched once: a weaker target on a stronger one's
         window main lobe (a shoulder 2-3 bins away, no local maximum of its own) is a
-        peak there. Peaks at least ``_NEW_TARGET_BINS`` resolution bins from every found
-        target and at most ``_RESIDUAL_RANGE_DB`` below the strongest are added and the
-        frame refined again."""
+        peak there; the new ones (:func:`hil.processing.residual.new_targets`) are added
+        and the frame refined again."""
         rows = self.ml.refine_rows_batch(iq, rows)
         rp = self.range_plan
         for k, r in enumerate(rows):
@@ -141,11 +135,9 @@ class SteppedPlan(MlRefinedPlan, ProcessingPlan):
             x = np.asarray(iq[k])
             residual = (x - self.ml.fitted(x, r["range_m"])).astype(np.complex64)
             found = self.detector.peaks(self.detector.integrate(rp.spectrum(residual)))
-            gap = np.abs(found.range_m[:, None] - r["range_m"][None, :]).min(axis=1, initial=np.inf)
-            new = (gap > _NEW_TARGET_BINS * rp.bin_m * rp.zero_pad) & (
-                found.power_db >= r["power_db"].max() - _RESIDUAL_RANGE_DB)
-            if new.any():
-                more = make_targets(int(r["frame"][0]), found.range_m[new], found.power_db[new])
+            more = new_targets(r, make_targets(int(r["frame"][0]), found.range_m, found.power_db),
+                               rp.bin_m * rp.zero_pad)
+            if more.size:
                 rows[k] = self.ml.refine_rows(x, np.concatenate([r, more]))
                 rows[k] = rows[k][np.argsort(rows[k]["range_m"], kind="stable")]
         return rows

@@ -20,6 +20,7 @@ from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import coupling_s
 from hil.constants import C
 from hil.processing.ml import plan_refiner
+from hil.processing.residual import new_targets
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.twolook import look_positions, solve_looks
 from hil.schedule.types import TickPlan
@@ -30,10 +31,6 @@ __all__ = ["TwoPeriod", "TwoLookPlan"]
 # A target with another reading within this many resolution bins is read again with the
 # other's fit subtracted (its leakage biases the readings, hence the rate).
 _CLOSE_BINS = 6.0
-# Residual search (TwoLookPlan.process), as hil.processing.dualcw's: new if this many
-# resolution bins from every found target and at most _RESIDUAL_RANGE_DB below the strongest.
-_NEW_TARGET_BINS = 1.5
-_RESIDUAL_RANGE_DB = 40.0
 
 
 @register_waveform
@@ -138,9 +135,8 @@ class TwoLookPlan(ProcessingPlan):
 
         Detected, solved and refined; targets next to another read again
         (:meth:`_restart_close`); then the residual (all fits subtracted) searched once for
-        targets the others' main lobes hid (at least ``_NEW_TARGET_BINS`` from every found
-        target, at most ``_RESIDUAL_RANGE_DB`` below the strongest), and the frame refined
-        again with them.
+        targets the others' main lobes hid (:func:`hil.processing.residual.new_targets`), and
+        the frame refined again with them.
         """
         x = np.asarray(iq)
         rows = self.ml.refine_rows(x, self._detect(x, frame_index))
@@ -151,10 +147,7 @@ class TwoLookPlan(ProcessingPlan):
             residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
             more = self._detect(residual, frame_index)
             self.last_profile = profile
-            rp = self.range_plan
-            gap = np.abs(more["range_m"][:, None] - rows["range_m"][None, :]).min(axis=1, initial=np.inf)
-            new = more[(gap > _NEW_TARGET_BINS * rp.bin_m * rp.zero_pad)
-                       & (more["power_db"] >= rows["power_db"].max() - _RESIDUAL_RANGE_DB)]
+            new = new_targets(rows, more, self.range_plan.bin_m * self.range_plan.zero_pad)
             if new.size:
                 rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
         return self._limit(rows)

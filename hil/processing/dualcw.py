@@ -28,6 +28,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.doppler import DopplerPlan, coupling_s, unfold
 from hil.processing.ml import plan_refiner
+from hil.processing.residual import new_targets
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.targets import ProcessingPlan, make_targets
 from hil.processing.twolook import look_positions, solve_two_looks
@@ -39,12 +40,6 @@ _MAX_SPEED_MPS = 100.0  # a reading beyond this is not a target's rate (reported
 # The sweep-to-sweep rate is used only if its folds are at least this far apart: the
 # two-look rate that picks the fold has ~0.1-1 m/s noise at the examples' levels.
 _MIN_DOPPLER_SPAN_MPS = 3.0
-# A peak of the residual (found targets subtracted) this many resolution bins from every
-# found target is a new one; nearer, it is what remains of a found one (model error).
-_NEW_TARGET_BINS = 1.5
-# ... and at most this far below the strongest found target: the fits leave what the model
-# lacks (calibration error, VCO settling, DAC floor: 49-55 dB SFDR, docs/methods.md) less 6 dB.
-_RESIDUAL_RANGE_DB = 40.0
 
 
 class DualCwPlan(ProcessingPlan):
@@ -128,9 +123,8 @@ class DualCwPlan(ProcessingPlan):
         The detections are refined (ML), their fitted signals subtracted, and the residual
         searched once more: a weaker target under a stronger one's motion sidelobes (a
         pseudo-random order scrambles a moving target's Doppler phase into a floor over
-        the whole axis) is found there, at least ``_NEW_TARGET_BINS`` resolution bins from
-        every target already found and at most ``_RESIDUAL_RANGE_DB`` below the strongest,
-        and all are refined together.
+        the whole axis) is found there (:func:`hil.processing.residual.new_targets`), and
+        all are refined together.
         """
         x = np.asarray(iq)
         rows = self.ml.refine_rows(x, self._detect(x, frame_index))
@@ -139,10 +133,7 @@ class DualCwPlan(ProcessingPlan):
             residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
             more = self._detect(residual, frame_index)
             self.last_profile = profile
-            gap = np.abs(more["range_m"][:, None] - rows["range_m"][None, :]).min(axis=1, initial=np.inf)
-            floor_db = rows["power_db"].max() - _RESIDUAL_RANGE_DB  # the fits' model error, spurs
-            new = more[(gap > _NEW_TARGET_BINS * self.range_plan.bin_m * self.range_plan.zero_pad)
-                       & (more["power_db"] >= floor_db)]
+            new = new_targets(rows, more, self.range_plan.bin_m * self.range_plan.zero_pad)
             if new.size:
                 rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
         rows = rows[(rows["range_m"] >= self.min_range_m) & (rows["range_m"] <= self.max_range_m)]

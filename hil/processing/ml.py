@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from hil.constants import C
+from hil.processing.residual import joint_fit
 
 __all__ = ["MlRefiner", "refine", "plan_refiner"]
 
@@ -47,8 +48,8 @@ _MAX_STEP = 0.25  # bins (and rate scales) per Newton step
 _TOL = 1e-4  # bins (rate scales): converged
 _NEWTON = 5  # steps per pass (quadratic convergence from ~0.1 bin)
 _MIN_BLOCKS = 32  # blocks per chirp at least (phase across a block small)
-_CHUNK_SAMPLES = 1 << 16
-_RIDGE = 1e-3  # of a group's size, on the Gram matrix's diagonal  # targets x samples refined at once (work arrays of 0.5 MB)
+_CHUNK_SAMPLES = 1 << 16  # targets x samples refined at once (work arrays of 0.5 MB)
+_RIDGE = 1e-3  # of a group's size, on the Gram matrix's diagonal (joint amplitudes)
 
 
 class _Grid:
@@ -176,7 +177,6 @@ class MlRefiner:
         self.t = t
         self._inv = inv
         self._counts = np.bincount(inv).astype(np.float64)
-        self._group_order = np.argsort(inv, kind="stable")  # samples group by group (fitted)
         self._dk32 = (self.k - self.k.mean()).astype(np.float32)
         self._kt32 = (self.k * self.t).astype(np.float32)
         # Samples in (group, chirp, frequency) order: chirps contiguous, slowly varying phase.
@@ -430,54 +430,9 @@ class MlRefiner:
         return self._full.group_sums(x[None, :] * steer)
 
     def fitted(self, iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike | None = None) -> np.ndarray:
-        """The targets' fitted signal: per group, the least-squares amplitudes of their models.
-
-        ``sum_i a_{i,g} exp(j (4 pi / c) f_n (R_i + v_i (t_n - t_ref)))`` with the
-        ``a_{., g}`` solving the group's normal equations jointly (so close targets share
-        their group's energy as the data say), in acquisition order: ``iq - fitted`` is the
-        residual in which weaker targets their motion sidelobes hid can be detected.
-
-        Parameters
-        ----------
-        iq : array_like of complex, shape (n_samples,)
-        range_m, velocity_mps : array_like, shape (n_targets,)
-            Ranges at ``t_ref_s`` and rates (NaN or None: 0).
-
-        Returns
-        -------
-        numpy.ndarray of complex128, shape (n_samples,)
-        """
-        x = np.asarray(iq).astype(np.complex128)
-        r = np.array(range_m, dtype=np.float64, ndmin=1)
-        v = np.zeros(r.size) if velocity_mps is None else np.nan_to_num(np.array(velocity_mps, dtype=np.float64, ndmin=1))
-        out = np.zeros(x.shape, dtype=np.complex128)
-        if r.size == 0:
-            return out
-        # Without the common 4 pi mean(f) R / c (a constant phase per target: the amplitudes
-        # take it), |psi| < ~400 rad: single precision leaves < 3e-5 rad (a residual 90 dB down).
-        psi = np.multiply.outer(r.astype(np.float32), self._dk32)
-        psi += np.multiply.outer(v.astype(np.float32), self._kt32)
-        steer = np.empty(psi.shape, dtype=np.complex64)
-        np.cos(psi, out=steer.real)
-        np.sin(psi, out=steer.imag)
-        if np.all(self._counts == self._counts[0]):  # equal groups: all solved at once
-            order = self._group_order
-            s = steer[:, order].reshape(r.size, self.n_groups, -1).transpose(1, 0, 2)  # (groups, n_t, m)
-            sh = np.conj(s)
-            gram = np.matmul(sh, s.transpose(0, 2, 1)).astype(np.complex128)  # (groups, n_t, n_t)
-            b = np.matmul(sh, x[order].astype(np.complex64).reshape(self.n_groups, -1, 1)).astype(np.complex128)
-            gram += 1e-9 * self._counts[:, None, None] * np.eye(r.size)  # coincident models: split evenly
-            a = np.linalg.solve(gram, b).astype(np.complex64)  # (groups, n_t, 1)
-            out[order] = np.matmul(a.transpose(0, 2, 1), s).ravel()
-            return out
-        steer = steer.astype(np.complex128)
-        for g in range(self.n_groups):
-            idx = np.flatnonzero(self._inv == g)
-            s = steer[:, idx]
-            gram = np.conj(s) @ s.T
-            a = np.linalg.lstsq(gram, np.conj(s) @ x[idx], rcond=1e-9)[0]
-            out[idx] = a @ s
-        return out
+        """The targets' model signal with each group's amplitudes solved jointly, in
+        acquisition order (:func:`hil.processing.residual.joint_fit`; ranges at ``t_ref_s``)."""
+        return joint_fit(iq, range_m, velocity_mps, k=self._dk32, kt=self._kt32, groups=self._inv)
 
     def refine_rows(self, iq: ArrayLike, rows: np.ndarray) -> np.ndarray:
         """Refine target rows in place (``range_m``; ``velocity_mps`` where finite, if refining rate).
