@@ -136,8 +136,12 @@ class PatternPlan(TwoLookPlan):
     With a triangle the two periods see a moving target ``2 v f_c T / (n df)`` apart (the
     seed's fp- and fp+), often several bins: peaks are detected in each period's own
     integrated power (CFAR set for its number of looks) and paired — strongest pairs of
-    similar level first, only if the velocity they imply is within ``max_speed_mps``.
-    An unpaired peak is not reported.
+    similar level first, only if the velocity they imply is within ``max_speed_mps``. A
+    peak left unpaired is paired with one of the other period that can hold two targets
+    (:func:`shared_peak_pairs`), whose two readings are then split
+    (:meth:`_split_shared`); one no peak can hold is not reported. After the ML refinement
+    targets next to another (not sharing a peak) are read again on the residual
+    (:meth:`TwoLookPlan._restart_close`).
     """
 
     def __init__(self, schedule, **options) -> None:
@@ -274,8 +278,8 @@ def shared_peak_pairs(pairs: list[tuple[int, int]], feasible: np.ndarray, level_
                       level_b: np.ndarray, speed_cost: np.ndarray) -> list[tuple[int, int]]:
     """Second partners for peaks that hold two targets: pairs of each peak left unpaired.
 
-    Two targets whose readings in one period coincide within a bin (fp+ of one at fp+ of
-    the other, while their fp- lie apart) give one peak there and two in the other period;
+    Two targets whose readings in one period coincide within a few bins (fp+ of one at fp+
+    of the other, while their fp- lie apart) give one peak there and two in the other period;
     one-to-one pairing leaves one of the two unpaired. A peak left over in one period is
     paired with an already paired peak of the other that can hold it: the implied rate
     within ``max_speed_mps`` (``feasible``) and that peak's level at least the leftover's
