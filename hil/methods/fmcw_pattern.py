@@ -32,6 +32,9 @@ __all__ = ["FmcwPattern", "plan"]
 PATTERNS = ("triangle", "up_down", "pn", "custom")
 # Weight of (1 - coherence across periods) in the pairing cost, in dB of level mismatch.
 _COHERENCE_WEIGHT = 6.0
+# A peak holding two targets is split by up to this many resolution bins: two readings that
+# close merge into one peak under the Hann window (a weak one up to ~3 bins from a strong).
+_SPLIT_BINS = 3.0
 
 
 @register_waveform
@@ -133,8 +136,12 @@ class PatternPlan(TwoLookPlan):
     With a triangle the two periods see a moving target ``2 v f_c T / (n df)`` apart (the
     seed's fp- and fp+), often several bins: peaks are detected in each period's own
     integrated power (CFAR set for its number of looks) and paired — strongest pairs of
-    similar level first, only if the velocity they imply is within ``max_speed_mps``.
-    An unpaired peak is not reported.
+    similar level first, only if the velocity they imply is within ``max_speed_mps``. A
+    peak left unpaired is paired with one of the other period that can hold two targets
+    (:func:`shared_peak_pairs`), whose two readings are then split
+    (:meth:`_split_shared`); one no peak can hold is not reported. After the ML refinement
+    targets next to another (not sharing a peak) are read again on the residual
+    (:meth:`TwoLookPlan._restart_close`).
     """
 
     def __init__(self, schedule, **options) -> None:
@@ -183,22 +190,67 @@ class PatternPlan(TwoLookPlan):
         cost = np.abs(a.power_db[:, None] - b.power_db[None, :]) + np.abs(v) / self.max_speed_mps
         cost[~np.any(ok, axis=0)] = np.inf
         cost += _COHERENCE_WEIGHT * (1.0 - self._coherence(x, a.range_m, r2, c1, c2, np.isfinite(cost)))
+        feasible = np.isfinite(cost)
         pairs = []
         while np.isfinite(cost).any():
             i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
             pairs.append((i, j))
             cost[i, :] = np.inf
             cost[:, j] = np.inf
+        pairs += shared_peak_pairs(pairs, feasible, a.power_db, b.power_db, np.abs(v) / self.max_speed_mps)
         if not pairs:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
         i, j = (np.array(t) for t in zip(*pairs))
-        range_m, velocity = solve_two_looks(a.range_m[i], r2[i, j], c1, c2)
+        readings = [a.range_m[i].astype(np.float64), r2[i, j].astype(np.float64)]
+        sharing = np.zeros(i.size, dtype=bool)
+        for side, (peaks, partners, other) in enumerate(((i, j, b), (j, i, a))):
+            for shared in np.flatnonzero(np.bincount(peaks) == 2):  # one peak, two targets
+                two = np.flatnonzero(peaks == shared)
+                self._split_shared(x, side, two, readings, 10.0 ** (other.power_db[partners[two]] / 10.0), c1, c2)
+                sharing[two] = True
+        range_m, velocity = solve_two_looks(readings[0], readings[1], c1, c2)
         range_m = np.mod(range_m, self.span_m)
         order = np.argsort(range_m)
         level = 0.5 * (a.power_db[i] + b.power_db[j])
-        return self._limit(self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
-                                                               velocity_mps=velocity[order])))
+        rows = self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
+                                                   velocity_mps=velocity[order]))
+        if rows.size > 1:  # a shared peak's pair keeps its split: read alone, each would take the whole peak
+            self._restart_close(x, rows, skip=sharing[order])
+        return self._limit(rows)
 
+
+    def _split_shared(self, x, side: int, two: np.ndarray, readings: list, levels: np.ndarray, c1: float,
+                      c2: float) -> None:
+        """The two readings of one peak of period ``side`` that holds two targets, in place.
+
+        The targets' readings in the other period are their own peaks; in this one both sit
+        within a few bins of the peak's reading ``m``, at ``m - w_2 d`` and ``m + w_1 d``
+        (``w`` their power shares, from the other period: the peak is their power-weighted
+        centroid). ``d`` is the split, within ``+-_SPLIT_BINS``, that lets the two tones' joint
+        least-squares fit over this period's samples explain the most energy; the ML
+        refinement then starts from it (from ``d = 0`` it cannot tell the two apart).
+        """
+        rp = self.range_plan
+        rows = np.flatnonzero(rp.chirp_phase == side)
+        samples = np.flatnonzero(np.isin(self.schedule.chirp, rows))
+        group = np.searchsorted(rows, self.schedule.chirp[samples])
+        k, t = self.ml.k[samples], self.ml.t[samples]
+        xs = np.asarray(x)[samples].astype(np.complex128)
+        w = levels / levels.sum()
+        m = readings[side][two].mean()
+        d = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 20 * int(_SPLIT_BINS) + 1) * rp.bin_m * rp.zero_pad
+        shared = np.stack([m - w[1] * d, m + w[0] * d])  # (2, n_d)
+        own = readings[1 - side][two][:, None]
+        r, v = solve_two_looks(*((shared, own) if side == 0 else (own, shared)), c1, c2)
+        steer = np.exp(1j * k[None, None, :] * (r[..., None] + v[..., None] * t[None, None, :]))  # (2, n_d, n)
+        energy = np.zeros(d.size)
+        for g in range(rows.size):
+            s_g = steer[:, :, group == g]  # (2, n_d, m)
+            b_g = np.einsum("tdn,n->dt", np.conj(s_g), xs[group == g])
+            gram = np.einsum("tdn,udn->dtu", np.conj(s_g), s_g)
+            gram += 1e-6 * gram[:, :1, :1].real * np.eye(2)
+            energy += np.einsum("dt,dt->d", np.conj(b_g), np.linalg.solve(gram, b_g[..., None])[..., 0]).real
+        readings[side][two] = shared[:, int(np.argmax(energy))]
 
     def _coherence(self, x, r1, r2, c1, c2, mask) -> np.ndarray:
         """Coherence across the periods of each candidate pair's target, 0..1.
@@ -220,6 +272,63 @@ class PatternPlan(TwoLookPlan):
         total = np.abs(sums.sum(axis=1)) ** 2
         coh[i, j] = total / np.maximum(sums.shape[1] * np.sum(np.abs(sums) ** 2, axis=1), 1e-300)
         return coh
+
+
+def shared_peak_pairs(pairs: list[tuple[int, int]], feasible: np.ndarray, level_a: np.ndarray,
+                      level_b: np.ndarray, speed_cost: np.ndarray) -> list[tuple[int, int]]:
+    """Second partners for peaks that hold two targets: pairs of each peak left unpaired.
+
+    Two targets whose readings in one period coincide within a few bins (fp+ of one at fp+
+    of the other, while their fp- lie apart) give one peak there and two in the other period;
+    one-to-one pairing leaves one of the two unpaired. A peak left over in one period is
+    paired with an already paired peak of the other that can hold it: the implied rate
+    within ``max_speed_mps`` (``feasible``) and that peak's level at least the leftover's
+    less 3 dB (it holds the leftover's power plus its own partner's, give or take their
+    relative phase). Of those, the one whose level is nearest the sum of its two partners'
+    levels (two tones in one bin add in power on average), then the slowest. Each peak
+    holds at most two targets.
+
+    Parameters
+    ----------
+    pairs : list of (int, int)
+        One-to-one pairs (index into period 1's, period 2's peaks).
+    feasible : numpy.ndarray of bool, shape (n_a, n_b)
+    level_a, level_b : numpy.ndarray
+        Peak levels, dB.
+    speed_cost : numpy.ndarray, shape (n_a, n_b)
+        ``|v| / max_speed_mps`` of each pair.
+
+    Returns
+    -------
+    list of (int, int)
+        The extra pairs.
+    """
+    extra: list[tuple[int, int]] = []
+    partner = [dict(pairs), {j: i for i, j in pairs}]  # per period: peak -> its partner in the other
+    levels = (np.asarray(level_a, dtype=np.float64), np.asarray(level_b, dtype=np.float64))
+    for side in (0, 1):  # leftovers of period 1 (side 0), then of period 2
+        other = 1 - side
+        ok = feasible if side == 0 else feasible.T  # [leftover, candidate]
+        speed = speed_cost if side == 0 else speed_cost.T
+        doubled: set[int] = set()
+        for left in np.argsort(levels[side])[::-1]:  # strongest leftover first
+            if int(left) in partner[side]:
+                continue
+            best, best_cost = None, np.inf
+            for cand, its_partner in partner[other].items():
+                if cand in doubled or not ok[left, cand] or levels[other][cand] < levels[side][left] - 3.0:
+                    continue
+                both = 10.0 * np.log10(10.0 ** (levels[side][left] / 10.0) + 10.0 ** (levels[side][its_partner] / 10.0))
+                c = abs(levels[other][cand] - both) + speed[left, cand]
+                if c < best_cost:
+                    best, best_cost = cand, c
+            if best is not None:
+                doubled.add(best)
+                extra.append((int(left), best) if side == 0 else (best, int(left)))
+        for i, j in extra:
+            partner[0].setdefault(i, j)
+            partner[1].setdefault(j, i)
+    return extra
 
 
 def plan(schedule, **options) -> PatternPlan:

@@ -13,8 +13,9 @@ import numpy as np
 
 from hil.constants import C
 from hil.methods import register_method
-from hil.processing import ProcessingPlan
+from hil.processing import ProcessingPlan, make_targets
 from hil.processing.ml import MlRefinedPlan, plan_refiner
+from hil.processing.residual import new_targets
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
@@ -115,6 +116,31 @@ class SteppedPlan(MlRefinedPlan, ProcessingPlan):
         self.sweep_rate_hz_per_s = self.range_plan.step_hz / float(dt.flat[0]) if uniform else float("nan")
         self.ml = plan_refiner(schedule, self.range_plan, coherent="chirp", with_rate=False)
 
+
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """ML refinement, then the residual searched once (see :meth:`refine_batch`)."""
+        return self.refine_batch(np.asarray(iq)[None, :], [rows])[0]
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """ML refinement of a batch's rows; then in each frame with targets the residual
+        (their fits subtracted) is searched once: a weaker target on a stronger one's
+        window main lobe (a shoulder 2-3 bins away, no local maximum of its own) is a
+        peak there; the new ones (:func:`hil.processing.residual.new_targets`) are added
+        and the frame refined again."""
+        rows = self.ml.refine_rows_batch(iq, rows)
+        rp = self.range_plan
+        for k, r in enumerate(rows):
+            if r.size == 0:
+                continue
+            x = np.asarray(iq[k])
+            residual = (x - self.ml.fitted(x, r["range_m"])).astype(np.complex64)
+            found = self.detector.peaks(self.detector.integrate(rp.spectrum(residual)))
+            more = new_targets(r, make_targets(int(r["frame"][0]), found.range_m, found.power_db),
+                               rp.bin_m * rp.zero_pad)
+            if more.size:
+                rows[k] = self.ml.refine_rows(x, np.concatenate([r, more]))
+                rows[k] = rows[k][np.argsort(rows[k]["range_m"], kind="stable")]
+        return rows
 
     @property
     def beat_hz(self) -> np.ndarray | None:

@@ -20,12 +20,17 @@ from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import coupling_s
 from hil.constants import C
 from hil.processing.ml import plan_refiner
+from hil.processing.residual import new_targets
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.twolook import look_positions, solve_looks
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform
 
 __all__ = ["TwoPeriod", "TwoLookPlan"]
+
+# A target with another reading within this many resolution bins is read again with the
+# other's fit subtracted (its leakage biases the readings, hence the rate).
+_CLOSE_BINS = 6.0
 
 
 @register_waveform
@@ -122,10 +127,33 @@ class TwoLookPlan(ProcessingPlan):
             raise ConfigError(f"{key}: the periods read range and rate alike (coefficients "
                               f"{self.coefficients_s.tolist()!r} s); no rate can be separated")
         # Period by period: the phase between periods folds the rate far below its spread here.
-        self.ml = plan_refiner(schedule, rp, coherent="chirp", with_rate=True)
+        # Joint amplitudes: two targets may share a reading in one period (fmcw_pattern).
+        self.ml = plan_refiner(schedule, rp, coherent="chirp", with_rate=True, joint_amplitudes=True)
 
     def process(self, iq, frame_index: int) -> np.ndarray:
-        """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
+        """Process one frame: targets with ``range_m`` and ``velocity_mps``.
+
+        Detected, solved and refined; targets next to another read again
+        (:meth:`_restart_close`); then the residual (all fits subtracted) searched once for
+        targets the others' main lobes hid (:func:`hil.processing.residual.new_targets`), and
+        the frame refined again with them.
+        """
+        x = np.asarray(iq)
+        rows = self.ml.refine_rows(x, self._detect(x, frame_index))
+        if rows.size > 1:
+            self._restart_close(x, rows)
+        if rows.size:
+            profile = self.last_profile
+            residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
+            more = self._detect(residual, frame_index)
+            self.last_profile = profile
+            new = new_targets(rows, more, self.range_plan.bin_m * self.range_plan.zero_pad)
+            if new.size:
+                rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
+        return self._limit(rows)
+
+    def _detect(self, iq, frame_index: int) -> np.ndarray:
+        """Detection, the readings solved, the motion-sidelobe screen: rows before refinement."""
         rp = self.range_plan
         spectrum, power, found = self._range_stage(iq, frame_index)
         if found.bin.size == 0:
@@ -143,8 +171,36 @@ class TwoLookPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        rows = self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
-        return self._limit(rows)
+        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
+
+    def _restart_close(self, x: np.ndarray, rows: np.ndarray, skip: np.ndarray | None = None) -> None:
+        """Targets with a neighbour within ``_CLOSE_BINS`` in some period (``skip``: those
+        not to touch): readings again with the others' fits subtracted, and all refined
+        again from there (in place).
+
+        A neighbour's leakage biases a weak target's readings in every period alike but not
+        equally, and the rate is their difference over one period: started 1.4 m/s off, the
+        refinement stays on the likelihood's ridge ``R + v c`` short of the maximum.
+        """
+        rp = self.range_plan
+        # Each target's reading in each period, R + v c_p (unwrapped: it may lie below 0).
+        reading = rows["range_m"][None, :] + rows["velocity_mps"][None, :] * self.coefficients_s[:, None]
+        gap = np.abs(reading[:, :, None] - reading[:, None, :]).min(axis=0) + np.diag(np.full(rows.size, np.inf))
+        close = gap.min(axis=1) < _CLOSE_BINS * rp.bin_m * rp.zero_pad
+        close = np.flatnonzero(close if skip is None else close & ~skip)
+        periods = np.arange(self.coefficients_s.size)
+        for i in close:
+            others = np.arange(rows.size) != i
+            residual = x - self.ml.fitted(x, rows["range_m"][others], rows["velocity_mps"][others])
+            spectrum = rp.spectrum(residual.astype(np.complex64))
+            b = np.round(reading[:, i] / rp.bin_m).astype(np.int64)  # (periods,)
+            near = spectrum[periods[:, None], (b[:, None] + np.arange(-2, 3)) % rp.n_fft]
+            near_power = near.real.astype(np.float64) ** 2 + near.imag.astype(np.float64) ** 2
+            readings = (b + look_positions(near_power, rp.kernel)) * rp.bin_m
+            r_i, v_i = solve_looks(readings[:, None], self.coefficients_s)
+            rows["range_m"][i], rows["velocity_mps"][i] = r_i[0], v_i[0]
+        if close.size:
+            self.ml.refine_rows(x, rows)
 
     def _limit(self, rows: np.ndarray) -> np.ndarray:
         """Rows with a solved range within [min_range_m, max_range_m], range ascending."""

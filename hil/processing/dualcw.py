@@ -28,6 +28,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.doppler import DopplerPlan, coupling_s, unfold
 from hil.processing.ml import plan_refiner
+from hil.processing.residual import new_targets
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.targets import ProcessingPlan, make_targets
 from hil.processing.twolook import look_positions, solve_two_looks
@@ -63,6 +64,11 @@ class DualCwPlan(ProcessingPlan):
     """
 
     def __init__(self, schedule: Schedule, **options: Any) -> None:
+        # The range limits apply to the solved range, not to the peak's reading R + v c_b
+        # (an approaching target near the radar reads below min_range_m, or folds).
+        self.min_range_m = float(options.pop("min_range_m", 0.0))
+        upper = options.pop("max_range_m", None)
+        self.max_range_m = np.inf if upper is None else float(upper)
         super().__init__(schedule, **options)
         rp = self.range_plan
         kind = schedule.waveform.get("kind")
@@ -109,10 +115,32 @@ class DualCwPlan(ProcessingPlan):
         # ML refinement: a sweep's two sequences share one amplitude (their phase difference
         # is the range); with the sweep-to-sweep rate in use, all sweeps do.
         self.ml = plan_refiner(schedule, rp, coherent="element" if self.doppler is not None else "pair",
-                               with_rate=True)
+                               with_rate=True, joint_amplitudes=True)
 
     def process(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
-        """Process one frame: targets with ``range_m`` and ``velocity_mps``."""
+        """Process one frame: targets with ``range_m`` and ``velocity_mps``.
+
+        The detections are refined (ML), their fitted signals subtracted, and the residual
+        searched once more: a weaker target under a stronger one's motion sidelobes (a
+        pseudo-random order scrambles a moving target's Doppler phase into a floor over
+        the whole axis) is found there (:func:`hil.processing.residual.new_targets`), and
+        all are refined together.
+        """
+        x = np.asarray(iq)
+        rows = self.ml.refine_rows(x, self._detect(x, frame_index))
+        if rows.size:
+            profile = self.last_profile  # the frame's own profile, not the residual's
+            residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
+            more = self._detect(residual, frame_index)
+            self.last_profile = profile
+            new = new_targets(rows, more, self.range_plan.bin_m * self.range_plan.zero_pad)
+            if new.size:
+                rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
+        rows = rows[(rows["range_m"] >= self.min_range_m) & (rows["range_m"] <= self.max_range_m)]
+        return rows[np.argsort(rows["range_m"], kind="stable")]
+
+    def _detect(self, iq: ArrayLike, frame_index: int) -> np.ndarray:
+        """Detection, the two looks and the motion-sidelobe screen: rows before refinement."""
         rp = self.range_plan
         spectrum, power, found = self._range_stage(iq, frame_index)
         if found.bin.size == 0:
@@ -151,6 +179,5 @@ class DualCwPlan(ProcessingPlan):
             keep = explained_peaks(found.bin + found.delta, power[found.bin], 10.0 ** (found.power_db / 10.0),
                                    response)
             range_m, velocity, found = range_m[keep], velocity[keep], type(found)(*(a[keep] for a in found))
-        rows = self.ml.refine_rows(iq, make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity))
-        return rows[np.argsort(rows["range_m"], kind="stable")]
+        return make_targets(int(frame_index), range_m, found.power_db, velocity_mps=velocity)
 
