@@ -19,7 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from hil.methods import register_method
-from hil.processing.permuted import PermutedSweepPlan
+from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, PermutedSweepPlan
 from hil.schedule.pn import pn_order
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
@@ -47,6 +47,11 @@ class BandHop(Waveform):
         one (a jump outside the restriction, never sampled). Default 1.
     lfsr_seed : int, optional
         Seed of the M-sequence order within each sub-band. Default 1.
+    max_speed_mps : float, optional
+        Largest radial speed the processing looks for, m/s (>= 0). Beyond the velocity
+        fold ``lambda / (4 T_sweep)`` the plan runs a Doppler hypothesis bank
+        (:mod:`hil.processing.foldbank`; ``2 ceil(max_speed / D - 1/2) + 1`` range FFTs per
+        sweep, ``D`` the fold). Default 40.
     """
 
     kind: ClassVar[str] = "band_hop"
@@ -62,6 +67,7 @@ class BandHop(Waveform):
     flyback_ticks: int = 1
     elements: tuple[int, ...] = (0,)
     lfsr_seed: int = 1
+    max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
 
     def __post_init__(self) -> None:
         self._float("f_start_hz", positive=True)
@@ -74,6 +80,9 @@ class BandHop(Waveform):
         self._int("flyback_ticks", 0)
         self._elements()
         self._int("lfsr_seed", 1)
+        self._float("max_speed_mps")
+        if self.max_speed_mps < 0:
+            raise self._fail("max_speed_mps", self.max_speed_mps, "must be >= 0")
         if self.max_hop_hz < 0:
             raise self._fail("max_hop_hz", self.max_hop_hz, "must be >= 0 (0: no limit)")
         if self.sub_periods == 0 and self.max_hop_hz == 0:

@@ -17,11 +17,9 @@ import numpy as np
 
 from hil.errors import ConfigError
 from hil.methods import register_method
-from hil.processing.ml import MlRefinedPlan, plan_refiner
-from hil.processing.permuted import SweepDopplerRows
-from hil.processing.range import check_iq
-from hil.processing import ProcessingPlan, RangeProfile
-from hil.processing.doppler import coupling_s, element_doppler
+from hil.processing.ml import MlRefinedPlan
+from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, SweepDopplerRows
+from hil.processing import ProcessingPlan
 from hil.processing.radix2 import bit_reverse_permutation, fft_bitreversed_input
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
@@ -50,6 +48,11 @@ class BitReversed(Waveform):
         Blank ticks before each step's sample. Default 1.
     elements : sequence of int, optional
         Receive elements, one per sweep in turn. Default ``(0,)``.
+    max_speed_mps : float, optional
+        Largest radial speed the processing looks for, m/s (>= 0). Beyond the velocity
+        fold ``lambda / (4 T_sweep)`` the plan runs a Doppler hypothesis bank
+        (:mod:`hil.processing.foldbank`; ``2 ceil(max_speed / D - 1/2) + 1`` range FFTs per
+        sweep, ``D`` the fold). Default 40.
     """
 
     kind: ClassVar[str] = "bitreversed"
@@ -61,6 +64,7 @@ class BitReversed(Waveform):
     sweeps: int = 1
     settle_ticks: int = 1
     elements: tuple[int, ...] = (0,)
+    max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
 
     def __post_init__(self) -> None:
         self._float("f_start_hz", positive=True)
@@ -71,6 +75,9 @@ class BitReversed(Waveform):
         self._int("sweeps", 1)
         self._int("settle_ticks", 0)
         self._elements()
+        self._float("max_speed_mps")
+        if self.max_speed_mps < 0:
+            raise self._fail("max_speed_mps", self.max_speed_mps, "must be >= 0")
 
     def tick_plan(self) -> TickPlan:
         """Per-tick plan of one frame (see the class docstring for the layout)."""
@@ -112,38 +119,14 @@ class BitReversedPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
             raise ConfigError("bitreversed: the recorded frequencies are not in bit-reversed order")
         # Step bitrev(p) arrives at position p: its window weight is w[bitrev(p)].
         self._arrival_window = (rp.window / rp.window.sum())[bitrev].astype(np.complex64)
-        self._t_in_order = schedule.t_s[rp.index_map[0]]
-        self.doppler = element_doppler(rp, schedule.t_s[rp.index_map[:, 0]])
-        self.coupling_s = coupling_s(self._t_in_order, rp.center_freq_hz, rp.step_hz)
-        self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
-                               with_rate=self.doppler is not None)
+        self._setup_sweep_doppler(schedule)
 
-    def _fft(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    def _fft_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Window and radix-2 FFT of frames ``x`` (n_frames, n_samples) in ``out`` (n_frames,
         n_chirps, n_fft), returned (one butterfly pass over the whole batch, element-wise,
         so each frame's spectrum does not depend on the others)."""
         np.multiply(x.reshape(out.shape), self._arrival_window, out=out)
         return fft_bitreversed_input(out, overwrite_x=True)
-
-    def _range_stage(self, iq, frame_index: int):
-        """As :meth:`ProcessingPlan._range_stage`, with the radix-2 FFT on the arrival order."""
-        x = np.asarray(iq)
-        check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
-        rp = self.range_plan
-        spectrum = self._fft(x, self._spectrum[None])[0]
-        power = self.detector.integrate(spectrum)
-        found = self.detector.peaks(power)
-        self.last_profile = RangeProfile(int(frame_index), rp.range_m, spectrum, power, self.detector.cfar.threshold)
-        return spectrum, power, found
-
-    def _spectra(self, x: np.ndarray) -> np.ndarray:
-        """Range spectra of a batch of frames into the plan's batch buffer (radix-2 FFT)."""
-        rp, n_frames = self.range_plan, x.shape[0]
-        if self._batch_spectrum.shape[0] < n_frames:
-            self._batch_spectrum = np.zeros((n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
-        return self._fft(x, self._batch_spectrum[:n_frames])
-
-
 
 
 register_method(BitReversed, BitReversedPlan)

@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from hil.methods import register_method
-from hil.processing.permuted import PermutedSweepPlan
+from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, PermutedSweepPlan
 from hil.schedule.pn import PseudoRandomOrder
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
@@ -47,6 +47,11 @@ class PnStepped(PseudoRandomOrder, Waveform):
         Initial register state (>= 1). Default 1.
     gold_shift : int, optional
         Relative shift of the Gold pair's second sequence. Default 0.
+    max_speed_mps : float, optional
+        Largest radial speed the processing looks for, m/s (>= 0). Beyond the velocity
+        fold ``lambda / (4 T_sweep)`` the plan runs a Doppler hypothesis bank
+        (:mod:`hil.processing.foldbank`; ``2 ceil(max_speed / D - 1/2) + 1`` range FFTs per
+        sweep, ``D`` the fold). Default 40.
     """
 
     kind: ClassVar[str] = "pn_stepped"
@@ -62,6 +67,7 @@ class PnStepped(PseudoRandomOrder, Waveform):
     lfsr_degree: int = 0
     lfsr_seed: int = 1
     gold_shift: int = 0
+    max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
 
     def __post_init__(self) -> None:
         self._float("f_start_hz", positive=True)
@@ -71,6 +77,9 @@ class PnStepped(PseudoRandomOrder, Waveform):
         self._int("settle_ticks", 0)
         self._elements()
         self._check_order_fields()
+        self._float("max_speed_mps")
+        if self.max_speed_mps < 0:
+            raise self._fail("max_speed_mps", self.max_speed_mps, "must be >= 0")
 
     def tick_plan(self) -> TickPlan:
         """Per-tick plan of one frame (see the class docstring for the layout)."""

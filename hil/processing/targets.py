@@ -208,10 +208,15 @@ class ProcessingPlan:
         check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
         spectrum = self.range_plan.spectrum(x, out=self._spectrum)
         power = self.detector.integrate(spectrum)
-        found = self.detector.peaks(power)
+        found = self._peaks(power, 0)
         self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power,
                                          self.detector.cfar.threshold)
         return spectrum, power, found
+
+    def _peaks(self, power: np.ndarray, k: int):
+        """Detections in frame ``k``'s integrated ``power`` of the last range stage (the
+        detector's; a plan whose spectra carry more than the power, e.g. a Doppler bank, overrides it)."""
+        return self.detector.peaks(power)
 
     def process_batch(self, iq: ArrayLike, first_index: int) -> list[np.ndarray]:
         """Process consecutive frames ``first_index, first_index + 1, ...`` at once.
@@ -247,7 +252,7 @@ class ProcessingPlan:
             return []
         spectra = self._spectra(x)
         power = self.detector.integrate(spectra)
-        found = [self.detector.peaks(power[k]) for k in range(x.shape[0])]
+        found = [self._peaks(power[k], k) for k in range(x.shape[0])]
         out = self.refine_batch(x, self.detected_rows(spectra, power, found, first))
         self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
                                          power[-1].copy(), self.detector.cfar.threshold)

@@ -1,0 +1,242 @@
+"""Doppler hypothesis bank for stepped sweeps sent out of time order (velocities beyond the fold).
+
+A target at radial velocity ``v`` adds the phase ``theta_k = 4 pi f_k v t_k / c`` to step
+``k`` of a sweep (``t_k`` the instant step ``k`` is sampled). Split ``t_k`` into its
+least-squares line over the step index and the rest, ``t_k = a + b k + e_k``: the line is
+a phase ramp over the steps (a range shift ``v f_c b / df``, range-Doppler coupling, as in
+time order), the rest ``e_k`` (the *scramble offsets*, up to +-T/2 for a pseudo-random or
+bit-reversed order, a few steps' time for band-restricted hopping) scatters the target
+into sidelobes ``|FFT(w exp(j 4 pi f_k v e_k / c))|``. Within ``|v| < lambda / (4 T)``
+(``T`` the sweep) the scattered part is small and the sweep-to-sweep phase measures ``v``;
+at one fold ``lambda / (2 T)`` the residual phase ``4 pi f v e_k / c`` spans a whole
+cycle and a pseudo-random order loses its peak entirely (-20 dB for 128 steps): the
+energy is all sidelobes, which read as 4-11 ghost targets.
+
+The bank multiplies the frame by ``exp(-j 4 pi f_n v_h e_n / c)`` for hypotheses ``v_h =
+j D`` (``D`` the fold) and transforms each: in the hypothesis nearest ``v`` the residual
+is within half a fold (at most the loss of the fold's edge, 3.9 dB for a permuted order).
+As the bank compensates only ``e``, which is the same in every sweep, it changes neither
+the coupling shift nor the sweep-to-sweep phase, so the aliased velocity is measured in
+any hypothesis, and the fold is chosen by the hypotheses' powers at the peak, whose
+pattern over ``h`` is known for each candidate ``v_a + n D`` (:func:`fold_gains`); the
+sidelobes a target leaves in each hypothesis are known too (:func:`residual_response`),
+so peaks they explain are dropped (:func:`explained_by_stronger`).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.fft
+from numpy.typing import ArrayLike
+
+from hil.constants import C
+from hil.errors import ConfigError
+
+__all__ = ["scramble_offsets_s", "bank_velocities", "residual_response", "fold_gains", "choose_fold",
+           "explained_by_stronger", "fold_contrast", "DopplerBank"]
+
+
+def scramble_offsets_s(t_s: ArrayLike) -> np.ndarray:
+    """Sample instants minus their least-squares line over the FFT-input index, per row, s.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (..., n)
+        Instant of each FFT input (processing order), one sweep per row.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (..., n)
+        ``e_k = t_k - a - b k`` (zero for a sweep sampled in time order at a constant rate).
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    k = np.arange(t.shape[-1], dtype=np.float64)
+    k -= k.mean()
+    centred = t - t.mean(axis=-1, keepdims=True)
+    slope = centred @ k / (k @ k)
+    return centred - slope[..., None] * k
+
+
+def bank_velocities(max_speed_mps: float, spacing_mps: float) -> np.ndarray:
+    """Hypotheses ``j D``, ``|j| <= J``, the fewest whose half-spacing cells cover ``+-max_speed_mps``."""
+    if not (math.isfinite(spacing_mps) and spacing_mps > 0):
+        raise ConfigError(f"Doppler bank: spacing {spacing_mps!r} m/s must be > 0")
+    j = max(0, math.ceil(float(max_speed_mps) / spacing_mps - 0.5))
+    return np.arange(-j, j + 1, dtype=np.float64) * spacing_mps
+
+
+def residual_response(offsets_s: ArrayLike, freq_hz: ArrayLike, window: ArrayLike, residual_mps: ArrayLike,
+                      offset_bins: ArrayLike, n_fft: int) -> np.ndarray:
+    """Range spectrum of a target left with residual velocity ``rho`` by the compensation.
+
+    Parameters
+    ----------
+    offsets_s : array_like, shape (n,)
+        Scramble offsets ``e_k`` of one sweep (:func:`scramble_offsets_s`), s.
+    freq_hz : array_like, shape (n,)
+        Frequency of each FFT input, Hz.
+    window : array_like, shape (n,)
+        The range window.
+    residual_mps : array_like, shape (..., m)
+        Residual velocities ``rho``, m/s.
+    offset_bins : array_like, shape (...)
+        The target's position minus its integer bin (the interpolated ``delta``).
+    n_fft : int
+
+    Returns
+    -------
+    numpy.ndarray of complex128, shape (..., m, n_fft)
+        ``R[d] = sum_k w_k exp(j (4 pi f_k rho e_k / c + 2 pi k delta / n_fft - 2 pi k d / n_fft)) / sum(w)``:
+        the value ``d`` bins after the target's bin relative to a target of unit amplitude
+        (``|R[0]| = K(delta)`` for ``rho = 0``, the window's scalloping).
+    """
+    e = np.asarray(offsets_s, dtype=np.float64)
+    f = np.asarray(freq_hz, dtype=np.float64)
+    w = np.asarray(window, dtype=np.float64)
+    rho = np.asarray(residual_mps, dtype=np.float64)
+    delta = np.asarray(offset_bins, dtype=np.float64)[..., None, None]
+    k = np.arange(e.size, dtype=np.float64)
+    phase = (4.0 * np.pi / C) * rho[..., None] * (f * e) + (2.0 * np.pi / n_fft) * delta * k
+    return scipy.fft.fft(np.exp(1j * phase) * (w / w.sum()), n=int(n_fft), axis=-1)
+
+
+def fold_gains(offsets_s: ArrayLike, freq_hz: ArrayLike, window: ArrayLike, residual_mps: ArrayLike,
+               offset_bins: ArrayLike, n_fft: int) -> np.ndarray:
+    """``|R[0]|^2`` of :func:`residual_response`: a target's power at its own bin, per unit power."""
+    e = np.asarray(offsets_s, dtype=np.float64)
+    f = np.asarray(freq_hz, dtype=np.float64)
+    w = np.asarray(window, dtype=np.float64)
+    rho = np.asarray(residual_mps, dtype=np.float64)
+    delta = np.asarray(offset_bins, dtype=np.float64)[..., None, None]
+    k = np.arange(e.size, dtype=np.float64)
+    phase = (4.0 * np.pi / C) * rho[..., None] * (f * e) + (2.0 * np.pi / n_fft) * delta * k
+    return np.abs(np.exp(1j * phase) @ (w / w.sum())) ** 2
+
+
+def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """Candidate whose predicted hypothesis powers fit the observed ones best (least squares).
+
+    Parameters
+    ----------
+    power : numpy.ndarray, shape (n_peaks, n_hyp)
+        Each peak's power at its bin in every hypothesis.
+    gains : numpy.ndarray, shape (n_peaks, n_cand, n_hyp)
+        Predicted power per unit target power of each candidate velocity in each hypothesis
+        (NaN for a candidate left out).
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (n_peaks,)
+        Index of the candidate with the smallest residual of ``power ~ a gains + b``
+        (``a >= 0`` the target's power, ``b`` the noise in the peak's bin).
+    """
+    y = power[:, None, :]
+    g = gains
+    gm = g.mean(axis=-1, keepdims=True)
+    ym = y.mean(axis=-1, keepdims=True)
+    gc, yc = g - gm, y - ym
+    sgg = np.sum(gc * gc, axis=-1)
+    sgy = np.sum(gc * yc, axis=-1)
+    a = np.where(sgg > 0, sgy / np.where(sgg > 0, sgg, 1.0), 0.0)
+    a = np.maximum(a, 0.0)
+    rss = np.sum((yc - a[..., None] * gc) ** 2, axis=-1)
+    return np.argmin(np.where(np.isfinite(rss), rss, np.inf), axis=-1)  # NaN gains: a candidate left out
+
+
+def explained_by_stronger(power: ArrayLike, leak: np.ndarray, *, margin_db: float) -> np.ndarray:
+    """Keep-mask of peaks that no kept peak's known leakage explains.
+
+    Peak ``i`` explains peak ``j`` when ``power[j] < margin * leak[i, j]``. In turn, the live
+    peak that explains the most observed power among the live peaks (itself included) is
+    kept and the peaks it explains are dropped (a peak is live until kept or dropped). A
+    target's model predicts every sidelobe it makes, so it explains them all, while a
+    sidelobe's own model (a wrong velocity) explains few: so a sidelobe as strong as its
+    target (a bit-reversed order one fold off copies a target ``N/4`` bins away at nearly
+    its level) is dropped, and a peak explained only by a dropped sidelobe is kept.
+
+    Parameters
+    ----------
+    power : array_like, shape (n_peaks,)
+        Observed power at each peak's bin.
+    leak : numpy.ndarray, shape (n_peaks, n_peaks)
+        ``leak[i, j]``: the power peak ``i`` puts at peak ``j``'s bin (in the hypothesis
+        ``j`` was taken from).
+    margin_db : float
+        A peak is kept only if it exceeds every kept peak's leakage by this much.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+    """
+    p = np.asarray(power, dtype=np.float64)
+    explains = p[None, :] < 10.0 ** (float(margin_db) / 10.0) * leak
+    np.fill_diagonal(explains, False)
+    alive = np.ones(p.size, dtype=bool)
+    keep = np.zeros(p.size, dtype=bool)
+    while alive.any():
+        live = np.flatnonzero(alive)
+        covered = explains[np.ix_(live, live)] | np.eye(live.size, dtype=bool)
+        score = covered @ p[live]
+        i = live[np.argmax(score)]
+        keep[i] = True
+        alive[i] = False
+        alive &= ~explains[i]
+    return keep
+
+
+def fold_contrast(offsets_s: ArrayLike, freq_hz: ArrayLike, fold_mps: float, *, folds: int = 1) -> float:
+    """``1 - max_{0 < |n| <= folds} |mean_k exp(j 4 pi f_k n D e_k / c)|^2``: the peak power a
+    target loses when compensated one or more folds off (boxcar; 0 = the fold is invisible)."""
+    e = np.asarray(offsets_s, dtype=np.float64)
+    f = np.asarray(freq_hz, dtype=np.float64)
+    n = np.array([m for m in range(-folds, folds + 1) if m], dtype=np.float64)
+    g = np.abs(np.exp(1j * (4.0 * np.pi / C) * n[:, None] * fold_mps * f * e).mean(axis=-1)) ** 2
+    return float(1.0 - g.max())
+
+
+class DopplerBank:
+    """The compensations of one schedule: ``exp(-j 4 pi f_n v_h e_n / c)`` per hypothesis and sample.
+
+    Parameters
+    ----------
+    freq_hz, t_s : array_like, shape (n_chirps, n)
+        Frequency and instant of each FFT input (processing order), one sweep per row.
+    index_map : array_like of int, shape (n_chirps, n)
+        Sample index of each FFT input (:attr:`RangePlan.index_map`).
+    n_samples : int
+        Samples per frame.
+    velocities : array_like, shape (n_hyp,)
+        Hypotheses, m/s (:func:`bank_velocities`); the one at 0 needs no multiplication.
+
+    Attributes
+    ----------
+    velocities : numpy.ndarray
+    zero : int
+        Index of the hypothesis ``v = 0``.
+    offsets_s, freq_hz : numpy.ndarray, shape (n,)
+        The first sweep's scramble offsets and frequencies (every sweep's are the same for a
+        repeated pattern), for :func:`residual_response` and :func:`fold_gains`.
+    """
+
+    def __init__(self, freq_hz: ArrayLike, t_s: ArrayLike, index_map: ArrayLike, n_samples: int,
+                 velocities: ArrayLike) -> None:
+        f = np.asarray(freq_hz, dtype=np.float64)
+        e = scramble_offsets_s(t_s)
+        self.velocities = np.asarray(velocities, dtype=np.float64)
+        self.zero = int(np.argmin(np.abs(self.velocities)))
+        self.offsets_s = e[0].copy()
+        self.freq_hz = f[0].copy()
+        idx = np.asarray(index_map).ravel()
+        phase = np.zeros(int(n_samples))
+        phase[idx] = ((4.0 * np.pi / C) * f * e).ravel()  # per m/s; samples outside the FFT inputs keep 0
+        self._phasors = np.exp(-1j * self.velocities[:, None] * phase[None, :]).astype(np.complex64)
+
+    @property
+    def n_hyp(self) -> int:
+        """Number of hypotheses."""
+        return int(self.velocities.size)
+
+    def compensate(self, x: np.ndarray, h: int, out: np.ndarray | None = None) -> np.ndarray:
+        """``x * exp(-j 4 pi f_n v_h e_n / c)`` for frames ``x`` of shape (..., n_samples)."""
+        return np.multiply(x, self._phasors[h], out=out)
