@@ -104,6 +104,12 @@ class BitReversedPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
     the number of steps (zero padding would need a different input order).
     """
 
+    # One detection pass with a bank: the bit-reversed order copies a target one fold off
+    # to N/2^k bins away at nearly its level, and what the subtraction leaves of those
+    # copies (its model does not follow the range walk from sweep to sweep) was read as
+    # targets in a second pass (17 of 40 one-target scenes, /tmp sweep; 0 with one pass).
+    clean_passes = 1
+
     def __init__(self, schedule, **options) -> None:
         n = int(schedule.waveform["steps"])
         if options.get("n_fft") not in (None, n):

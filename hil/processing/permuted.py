@@ -23,8 +23,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.detect import Detections, ca_cfar_alpha, os_cfar_alpha
 from hil.processing.doppler import coupling_s, element_doppler
-from hil.processing.foldbank import (DopplerBank, bank_velocities, choose_fold, explained_by_stronger, fold_gains,
-                                     residual_response)
+from hil.processing.foldbank import DopplerBank, bank_velocities, choose_fold, fold_gains, residual_response
 from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.processing.range import check_iq
 from hil.processing.rearrange import rearrangement_index
@@ -39,6 +38,8 @@ DEFAULT_MAX_SPEED_MPS = 40.0
 is processed with one hypothesis, as it was)."""
 
 _GRID_PER_FOLD = 4  # candidate velocities per fold with one sweep per element (no aliased rate)
+_CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtracted was their sidelobe
+_CLEAN_PASSES = int(__import__("os").environ.get("CP", "3"))  # detections on the residual after subtracting the targets found
 
 
 def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
@@ -63,6 +64,9 @@ class SweepDopplerRows:
     :meth:`_setup_sweep_doppler` and provides ``_fft_into(x, out)`` (window and FFT of
     frames ``x`` (n_frames, n_samples) into ``out`` (n_frames, n_chirps, n_fft)).
     """
+
+    #: Detection passes with a bank: the first on the frame, the others on the residual.
+    clean_passes: int = 2
 
     def _setup_sweep_doppler(self, schedule: Schedule) -> None:
         rp = self.range_plan
@@ -94,13 +98,13 @@ class SweepDopplerRows:
             self._gain_floor = float(fold_gains(self.bank.offsets_s, self.bank.freq_hz, rp.window, edge,
                                                 np.array([0.5]), rp.n_fft).min())
             self._bank_x = np.zeros((0, schedule.n_samples), dtype=np.complex64)
-            self._bank_spectrum = np.zeros((0, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+            self._bank_spectrum = np.zeros((velocities.size, 0, rp.n_chirps, rp.n_fft), dtype=np.complex64)
 
     # -- range stage ------------------------------------------------------------------
 
     def _spectra(self, x: np.ndarray) -> np.ndarray:
-        """Range spectra of frames ``x`` into the plan's batch buffer; with a bank, per bin the
-        hypothesis of largest integrated power (``self._bank_power`` keeps every hypothesis')."""
+        """Range spectra of frames ``x`` as received, into the plan's batch buffer; with a bank,
+        every hypothesis' spectra and integrated power kept (``_bank_spectra``, ``_bank_power``)."""
         rp, n_frames = self.range_plan, x.shape[0]
         if self._batch_spectrum.shape[0] < n_frames:
             self._batch_spectrum = np.zeros((n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
@@ -110,21 +114,15 @@ class SweepDopplerRows:
             return out
         if self._bank_x.shape[0] < n_frames:
             self._bank_x = np.zeros((n_frames, x.shape[1]), dtype=np.complex64)
-            self._bank_spectrum = np.zeros((n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
-        xc, tmp = self._bank_x[:n_frames], self._bank_spectrum[:n_frames]
-        power = np.empty((bank.n_hyp, n_frames, rp.n_fft))
-        power[bank.zero] = best = self.detector.integrate(out)
-        best = best.copy()
+            self._bank_spectrum = np.zeros((bank.n_hyp, n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+        xc, spectra = self._bank_x[:n_frames], self._bank_spectrum[:, :n_frames]
         for h in range(bank.n_hyp):
             if h == bank.zero:
-                continue
-            bank.compensate(x, h, out=xc)
-            spectrum = self._fft_into(xc, tmp)
-            p = power[h] = self.detector.integrate(spectrum)
-            better = p > best
-            np.copyto(out, spectrum, where=better[:, None, :])
-            np.maximum(best, p, out=best)
-        self._bank_power = power
+                np.copyto(spectra[h], out)
+            else:
+                self._fft_into(bank.compensate(x, h, out=xc), spectra[h])
+        self._bank_power = self.detector.integrate(spectra)  # (n_hyp, n_frames, n_fft)
+        self._bank_spectra = spectra
         return out
 
     def _range_stage(self, iq, frame_index: int):
@@ -139,19 +137,12 @@ class SweepDopplerRows:
         return spectrum, power, found
 
     def _peaks(self, power: np.ndarray, k: int) -> Detections:
-        """Detections of frame ``k`` of the last :meth:`_spectra`: local maxima of the best
-        hypothesis' power above that hypothesis' own CFAR threshold."""
+        """Detections of frame ``k`` of the last :meth:`_spectra`: with a bank, local maxima of
+        the largest hypothesis power per bin above that hypothesis' own CFAR threshold
+        (``power``, the frame as received, is then not used)."""
         if self.bank is None:
             return self.detector.peaks(power)
-        hyp_power = self._bank_power[:, k]
-        ring = np.concatenate((power[-1:], power, power[:1]))
-        centre = ring[1:-1]
-        candidates = np.flatnonzero((centre > ring[:-2]) & (centre >= ring[2:]))
-        if candidates.size:
-            best = np.argmax(hyp_power[:, candidates], axis=0)
-            threshold = self._bank_cfar.threshold_at(hyp_power, candidates)[best, np.arange(candidates.size)]
-            candidates = candidates[power[candidates] > threshold]
-        return self.detector.report(power, candidates)
+        return self._bank_detect(self._bank_power[:, k])
 
     # -- rows -------------------------------------------------------------------------
 
@@ -166,25 +157,126 @@ class SweepDopplerRows:
                 detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp,
                                                                      self.doppler, self._t_in_order)
             else:
-                detections, velocity = self._unfold_and_screen(detections, spectra[k], self._bank_power[:, k])
+                detections, velocity = self._clean_passes(detections, k)
                 if self.doppler is None:
                     velocity = np.full(velocity.size, np.nan)  # one sweep: the bank's guess is not a measurement
             range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
             out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
         return out
 
-    def _unfold_and_screen(self, found: Detections, spectrum: np.ndarray, hyp_power: np.ndarray):
-        """Velocity of each peak (the fold chosen by the bank's powers) and the peaks that a
-        stronger kept peak's sidelobes, in the hypothesis they were taken from, explain dropped."""
+    def _clean_passes(self, found: Detections, k: int):
+        """Frame ``k``'s targets: :meth:`_unfold_and_clean` of its detections, then detection
+        again on the residual (the accepted targets and all their sidelobes subtracted, so a
+        weaker target under their spread floor is found), ``clean_passes`` times in all. A
+        residual peak must keep ``_CLEAN_KEEP`` of the power its bin had (else it is what
+        is left of a subtracted target, the model's error: its peak is not moved sweep by
+        sweep with the range walk, ~0.07 bin over 2 ms at 20 m/s), and of what the models put there."""
+        residual = self._bank_spectra[:, k].astype(np.complex128)
+        before = self._bank_power[:, k]
+        self._subtracted = np.zeros_like(before)  # power of the accepted targets' models, per hypothesis and bin
+        parts, velocities = [], []
+        for n in range(self.clean_passes):
+            if n:
+                power = self.detector.integrate(residual)
+                found = self._bank_detect(power, _CLEAN_KEEP * np.maximum(before, self._subtracted))
+            if found.bin.size == 0:
+                break
+            kept, velocity = self._unfold_and_clean(found, residual)
+            parts.append(kept)
+            velocities.append(velocity)
+        if not parts:
+            return found, np.zeros(0)
+        merged = Detections(*(np.concatenate(f) for f in zip(*parts)))
+        order = np.argsort(merged.range_m, kind="stable")
+        return Detections(*(f[order] for f in merged)), np.concatenate(velocities)[order]
+
+    def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
+        """Local maxima of the largest hypothesis power per bin above that hypothesis' own CFAR
+        threshold (and above ``floor``, per hypothesis and bin, where given)."""
+        power = hyp_power.max(axis=0)
+        ring = np.concatenate((power[-1:], power, power[:1]))
+        centre = ring[1:-1]
+        candidates = np.flatnonzero((centre > ring[:-2]) & (centre >= ring[2:]))
+        if candidates.size:
+            best = np.argmax(hyp_power[:, candidates], axis=0)
+            threshold = self._bank_cfar.threshold_at(hyp_power, candidates)[best, np.arange(candidates.size)]
+            if floor is not None:
+                threshold = np.maximum(threshold, floor[best, candidates] * (1.0 + 1e-9))
+            candidates = candidates[power[candidates] > threshold]
+        return self.detector.report(power, candidates)
+
+    def _unfold_and_clean(self, found: Detections, spectra: np.ndarray):
+        # spectra: (n_hyp, n_chirps, n_fft) complex128 residual, the accepted targets subtracted in place
+        """Velocity of each target among the peaks and the peaks that are its sidelobes dropped.
+
+        ``spectra`` (n_hyp, n_chirps, n_fft): one frame's bank. In turn, the live peak whose
+        model explains the most power is accepted: its fold chosen from its hypothesis
+        powers (:func:`~hil.processing.foldbank.choose_fold`), its complex amplitude per
+        sweep taken in its best hypothesis, and its known response
+        (:func:`~hil.processing.foldbank.residual_response`) subtracted from every peak's
+        values in every hypothesis; a peak left with less than ``_CLEAN_KEEP`` of its power
+        was that target's sidelobe. So a weaker target under a stronger one's sidelobes is
+        kept (down to ``_CLEAN_KEEP`` of the sidelobe), and a sidelobe as strong as its
+        target (a bit-reversed order copies a target ``N/4`` bins away one fold off) is
+        not taken for one: the target's model explains it, not the reverse.
+        """
         rp, bank = self.range_plan, self.bank
         n = found.bin.size
         if n == 0:
             return found, np.zeros(0)
-        p = hyp_power[:, found.bin].T  # (peaks, hypotheses)
+        x = spectra[:, :, found.bin]  # (hyp, chirps, peaks): the peaks' residual values
+        start = np.mean(np.abs(x) ** 2, axis=1).max(axis=0)
+        alive = np.ones(n, dtype=bool)
+        keep = np.zeros(n, dtype=bool)
+        velocity = np.zeros(n)
+        margin = self.detector.sidelobe_margin_db
+        factor = 10.0 ** ((6.0 if margin is None else margin) / 10.0)
+        gap = (found.bin[None, :] - found.bin[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
+        while alive.any():
+            live = np.flatnonzero(alive)
+            p = np.mean(np.abs(x[:, :, live]) ** 2, axis=1).T  # (live, hyp)
+            v = self._fold(p, x[:, :, live], found.delta[live])
+            response = residual_response(bank.offsets_s, bank.freq_hz, rp.window,
+                                         v[:, None] - bank.velocities[None, :], found.delta[live], rp.n_fft)
+            hyp = np.argmax(p, axis=1)
+            observed = p[np.arange(live.size), hyp]
+            own = response[np.arange(live.size), hyp, 0]
+            scale = np.abs(own) ** 2
+            amplitude = observed / np.maximum(scale, self._gain_floor)
+            g = gap[np.ix_(live, live)]
+            leak = amplitude[:, None] * np.abs(response[np.arange(live.size)[:, None], hyp[None, :], g]) ** 2
+            explains = observed[None, :] < factor * leak
+            np.fill_diagonal(explains, True)
+            i = int(np.argmax(explains @ observed))
+            target = live[i]
+            keep[target], alive[target], velocity[target] = True, False, v[i]
+            if margin is None:  # no screening asked for: every peak is kept
+                keep[:], velocity[live] = True, v
+                break
+            # Subtract the target: per sweep, its value in its best hypothesis over its own gain.
+            a = x[hyp[i], :, target] / (own[i] if abs(own[i]) > 0 else 1.0)  # (chirps,)
+            full = residual_response(bank.offsets_s, bank.freq_hz, rp.window,
+                                     v[i] - bank.velocities, found.delta[target], rp.n_fft)  # (hyp, n_fft)
+            model = np.roll(full, found.bin[target], axis=-1)
+            spectra -= a[None, :, None] * model[:, None, :]
+            self._subtracted += np.mean(np.abs(a) ** 2) * np.abs(model) ** 2
+            x = spectra[:, :, found.bin]
+            left = np.mean(np.abs(x) ** 2, axis=1).max(axis=0)
+            alive &= left >= _CLEAN_KEEP * start
+        return Detections(*(f[keep] for f in found)), velocity[keep]
+
+    def _fold(self, p: np.ndarray, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Velocity of peaks with hypothesis powers ``p`` (peaks, hyp) and values ``x`` (hyp,
+        chirps, peaks): the aliased sweep-to-sweep rate (or, with one sweep, a grid over the
+        bank's cover) at the fold whose predicted hypothesis powers fit ``p`` best."""
+        rp, bank = self.range_plan, self.bank
+        n = p.shape[0]
         reach = bank.velocities[-1] + 0.5 * self.fold_mps  # the bank's cover
         if self.doppler is not None:
             plan, rows = self.doppler
-            aliased = plan.velocity(spectrum[:, found.bin][rows].transpose(2, 0, 1))
+            best = np.argmax(p, axis=1)
+            slow = x[best, :, np.arange(n)]  # (peaks, chirps)
+            aliased = plan.velocity(slow[:, rows])
             m = int(np.ceil(reach / self.fold_mps))
             candidates = aliased[:, None] + self.fold_mps * np.arange(-m, m + 1)[None, :]
             candidates = np.where(np.abs(candidates) <= reach, candidates, np.nan)  # outside: never chosen
@@ -193,24 +285,9 @@ class SweepDopplerRows:
             grid = np.arange(-np.floor(reach / step), np.floor(reach / step) + 1) * step
             candidates = np.broadcast_to(grid, (n, grid.size))
         residual = candidates[:, :, None] - bank.velocities[None, None, :]
-        delta = np.broadcast_to(found.delta[:, None], candidates.shape)
-        gains = fold_gains(bank.offsets_s, bank.freq_hz, rp.window, residual, delta, rp.n_fft)
-        velocity = candidates[np.arange(n), choose_fold(p, gains)]
-        velocity = np.nan_to_num(velocity)  # (no candidate inside the cover: a peak of noise)
-        margin = self.detector.sidelobe_margin_db
-        if n == 1 or margin is None:
-            return found, velocity
-        response = np.abs(residual_response(bank.offsets_s, bank.freq_hz, rp.window,
-                                            velocity[:, None] - bank.velocities[None, :], found.delta, rp.n_fft)) ** 2
-        hyp = np.argmax(p, axis=1)
-        observed = p[np.arange(n), hyp]
-        # Fully compensated power; the own gain floored at the fold edge's (a real target's best
-        # hypothesis is within half a fold), so a sidelobe's misfit cannot claim a huge parent.
-        amplitude = observed / np.maximum(response[np.arange(n), hyp, 0], self._gain_floor)
-        gap = (found.bin[None, :] - found.bin[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
-        leak = amplitude[:, None] * response[np.arange(n)[:, None], hyp[None, :], gap]
-        keep = explained_by_stronger(observed, leak, margin_db=margin)
-        return Detections(*(a[keep] for a in found)), velocity[keep]
+        gains = fold_gains(bank.offsets_s, bank.freq_hz, rp.window, residual,
+                           np.broadcast_to(delta[:, None], candidates.shape), rp.n_fft)
+        return np.nan_to_num(candidates[np.arange(n), choose_fold(p, gains)])
 
 
 class PermutedSweepPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
