@@ -39,7 +39,6 @@ is processed with one hypothesis, as it was)."""
 
 _GRID_PER_FOLD = 4  # candidate velocities per fold with one sweep per element (no aliased rate)
 _CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtracted was their sidelobe
-_CLEAN_PASSES = int(__import__("os").environ.get("CP", "3"))  # detections on the residual after subtracting the targets found
 
 
 def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
