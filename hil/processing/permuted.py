@@ -84,7 +84,9 @@ class SweepDopplerRows:
         velocities = bank_velocities(self.max_speed_mps, self.fold_mps)
         self.bank = None
         self._bank_power = None
-        if velocities.size > 1:
+        # One sweep per element: no bank (its model needs each target's rate, which only the
+        # sweep-to-sweep phase measures; a grid guess left split peaks in the residual).
+        if velocities.size > 1 and self.doppler is not None:
             self.bank = DopplerBank(schedule.freq_hz[rp.index_map], schedule.t_s[rp.index_map], rp.index_map,
                                     schedule.n_samples, velocities)
             cfar = copy.copy(self.detector.cfar)

@@ -1,0 +1,77 @@
+"""pn_stepped, bitreversed and band_hop beyond the sweep-to-sweep velocity fold (+-3.8 m/s in
+the examples): the Doppler hypothesis bank (hil.processing.foldbank) keeps each target's peak,
+unfolds its rate and drops the sidelobes its scrambled Doppler phase makes. Before the bank a
+target at 5-20 m/s gave 0 rows or 2-9 (ghosts at the aliased rate)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.errors import ConfigError
+from hil.methods import processing_plan
+from hil.schedule import compile_schedule
+from hil.vf_table import VfTable
+from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
+
+from test_seed003_examples import check_scene, run_example
+
+SWEEP = {"f_start_hz": 76.3e9, "step_hz": 2e6, "steps": 128, "sweeps": 8}
+# The examples' timing: 2 ticks per step at 1 MHz (band_hop: 1 tick at 0.5 MHz, gate 1.5 us).
+KINDS = {"pn_stepped": ({"kind": "pn_stepped", **SWEEP, "settle_ticks": 1}, 1e6, 0.9e-6),
+         "bitreversed": ({"kind": "bitreversed", **SWEEP, "settle_ticks": 1}, 1e6, 0.9e-6),
+         "band_hop": ({"kind": "band_hop", **SWEEP, "max_hop_hz": 16e6}, 5e5, 1.5e-6)}
+
+
+def _rows(kind, targets, seed=3, **fields):
+    wf, rate, gate = KINDS[kind]
+    vco = VcoModel()
+    codes = np.linspace(0, vco.max_code, 257).round()
+    table = VfTable(codes, vco.static_frequency(codes))
+    sched = compile_schedule({**wf, **fields}, vf_table=table, sample_rate_hz=rate, gate_delay_s=gate)
+    world = RfWorld(targets=targets, array=ArrayGeometry(np.array([0.0])), vco=vco, noise_rms=1e-3, seed=seed)
+    tables = TickTables(tick_period_s=1 / rate, dac_code=sched.dac_code, element=sched.element,
+                        sample_mask=sched.sample_mask, gate_delay_s=gate)
+    plan = processing_plan(sched, min_range_m=1.0)
+    return plan, plan.process(world.synthesize_frame(tables, 0.0).iq, 0), float(sched.t_s.mean())
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+@pytest.mark.parametrize("speed", [-20.0, -12.0, -5.0, 0.0, 5.0, 8.0, 12.0, 20.0])
+def test_one_target_at_any_speed_in_the_span_is_one_row_at_its_range_and_rate(kind, speed):
+    # bitreversed: the bank only when asked for (its default max_speed_mps is 0, docs/methods.md)
+    plan, rows, t_mid = _rows(kind, [PointTarget(30.0, speed, 0.0, 0.05)], max_speed_mps=40.0)
+    assert plan.fold_mps == pytest.approx(7.66, abs=0.15)  # c / (2 f_c T_sweep): 256-260 us sweeps
+    assert rows.size == 1, rows
+    assert abs(rows["range_m"][0] - (30.0 + speed * t_mid)) < 0.02, rows
+    assert abs(rows["velocity_mps"][0] - speed) < 0.05, rows
+
+
+@pytest.mark.parametrize("kind", ["pn_stepped", "band_hop"])
+def test_two_targets_in_different_folds_are_both_found_through_the_bench(kind):
+    scene = [{"range_m": 12.0, "velocity_mps": -15.0, "amplitude": 0.08},
+             {"range_m": 41.0, "velocity_mps": 9.0, "amplitude": 0.04}]
+    cfg, result = run_example(kind, targets=scene)
+    check_scene(cfg, result, 2, range_tol_m=0.05, velocity_tol_mps=0.1)
+
+
+def test_within_half_a_fold_there_is_no_bank_and_the_rows_are_the_same():
+    # max_speed_mps below the fold's edge: one hypothesis, the plan of before (bit for bit).
+    target = [PointTarget(30.0, 2.0, 0.0, 0.05)]
+    plan_a, rows_a, _ = _rows("pn_stepped", target, max_speed_mps=3.0)
+    plan_b, rows_b, _ = _rows("pn_stepped", target, max_speed_mps=40.0)
+    assert plan_a.bank is None and plan_b.bank.n_hyp == 11  # 2 ceil(40 / 7.66 - 1/2) + 1
+    np.testing.assert_allclose(rows_b["range_m"], rows_a["range_m"], atol=2e-3)
+    np.testing.assert_allclose(rows_b["velocity_mps"], rows_a["velocity_mps"], atol=2e-3)
+
+
+def test_a_target_beyond_a_small_max_speed_is_not_unfolded():
+    # What the bank is for: with max_speed_mps = 3 (no bank) a 12 m/s target is not one row at its rate.
+    _, rows, _ = _rows("pn_stepped", [PointTarget(30.0, 12.0, 0.0, 0.05)], max_speed_mps=3.0)
+    assert not (rows.size == 1 and abs(rows["velocity_mps"][0] - 12.0) < 0.05), rows
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_negative_max_speed_is_refused_naming_the_key(kind):
+    wf = {**KINDS[kind][0], "max_speed_mps": -1.0}
+    with pytest.raises(ConfigError, match="max_speed_mps"):
+        compile_schedule(wf, vf_table=VfTable.linear(76e9, 77e9), sample_rate_hz=1e6, gate_delay_s=0.9e-6)
