@@ -39,6 +39,11 @@ is processed with one hypothesis, as it was)."""
 
 _GRID_PER_FOLD = 4  # candidate velocities per fold with one sweep per element (no aliased rate)
 _CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtracted was their sidelobe
+# What subtracting a target's model leaves, relative to its power, anywhere in the bank: up to
+# -36 dB measured (bitreversed, one target at 19 m, -4.2 m/s, its -30 dB sidelobes mispredicted
+# by 6 dB); a residual peak must exceed it.
+_MODEL_ERROR = 10.0 ** (-30.0 / 10.0)
+_RELAX_PASSES = 2  # re-estimations of every accepted target with the others subtracted
 
 
 def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
@@ -95,6 +100,9 @@ class SweepDopplerRows:
             cfar.alpha = (ca_cfar_alpha(cfar.pfa, n_train, rp.n_chirps) if cfar.rank is None
                           else os_cfar_alpha(cfar.pfa, n_train, int(cfar.rank), rp.n_chirps))
             self._bank_cfar = cfar
+            # Range walk: sweep c's peak sits v * walk[c] bins from the frame's (2 df n_fft (t_c - t) / c).
+            t_sweep = schedule.t_s[rp.index_map].mean(axis=1)
+            self._walk_bins = 2.0 * rp.step_hz * rp.n_fft * (t_sweep - t_sweep.mean()) / C
             edge = np.array([[-0.5, 0.5]]) * self.fold_mps
             self._gain_floor = float(fold_gains(self.bank.offsets_s, self.bank.freq_hz, rp.window, edge,
                                                 np.array([0.5]), rp.n_fft).min())
@@ -175,11 +183,20 @@ class SweepDopplerRows:
         residual = self._bank_spectra[:, k].astype(np.complex128)
         before = self._bank_power[:, k]
         self._subtracted = np.zeros_like(before)  # power of the accepted targets' models, per hypothesis and bin
+        self._model_floor = 0.0  # what the models' error may leave anywhere
         parts, velocities = [], []
+        rp = self.range_plan
+        guard = int(np.min(np.abs(self.detector.cfar.offsets))) - 1  # guard cells, padded bins
         for n in range(self.clean_passes):
             if n:
                 power = self.detector.integrate(residual)
-                found = self._bank_detect(power, _CLEAN_KEEP * np.maximum(before, self._subtracted))
+                floor = np.maximum(_CLEAN_KEEP * np.maximum(before, self._subtracted), self._model_floor)
+                found = self._bank_detect(power, floor)
+                # a peak within an accepted target's main lobe (the CFAR guard) is what the
+                # subtraction left of it, not a target the range resolution could separate
+                taken = np.concatenate([f.bin for f in parts])
+                near = np.abs((found.bin[:, None] - taken[None, :] + rp.n_fft // 2) % rp.n_fft - rp.n_fft // 2)
+                found = Detections(*(f[np.all(near > guard, axis=1)] for f in found))
             if found.bin.size == 0:
                 break
             kept, velocity = self._unfold_and_clean(found, residual)
@@ -233,6 +250,7 @@ class SweepDopplerRows:
         margin = self.detector.sidelobe_margin_db
         factor = 10.0 ** ((6.0 if margin is None else margin) / 10.0)
         gap = (found.bin[None, :] - found.bin[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
+        accepted = []  # [peak, best hypothesis, unit response (hyp, chirps, n_fft), amplitude per sweep]
         while alive.any():
             live = np.flatnonzero(alive)
             p = np.mean(np.abs(x[:, :, live]) ** 2, axis=1).T  # (live, hyp)
@@ -254,17 +272,45 @@ class SweepDopplerRows:
             if margin is None:  # no screening asked for: every peak is kept
                 keep[:], velocity[live] = True, v
                 break
-            # Subtract the target: per sweep, its value in its best hypothesis over its own gain.
-            a = x[hyp[i], :, target] / (own[i] if abs(own[i]) > 0 else 1.0)  # (chirps,)
+            # Subtract the target: per sweep c its response at its own offset there (the range
+            # walk), scaled by its value in its best hypothesis over its gain there.
+            sweep_delta = found.delta[target] + v[i] * self._walk_bins  # (chirps,)
             full = residual_response(bank.offsets_s, bank.freq_hz, rp.window,
-                                     v[i] - bank.velocities, found.delta[target], rp.n_fft)  # (hyp, n_fft)
-            model = np.roll(full, found.bin[target], axis=-1)
-            spectra -= a[None, :, None] * model[:, None, :]
-            self._subtracted += np.mean(np.abs(a) ** 2) * np.abs(model) ** 2
+                                     np.broadcast_to(v[i] - bank.velocities, (sweep_delta.size, bank.n_hyp)),
+                                     sweep_delta, rp.n_fft)  # (chirps, hyp, n_fft)
+            unit = np.roll(full, found.bin[target], axis=-1).transpose(1, 0, 2)  # (hyp, chirps, n_fft)
+            accepted.append([target, hyp[i], unit, self._subtract(spectra, unit, hyp[i], found.bin[target])])
             x = spectra[:, :, found.bin]
             left = np.mean(np.abs(x) ** 2, axis=1).max(axis=0)
             alive &= left >= _CLEAN_KEEP * start
+        # RELAX: each target's amplitudes again with the others subtracted (a target's first
+        # estimate carries the others' sidelobes at its bin); one left with less than
+        # _CLEAN_KEEP of its power was the others' sidelobe, not a target.
+        for _ in range(_RELAX_PASSES):
+            for item in accepted:
+                target, h, unit, a = item
+                if not keep[target]:
+                    continue
+                spectra += unit * a[None, :, None]
+                if np.mean(np.abs(spectra[h, :, found.bin[target]]) ** 2) < _CLEAN_KEEP * start[target]:
+                    keep[target] = False
+                    continue
+                item[3] = self._subtract(spectra, unit, h, found.bin[target])
+        for target, _, unit, a in accepted:
+            if keep[target]:
+                model = unit * a[None, :, None]
+                self._subtracted += np.mean(np.abs(model) ** 2, axis=1)
+                self._model_floor += _MODEL_ERROR * float(np.mean(np.abs(a) ** 2))
         return Detections(*(f[keep] for f in found)), velocity[keep]
+
+    @staticmethod
+    def _subtract(spectra: np.ndarray, unit: np.ndarray, h: int, b: int) -> np.ndarray:
+        """Subtract ``unit * a`` from ``spectra`` (in place), ``a`` per sweep the value at bin ``b``
+        of hypothesis ``h`` over the unit response's there; returns ``a``."""
+        own = unit[h, :, b]
+        a = spectra[h, :, b] / np.where(np.abs(own) > 0, own, 1.0)
+        spectra -= unit * a[None, :, None]
+        return a
 
     def _fold(self, p: np.ndarray, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         """Velocity of peaks with hypothesis powers ``p`` (peaks, hyp) and values ``x`` (hyp,
