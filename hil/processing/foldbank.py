@@ -231,11 +231,27 @@ class DopplerBank:
         phase = np.zeros(int(n_samples))
         phase[idx] = ((4.0 * np.pi / C) * f * e).ravel()  # per m/s; samples outside the FFT inputs keep 0
         self._phasors = np.exp(-1j * self.velocities[:, None] * phase[None, :]).astype(np.complex64)
+        self._phi = (4.0 * np.pi / C) * self.freq_hz * self.offsets_s  # one sweep's phase per m/s
+        self._undo = np.exp(-1j * self.velocities[:, None] * self._phi[None, :])  # (n_hyp, n)
 
     @property
     def n_hyp(self) -> int:
         """Number of hypotheses."""
         return int(self.velocities.size)
+
+    def response(self, velocity_mps: ArrayLike, offset_bins: ArrayLike, window: ArrayLike, n_fft: int) -> np.ndarray:
+        """:func:`residual_response` of targets at ``velocity_mps`` in every hypothesis, (..., n_hyp, n_fft).
+
+        ``velocity_mps`` and ``offset_bins`` broadcast to one shape (...); the hypotheses'
+        factors ``exp(-j 4 pi f_k v_h e_k / c)`` are tabled once, so a call costs one
+        exponential per target and FFT input (not per hypothesis) and the FFTs.
+        """
+        w = np.asarray(window, dtype=np.float64)
+        v, delta = np.broadcast_arrays(np.asarray(velocity_mps, dtype=np.float64),
+                                       np.asarray(offset_bins, dtype=np.float64))
+        k = np.arange(self._phi.size, dtype=np.float64)
+        own = np.exp(1j * (v[..., None] * self._phi + (2.0 * np.pi / n_fft) * delta[..., None] * k)) * (w / w.sum())
+        return scipy.fft.fft(own[..., None, :] * self._undo, n=int(n_fft), axis=-1)
 
     def compensate(self, x: np.ndarray, h: int, out: np.ndarray | None = None) -> np.ndarray:
         """``x * exp(-j 4 pi f_n v_h e_n / c)`` for frames ``x`` of shape (..., n_samples)."""

@@ -23,7 +23,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.detect import Detections, ca_cfar_alpha, os_cfar_alpha
 from hil.processing.doppler import coupling_s, element_doppler
-from hil.processing.foldbank import DopplerBank, bank_velocities, choose_fold, fold_gains, residual_response
+from hil.processing.foldbank import DopplerBank, bank_velocities, choose_fold, fold_gains
 from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.processing.range import check_iq
 from hil.processing.rearrange import rearrangement_index
@@ -37,7 +37,6 @@ DEFAULT_MAX_SPEED_MPS = 40.0
 """Default ``waveform.max_speed_mps`` of the permuted kinds (a schedule recorded without it
 is processed with one hypothesis, as it was)."""
 
-_GRID_PER_FOLD = 4  # candidate velocities per fold with one sweep per element (no aliased rate)
 _CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtracted was their sidelobe
 # What subtracting a target's model leaves, relative to its power, anywhere in the bank: up to
 # -36 dB measured (bitreversed, one target at 19 m, -4.2 m/s, its -30 dB sidelobes mispredicted
@@ -100,6 +99,13 @@ class SweepDopplerRows:
             cfar.alpha = (ca_cfar_alpha(cfar.pfa, n_train, rp.n_chirps) if cfar.rank is None
                           else os_cfar_alpha(cfar.pfa, n_train, int(cfar.rank), rp.n_chirps))
             self._bank_cfar = cfar
+            # The fold's candidates: aliased + m D, |m| <= _fold_m, kept within the bank's cover.
+            self._fold_reach = velocities[-1] + 0.5 * self.fold_mps
+            self._fold_m = int(np.ceil(self._fold_reach / self.fold_mps))
+            self._fold_phi = (4.0 * np.pi / C) * self.bank.freq_hz * self.bank.offsets_s  # phase per m/s
+            q = np.arange(-(self._fold_m + velocities.size // 2), self._fold_m + velocities.size // 2 + 1)
+            self._fold_table = np.exp(1j * q[:, None] * self.fold_mps * self._fold_phi[None, :])
+            self._fold_window = rp.window / rp.window.sum()
             # Range walk: sweep c's peak sits v * walk[c] bins from the frame's (2 df n_fft (t_c - t) / c).
             t_sweep = schedule.t_s[rp.index_map].mean(axis=1)
             self._walk_bins = 2.0 * rp.step_hz * rp.n_fft * (t_sweep - t_sweep.mean()) / C
@@ -255,8 +261,7 @@ class SweepDopplerRows:
             live = np.flatnonzero(alive)
             p = np.mean(np.abs(x[:, :, live]) ** 2, axis=1).T  # (live, hyp)
             v = self._fold(p, x[:, :, live], found.delta[live])
-            response = residual_response(bank.offsets_s, bank.freq_hz, rp.window,
-                                         v[:, None] - bank.velocities[None, :], found.delta[live], rp.n_fft)
+            response = bank.response(v, found.delta[live], rp.window, rp.n_fft)  # (live, hyp, n_fft)
             hyp = np.argmax(p, axis=1)
             observed = p[np.arange(live.size), hyp]
             own = response[np.arange(live.size), hyp, 0]
@@ -275,9 +280,7 @@ class SweepDopplerRows:
             # Subtract the target: per sweep c its response at its own offset there (the range
             # walk), scaled by its value in its best hypothesis over its gain there.
             sweep_delta = found.delta[target] + v[i] * self._walk_bins  # (chirps,)
-            full = residual_response(bank.offsets_s, bank.freq_hz, rp.window,
-                                     np.broadcast_to(v[i] - bank.velocities, (sweep_delta.size, bank.n_hyp)),
-                                     sweep_delta, rp.n_fft)  # (chirps, hyp, n_fft)
+            full = bank.response(v[i], sweep_delta, rp.window, rp.n_fft)  # (chirps, hyp, n_fft)
             unit = np.roll(full, found.bin[target], axis=-1).transpose(1, 0, 2)  # (hyp, chirps, n_fft)
             accepted.append([target, hyp[i], unit, self._subtract(spectra, unit, hyp[i], found.bin[target])])
             x = spectra[:, :, found.bin]
@@ -314,27 +317,25 @@ class SweepDopplerRows:
 
     def _fold(self, p: np.ndarray, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         """Velocity of peaks with hypothesis powers ``p`` (peaks, hyp) and values ``x`` (hyp,
-        chirps, peaks): the aliased sweep-to-sweep rate (or, with one sweep, a grid over the
-        bank's cover) at the fold whose predicted hypothesis powers fit ``p`` best."""
+        chirps, peaks): the aliased sweep-to-sweep rate at the fold whose predicted hypothesis
+        powers (:func:`~hil.processing.foldbank.fold_gains`) fit ``p`` best."""
         rp, bank = self.range_plan, self.bank
         n = p.shape[0]
-        reach = bank.velocities[-1] + 0.5 * self.fold_mps  # the bank's cover
-        if self.doppler is not None:
-            plan, rows = self.doppler
-            best = np.argmax(p, axis=1)
-            slow = x[best, :, np.arange(n)]  # (peaks, chirps)
-            aliased = plan.velocity(slow[:, rows])
-            m = int(np.ceil(reach / self.fold_mps))
-            candidates = aliased[:, None] + self.fold_mps * np.arange(-m, m + 1)[None, :]
-            candidates = np.where(np.abs(candidates) <= reach, candidates, np.nan)  # outside: never chosen
-        else:
-            step = self.fold_mps / _GRID_PER_FOLD
-            grid = np.arange(-np.floor(reach / step), np.floor(reach / step) + 1) * step
-            candidates = np.broadcast_to(grid, (n, grid.size))
-        residual = candidates[:, :, None] - bank.velocities[None, None, :]
-        gains = fold_gains(bank.offsets_s, bank.freq_hz, rp.window, residual,
-                           np.broadcast_to(delta[:, None], candidates.shape), rp.n_fft)
-        return np.nan_to_num(candidates[np.arange(n), choose_fold(p, gains)])
+        plan, rows = self.doppler
+        best = np.argmax(p, axis=1)
+        aliased = plan.velocity(x[best, :, np.arange(n)][:, rows])  # (peaks,)
+        m, j = self._fold_m, (bank.n_hyp - 1) // 2
+        candidates = aliased[:, None] + self.fold_mps * np.arange(-m, m + 1)[None, :]
+        # Residual of candidate m' in hypothesis j' is aliased + (m' - j') D: its gain is one of
+        # 2 (m + j) + 1 (a table of exp(j q D phi) times each peak's own factor).
+        k = np.arange(rp.samples_per_chirp)
+        own = self._fold_window * np.exp(1j * (aliased[:, None] * self._fold_phi[None, :]
+                                               + (2.0 * np.pi / rp.n_fft) * delta[:, None] * k[None, :]))
+        table = np.abs(self._fold_table @ own.T).T ** 2  # (peaks, q)
+        q = (np.arange(-m, m + 1)[:, None] - np.arange(-j, j + 1)[None, :]) + m + j  # (candidates, hyp)
+        gains = table[:, q]  # (peaks, candidates, hyp)
+        gains = np.where((np.abs(candidates) <= self._fold_reach)[:, :, None], gains, np.nan)
+        return candidates[np.arange(n), choose_fold(p, gains)]
 
 
 class PermutedSweepPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
