@@ -26,6 +26,9 @@ commanded frequency; equations of US 8,232,914 B2 and US 7,928,897 B2, docs/meth
     ``bitreversed``, ``band_hop``, and the dual-CW kinds' sweep-to-sweep phase):
     ``T_rep`` between repetitions of a chirp/sweep on one element (same phase),
     unambiguous velocity ``+- lambda / (4 T_rep)``, resolution ``lambda / (2 M T_rep)``;
+  - ``pn_stepped``, ``bitreversed``, ``band_hop``: also the velocity searched
+    (``waveform.max_speed_mps`` when it reaches beyond the fold: a Doppler bank of ``n``
+    hypotheses, :mod:`hil.processing.foldbank`) and the pattern's fold contrast;
   - ``stepped``: none (range only);
   - ``dual_cw``, ``dual_cw_random``: also the phase's range span ``c / (2 f_dev)`` (Eq. 2);
   - ``two_period``: rate per range bin ``c / (2 n df T)`` (Eq. 14 with ``dfp = 1 / T``);
@@ -329,6 +332,21 @@ def _doppler_rows(cfg: BenchConfig) -> list[Quantity]:
     ]
 
 
+def _permuted_rows(cfg: BenchConfig) -> list[Quantity]:
+    from hil.processing.permuted import bank_design
+
+    d = bank_design(cfg.waveform, cfg.timing.sample_rate_hz)
+    searched = float(cfg.waveform.max_speed_mps) if d.hypotheses > 1 else unambiguous_velocity_mps(cfg)
+    return [
+        *_doppler_rows(cfg),
+        Quantity("max_speed_mps", "velocity searched (+-)", searched, "m/s",
+                 f"waveform.max_speed_mps, Doppler bank of {d.hypotheses} hypotheses" if d.hypotheses > 1
+                 else "no Doppler bank (max_speed_mps within the fold, or one sweep per element)"),
+        Quantity("fold_contrast", "fold contrast", None if d.hypotheses == 1 else d.contrast, "",
+                 "peak power lost one fold off (docs/methods.md)"),
+    ]
+
+
 def _stepped_rows(cfg: BenchConfig) -> list[Quantity]:
     return [Quantity("velocity", "velocity", None, "m/s", "not measured by 'stepped' (range only)")]
 
@@ -371,7 +389,8 @@ def _two_phase_rows(cfg: BenchConfig) -> list[Quantity]:
 # The kinds' own velocity/angle quantities, replacing the Doppler rows that do not fit them;
 # a kind not listed gets the Doppler rows (from its tick plan) if its chirps repeat.
 _OWN_RULES = {"stepped": _stepped_rows, "dual_cw": _dual_cw_rows, "dual_cw_random": _dual_cw_rows,
-              "two_period": _two_period_rows, "fmcw_pattern": _fmcw_pattern_rows, "two_phase": _two_phase_rows}
+              "two_period": _two_period_rows, "fmcw_pattern": _fmcw_pattern_rows, "two_phase": _two_phase_rows,
+              "pn_stepped": _permuted_rows, "bitreversed": _permuted_rows, "band_hop": _permuted_rows}
 
 
 def samples_per_frame(cfg: BenchConfig) -> int:

@@ -75,3 +75,38 @@ def test_negative_max_speed_is_refused_naming_the_key(kind):
     wf = {**KINDS[kind][0], "max_speed_mps": -1.0}
     with pytest.raises(ConfigError, match="max_speed_mps"):
         compile_schedule(wf, vf_table=VfTable.linear(76e9, 77e9), sample_rate_hz=1e6, gate_delay_s=0.9e-6)
+
+
+def _config(name, **waveform):
+    import tomllib
+
+    import tomli_w
+
+    from hil.config import load_config_text
+    from test_seed003_examples import EXAMPLES
+
+    d = tomllib.loads((EXAMPLES / f"{name}.toml").read_text())
+    d["waveform"].update(waveform)
+    return load_config_text(tomli_w.dumps(d), source=f"examples/{name}.toml")
+
+
+def test_config_show_states_the_fold_the_span_searched_and_the_fold_contrast():
+    from hil.derived import derive
+
+    rows = {q.key: q for q in derive(_config("pn_stepped"))}
+    assert rows["unambiguous_velocity_mps"].value == pytest.approx(7.661 / 2, abs=1e-3)  # lambda / (4 T_rep)
+    assert rows["max_speed_mps"].value == 40.0 and "11 hypotheses" in rows["max_speed_mps"].formula
+    assert rows["fold_contrast"].value > 0.99  # a pseudo-random order loses its peak one fold off
+    hop = {q.key: q for q in derive(_config("band_hop"))}
+    assert 0.001 < hop["fold_contrast"].value < 0.02  # band-restricted hops: nearly time order (0.0072)
+    flat = {q.key: q for q in derive(_config("bitreversed"))}  # max_speed_mps = 0: no bank
+    assert flat["max_speed_mps"].value == pytest.approx(flat["unambiguous_velocity_mps"].value)
+
+
+def test_a_span_the_bank_cannot_handle_is_refused_naming_the_key():
+    with pytest.raises(ConfigError, match=r"waveform.max_speed_mps = 300.0 .*walks more than a range bin"):
+        _config("pn_stepped", max_speed_mps=300.0)
+    # Hops of one step: the order is time order, its scramble cannot show the fold.
+    with pytest.raises(ConfigError, match=r"waveform.max_speed_mps = 40.0 .*fold contrast 0 < 1e-3.*<= 3.8"):
+        _config("band_hop", max_hop_hz=2e6)
+    assert _config("band_hop", max_hop_hz=2e6, max_speed_mps=3.0).waveform.max_speed_mps == 3.0

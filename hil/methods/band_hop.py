@@ -19,7 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from hil.methods import register_method
-from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, PermutedSweepPlan
+from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, PermutedSweepPlan, check_max_speed
 from hil.schedule.pn import pn_order
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
@@ -135,6 +135,10 @@ class BandHop(Waveform):
     def order(self) -> np.ndarray:
         """Step index sent at each position of a sweep (the stored pattern)."""
         return self._order(self.block_steps())
+
+    def check_bench(self, *, positions_m, sample_rate_hz: float, source: str) -> None:
+        """``max_speed_mps`` against the Doppler bank's limits (:func:`hil.processing.permuted.check_max_speed`)."""
+        check_max_speed(self, sample_rate_hz)
 
     def tick_plan(self) -> TickPlan:
         """Per-tick plan of one frame: flyback ticks, then per position settle ticks and a sample."""

@@ -18,7 +18,7 @@ import numpy as np
 from hil.errors import ConfigError
 from hil.methods import register_method
 from hil.processing.ml import MlRefinedPlan
-from hil.processing.permuted import SweepDopplerRows
+from hil.processing.permuted import SweepDopplerRows, check_max_speed
 from hil.processing import ProcessingPlan
 from hil.processing.radix2 import bit_reverse_permutation, fft_bitreversed_input
 from hil.schedule.types import TickPlan
@@ -80,6 +80,10 @@ class BitReversed(Waveform):
         self._float("max_speed_mps")
         if self.max_speed_mps < 0:
             raise self._fail("max_speed_mps", self.max_speed_mps, "must be >= 0")
+
+    def check_bench(self, *, positions_m, sample_rate_hz: float, source: str) -> None:
+        """``max_speed_mps`` against the Doppler bank's limits (:func:`hil.processing.permuted.check_max_speed`)."""
+        check_max_speed(self, sample_rate_hz)
 
     def tick_plan(self) -> TickPlan:
         """Per-tick plan of one frame (see the class docstring for the layout)."""

@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from hil.methods import register_method
-from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, PermutedSweepPlan
+from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, PermutedSweepPlan, check_max_speed
 from hil.schedule.pn import PseudoRandomOrder
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
@@ -80,6 +80,10 @@ class PnStepped(PseudoRandomOrder, Waveform):
         self._float("max_speed_mps")
         if self.max_speed_mps < 0:
             raise self._fail("max_speed_mps", self.max_speed_mps, "must be >= 0")
+
+    def check_bench(self, *, positions_m, sample_rate_hz: float, source: str) -> None:
+        """``max_speed_mps`` against the Doppler bank's limits (:func:`hil.processing.permuted.check_max_speed`)."""
+        check_max_speed(self, sample_rate_hz)
 
     def tick_plan(self) -> TickPlan:
         """Per-tick plan of one frame (see the class docstring for the layout)."""

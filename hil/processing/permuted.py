@@ -13,7 +13,7 @@ sidelobes of every hypothesis screened). Used by the ``pn_stepped``, ``band_hop`
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.fft
@@ -23,7 +23,8 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.detect import Detections, ca_cfar_alpha, os_cfar_alpha
 from hil.processing.doppler import coupling_s, element_doppler
-from hil.processing.foldbank import DopplerBank, bank_velocities, choose_fold, fold_gains
+from hil.processing.foldbank import (DopplerBank, bank_velocities, choose_fold, fold_contrast, fold_gains,
+                                     scramble_offsets_s)
 from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.processing.range import check_iq
 from hil.processing.rearrange import rearrangement_index
@@ -31,7 +32,8 @@ from hil.processing.spurs import velocity_and_motion_sidelobes
 from hil.processing.targets import ProcessingPlan, RangeProfile, make_targets
 from hil.schedule.types import Schedule
 
-__all__ = ["PermutedSweepPlan", "SweepDopplerRows", "DEFAULT_MAX_SPEED_MPS", "sweep_fold_mps"]
+__all__ = ["PermutedSweepPlan", "SweepDopplerRows", "DEFAULT_MAX_SPEED_MPS", "sweep_fold_mps", "BankDesign",
+           "bank_design", "check_max_speed"]
 
 DEFAULT_MAX_SPEED_MPS = 40.0
 """Default ``waveform.max_speed_mps`` of the permuted kinds (a schedule recorded without it
@@ -53,6 +55,60 @@ def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> flo
     t = np.asarray(t_in_order, dtype=np.float64)
     span = (t.max() - t.min()) * t.size / max(t.size - 1, 1)
     return C / (2.0 * center_freq_hz * span)
+
+
+class BankDesign(NamedTuple):
+    """What a permuted kind's waveform asks of the Doppler bank (:func:`bank_design`)."""
+
+    fold_mps: float  #: sweep-to-sweep span ``c / (2 f_c T_rep)`` (the fold; unambiguous +- half of it), or None
+    hypotheses: int  #: range FFTs per sweep (1: no bank)
+    contrast: float  #: fold contrast of the pattern (:func:`~hil.processing.foldbank.fold_contrast`)
+    walk_limit_mps: float  #: speed that walks one range bin over the frame
+
+
+def bank_design(waveform, sample_rate_hz: float) -> BankDesign:
+    """The Doppler bank a ``pn_stepped`` / ``bitreversed`` / ``band_hop`` waveform gets, from its tick plan.
+
+    With fewer than two sweeps per element there is no sweep-to-sweep rate and no bank
+    (``fold_mps`` NaN, one hypothesis).
+    """
+    plan = waveform.tick_plan()
+    ticks = np.flatnonzero(plan.gate)
+    first = ticks[plan.chirp[ticks] == plan.chirp[ticks[0]]]
+    element = plan.element[first[0]]
+    f = plan.freq_hz[first]
+    order = np.argsort(f, kind="stable")  # FFT-input order: ascending frequency
+    t = first[order] / float(sample_rate_hz)
+    f = f[order]
+    starts = np.array([ticks[plan.chirp[ticks] == c][0] for c in np.unique(plan.chirp[ticks])])
+    same = starts[plan.element[starts] == element]
+    fc = float(np.mean(plan.freq_hz[ticks]))
+    bin_m = C / (2.0 * f.size * abs(float(np.median(np.diff(f)))))
+    walk = bin_m / (plan.freq_hz.size / float(sample_rate_hz))
+    if same.size < 2:
+        return BankDesign(float("nan"), 1, float("nan"), walk)
+    fold = C / (2.0 * fc * (same[1] - same[0]) / float(sample_rate_hz))
+    n = bank_velocities(float(waveform.max_speed_mps), fold).size
+    return BankDesign(float(fold), int(n), fold_contrast(scramble_offsets_s(t), f, fold), float(walk))
+
+
+def check_max_speed(waveform, sample_rate_hz: float) -> None:
+    """``waveform.max_speed_mps`` against what the bank can do (a ``ConfigError`` naming the key).
+
+    Refused: a speed that walks a target more than a range bin over the frame (the bank's
+    model keeps each sweep's peak within its bin), and a span beyond the fold for a pattern
+    whose scramble cannot tell one fold from the next (fold contrast below 1e-3).
+    """
+    d = bank_design(waveform, sample_rate_hz)
+    v = float(waveform.max_speed_mps)
+    if v >= d.walk_limit_mps:
+        raise waveform._fail("max_speed_mps", v, f"a target at this speed walks more than a range bin over the frame "
+                                                 f"(limit {d.walk_limit_mps:.4g} m/s = bin / frame duration): shorten "
+                                                 "the frame or lower max_speed_mps")
+    if d.hypotheses > 1 and d.contrast < 1e-3:
+        raise waveform._fail("max_speed_mps", v, f"exceeds the velocity fold +-{d.fold_mps / 2:.4g} m/s, and the step "
+                                                 f"order's fold contrast {d.contrast:.2g} < 1e-3 cannot tell one fold "
+                                                 f"from the next: give max_speed_mps <= {d.fold_mps / 2:.4g}")
 
 
 class SweepDopplerRows:
