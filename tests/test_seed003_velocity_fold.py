@@ -110,3 +110,48 @@ def test_a_span_the_bank_cannot_handle_is_refused_naming_the_key():
     with pytest.raises(ConfigError, match=r"waveform.max_speed_mps = 40.0 .*fold contrast 0 < 1e-3.*<= 3.8"):
         _config("band_hop", max_hop_hz=2e6)
     assert _config("band_hop", max_hop_hz=2e6, max_speed_mps=3.0).waveform.max_speed_mps == 3.0
+
+
+def test_bank_response_is_the_closed_form_sum_and_compensation_refocuses_a_moving_target():
+    from hil.constants import C
+    from hil.processing.foldbank import DopplerBank, bank_velocities, residual_response, scramble_offsets_s
+    from hil.schedule.pn import pn_order
+
+    n, fold = 64, 7.66
+    rng = np.random.default_rng(5)
+    order = pn_order(n)
+    t = np.empty(n)
+    t[order] = np.arange(n) * 2e-6  # step order[p] sampled at position p
+    f = 76.3e9 + np.arange(n) * 2e6
+    assert np.allclose(scramble_offsets_s(np.arange(n) * 2e-6), 0.0, atol=1e-18)  # time order: no scramble
+    bank = DopplerBank(f[None], t[None], np.arange(n)[None], n, bank_velocities(20.0, fold))
+    w = np.hanning(n)
+    v, delta = 15.3, 0.3  # one fold c / (2 f_c T) of this 128 us sweep
+    got = bank.response(v, delta, w, n)
+    e = scramble_offsets_s(t)
+    k = np.arange(n)
+    for h, vh in enumerate(bank.velocities):  # direct sum, no FFT
+        ref = np.array([np.sum(w * np.exp(1j * (4 * np.pi * f * (v - vh) * e / C + 2 * np.pi * k * (delta - d) / n)))
+                        for d in range(n)]) / w.sum()
+        np.testing.assert_allclose(got[h], ref, atol=1e-12)
+        np.testing.assert_allclose(residual_response(e, f, w, v - vh, delta, n)[0], ref, atol=1e-12)  # (1, n): one rho
+    # A target at 15.3 m/s: its phase over the steps scrambled; compensated at 15.3 m/s, only
+    # the range tone is left (a window's main lobe of full height at its bin).
+    x = np.exp(1j * (2 * np.pi * (20 + delta) * k / n + 4 * np.pi * f * v * e / C)) * np.exp(1j * rng.uniform(0, 6))
+    exact = DopplerBank(f[None], t[None], np.arange(n)[None], n, np.array([0.0, v]))
+    peak = lambda y: abs(np.sum(w * y * np.exp(-2j * np.pi * 20 * k / n))) / w.sum()
+    assert peak(exact.compensate(x.astype(np.complex64), 1)) == pytest.approx(abs(residual_response(
+        e, f, w, 0.0, delta, n)[0, 0]), rel=1e-5)
+    assert peak(x) < 0.15  # uncompensated, one fold off: the peak is gone
+
+
+def test_fold_is_chosen_by_the_pattern_of_hypothesis_powers():
+    from hil.processing.foldbank import choose_fold
+
+    rng = np.random.default_rng(2)
+    gains = rng.uniform(0.0, 1.0, (4, 5, 9))  # 4 peaks, 5 candidates, 9 hypotheses
+    truth = np.array([0, 2, 4, 1])
+    power = 3.0 * gains[np.arange(4), truth] + 0.01 + 1e-3 * rng.standard_normal((4, 9))
+    assert np.array_equal(choose_fold(power, gains), truth)
+    gains[0, 0] = np.nan  # a candidate left out is never chosen
+    assert choose_fold(power, gains)[0] != 0

@@ -19,8 +19,10 @@ As the bank compensates only ``e``, which is the same in every sweep, it changes
 the coupling shift nor the sweep-to-sweep phase, so the aliased velocity is measured in
 any hypothesis, and the fold is chosen by the hypotheses' powers at the peak, whose
 pattern over ``h`` is known for each candidate ``v_a + n D`` (:func:`fold_gains`); the
-sidelobes a target leaves in each hypothesis are known too (:func:`residual_response`),
-so peaks they explain are dropped (:func:`explained_by_stronger`).
+sidelobes a target leaves in each hypothesis are known too (:func:`residual_response`,
+:meth:`DopplerBank.response`), so the plan subtracts each target found from every
+hypothesis and the peaks that were its sidelobes vanish
+(:class:`hil.processing.permuted.SweepDopplerRows`).
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 
 __all__ = ["scramble_offsets_s", "bank_velocities", "residual_response", "fold_gains", "choose_fold",
-           "explained_by_stronger", "fold_contrast", "DopplerBank"]
+           "fold_contrast", "DopplerBank"]
 
 
 def scramble_offsets_s(t_s: ArrayLike) -> np.ndarray:
@@ -142,47 +144,6 @@ def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
     a = np.maximum(a, 0.0)
     rss = np.sum((yc - a[..., None] * gc) ** 2, axis=-1)
     return np.argmin(np.where(np.isfinite(rss), rss, np.inf), axis=-1)  # NaN gains: a candidate left out
-
-
-def explained_by_stronger(power: ArrayLike, leak: np.ndarray, *, margin_db: float) -> np.ndarray:
-    """Keep-mask of peaks that no kept peak's known leakage explains.
-
-    Peak ``i`` explains peak ``j`` when ``power[j] < margin * leak[i, j]``. In turn, the live
-    peak that explains the most observed power among the live peaks (itself included) is
-    kept and the peaks it explains are dropped (a peak is live until kept or dropped). A
-    target's model predicts every sidelobe it makes, so it explains them all, while a
-    sidelobe's own model (a wrong velocity) explains few: so a sidelobe as strong as its
-    target (a bit-reversed order one fold off copies a target ``N/4`` bins away at nearly
-    its level) is dropped, and a peak explained only by a dropped sidelobe is kept.
-
-    Parameters
-    ----------
-    power : array_like, shape (n_peaks,)
-        Observed power at each peak's bin.
-    leak : numpy.ndarray, shape (n_peaks, n_peaks)
-        ``leak[i, j]``: the power peak ``i`` puts at peak ``j``'s bin (in the hypothesis
-        ``j`` was taken from).
-    margin_db : float
-        A peak is kept only if it exceeds every kept peak's leakage by this much.
-
-    Returns
-    -------
-    numpy.ndarray of bool
-    """
-    p = np.asarray(power, dtype=np.float64)
-    explains = p[None, :] < 10.0 ** (float(margin_db) / 10.0) * leak
-    np.fill_diagonal(explains, False)
-    alive = np.ones(p.size, dtype=bool)
-    keep = np.zeros(p.size, dtype=bool)
-    while alive.any():
-        live = np.flatnonzero(alive)
-        covered = explains[np.ix_(live, live)] | np.eye(live.size, dtype=bool)
-        score = covered @ p[live]
-        i = live[np.argmax(score)]
-        keep[i] = True
-        alive[i] = False
-        alive &= ~explains[i]
-    return keep
 
 
 def fold_contrast(offsets_s: ArrayLike, freq_hz: ArrayLike, fold_mps: float, *, folds: int = 1) -> float:

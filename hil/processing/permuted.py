@@ -286,15 +286,15 @@ class SweepDopplerRows:
         return self.detector.report(power, candidates)
 
     def _unfold_and_clean(self, found: Detections, spectra: np.ndarray):
-        # spectra: (n_hyp, n_chirps, n_fft) complex128 residual, the accepted targets subtracted in place
         """Velocity of each target among the peaks and the peaks that are its sidelobes dropped.
 
-        ``spectra`` (n_hyp, n_chirps, n_fft): one frame's bank. In turn, the live peak whose
+        ``spectra`` (n_hyp, n_chirps, n_fft), complex128: one frame's bank, the residual (the
+        accepted targets are subtracted from it in place). In turn, the live peak whose
         model explains the most power is accepted: its fold chosen from its hypothesis
         powers (:func:`~hil.processing.foldbank.choose_fold`), its complex amplitude per
         sweep taken in its best hypothesis, and its known response
-        (:func:`~hil.processing.foldbank.residual_response`) subtracted from every peak's
-        values in every hypothesis; a peak left with less than ``_CLEAN_KEEP`` of its power
+        (:meth:`~hil.processing.foldbank.DopplerBank.response`) subtracted from every
+        hypothesis; a peak left with less than ``_CLEAN_KEEP`` of its power
         was that target's sidelobe. So a weaker target under a stronger one's sidelobes is
         kept (down to ``_CLEAN_KEEP`` of the sidelobe), and a sidelobe as strong as its
         target (a bit-reversed order copies a target ``N/4`` bins away one fold off) is
