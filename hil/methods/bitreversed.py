@@ -18,7 +18,7 @@ import numpy as np
 from hil.errors import ConfigError
 from hil.methods import register_method
 from hil.processing.ml import MlRefinedPlan
-from hil.processing.permuted import SweepDopplerRows, check_max_speed
+from hil.processing.permuted import DEFAULT_MAX_SPEED_MPS, SweepDopplerRows, check_max_speed
 from hil.processing import ProcessingPlan
 from hil.processing.radix2 import bit_reverse_permutation, fft_bitreversed_input
 from hil.schedule.types import TickPlan
@@ -52,9 +52,7 @@ class BitReversed(Waveform):
         Largest radial speed the processing looks for, m/s (>= 0). Beyond the velocity
         fold ``lambda / (4 T_sweep)`` the plan runs a Doppler hypothesis bank
         (:mod:`hil.processing.foldbank`; ``2 ceil(max_speed / D - 1/2) + 1`` range FFTs per
-        sweep, ``D`` the fold). Default 0 (no bank: rates within the fold only): one target
-        is found and unfolded to +-38 m/s, but with several targets the copies the
-        bit-reversed order makes one fold off are not all removed (docs/methods.md).
+        sweep, ``D`` the fold). Default 40.
     """
 
     kind: ClassVar[str] = "bitreversed"
@@ -66,7 +64,7 @@ class BitReversed(Waveform):
     sweeps: int = 1
     settle_ticks: int = 1
     elements: tuple[int, ...] = (0,)
-    max_speed_mps: float = 0.0
+    max_speed_mps: float = DEFAULT_MAX_SPEED_MPS
 
     def __post_init__(self) -> None:
         self._float("f_start_hz", positive=True)
@@ -109,12 +107,6 @@ class BitReversedPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
     Parameters are those of :class:`~hil.processing.ProcessingPlan`; ``n_fft`` must be
     the number of steps (zero padding would need a different input order).
     """
-
-    # One detection pass with a bank: the bit-reversed order copies a target one fold off
-    # to N/2^k bins away at nearly its level, and what the subtraction leaves of those
-    # copies (its model does not follow the range walk from sweep to sweep) was read as
-    # targets in a second pass (17 of 40 one-target scenes, /tmp sweep; 0 with one pass).
-    clean_passes = 1
 
     def __init__(self, schedule, **options) -> None:
         n = int(schedule.waveform["steps"])

@@ -45,6 +45,7 @@ _CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtr
 # by 6 dB); a residual peak must exceed it.
 _MODEL_ERROR = 10.0 ** (-30.0 / 10.0)
 _RELAX_PASSES = 2  # re-estimations of every accepted target with the others subtracted
+_MAX_TARGETS = 32  # targets per frame with a bank (one detection pass on the residual each)
 
 
 def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
@@ -124,8 +125,6 @@ class SweepDopplerRows:
     frames ``x`` (n_frames, n_samples) into ``out`` (n_frames, n_chirps, n_fft)).
     """
 
-    #: Detection passes with a bank: the first on the frame, the others on the residual.
-    clean_passes: int = 2
 
     def _setup_sweep_doppler(self, schedule: Schedule) -> None:
         rp = self.range_plan
@@ -236,39 +235,99 @@ class SweepDopplerRows:
         return out
 
     def _clean_passes(self, found: Detections, k: int):
-        """Frame ``k``'s targets: :meth:`_unfold_and_clean` of its detections, then detection
-        again on the residual (the accepted targets and all their sidelobes subtracted, so a
-        weaker target under their spread floor is found), ``clean_passes`` times in all. A
-        residual peak must keep ``_CLEAN_KEEP`` of the power its bin had (else it is what
-        is left of a subtracted target, the model's error: its peak is not moved sweep by
-        sweep with the range walk, ~0.07 bin over 2 ms at 20 m/s), and of what the models put there."""
+        """Frame ``k``'s targets, one at a time (CLEAN): :meth:`_accept` the detection whose model
+        explains the most power and subtract it, with all its sidelobes, from every
+        hypothesis; detect again on the residual; until nothing is detected (at most
+        ``_MAX_TARGETS``). Then each target is re-estimated with the others subtracted
+        (RELAX) and dropped if less than ``_CLEAN_KEEP`` of its power remains (it was the
+        others' sidelobe). A residual peak must keep ``_CLEAN_KEEP`` of the power its bin had
+        and of what the subtracted models put there, exceed the models' error floor
+        (``_MODEL_ERROR`` of each target) and lie outside the accepted targets' main lobes
+        (the CFAR guard): else it is what subtraction left of a target."""
         residual = self._bank_spectra[:, k].astype(np.complex128)
         before = self._bank_power[:, k]
-        self._subtracted = np.zeros_like(before)  # power of the accepted targets' models, per hypothesis and bin
-        self._model_floor = 0.0  # what the models' error may leave anywhere
-        parts, velocities = [], []
         rp = self.range_plan
         guard = int(np.min(np.abs(self.detector.cfar.offsets))) - 1  # guard cells, padded bins
-        for n in range(self.clean_passes):
-            if n:
+        if self.detector.sidelobe_margin_db is None:  # no screening asked for: every peak, unfolded
+            x = residual[:, :, found.bin]
+            return found, self._fold(np.mean(np.abs(x) ** 2, axis=1).T, x, found.delta)
+        subtracted = np.zeros_like(before)  # the accepted targets' models' power, per hypothesis and bin
+        model_floor = 0.0
+        rows, items = [], []
+        for _ in range(_MAX_TARGETS):
+            if rows:
                 power = self.detector.integrate(residual)
-                floor = np.maximum(_CLEAN_KEEP * np.maximum(before, self._subtracted), self._model_floor)
+                floor = np.maximum(_CLEAN_KEEP * np.maximum(before, subtracted), model_floor)
                 found = self._bank_detect(power, floor)
-                # a peak within an accepted target's main lobe (the CFAR guard) is what the
-                # subtraction left of it, not a target the range resolution could separate
-                taken = np.concatenate([f.bin for f in parts])
+                taken = np.array([r[0].bin[0] for r in rows])
                 near = np.abs((found.bin[:, None] - taken[None, :] + rp.n_fft // 2) % rp.n_fft - rp.n_fft // 2)
                 found = Detections(*(f[np.all(near > guard, axis=1)] for f in found))
             if found.bin.size == 0:
                 break
-            kept, velocity = self._unfold_and_clean(found, residual)
-            parts.append(kept)
-            velocities.append(velocity)
-        if not parts:
-            return found, np.zeros(0)
-        merged = Detections(*(np.concatenate(f) for f in zip(*parts)))
+            row, velocity, item = self._accept(found, residual)
+            rows.append((row, velocity))
+            items.append(item)
+            b, h, unit, a, _ = item
+            subtracted += np.mean(np.abs(unit * a[None, :, None]) ** 2, axis=1)
+            model_floor += _MODEL_ERROR * float(np.mean(np.abs(a) ** 2))
+        keep = np.ones(len(rows), dtype=bool)
+        for _ in range(_RELAX_PASSES if len(rows) > 1 else 0):
+            for n, item in enumerate(items):
+                b, h, unit, a, start = item
+                if not keep[n]:
+                    continue
+                residual += unit * a[None, :, None]
+                if np.mean(np.abs(residual[h, :, b]) ** 2) < _CLEAN_KEEP * start:
+                    keep[n] = False
+                    continue
+                item[3] = self._subtract(residual, unit, h, b)
+        rows = [r for r, kept in zip(rows, keep) if kept]
+        if not rows:
+            return Detections(*(f[:0] for f in found)), np.zeros(0)
+        merged = Detections(*(np.concatenate(f) for f in zip(*(r[0] for r in rows))))
+        velocity = np.array([r[1] for r in rows])
         order = np.argsort(merged.range_m, kind="stable")
-        return Detections(*(f[order] for f in merged)), np.concatenate(velocities)[order]
+        return Detections(*(f[order] for f in merged)), velocity[order]
+
+    def _accept(self, found: Detections, spectra: np.ndarray):
+        """The detection whose model explains the most observed power, unfolded, and subtracted.
+
+        ``spectra`` (n_hyp, n_chirps, n_fft), complex128: the frame's bank, the residual
+        (the target is subtracted from it in place). Each peak's fold is chosen from its
+        hypothesis powers (:meth:`_fold`); peak ``i`` explains peak ``j`` when its predicted
+        leakage (:meth:`~hil.processing.foldbank.DopplerBank.response`, in ``j``'s best
+        hypothesis) is within the sidelobe margin of ``j``'s power. A target's model predicts
+        every sidelobe it makes, a sidelobe's own model (a wrong rate) few, so a sidelobe as
+        strong as its target (a bit-reversed order copies a target ``N/2^m`` bins away one
+        fold off at nearly its level) is not taken for one. The target's complex amplitude
+        per sweep is its value in its best hypothesis over its gain there, its response
+        follows each sweep's range walk. Returns the target's detection row, its velocity and
+        ``[bin, hypothesis, unit response (n_hyp, n_chirps, n_fft), amplitude per sweep,
+        power]`` for the RELAX step.
+        """
+        rp, bank = self.range_plan, self.bank
+        n = found.bin.size
+        factor = 10.0 ** (self.detector.sidelobe_margin_db / 10.0)
+        x = spectra[:, :, found.bin]  # (hyp, chirps, peaks)
+        p = np.mean(np.abs(x) ** 2, axis=1).T  # (peaks, hyp)
+        v = self._fold(p, x, found.delta)
+        response = bank.response(v, found.delta, rp.window, rp.n_fft)  # (peaks, hyp, n_fft)
+        hyp = np.argmax(p, axis=1)
+        observed = p[np.arange(n), hyp]
+        # Fully compensated power; the own gain floored at the fold edge's (a real target's best
+        # hypothesis is within half a fold), so a sidelobe's misfit cannot claim a huge parent.
+        amplitude = observed / np.maximum(np.abs(response[np.arange(n), hyp, 0]) ** 2, self._gain_floor)
+        gap = (found.bin[None, :] - found.bin[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
+        leak = amplitude[:, None] * np.abs(response[np.arange(n)[:, None], hyp[None, :], gap]) ** 2
+        explains = observed[None, :] < factor * leak
+        np.fill_diagonal(explains, True)
+        i = int(np.argmax(explains @ observed))
+        sweep_delta = found.delta[i] + v[i] * self._walk_bins  # (chirps,)
+        unit = np.roll(bank.response(v[i], sweep_delta, rp.window, rp.n_fft), found.bin[i],
+                       axis=-1).transpose(1, 0, 2)  # (hyp, chirps, n_fft)
+        a = self._subtract(spectra, unit, hyp[i], found.bin[i])
+        row = Detections(*(f[i:i + 1] for f in found))
+        return row, float(v[i]), [int(found.bin[i]), int(hyp[i]), unit, a, float(observed[i])]
 
     def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
         """Local maxima of the largest hypothesis power per bin above that hypothesis' own CFAR
@@ -284,83 +343,6 @@ class SweepDopplerRows:
                 threshold = np.maximum(threshold, floor[best, candidates] * (1.0 + 1e-9))
             candidates = candidates[power[candidates] > threshold]
         return self.detector.report(power, candidates)
-
-    def _unfold_and_clean(self, found: Detections, spectra: np.ndarray):
-        """Velocity of each target among the peaks and the peaks that are its sidelobes dropped.
-
-        ``spectra`` (n_hyp, n_chirps, n_fft), complex128: one frame's bank, the residual (the
-        accepted targets are subtracted from it in place). In turn, the live peak whose
-        model explains the most power is accepted: its fold chosen from its hypothesis
-        powers (:func:`~hil.processing.foldbank.choose_fold`), its complex amplitude per
-        sweep taken in its best hypothesis, and its known response
-        (:meth:`~hil.processing.foldbank.DopplerBank.response`) subtracted from every
-        hypothesis; a peak left with less than ``_CLEAN_KEEP`` of its power
-        was that target's sidelobe. So a weaker target under a stronger one's sidelobes is
-        kept (down to ``_CLEAN_KEEP`` of the sidelobe), and a sidelobe as strong as its
-        target (a bit-reversed order copies a target ``N/4`` bins away one fold off) is
-        not taken for one: the target's model explains it, not the reverse.
-        """
-        rp, bank = self.range_plan, self.bank
-        n = found.bin.size
-        if n == 0:
-            return found, np.zeros(0)
-        x = spectra[:, :, found.bin]  # (hyp, chirps, peaks): the peaks' residual values
-        start = np.mean(np.abs(x) ** 2, axis=1).max(axis=0)
-        alive = np.ones(n, dtype=bool)
-        keep = np.zeros(n, dtype=bool)
-        velocity = np.zeros(n)
-        margin = self.detector.sidelobe_margin_db
-        factor = 10.0 ** ((6.0 if margin is None else margin) / 10.0)
-        gap = (found.bin[None, :] - found.bin[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
-        accepted = []  # [peak, best hypothesis, unit response (hyp, chirps, n_fft), amplitude per sweep]
-        while alive.any():
-            live = np.flatnonzero(alive)
-            p = np.mean(np.abs(x[:, :, live]) ** 2, axis=1).T  # (live, hyp)
-            v = self._fold(p, x[:, :, live], found.delta[live])
-            response = bank.response(v, found.delta[live], rp.window, rp.n_fft)  # (live, hyp, n_fft)
-            hyp = np.argmax(p, axis=1)
-            observed = p[np.arange(live.size), hyp]
-            own = response[np.arange(live.size), hyp, 0]
-            scale = np.abs(own) ** 2
-            amplitude = observed / np.maximum(scale, self._gain_floor)
-            g = gap[np.ix_(live, live)]
-            leak = amplitude[:, None] * np.abs(response[np.arange(live.size)[:, None], hyp[None, :], g]) ** 2
-            explains = observed[None, :] < factor * leak
-            np.fill_diagonal(explains, True)
-            i = int(np.argmax(explains @ observed))
-            target = live[i]
-            keep[target], alive[target], velocity[target] = True, False, v[i]
-            if margin is None:  # no screening asked for: every peak is kept
-                keep[:], velocity[live] = True, v
-                break
-            # Subtract the target: per sweep c its response at its own offset there (the range
-            # walk), scaled by its value in its best hypothesis over its gain there.
-            sweep_delta = found.delta[target] + v[i] * self._walk_bins  # (chirps,)
-            full = bank.response(v[i], sweep_delta, rp.window, rp.n_fft)  # (chirps, hyp, n_fft)
-            unit = np.roll(full, found.bin[target], axis=-1).transpose(1, 0, 2)  # (hyp, chirps, n_fft)
-            accepted.append([target, hyp[i], unit, self._subtract(spectra, unit, hyp[i], found.bin[target])])
-            x = spectra[:, :, found.bin]
-            left = np.mean(np.abs(x) ** 2, axis=1).max(axis=0)
-            alive &= left >= _CLEAN_KEEP * start
-        # RELAX: each target's amplitudes again with the others subtracted (a target's first
-        # estimate carries the others' sidelobes at its bin); one left with less than
-        # _CLEAN_KEEP of its power was the others' sidelobe, not a target.
-        for _ in range(_RELAX_PASSES):
-            for item in accepted:
-                target, h, unit, a = item
-                if not keep[target]:
-                    continue
-                spectra += unit * a[None, :, None]
-                if np.mean(np.abs(spectra[h, :, found.bin[target]]) ** 2) < _CLEAN_KEEP * start[target]:
-                    keep[target] = False
-                    continue
-                item[3] = self._subtract(spectra, unit, h, found.bin[target])
-        for target, _, unit, a in accepted:
-            if keep[target]:
-                model = unit * a[None, :, None]
-                self._subtracted += np.mean(np.abs(model) ** 2, axis=1)
-                self._model_floor += _MODEL_ERROR * float(np.mean(np.abs(a) ** 2))
-        return Detections(*(f[keep] for f in found)), velocity[keep]
 
     @staticmethod
     def _subtract(spectra: np.ndarray, unit: np.ndarray, h: int, b: int) -> np.ndarray:
