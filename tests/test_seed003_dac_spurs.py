@@ -77,7 +77,7 @@ def test_nearest_code_rounding_without_the_screen_reports_dac_ghosts(name, monke
     waveform = METHODS["stepped" if name == "stepped_seed" else name].waveform
     monkeypatch.setattr(waveform, "code_rounding", "nearest")
     cfg = _screenless(KINDS[name], 60.0)
-    if name == "pn_stepped":  # the -40..-54 dBc spurs are under the Doppler bank's floor (docs/methods.md)
+    if name in ("pn_stepped", "bitreversed"):  # the -40..-54 dBc spurs are under the Doppler bank's floor (docs/methods.md)
         cfg = dataclasses.replace(cfg, waveform=dataclasses.replace(cfg.waveform, max_speed_mps=0.0))
     with Bench.open(cfg) as bench:
         rows = bench.acquire(1).targets_last_frame

@@ -38,15 +38,14 @@ def _rows(kind, targets, seed=3, **fields):
 @pytest.mark.parametrize("kind", sorted(KINDS))
 @pytest.mark.parametrize("speed", [-20.0, -12.0, -5.0, 0.0, 5.0, 8.0, 12.0, 20.0])
 def test_one_target_at_any_speed_in_the_span_is_one_row_at_its_range_and_rate(kind, speed):
-    # bitreversed: the bank only when asked for (its default max_speed_mps is 0, docs/methods.md)
-    plan, rows, t_mid = _rows(kind, [PointTarget(30.0, speed, 0.0, 0.05)], max_speed_mps=40.0)
+    plan, rows, t_mid = _rows(kind, [PointTarget(30.0, speed, 0.0, 0.05)])
     assert plan.fold_mps == pytest.approx(7.66, abs=0.15)  # c / (2 f_c T_sweep): 256-260 us sweeps
     assert rows.size == 1, rows
     assert abs(rows["range_m"][0] - (30.0 + speed * t_mid)) < 0.02, rows
     assert abs(rows["velocity_mps"][0] - speed) < 0.05, rows
 
 
-@pytest.mark.parametrize("kind", ["pn_stepped", "band_hop"])
+@pytest.mark.parametrize("kind", sorted(KINDS))
 def test_two_targets_in_different_folds_are_both_found_through_the_bench(kind):
     scene = [{"range_m": 12.0, "velocity_mps": -15.0, "amplitude": 0.08},
              {"range_m": 41.0, "velocity_mps": 9.0, "amplitude": 0.04}]
@@ -99,7 +98,7 @@ def test_config_show_states_the_fold_the_span_searched_and_the_fold_contrast():
     assert rows["fold_contrast"].value > 0.99  # a pseudo-random order loses its peak one fold off
     hop = {q.key: q for q in derive(_config("band_hop"))}
     assert 0.001 < hop["fold_contrast"].value < 0.02  # band-restricted hops: nearly time order (0.0072)
-    flat = {q.key: q for q in derive(_config("bitreversed"))}  # max_speed_mps = 0: no bank
+    flat = {q.key: q for q in derive(_config("bitreversed", max_speed_mps=0.0))}  # no bank
     assert flat["max_speed_mps"].value == pytest.approx(flat["unambiguous_velocity_mps"].value)
 
 
