@@ -21,17 +21,17 @@ __all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
 MEASURED = '2026-12-16 on vm (2 cores, load average 4.2 at the start), 30 frames x 2 per size, x1 and x4'
 COSTS: dict[str, tuple[float, float]] = {
     'stepped': (0.001208, 3.508e-08),
-    # pn_stepped, bitreversed, band_hop re-measured 2026-12-16 after the Doppler bank (--kinds, load 5.0)
-    'pn_stepped': (0.00173, 1.777e-06),
-    'bitreversed': (0.000569, 1.842e-07),
-    'band_hop': (0.001909, 1.435e-06),
+    # pn_stepped, bitreversed, band_hop re-measured 2026-12-16 with the Doppler bank (bench/host_cost_model.py --kinds)
+    'pn_stepped': (0.002273, 2.193e-06),
+    'bitreversed': (0.003835, 1.474e-06),
+    'band_hop': (0.002464, 1.439e-06),
     'dual_cw': (0.001178, 1.216e-07),
     'dual_cw_random': (0.001289, 1.161e-07),
     'two_period': (0.001157, 4.988e-08),
     'fmcw_pattern': (0.0008678, 2.222e-07),
     'fmcw_sawtooth': (0.001679, 2.986e-07),
     'two_phase': (0.004092, 6.451e-08),
-    'default': (0.004092, 1.777e-06),
+    'default': (0.004092, 2.193e-06),
 }
 # END MEASURED
 

@@ -190,10 +190,15 @@ class SweepDopplerRows:
             if h == bank.zero:
                 np.copyto(spectra[h], out)
             else:
-                self._fft_into(bank.compensate(x, h, out=xc), spectra[h])
+                self._bank_fft_into(bank.compensate(x, h, out=xc), spectra[h])
         self._bank_power = self.detector.integrate(spectra)  # (n_hyp, n_frames, n_fft)
         self._bank_spectra = spectra
         return out
+
+    def _bank_fft_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Window and range FFT of the compensated hypotheses' frames (the plan's own FFT by
+        default; any FFT equal to it within rounding will do)."""
+        return self._fft_into(x, out)
 
     def _range_stage(self, iq, frame_index: int):
         """As :meth:`ProcessingPlan._range_stage`, through :meth:`_spectra` (the bank, if any)."""
