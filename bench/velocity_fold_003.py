@@ -4,8 +4,8 @@ Each scene: 1-3 point targets at 5-60 m (at least 2 m apart), uniform speeds wit
 ``+-vmax``, amplitudes 0.01-0.1 FS, noise 1e-3 FS, played through the RF world (the mock's
 VCO, exact V-f table) with the examples' timing (128 steps of 2 MHz, 8 sweeps; band_hop 16
 MHz hops at 0.5 MHz) and processed by the kind's plan. A scene is right when it gives
-exactly its targets, each within 0.05 m (at the frame's mid time) and 0.1 m/s. bitreversed
-runs with ``max_speed_mps = 40`` (its bank is opt-in). Prints one line per case and, last,
+exactly its targets, each within 0.05 m (at the frame's mid time) and 0.1 m/s (every kind
+with ``max_speed_mps = 40``, the default). Prints one line per case and, last,
 a JSON object with the counts (docs/methods.md, "Beyond the velocity fold").
 
 Usage: ``python bench/velocity_fold_003.py [--scenes 30] [--seed 100]``

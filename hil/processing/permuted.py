@@ -6,8 +6,8 @@ bit-reversed plan, adds what a moving target needs when the steps are not sent i
 order: with several sweeps per element, velocity from the sweep-to-sweep phase; and,
 when the waveform's ``max_speed_mps`` reaches beyond the velocity fold ``lambda / (4
 T_sweep)``, the Doppler hypothesis bank of :mod:`hil.processing.foldbank` (detection on
-the best-compensated hypothesis per bin, the fold chosen from the hypotheses' powers, the
-sidelobes of every hypothesis screened). Used by the ``pn_stepped``, ``band_hop`` and
+the best-compensated hypothesis per bin, the fold chosen from the hypotheses' powers, each
+target and all its sidelobes subtracted from every hypothesis, one target at a time). Used by the ``pn_stepped``, ``band_hop`` and
 ``bitreversed`` kinds (their waveform gives the pattern).
 """
 from __future__ import annotations
