@@ -1,46 +1,384 @@
 """Processing of a stepped sweep sent in a known permuted order (US 8,232,914, claim 6).
 
 :class:`PermutedSweepPlan` rearranges every sweep by the stored pattern before the range
-FFT and then processes it as a stepped sweep; with several sweeps per element it measures
-velocity from the sweep-to-sweep phase and drops the sidelobes a moving target's
-scrambled Doppler ramp makes (:mod:`hil.processing.spurs`). Used by the ``pn_stepped`` and
-``band_hop`` kinds (their waveform gives the pattern).
+FFT and then processes it as a stepped sweep. :class:`SweepDopplerRows`, shared with the
+bit-reversed plan, adds what a moving target needs when the steps are not sent in time
+order: with several sweeps per element, velocity from the sweep-to-sweep phase; and,
+when the waveform's ``max_speed_mps`` reaches beyond the velocity fold ``lambda / (4
+T_sweep)``, the Doppler hypothesis bank of :mod:`hil.processing.foldbank` (detection on
+the best-compensated hypothesis per bin, the fold chosen from the hypotheses' powers, each
+target and all its sidelobes subtracted from every hypothesis, one target at a time). Used by the ``pn_stepped``, ``band_hop`` and
+``bitreversed`` kinds (their waveform gives the pattern).
 """
 from __future__ import annotations
 
-from typing import Any
+import copy
+from typing import Any, NamedTuple
 
 import numpy as np
+import scipy.fft
 from numpy.typing import ArrayLike
 
+from hil.constants import C
 from hil.errors import ConfigError
+from hil.processing.detect import Detections, ca_cfar_alpha, os_cfar_alpha
 from hil.processing.doppler import coupling_s, element_doppler
+from hil.processing.foldbank import (DopplerBank, bank_velocities, choose_fold, fold_contrast, fold_gains,
+                                     scramble_offsets_s)
 from hil.processing.ml import MlRefinedPlan, plan_refiner
+from hil.processing.range import check_iq
 from hil.processing.rearrange import rearrangement_index
 from hil.processing.spurs import velocity_and_motion_sidelobes
-from hil.processing.targets import ProcessingPlan, make_targets
+from hil.processing.targets import ProcessingPlan, RangeProfile, make_targets
 from hil.schedule.types import Schedule
 
-__all__ = ["PermutedSweepPlan"]
+__all__ = ["PermutedSweepPlan", "SweepDopplerRows", "DEFAULT_MAX_SPEED_MPS", "sweep_fold_mps", "BankDesign",
+           "bank_design", "check_max_speed"]
+
+DEFAULT_MAX_SPEED_MPS = 40.0
+"""Default ``waveform.max_speed_mps`` of the permuted kinds (a schedule recorded without it
+is processed with one hypothesis, as it was)."""
+
+_CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtracted was their sidelobe
+# What subtracting a target's model leaves, relative to its power, anywhere in the bank: up to
+# -36 dB measured (bitreversed, one target at 19 m, -4.2 m/s, its -30 dB sidelobes mispredicted
+# by 6 dB); a residual peak must exceed it.
+_MODEL_ERROR = 10.0 ** (-30.0 / 10.0)
+_RELAX_PASSES = 2  # re-estimations of every accepted target with the others subtracted
+_MAX_TARGETS = 32  # targets per frame with a bank (one detection pass on the residual each)
+
+
+def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
+    """The velocity fold ``D``: the Doppler plan's span ``c / (2 f_c T_rep)``, or with one sweep
+    per element ``c / (2 f_c T)``, ``T`` the sweep's sample span (n samples, n - 1 intervals)."""
+    if doppler is not None:
+        return float(doppler[0].span_mps)
+    t = np.asarray(t_in_order, dtype=np.float64)
+    span = (t.max() - t.min()) * t.size / max(t.size - 1, 1)
+    return C / (2.0 * center_freq_hz * span)
+
+
+class BankDesign(NamedTuple):
+    """What a permuted kind's waveform asks of the Doppler bank (:func:`bank_design`)."""
+
+    fold_mps: float  #: sweep-to-sweep span ``c / (2 f_c T_rep)`` (the fold; unambiguous +- half of it), or None
+    hypotheses: int  #: range FFTs per sweep (1: no bank)
+    contrast: float  #: fold contrast of the pattern (:func:`~hil.processing.foldbank.fold_contrast`)
+    walk_limit_mps: float  #: speed that walks one range bin over the frame
+
+
+def bank_design(waveform, sample_rate_hz: float) -> BankDesign:
+    """The Doppler bank a ``pn_stepped`` / ``bitreversed`` / ``band_hop`` waveform gets, from its tick plan.
+
+    With fewer than two sweeps per element there is no sweep-to-sweep rate and no bank
+    (``fold_mps`` NaN, one hypothesis).
+    """
+    plan = waveform.tick_plan()
+    ticks = np.flatnonzero(plan.gate)
+    first = ticks[plan.chirp[ticks] == plan.chirp[ticks[0]]]
+    element = plan.element[first[0]]
+    f = plan.freq_hz[first]
+    order = np.argsort(f, kind="stable")  # FFT-input order: ascending frequency
+    t = first[order] / float(sample_rate_hz)
+    f = f[order]
+    starts = np.array([ticks[plan.chirp[ticks] == c][0] for c in np.unique(plan.chirp[ticks])])
+    same = starts[plan.element[starts] == element]
+    fc = float(np.mean(plan.freq_hz[ticks]))
+    bin_m = C / (2.0 * f.size * abs(float(np.median(np.diff(f)))))
+    walk = bin_m / (plan.freq_hz.size / float(sample_rate_hz))
+    if same.size < 2:
+        return BankDesign(float("nan"), 1, float("nan"), walk)
+    fold = C / (2.0 * fc * (same[1] - same[0]) / float(sample_rate_hz))
+    n = bank_velocities(float(waveform.max_speed_mps), fold).size
+    return BankDesign(float(fold), int(n), fold_contrast(scramble_offsets_s(t), f, fold), float(walk))
+
+
+def check_max_speed(waveform, sample_rate_hz: float) -> None:
+    """``waveform.max_speed_mps`` against what the bank can do (a ``ConfigError`` naming the key).
+
+    Refused: a speed that walks a target more than a range bin over the frame (the bank's
+    model keeps each sweep's peak within its bin), and a span beyond the fold for a pattern
+    whose scramble cannot tell one fold from the next (fold contrast below 1e-3).
+    """
+    d = bank_design(waveform, sample_rate_hz)
+    v = float(waveform.max_speed_mps)
+    if v >= d.walk_limit_mps:
+        raise waveform._fail("max_speed_mps", v, f"a target at this speed walks more than a range bin over the frame "
+                                                 f"(limit {d.walk_limit_mps:.4g} m/s = bin / frame duration): shorten "
+                                                 "the frame or lower max_speed_mps")
+    if d.hypotheses > 1 and d.contrast < 1e-3:
+        raise waveform._fail("max_speed_mps", v, f"exceeds the velocity fold +-{d.fold_mps / 2:.4g} m/s, and the step "
+                                                 f"order's fold contrast {d.contrast:.2g} < 1e-3 cannot tell one fold "
+                                                 f"from the next: give max_speed_mps <= {d.fold_mps / 2:.4g}")
 
 
 class SweepDopplerRows:
-    """Mixin of a plan whose sweeps repeat per element: ``detected_rows`` gives each
-    frame's detections ``velocity_mps`` from the sweep-to-sweep phase (NaN with one sweep
-    per element), drops motion sidelobes and corrects range for range-Doppler coupling.
-    Needs ``range_plan``, ``doppler``, ``_t_in_order`` and ``coupling_s``."""
+    """Mixin of a plan whose sweeps are permuted and may repeat per element.
+
+    ``detected_rows`` gives each frame's detections ``velocity_mps`` from the sweep-to-sweep
+    phase (NaN with one sweep per element), drops a moving target's sidelobes and corrects
+    range for range-Doppler coupling. With a Doppler bank (``max_speed_mps`` beyond the
+    fold) the spectra are the best-compensated hypothesis per bin, the detection's CFAR is
+    each cell's hypothesis' own (false-alarm probability ``pfa / n_hyp`` each, so at most
+    ``pfa`` per cell over the bank), and the velocity is unfolded. The plan calls
+    :meth:`_setup_sweep_doppler` and provides ``_fft_into(x, out)`` (window and FFT of
+    frames ``x`` (n_frames, n_samples) into ``out`` (n_frames, n_chirps, n_fft)).
+    """
+
+
+    def _setup_sweep_doppler(self, schedule: Schedule) -> None:
+        rp = self.range_plan
+        self._t_in_order = schedule.t_s[rp.index_map[0]]
+        self.doppler = element_doppler(rp, schedule.t_s[rp.index_map[:, 0]])
+        # Range-Doppler coupling: the part of the Doppler phase 2 pi f_D t_k that is linear in
+        # the step index k shifts the peak by v f_c (dt/dk) / df (stepped: v f_c T / B; a
+        # pseudo-random order: ~0); removed once v is measured.
+        self.coupling_s = coupling_s(self._t_in_order, rp.center_freq_hz, rp.step_hz)
+        # ML refinement: with a velocity, over each element's sweeps coherently (the phase
+        # from sweep to sweep is what measures it); without, sweep by sweep.
+        self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
+                               with_rate=self.doppler is not None)
+        self.fold_mps = sweep_fold_mps(self._t_in_order, rp.center_freq_hz, self.doppler)
+        self.max_speed_mps = float(schedule.waveform.get("max_speed_mps", 0.0))
+        velocities = bank_velocities(self.max_speed_mps, self.fold_mps)
+        self.bank = None
+        self._bank_power = None
+        # One sweep per element: no bank (its model needs each target's rate, which only the
+        # sweep-to-sweep phase measures; a grid guess left split peaks in the residual).
+        if velocities.size > 1 and self.doppler is not None:
+            self.bank = DopplerBank(schedule.freq_hz[rp.index_map], schedule.t_s[rp.index_map], rp.index_map,
+                                    schedule.n_samples, velocities)
+            cfar = copy.copy(self.detector.cfar)
+            cfar.pfa = self.detector.cfar.pfa / velocities.size
+            n_train = int(cfar.offsets.size)
+            cfar.alpha = (ca_cfar_alpha(cfar.pfa, n_train, rp.n_chirps) if cfar.rank is None
+                          else os_cfar_alpha(cfar.pfa, n_train, int(cfar.rank), rp.n_chirps))
+            self._bank_cfar = cfar
+            # The fold's candidates: aliased + m D, |m| <= _fold_m, kept within the bank's cover.
+            self._fold_reach = velocities[-1] + 0.5 * self.fold_mps
+            self._fold_m = int(np.ceil(self._fold_reach / self.fold_mps))
+            self._fold_phi = (4.0 * np.pi / C) * self.bank.freq_hz * self.bank.offsets_s  # phase per m/s
+            q = np.arange(-(self._fold_m + velocities.size // 2), self._fold_m + velocities.size // 2 + 1)
+            self._fold_table = np.exp(1j * q[:, None] * self.fold_mps * self._fold_phi[None, :])
+            self._fold_window = rp.window / rp.window.sum()
+            # Range walk: sweep c's peak sits v * walk[c] bins from the frame's (2 df n_fft (t_c - t) / c).
+            t_sweep = schedule.t_s[rp.index_map].mean(axis=1)
+            self._walk_bins = 2.0 * rp.step_hz * rp.n_fft * (t_sweep - t_sweep.mean()) / C
+            edge = np.array([[-0.5, 0.5]]) * self.fold_mps
+            self._gain_floor = float(fold_gains(self.bank.offsets_s, self.bank.freq_hz, rp.window, edge,
+                                                np.array([0.5]), rp.n_fft).min())
+            self._bank_x = np.zeros((0, schedule.n_samples), dtype=np.complex64)
+            self._bank_spectrum = np.zeros((velocities.size, 0, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+
+    # -- range stage ------------------------------------------------------------------
+
+    def _spectra(self, x: np.ndarray) -> np.ndarray:
+        """Range spectra of frames ``x`` as received, into the plan's batch buffer; with a bank,
+        every hypothesis' spectra and integrated power kept (``_bank_spectra``, ``_bank_power``)."""
+        rp, n_frames = self.range_plan, x.shape[0]
+        if self._batch_spectrum.shape[0] < n_frames:
+            self._batch_spectrum = np.zeros((n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+        out = self._fft_into(x, self._batch_spectrum[:n_frames])
+        bank = self.bank
+        if bank is None:
+            return out
+        if self._bank_x.shape[0] < n_frames:
+            self._bank_x = np.zeros((n_frames, x.shape[1]), dtype=np.complex64)
+            self._bank_spectrum = np.zeros((bank.n_hyp, n_frames, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+        xc, spectra = self._bank_x[:n_frames], self._bank_spectrum[:, :n_frames]
+        for h in range(bank.n_hyp):
+            if h == bank.zero:
+                np.copyto(spectra[h], out)
+            else:
+                self._bank_fft_into(bank.compensate(x, h, out=xc), spectra[h])
+        self._bank_power = self.detector.integrate(spectra)  # (n_hyp, n_frames, n_fft)
+        self._bank_spectra = spectra
+        return out
+
+    def _bank_fft_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Window and range FFT of the compensated hypotheses' frames (the plan's own FFT by
+        default; any FFT equal to it within rounding will do)."""
+        return self._fft_into(x, out)
+
+    def _range_stage(self, iq, frame_index: int):
+        """As :meth:`ProcessingPlan._range_stage`, through :meth:`_spectra` (the bank, if any)."""
+        x = np.asarray(iq)
+        check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
+        spectrum = self._spectra(x[None])[0]
+        power = self.detector.integrate(spectrum)
+        found = self._peaks(power, 0)
+        self.last_profile = RangeProfile(int(frame_index), self.range_plan.range_m, spectrum, power,
+                                         self.detector.cfar.threshold)
+        return spectrum, power, found
+
+    def _peaks(self, power: np.ndarray, k: int) -> Detections:
+        """Detections of frame ``k`` of the last :meth:`_spectra`: with a bank, local maxima of
+        the largest hypothesis power per bin above that hypothesis' own CFAR threshold
+        (``power``, the frame as received, is then not used)."""
+        if self.bank is None:
+            return self.detector.peaks(power)
+        return self._bank_detect(self._bank_power[:, k])
+
+    # -- rows -------------------------------------------------------------------------
 
     def detected_rows(self, spectra: np.ndarray, power: np.ndarray, found: list,
                       first_index: int) -> list[np.ndarray]:
-        """Each frame's detections with ``velocity_mps`` from the sweep-to-sweep phase (NaN
-        with one sweep per element), motion sidelobes dropped, range coupling-corrected."""
+        """Each frame's detections with ``velocity_mps`` from the sweep-to-sweep phase (NaN with
+        one sweep per element; unfolded with a bank), a moving target's sidelobes dropped,
+        range coupling-corrected."""
         rp, out = self.range_plan, []
         for k, detections in enumerate(found):
-            detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp, self.doppler,
-                                                                 self._t_in_order)
+            if self.bank is None:
+                detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp,
+                                                                     self.doppler, self._t_in_order)
+            else:
+                detections, velocity = self._clean_passes(detections, k)
+                if self.doppler is None:
+                    velocity = np.full(velocity.size, np.nan)  # one sweep: the bank's guess is not a measurement
             range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
             out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
         return out
+
+    def _clean_passes(self, found: Detections, k: int):
+        """Frame ``k``'s targets, one at a time (CLEAN): :meth:`_accept` the detection whose model
+        explains the most power and subtract it, with all its sidelobes, from every
+        hypothesis; detect again on the residual; until nothing is detected (at most
+        ``_MAX_TARGETS``). Then each target is re-estimated with the others subtracted
+        (RELAX) and dropped if less than ``_CLEAN_KEEP`` of its power remains (it was the
+        others' sidelobe). A residual peak must keep ``_CLEAN_KEEP`` of the power its bin had
+        and of what the subtracted models put there, exceed the models' error floor
+        (``_MODEL_ERROR`` of each target) and lie outside the accepted targets' main lobes
+        (the CFAR guard): else it is what subtraction left of a target."""
+        residual = self._bank_spectra[:, k].astype(np.complex128)
+        before = self._bank_power[:, k]
+        rp = self.range_plan
+        guard = int(np.min(np.abs(self.detector.cfar.offsets))) - 1  # guard cells, padded bins
+        if self.detector.sidelobe_margin_db is None:  # no screening asked for: every peak, unfolded
+            x = residual[:, :, found.bin]
+            return found, self._fold(np.mean(np.abs(x) ** 2, axis=1).T, x, found.delta)
+        subtracted = np.zeros_like(before)  # the accepted targets' models' power, per hypothesis and bin
+        model_floor = 0.0
+        rows, items = [], []
+        for _ in range(_MAX_TARGETS):
+            if rows:
+                power = self.detector.integrate(residual)
+                floor = np.maximum(_CLEAN_KEEP * np.maximum(before, subtracted), model_floor)
+                found = self._bank_detect(power, floor)
+                taken = np.array([r[0].bin[0] for r in rows])
+                near = np.abs((found.bin[:, None] - taken[None, :] + rp.n_fft // 2) % rp.n_fft - rp.n_fft // 2)
+                found = Detections(*(f[np.all(near > guard, axis=1)] for f in found))
+            if found.bin.size == 0:
+                break
+            row, velocity, item = self._accept(found, residual)
+            rows.append((row, velocity))
+            items.append(item)
+            b, h, unit, a, _ = item
+            subtracted += np.mean(np.abs(unit * a[None, :, None]) ** 2, axis=1)
+            model_floor += _MODEL_ERROR * float(np.mean(np.abs(a) ** 2))
+        keep = np.ones(len(rows), dtype=bool)
+        for _ in range(_RELAX_PASSES if len(rows) > 1 else 0):
+            for n, item in enumerate(items):
+                b, h, unit, a, start = item
+                if not keep[n]:
+                    continue
+                residual += unit * a[None, :, None]
+                if np.mean(np.abs(residual[h, :, b]) ** 2) < _CLEAN_KEEP * start:
+                    keep[n] = False
+                    continue
+                item[3] = self._subtract(residual, unit, h, b)
+        rows = [r for r, kept in zip(rows, keep) if kept]
+        if not rows:
+            return Detections(*(f[:0] for f in found)), np.zeros(0)
+        merged = Detections(*(np.concatenate(f) for f in zip(*(r[0] for r in rows))))
+        velocity = np.array([r[1] for r in rows])
+        order = np.argsort(merged.range_m, kind="stable")
+        return Detections(*(f[order] for f in merged)), velocity[order]
+
+    def _accept(self, found: Detections, spectra: np.ndarray):
+        """The detection whose model explains the most observed power, unfolded, and subtracted.
+
+        ``spectra`` (n_hyp, n_chirps, n_fft), complex128: the frame's bank, the residual
+        (the target is subtracted from it in place). Each peak's fold is chosen from its
+        hypothesis powers (:meth:`_fold`); peak ``i`` explains peak ``j`` when its predicted
+        leakage (:meth:`~hil.processing.foldbank.DopplerBank.response`, in ``j``'s best
+        hypothesis) is within the sidelobe margin of ``j``'s power. A target's model predicts
+        every sidelobe it makes, a sidelobe's own model (a wrong rate) few, so a sidelobe as
+        strong as its target (a bit-reversed order copies a target ``N/2^m`` bins away one
+        fold off at nearly its level) is not taken for one. The target's complex amplitude
+        per sweep is its value in its best hypothesis over its gain there, its response
+        follows each sweep's range walk. Returns the target's detection row, its velocity and
+        ``[bin, hypothesis, unit response (n_hyp, n_chirps, n_fft), amplitude per sweep,
+        power]`` for the RELAX step.
+        """
+        rp, bank = self.range_plan, self.bank
+        n = found.bin.size
+        factor = 10.0 ** (self.detector.sidelobe_margin_db / 10.0)
+        x = spectra[:, :, found.bin]  # (hyp, chirps, peaks)
+        p = np.mean(np.abs(x) ** 2, axis=1).T  # (peaks, hyp)
+        v = self._fold(p, x, found.delta)
+        response = bank.response(v, found.delta, rp.window, rp.n_fft)  # (peaks, hyp, n_fft)
+        hyp = np.argmax(p, axis=1)
+        observed = p[np.arange(n), hyp]
+        # Fully compensated power; the own gain floored at the fold edge's (a real target's best
+        # hypothesis is within half a fold), so a sidelobe's misfit cannot claim a huge parent.
+        amplitude = observed / np.maximum(np.abs(response[np.arange(n), hyp, 0]) ** 2, self._gain_floor)
+        gap = (found.bin[None, :] - found.bin[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
+        leak = amplitude[:, None] * np.abs(response[np.arange(n)[:, None], hyp[None, :], gap]) ** 2
+        explains = observed[None, :] < factor * leak
+        np.fill_diagonal(explains, True)
+        i = int(np.argmax(explains @ observed))
+        sweep_delta = found.delta[i] + v[i] * self._walk_bins  # (chirps,)
+        unit = np.roll(bank.response(v[i], sweep_delta, rp.window, rp.n_fft), found.bin[i],
+                       axis=-1).transpose(1, 0, 2)  # (hyp, chirps, n_fft)
+        a = self._subtract(spectra, unit, hyp[i], found.bin[i])
+        row = Detections(*(f[i:i + 1] for f in found))
+        return row, float(v[i]), [int(found.bin[i]), int(hyp[i]), unit, a, float(observed[i])]
+
+    def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
+        """Local maxima of the largest hypothesis power per bin above that hypothesis' own CFAR
+        threshold (and above ``floor``, per hypothesis and bin, where given)."""
+        power = hyp_power.max(axis=0)
+        ring = np.concatenate((power[-1:], power, power[:1]))
+        centre = ring[1:-1]
+        candidates = np.flatnonzero((centre > ring[:-2]) & (centre >= ring[2:]))
+        if candidates.size:
+            best = np.argmax(hyp_power[:, candidates], axis=0)
+            threshold = self._bank_cfar.threshold_at(hyp_power, candidates)[best, np.arange(candidates.size)]
+            if floor is not None:
+                threshold = np.maximum(threshold, floor[best, candidates] * (1.0 + 1e-9))
+            candidates = candidates[power[candidates] > threshold]
+        return self.detector.report(power, candidates)
+
+    @staticmethod
+    def _subtract(spectra: np.ndarray, unit: np.ndarray, h: int, b: int) -> np.ndarray:
+        """Subtract ``unit * a`` from ``spectra`` (in place), ``a`` per sweep the value at bin ``b``
+        of hypothesis ``h`` over the unit response's there; returns ``a``."""
+        own = unit[h, :, b]
+        a = spectra[h, :, b] / np.where(np.abs(own) > 0, own, 1.0)
+        spectra -= unit * a[None, :, None]
+        return a
+
+    def _fold(self, p: np.ndarray, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Velocity of peaks with hypothesis powers ``p`` (peaks, hyp) and values ``x`` (hyp,
+        chirps, peaks): the aliased sweep-to-sweep rate at the fold whose predicted hypothesis
+        powers (:func:`~hil.processing.foldbank.fold_gains`) fit ``p`` best."""
+        rp, bank = self.range_plan, self.bank
+        n = p.shape[0]
+        plan, rows = self.doppler
+        best = np.argmax(p, axis=1)
+        aliased = plan.velocity(x[best, :, np.arange(n)][:, rows])  # (peaks,)
+        m, j = self._fold_m, (bank.n_hyp - 1) // 2
+        candidates = aliased[:, None] + self.fold_mps * np.arange(-m, m + 1)[None, :]
+        # Residual of candidate m' in hypothesis j' is aliased + (m' - j') D: its gain is one of
+        # 2 (m + j) + 1 (a table of exp(j q D phi) times each peak's own factor).
+        k = np.arange(rp.samples_per_chirp)
+        own = self._fold_window * np.exp(1j * (aliased[:, None] * self._fold_phi[None, :]
+                                               + (2.0 * np.pi / rp.n_fft) * delta[:, None] * k[None, :]))
+        table = np.abs(self._fold_table @ own.T).T ** 2  # (peaks, q)
+        q = (np.arange(-m, m + 1)[:, None] - np.arange(-j, j + 1)[None, :]) + m + j  # (candidates, hyp)
+        gains = table[:, q]  # (peaks, candidates, hyp)
+        gains = np.where((np.abs(candidates) <= self._fold_reach)[:, :, None], gains, np.nan)
+        return candidates[np.arange(n), choose_fold(p, gains)]
 
 
 class PermutedSweepPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
@@ -75,15 +413,12 @@ class PermutedSweepPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):
             raise ConfigError(f"{kind}: the recorded frequencies do not follow the waveform's pattern; "
                               "cannot rearrange")
         self.pattern = pattern
-        self._t_in_order = schedule.t_s[rp.index_map[0]]
-        self.doppler = element_doppler(rp, schedule.t_s[rp.index_map[:, 0]])
-        # Range-Doppler coupling: the part of the Doppler phase 2 pi f_D t_k that is linear in
-        # the step index k shifts the peak by v f_c (dt/dk) / df (stepped: v f_c T / B; a
-        # pseudo-random order: ~0); removed once v is measured.
-        self.coupling_s = coupling_s(self._t_in_order, rp.center_freq_hz, rp.step_hz)
-        # ML refinement: with a velocity, over each element's sweeps coherently (the phase
-        # from sweep to sweep is what measures it); without, sweep by sweep.
-        self.ml = plan_refiner(schedule, rp, coherent="chirp" if self.doppler is None else "element",
-                               with_rate=self.doppler is not None)
+        self._setup_sweep_doppler(schedule)
 
-
+    def _fft_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Rearranged, windowed range FFT of frames ``x`` (n_frames, n_samples) in ``out``."""
+        self.range_plan.window_into(x, out)
+        result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
+        if not np.may_share_memory(result, out):
+            np.copyto(out, result)
+        return out
