@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.config import load_config
+from hil.constants import C
 from hil.methods import processing_plan
 from hil.schedule import compile_schedule
 from hil.vf_table import VfTable
@@ -45,6 +46,37 @@ def scene(rng: np.random.Generator, gap: tuple[float, float]) -> list[tuple[floa
     v = rng.uniform(-35.0, 95.0, 2) * KMH
     amp = rng.uniform(0.05, 0.1, 2)
     return [(r0, v[0], az[0], amp[0]), (r1, v[1], az[1], amp[1])]
+
+
+def separations(targets, w) -> dict[str, float]:
+    """The pair's distances in the three measured coordinates, each over its Rayleigh cell.
+
+    - ``up``, ``down``: beat distances on the up and the (reversed) down ramps, in units
+      of the Hann window's Rayleigh resolution, 2 FFT bins of the unpadded ramp
+      (``2 c / (2 B)`` = 1.0 m of range): the beats are ``r + k v`` and ``r - k v``
+      (``k = f_c N t_tick / B``, the Doppler shift's range equivalent, 0.065 m per m/s), so
+      a difference in velocity separates them as a difference in range does;
+    - ``angle``: distance of the apparent sines of phase 1,
+      ``sin(theta) - 2 V T1 / d`` folded into one period ``lambda / d``, in units of the
+      array's Rayleigh beamwidth ``lambda / (M d)`` in sine (0.137 here; the two phases'
+      distances differ by ``2 dV dt / d``, a few per cent of it).
+    """
+    (r0, v0, a0, _), (r1, v1, a1, _) = targets
+    f_c = w.f_start_hz + 0.5 * w.bandwidth_hz
+    k = f_c * w.samples_per_ramp * 1e-6 / w.bandwidth_hz
+    cell_m = 2.0 * C / (2.0 * w.bandwidth_hz)
+    lam, d = w.wavelength_m, w.element_spacing_m
+    period = lam / d
+    du = (np.sin(np.radians(a0)) - np.sin(np.radians(a1))) - 2.0 * (v0 - v1) * w.interval_ticks * 1e-6 / d
+    du = abs((du + 0.5 * period) % period - 0.5 * period)
+    beam = lam / (len(w.active_elements) * d)
+    return {"up": abs((r0 - r1) + k * (v0 - v1)) / cell_m, "down": abs((r0 - r1) - k * (v0 - v1)) / cell_m,
+            "angle": du / beam}
+
+
+def resolvable(sep: dict[str, float]) -> bool:
+    """More than one Rayleigh cell apart in the up beat, the down beat or the apparent angle."""
+    return max(sep.values()) > 1.0
 
 
 def evaluate(rows: np.ndarray, targets, t_mid: float):

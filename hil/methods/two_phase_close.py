@@ -24,6 +24,7 @@ merged beat counted once more) and are dropped.
 from __future__ import annotations
 
 import logging
+import weakref
 from typing import Any, Callable
 
 import numpy as np
@@ -46,10 +47,48 @@ COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, s
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
 _SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
 _MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
+SHAPE_EXCESS = 0.08  # a peak whose profile departs from one tone's by this (of its power) may hold two
+_SHAPE_BINS = 3  # half-width of the shape test, unpadded bins
+_KERNEL_STEP = 1.0 / 64  # resolution of the tabulated |K|^2, padded bins
+_KERNEL_TABLES: "weakref.WeakKeyDictionary[Any, tuple[np.ndarray, np.ndarray]]" = weakref.WeakKeyDictionary()
 
 
 def _debug(*args: Any) -> None:
     log.debug("two_phase close targets: %s", " ".join(map(str, args)))
+
+
+def _kernel_power(plan: Any, nu: np.ndarray) -> np.ndarray:
+    """``K(nu)^2`` of the plan's window (interpolated from a table built once per plan)."""
+    table = _KERNEL_TABLES.get(plan.kernel)
+    if table is None:
+        reach = (_SHAPE_BINS + 4) * plan.n_fft / plan.waveform.samples_per_ramp
+        grid = np.arange(-reach, reach + _KERNEL_STEP / 2, _KERNEL_STEP)
+        table = _KERNEL_TABLES.setdefault(plan.kernel, (grid, plan.kernel.magnitude(grid) ** 2))
+    return np.interp(nu, *table, left=0.0, right=0.0)
+
+
+def shape_excess(plan: Any, side: Any, pos: float, velocity: float) -> float:
+    """How far the integrated power around a detected beat departs from one tone's.
+
+    One tone at ``pos`` (FFT bins at ``t_ref``) that migrates at ``velocity`` gives the
+    profile ``E(b) = mean_j K(b - p_j)^2`` (``p_j`` its beat in ramp ``j``); the side's
+    profile ``P(b)`` over ``+-_SHAPE_BINS`` unpadded bins is fitted as ``A E(b) + c`` (level
+    and noise floor, least squares) and the largest ``|P - A E - c| / A`` is returned. A
+    second tone within a few bins (beats within a main lobe, which the detector reports as
+    one peak) shows as an excess of about its relative power times ``K^2`` at its
+    distance; one target leaves only its noise and spurs (well under ``SHAPE_EXCESS``).
+    Cheap: a few interpolations, no transform.
+    """
+    half = int(np.ceil(_SHAPE_BINS * plan.n_fft / plan.waveform.samples_per_ramp))
+    bins = int(round(pos)) + np.arange(-half, half + 1)
+    track = pos + velocity * plan._migration_bins_per_mps_s * (side.times - plan._t_ref)
+    expected = _kernel_power(plan, bins[None, :] - track[:, None]).mean(axis=0)
+    got = side.power[bins % plan.n_fft]
+    design = np.stack([expected, np.ones_like(expected)], axis=1)
+    (level, floor), *_ = np.linalg.lstsq(design, got, rcond=None)
+    if not level > 0:
+        return float("inf")
+    return float(np.max(np.abs(got - level * expected - floor)) / level)
 
 
 def _tone_sines(plan: Any, snaps: np.ndarray, phases: np.ndarray) -> tuple[float, float] | None:
@@ -179,11 +218,15 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
     return out
 
 
-def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, float]) -> list | None:
-    """Two targets from one up beat at ``pos`` (bins): its two tones, their velocities
-    from the separated snapshots, their down beats where those velocities put them; then
-    the pair refit. None if the tones share one direction (one target)."""
-    fit = _fit_side(plan, up, [pos - 0.5, pos + 0.5], [0.0, 0.0], 1.0)
+def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, float], *, side: int = 0,
+                velocity: float = 0.0) -> list | None:
+    """Two targets from one beat at ``pos`` (bins) of the up (``side`` 0) or the down
+    ramps (1): its two tones (following the range migration at ``velocity``), their
+    velocities from the separated snapshots, their beats on the other ramps where those
+    velocities put them; then the pair refit. None if the tones share one direction (one
+    target)."""
+    this, other = (up, dn) if side == 0 else (dn, up)
+    fit = _fit_side(plan, this, [pos - 0.5, pos + 0.5], [velocity, velocity], 1.0)
     if fit is None:
         return None
     moved, alpha, sines = fit
@@ -194,11 +237,13 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
     firsts = []
     for i in (0, 1):
         v = plan.velocity(*sines[i], window)
-        predicted = moved[i] - 2.0 * v * to_bins
+        shift = 2.0 * v * to_bins * this.sign  # up beat - reversed down beat = 2 f_D / bin
+        predicted = moved[i] - shift
         level = float(np.mean(np.abs(alpha[i]) ** 2))
-        down = plan._other_position(dn, predicted, level)
-        down = predicted if down is None else down
-        firsts.append(((0.5 * (moved[i] + down) * plan.bin_m, v, float("nan"), 0.0), (moved[i], down)))
+        there = plan._other_position(other, predicted, level)
+        there = predicted if there is None else there
+        positions = (moved[i], there) if side == 0 else (there, moved[i])
+        firsts.append(((0.5 * (moved[i] + there) * plan.bin_m, v, float("nan"), 0.0), positions))
     new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
     if new is None:
         return None
@@ -261,6 +306,30 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
             continue  # no velocity prior at this dt (variable dt): NaN by design
         new = _split_beat(plan, up, dn, pos[0], window)
         if new is None or any(plan._duplicate(r, [x for x in rows if np.isfinite(x[1])]) for r, _ in new):
+            continue
+        (rows[n], used[n]) = new[0]
+        rows.append(new[1][0])
+        used.append(new[1][1])
+        taken.update((n, len(rows) - 1))
+        refitted += [new[0][0][0], new[1][0][0]]
+    # a measured row whose beat's profile is not one tone's: two targets the detector saw as
+    # one peak on both ramp directions (beats within a main lobe); split on the direction
+    # whose profile departs more (there the tones are farther apart)
+    for n in range(len(rows)):
+        row, pos = rows[n], used[n]
+        if n in taken or not np.isfinite(row[1]):
+            continue
+        excess = [-1.0 if p is None else shape_excess(plan, side, p, row[1]) for p, side in zip(pos, (up, dn))]
+        if max(excess) < SHAPE_EXCESS:
+            continue
+        window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(row[0])
+        if window is None:
+            continue
+        k = int(np.argmax(excess))
+        _debug("shape excess", excess, "at", pos)
+        new = _split_beat(plan, up, dn, pos[k], window, side=k, velocity=row[1])
+        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])]
+        if new is None or any(plan._duplicate(r, others) for r, _ in new):
             continue
         (rows[n], used[n]) = new[0]
         rows.append(new[1][0])
