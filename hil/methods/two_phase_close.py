@@ -67,28 +67,36 @@ def _kernel_power(plan: Any, nu: np.ndarray) -> np.ndarray:
     return np.interp(nu, *table, left=0.0, right=0.0)
 
 
-def shape_excess(plan: Any, side: Any, pos: float, velocity: float) -> float:
+def shape_excess(plan: Any, side: Any, pos: float, velocity: float, others: list | tuple = ()) -> float:
     """How far the integrated power around a detected beat departs from one tone's.
 
     One tone at ``pos`` (FFT bins at ``t_ref``) that migrates at ``velocity`` gives the
     profile ``E(b) = mean_j K(b - p_j)^2`` (``p_j`` its beat in ramp ``j``); the side's
     profile ``P(b)`` over ``+-_SHAPE_BINS`` unpadded bins is fitted as ``A E(b) + c`` (level
-    and noise floor, least squares) and the largest ``|P - A E - c| / A`` is returned. A
-    second tone within a few bins (beats within a main lobe, which the detector reports as
-    one peak) shows as an excess of about its relative power times ``K^2`` at its
-    distance; one target leaves only its noise and spurs (well under ``SHAPE_EXCESS``).
-    Cheap: a few interpolations, no transform.
+    and noise floor; plus a level for each of ``others``, the (position, velocity) of
+    known tones on this side, least squares) and the largest ``|P - fit| / A`` is
+    returned (a known tone within an unpadded bin of ``pos`` is taken as the same tone:
+    closer tones' profiles are too alike to be told apart). A second tone within a few bins (beats within a main lobe, which the
+    detector reports as one peak) shows as an excess of about its relative power times
+    ``K^2`` at its distance; one target leaves only its noise and spurs (well under
+    ``SHAPE_EXCESS``). Cheap: a few interpolations, no transform.
     """
     half = int(np.ceil(_SHAPE_BINS * plan.n_fft / plan.waveform.samples_per_ramp))
     bins = int(round(pos)) + np.arange(-half, half + 1)
-    track = pos + velocity * plan._migration_bins_per_mps_s * (side.times - plan._t_ref)
-    expected = _kernel_power(plan, bins[None, :] - track[:, None]).mean(axis=0)
+    dt = side.times - plan._t_ref
+    columns = []
+    same = plan.n_fft / plan.waveform.samples_per_ramp
+    for p, v in [(pos, velocity), *others]:
+        if columns and not same <= abs(p - pos) <= 2 * half:
+            continue
+        track = p + (0.0 if not np.isfinite(v) else v) * plan._migration_bins_per_mps_s * dt
+        columns.append(_kernel_power(plan, bins[None, :] - track[:, None]).mean(axis=0))
     got = side.power[bins % plan.n_fft]
-    design = np.stack([expected, np.ones_like(expected)], axis=1)
-    (level, floor), *_ = np.linalg.lstsq(design, got, rcond=None)
-    if not level > 0:
+    design = np.stack([*columns, np.ones(bins.size)], axis=1)
+    coef, *_ = np.linalg.lstsq(design, got, rcond=None)
+    if not coef[0] > 0:
         return float("inf")
-    return float(np.max(np.abs(got - level * expected - floor)) / level)
+    return float(np.max(np.abs(got - design @ coef)) / coef[0])
 
 
 def _tone_sines(plan: Any, snaps: np.ndarray, phases: np.ndarray) -> tuple[float, float] | None:
@@ -218,6 +226,33 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
     return out
 
 
+def _tones(rows: list, used: list, k: int, skip: int) -> list[tuple[float, float]]:
+    """(position, velocity) on side ``k`` of every row but ``skip`` (the known tones there)."""
+    return [(u[k], r[1]) for m, (r, u) in enumerate(zip(rows, used)) if m != skip and u[k] is not None]
+
+
+def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, before: list[float]) -> bool:
+    """Whether two targets split from the row at beats ``pos`` (``new``: (row, positions))
+    explain what the row did not: their beats stay within ``_SHAPE_BINS`` of the row's on
+    both sides, and on the side split (the larger of ``before``, the row's
+    :func:`shape_excess` per side) each departs from tones less than the row did, with
+    the other and the other rows' beats (``rest``) as known tones."""
+    reach = _SHAPE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
+    k = int(np.argmax(before))
+    side = (up, dn)[k]
+    for i in (0, 1):
+        (row, mine), (other, theirs) = new[i], new[1 - i]
+        if any(p is not None and (m is None or abs(m - p) > reach) for m, p in zip(mine, pos)):
+            _debug("split moved the beats", pos, mine)
+            return False
+        known = [(theirs[k], other[1])] + [(u[k], r[1]) for r, u in rest if u[k] is not None]
+        after = shape_excess(plan, side, mine[k], row[1], known)
+        if not after < before[k]:
+            _debug("split does not explain side", k, row, mine, "excess", after, "before", before)
+            return False
+    return True
+
+
 def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, float], *, side: int = 0,
                 velocity: float = 0.0) -> list | None:
     """Two targets from one beat at ``pos`` (bins) of the up (``side`` 0) or the down
@@ -319,7 +354,8 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         row, pos = rows[n], used[n]
         if n in taken or not np.isfinite(row[1]):
             continue
-        excess = [-1.0 if p is None else shape_excess(plan, side, p, row[1]) for p, side in zip(pos, (up, dn))]
+        excess = [-1.0 if p is None else shape_excess(plan, side, p, row[1], _tones(rows, used, k, n))
+                  for k, (p, side) in enumerate(zip(pos, (up, dn)))]
         if max(excess) < SHAPE_EXCESS:
             continue
         window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(row[0])
@@ -329,7 +365,8 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         _debug("shape excess", excess, "at", pos)
         new = _split_beat(plan, up, dn, pos[k], window, side=k, velocity=row[1])
         others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])]
-        if new is None or any(plan._duplicate(r, others) for r, _ in new):
+        if new is None or any(plan._duplicate(r, others) for r, _ in new) or not _explains(
+                plan, up, dn, new, [x for m, x in enumerate(zip(rows, used)) if m != n], pos, excess):
             continue
         (rows[n], used[n]) = new[0]
         rows.append(new[1][0])
@@ -360,9 +397,16 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         return rows, used
     beats = [used[n] for n in taken]
 
-    def leftover(n: int) -> bool:  # a velocity-less row at a refitted target's range or beat
-        if n in taken or np.isfinite(rows[n][1]):
+    def explained(n: int) -> bool:  # each beat of the row lies at a refitted target's beat on that side
+        known = [(k, p) for k, p in enumerate(used[n]) if p is not None]
+        return bool(known) and all(any(b[k] is not None and abs(p - b[k]) < _LEFTOVER_BINS for b in beats)
+                                   for k, p in known)
+
+    def leftover(n: int) -> bool:  # a velocity-less row at a refitted target's range or beat, or
+        if n in taken:  # a measured one (a cross-pairing of the merged beat's peaks) whose beats they explain
             return False
+        if np.isfinite(rows[n][1]):
+            return explained(n)
         if min(abs(rows[n][0] - r) for r in refitted) <= _LEFTOVER_M:
             return True
         return any(mine is not None and theirs is not None and abs(mine - theirs) < _LEFTOVER_BINS
