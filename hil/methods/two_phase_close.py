@@ -359,6 +359,19 @@ def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], 
     return again if again is not None else new
 
 
+def _fill_beat(plan: Any, n: int, rows: list, used: list) -> tuple:
+    """Row ``n``'s beat positions; for a measured row of the up ramps without a down beat
+    (its down peak masked by a neighbour's within a main lobe) the down beat predicted from
+    the up beat and the velocity (up - down = 2 f_D / bin). Not for a row whose up beat
+    another row shares (several pairings of one cell's peaks: :func:`_split_beat`'s and
+    the leftover rule's)."""
+    row, pos = rows[n], used[n]
+    if not np.isfinite(row[1]) or pos[0] is None or pos[1] is not None or any(
+            m != n and u[0] is not None and abs(u[0] - pos[0]) < MIN_SPLIT_BINS for m, u in enumerate(used)):
+        return pos
+    return (pos[0], pos[0] - 2.0 * row[1] * 2.0 / plan.wavelength_m / plan.bin_hz)
+
+
 def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
                    velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """Refit pairs of first-pass targets whose beats are close (module docstring).
@@ -369,12 +382,13 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
     if dn is None or not rows:
         return rows, used
     w = plan.waveform
-    cand = [i for i, (row, pos) in enumerate(zip(rows, used)) if np.isfinite(row[1]) and None not in pos]
+    filled = [_fill_beat(plan, n, rows, used) for n in range(len(rows))]
+    cand = [i for i, (row, pos) in enumerate(zip(rows, filled)) if np.isfinite(row[1]) and None not in pos]
     pairs = []
     for x in range(len(cand)):
         for y in range(x + 1, len(cand)):
             i, k = cand[x], cand[y]
-            gap = min(abs(used[i][0] - used[k][0]), abs(used[i][1] - used[k][1]))
+            gap = min(abs(filled[i][0] - filled[k][0]), abs(filled[i][1] - filled[k][1]))
             if gap < CLOSE_BINS:
                 pairs.append((gap, i, k))
     taken: set[int] = set()
@@ -387,7 +401,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
             window = velocity_window(rows[i][0])
             if window is None:
                 continue
-        new = _refit_pair(plan, up, dn, (rows[i], used[i]), (rows[k], used[k]), window)
+        new = _refit_pair(plan, up, dn, (rows[i], filled[i]), (rows[k], filled[k]), window)
         if new is None:
             continue
         new = _again(plan, up, dn, new, (rows[i][1], rows[k][1]), window)
