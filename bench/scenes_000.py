@@ -27,6 +27,11 @@ per-sample SNR ``A^2 / (2 noise_rms^2)``; it matters for the short dt of
 target without a passing row is a failure of the largest normalised error of its best row
 (``range``, ``velocity``, ``azimuth``; a NaN velocity counts as ``velocity``), or
 ``missed`` if no row is within 2 m in range; rows beyond the matched ones are ``ghost``.
+An azimuth one period ``lambda / d`` of sine off (the other candidate of Eq. 12; range and
+velocity right) is ``wrap``: not counted as a failure of the scene. With the examples'
+``d = 1.46 lambda`` at Eq. 14's limit for +-20 deg, the candidates' period 0.6849 leaves
+only 0.0006 of sine beyond the span (+-20.03 deg), so a target within the estimate's
+error of an end of the span is reported at the other end; no processing can tell.
 Scenes with two targets whose beats lie within 3 m of range on a ramp direction (the
 Doppler shifts the up beat by ``+k v`` and the down beat by ``-k v``, ``k`` = 0.065 m per
 m/s here: targets 3 m apart in range may share a beat) are counted apart as ``close``
@@ -58,7 +63,7 @@ KMH = 1 / 3.6
 TOL = (0.3, 0.5 * KMH, 0.5)  # range m, velocity m/s, azimuth deg at dt = 50 us
 CLOSE_M = 3.0
 CRB_SIGMAS = 6.0
-KINDS = ("range", "velocity", "azimuth", "missed", "ghost")
+KINDS = ("range", "velocity", "azimuth", "missed", "ghost", "wrap")
 
 # name -> (example file, waveform overrides)
 EXAMPLES = {
@@ -126,8 +131,9 @@ def tolerances(wf, positions_m, targets, noise_rms: float) -> np.ndarray:
     return np.array(out)
 
 
-def evaluate(rows: np.ndarray, targets, t_mid: float, tol: np.ndarray) -> dict[str, int]:
-    """Failures of one frame's rows by kind (module docstring)."""
+def evaluate(rows: np.ndarray, targets, t_mid: float, tol: np.ndarray, period: float = 0.0) -> dict[str, int]:
+    """Failures of one frame's rows by kind (module docstring); ``period``: ``lambda / d``,
+    the spacing of Eq. 12's candidates of sin(theta) (a row one period off is ``wrap``)."""
     fails = dict.fromkeys(KINDS, 0)
     truth = np.array([(r + v * t_mid, v, az) for r, v, az, _ in targets])
     got = np.stack([rows["range_m"], rows["velocity_mps"], rows["azimuth_deg"]], axis=1) if rows.size else np.zeros((0, 3))
@@ -146,7 +152,12 @@ def evaluate(rows: np.ndarray, targets, t_mid: float, tol: np.ndarray) -> dict[s
             continue
         r = min(near, key=lambda r: score[t, r])
         e = np.nan_to_num(np.abs(err[t, r]) / tol[t, 0], nan=np.inf)
-        fails[("range", "velocity", "azimuth")[int(np.argmax(e))]] += 1
+        kind = ("range", "velocity", "azimuth")[int(np.argmax(e))]
+        if kind == "azimuth" and period and max(e[0], e[1]) <= 1.0:
+            ds = np.sin(np.radians(got[r, 2])) - np.sin(np.radians(truth[t, 2]))
+            if abs(abs(ds) - period) < 0.02:  # the other candidate of Eq. 12
+                kind = "wrap"
+        fails[kind] += 1
         free_r.discard(r)
     fails["ghost"] = len(free_r)
     return fails
@@ -193,6 +204,7 @@ class Example:
         self.plan = processing_plan(sched, **cfg.processing.plan_options())
         self.t_mid = float(sched.t_s.mean())
         self.positions = cfg.array.positions_m
+        self.period = cfg.waveform.wavelength_m / cfg.waveform.element_spacing_m
         self.t_proc, self.n_proc = 0.0, 0
 
     def tol(self, targets) -> np.ndarray:
@@ -213,7 +225,7 @@ class Example:
         rows = self.plan.process(iq, i)
         self.t_proc += time.process_time() - t0
         self.n_proc += 1
-        return targets, rows, evaluate(rows, targets, self.t_mid, self.tol(targets))
+        return targets, rows, evaluate(rows, targets, self.t_mid, self.tol(targets), self.period)
 
     def run_session(self, i: int, seed: int = 0):
         """(targets, rows, failures) of scene ``i`` through a real session on the mock bench."""
@@ -234,7 +246,7 @@ class Example:
         t_mid = (n - 0.5) * result.frame_duration_s
         if not result.ok or result.invalid_frames:
             return targets, rows, dict.fromkeys(KINDS, 0) | {"missed": len(targets)}
-        return targets, rows, evaluate(rows, targets, t_mid, self.tol(targets))
+        return targets, rows, evaluate(rows, targets, t_mid, self.tol(targets), self.period)
 
 
 def fmt(targets, rows) -> str:
@@ -258,11 +270,12 @@ def main() -> None:
     print(header + f" {'ms/frame':>8s} {'session':>8s}")
     for name in names:
         ex = Example(name)
-        failed = close_failed = n_close = 0
+        failed = close_failed = n_close = wraps = 0
         kinds = dict.fromkeys(KINDS, 0)
         for i in range(args.scenes):
             targets, rows, f = ex.run_direct(i, args.seed)
-            bad = sum(f.values()) > 0
+            wraps += f["wrap"]
+            bad = sum(v for k, v in f.items() if k != "wrap") > 0
             close = close_scene(targets, ex.w)
             n_close += close
             failed += bad and not close
@@ -270,12 +283,12 @@ def main() -> None:
             if not close:
                 for k in KINDS:
                     kinds[k] += f[k]
-            if args.verbose and bad:
+            if args.verbose and (bad or f["wrap"]):
                 print(f"  {name} scene {i}{' (close)' if close else ''}: {f} {fmt(targets, rows)}")
         sess_failed = 0
         for i in range(args.session):
             targets, rows, f = ex.run_session(i, args.seed)
-            bad = sum(f.values()) > 0 and not close_scene(targets, ex.w)
+            bad = sum(v for k, v in f.items() if k != "wrap") > 0 and not close_scene(targets, ex.w)
             sess_failed += bad
             if args.verbose and sum(f.values()):
                 print(f"  {name} session scene {i}: {f} {fmt(targets, rows)}")
@@ -283,7 +296,7 @@ def main() -> None:
         print(f"{name:22s} {args.scenes - n_close:6d} {failed:6d} {close_failed:4d}/{n_close:<4d} "
               + " ".join(f"{kinds[k]:8d}" for k in KINDS)
               + f" {ms:8.2f} {f'{sess_failed}/{args.session}' if args.session else '-':>8s}")
-        out[name] = {"scenes": args.scenes - n_close, "failed": failed, "close_scenes": n_close,
+        out[name] = {"scenes": args.scenes - n_close, "failed": failed, "close_scenes": n_close, "wrap_all": wraps,
                      "close_failed": close_failed, **kinds, "cpu_ms_per_frame": round(ms, 2),
                      "session_scenes": args.session, "session_failed": sess_failed}
     print(f"tolerances: range 0.3 m; velocity 0.5 km/h, azimuth 0.5 deg or {CRB_SIGMAS:g} sigma of the CRB if larger;"

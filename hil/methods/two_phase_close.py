@@ -222,6 +222,83 @@ def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: f
     return out
 
 
+def _one_side_rows(plan: Any, side: Any, k: int, fit: tuple, window: tuple[float, float], *,
+                   predict: bool = True) -> list:
+    """(row, positions) of both tones of one ramp direction's fit (``k``: 0 up, 1 down):
+    its separated snapshots give the sines and velocity, its beat corrected by ``f_D`` the
+    range; the other direction's beat predicted from the velocity (or None without
+    ``predict``: a schedule of up ramps only)."""
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    moved, alpha, sines = fit
+    out = []
+    for i in (0, 1):
+        s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
+        u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
+        v = plan.velocity(u1, u2, window)
+        shift = 2.0 * v * to_bins
+        pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
+        row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
+               10.0 * np.log10(max(level, 1e-30)))
+        out.append((row, pos if predict else (moved[i], None)))
+    return out
+
+
+def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
+                      velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
+    """:func:`separate_close` for schedules of up ramps only (FIG. 14, 16): measured rows
+    whose beats are within ``CLOSE_BINS`` fitted jointly, and a measured row whose
+    profile departs from one tone's split in two (the same fit, from +-0.5 bin)."""
+    w = plan.waveform
+    taken: set[int] = set()
+
+    def window_at(r: float):
+        return (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(r)
+
+    meas = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and used[n][0] is not None]
+    pairs = sorted((abs(used[i][0] - used[k][0]), i, k) for x, i in enumerate(meas) for k in meas[x + 1:]
+                   if abs(used[i][0] - used[k][0]) < CLOSE_BINS)
+    for _, i, k in pairs:
+        window = window_at(rows[i][0])
+        if i in taken or k in taken or window is None:
+            continue
+        fit = _fit_side(plan, up, [used[i][0], used[k][0]], [rows[i][1], rows[k][1]], 1.0)
+        if fit is None:
+            continue
+        (rows[i], used[i]), (rows[k], used[k]) = _one_side_rows(plan, up, 0, fit, window, predict=False)
+        taken.update((i, k))
+    screen = single_tone_excess(plan, (up, None), np.array([[np.nan if u[0] is None else u[0], np.nan]
+                                                            for u in used]), np.array([r[1] for r in rows]))
+    for n in np.flatnonzero(screen[:, 0] >= SHAPE_EXCESS):
+        row, pos = rows[n], used[n]
+        window = window_at(row[0])
+        if n in taken or not np.isfinite(row[1]) or window is None:
+            continue
+        before = shape_excess(plan, up, pos[0], row[1], _tones(rows, used, 0, n))
+        if before < SHAPE_EXCESS:
+            continue
+        fit = _fit_side(plan, up, [pos[0] - 0.5, pos[0] + 0.5], [row[1], row[1]], 1.0)
+        if fit is None:
+            continue
+        power = np.mean(np.abs(fit[1]) ** 2, axis=1)
+        if abs(fit[2][0][0] - fit[2][1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+            continue
+        new = _one_side_rows(plan, up, 0, fit, window, predict=False)
+        rest = [x for m, x in enumerate(zip(rows, used)) if m != n]
+        if any(plan._duplicate(r, [x for x, _ in rest if np.isfinite(x[1])]) for r, _ in new) or not _explains(
+                plan, up, None, new, rest, pos, [before, -1.0]):
+            continue
+        (rows[n], used[n]) = new[0]
+        rows.append(new[1][0])
+        used.append(new[1][1])
+        taken.update((n, len(rows) - 1))
+    if not taken:
+        return rows, used
+    beats = [used[n][0] for n in taken]
+    keep = [n for n in range(len(rows)) if n in taken or np.isfinite(rows[n][1]) or used[n][0] is None
+            or min(abs(used[n][0] - b) for b in beats) >= _LEFTOVER_BINS]
+    return [rows[n] for n in keep], [used[n] for n in keep]
+
+
 def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[float, float], *,
                 reach: float = 1.0) -> list | None:
     """New (row, positions) of two first-pass targets ``a``, ``b`` = (row, (pos_up, pos_dn)).
@@ -250,19 +327,7 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
         return None
     if fits[0] is None or fits[1] is None:  # one direction only: its snapshots, its beat corrected by f_D
         k = 0 if fits[0] is not None else 1
-        moved, alpha, sines = fits[k]
-        side = (up, dn)[k]
-        out = []
-        for i in (0, 1):
-            s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
-            u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
-            v = plan.velocity(u1, u2, window)
-            shift = 2.0 * v * to_bins
-            pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
-            row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
-                   10.0 * np.log10(max(level, 1e-30)))
-            out.append((row, pos))
-        return out
+        return _one_side_rows(plan, (up, dn)[k], k, fits[k], window)
     (pu, au, su), (pd, ad, sd) = fits
     if max(abs(pu[0] - pu[1]), abs(pd[0] - pd[1])) < COINCIDENT_BINS:
         # the fit found no real split on either direction: one beat, two directions
@@ -379,8 +444,10 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
     ``rows`` are (range, velocity, azimuth, power) tuples, ``used`` their (up, down) beat
     positions; returns both lists with refitted pairs replaced and leftovers dropped.
     """
-    if dn is None or not rows:
+    if not rows:
         return rows, used
+    if dn is None:
+        return _separate_up_only(plan, up, rows, used, velocity_window)
     w = plan.waveform
     filled = [_fill_beat(plan, n, rows, used) for n in range(len(rows))]
     cand = [i for i, (row, pos) in enumerate(zip(rows, filled)) if np.isfinite(row[1]) and None not in pos]

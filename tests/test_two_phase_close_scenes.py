@@ -1,0 +1,102 @@
+"""Two targets close in range (US 7,928,897 B2, 5th embodiment): fixed scenes of
+bench/close_targets_000.py and bench/scenes_000.py, one class of failure each, that the
+processing got wrong before (hil.methods.two_phase_close: shape screen, masked beats,
+leftovers of a merged beat's cross-pairings)."""
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def close():
+    return _load("close_targets_000")
+
+
+# scene index of bin 0-1.5 m (seed 0) -> what the processing reported before
+MERGED_ON_BOTH = [47, 73, 89]  # beats within a main lobe on both ramp directions: one row, a target missed
+CROSS_PAIRINGS = [7, 24, 34]  # a merged beat's peaks paired both ways: two extra rows at wrong velocities
+MASKED_DOWN = [70, 90]  # one target's down peak masked by the other's: no refit, azimuth 1 deg off
+
+
+@pytest.mark.parametrize("scene", MERGED_ON_BOTH + CROSS_PAIRINGS + MASKED_DOWN)
+def test_resolvable_close_pairs_are_measured(close, scene):
+    """Pairs more than a Rayleigh cell apart in the up beat, the down beat or the apparent
+    angle (bench/close_targets_000.separations): both targets within 0.3 m, 0.5 km/h and
+    0.5 deg, and no other row."""
+    targets, rows, failed, errs = close.run_scene(0, scene)
+    assert close.resolvable(close.separations(targets, close._SETUP.plan.waveform))
+    assert not failed, (targets, rows, errs)
+
+
+def test_shape_excess_tells_one_tone_from_two(close):
+    """Closed form on noise-free ramps of the seed's plan: one tone migrating at 20 m/s
+    fits its own profile to 2 % of its power (what is left is the model's ramps evenly
+    spread over the frame; the phases' intervals differ by dt); a second tone 1.5 bins
+    away at half its power departs by more than SHAPE_EXCESS (8 %), and with that tone
+    known fits to 2 % again."""
+    from hil.methods.two_phase_close import SHAPE_EXCESS, shape_excess, single_tone_excess
+
+    close.run_scene(2, 0)
+    plan = close._SETUP.plan
+    n = plan.waveform.samples_per_ramp
+    t = np.arange(n) - n / 2
+    v = 20.0
+    times = plan._t_up
+    rng = np.random.default_rng(3)
+    amps = np.exp(2j * np.pi * rng.random((2, times.size)))
+
+    def ramps(*tones):
+        x = np.zeros((times.size, n), dtype=np.complex64)
+        for (p, a), amp in zip(tones, amps):
+            track = p + v * plan._migration_bins_per_mps_s * (times - plan._t_ref)
+            x += (a * amp[:, None] * np.exp(2j * np.pi * np.outer(track, t) / plan.n_fft)).astype(np.complex64)
+        return x
+
+    base = plan._side(np.zeros(plan.schedule.n_samples, dtype=np.complex64), plan._up, plan._phase_up,
+                      plan._t_up, 1.0)
+
+    def side(x):
+        spectrum = np.fft.fft(x * plan._window, n=plan.n_fft, axis=-1)
+        return dataclasses.replace(base, spectrum=spectrum, power=plan.detector.integrate(spectrum))
+
+    one = side(ramps((60.3, 1.0)))
+    assert shape_excess(plan, one, 60.3, v) < 0.02
+    assert single_tone_excess(plan, (one, None), np.array([[60.3, np.nan]]), np.array([v]))[0, 0] < 0.02
+    two = side(ramps((60.3, 1.0), (61.8, np.sqrt(0.5))))
+    assert shape_excess(plan, two, 60.3, v) > SHAPE_EXCESS
+    assert single_tone_excess(plan, (two, None), np.array([[60.3, np.nan]]), np.array([v]))[0, 0] > SHAPE_EXCESS
+    assert shape_excess(plan, two, 60.3, v, [(61.8, v)]) < 0.02
+
+
+def test_a_split_must_stay_at_its_beat():
+    """bench/scenes_000.py, two_phase_unequal scene 120: a row next to another target's
+    down beat (3 bins away) departs from one tone's profile; its two-tone fit wandered 10-15
+    bins off and made two extra rows. The split is refused (beats moved, profile not
+    explained): the three targets, no other row."""
+    scenes = _load("scenes_000")
+    targets, rows, fails = scenes.Example("two_phase_unequal").run_direct(120)
+    assert sum(fails.values()) == 0, (fails, scenes.fmt(targets, rows))
+
+
+def test_up_ramps_only_close_beats_are_fitted_jointly():
+    """bench/scenes_000.py, fig14_sawtooth (FIG. 14, up ramps only) scene 177: two targets
+    whose up beats are 3.9 bins apart leaked into each other's snapshots (both azimuths
+    0.5 deg off: nothing refitted close beats without down ramps). Jointly fitted: the
+    three targets within 0.3 m, 0.5 km/h, 0.5 deg."""
+    scenes = _load("scenes_000")
+    targets, rows, fails = scenes.Example("fig14_sawtooth").run_direct(177)
+    assert sum(fails.values()) == 0, (fails, scenes.fmt(targets, rows))
