@@ -9,8 +9,16 @@ amplitudes uniform in 0.05..0.1. A scene **fails** if a target has no row within
 0.3 m in range, 0.5 km/h in velocity and 0.5 deg in azimuth, or if the frame has more rows
 than targets. Seeds fixed (scene ``i`` of a bin: ``default_rng([seed, bin, i])``).
 
-Prints per bin the failures and the worst errors of the matched rows, and one JSON object
-on the last line: ``{"bins": {"0-1.5": failures, ...}, "scenes_per_bin": n, ...}``.
+Each scene is also classed by the resolution criterion (:func:`separations`,
+:func:`resolvable`): *resolvable* if the two targets are more than one Rayleigh cell apart
+in the up beat, the down beat (the Hann window's 2 bins, 1.0 m: range and velocity
+together, the beats being ``r +- k v``) or the apparent angle of phase 1 (the beamwidth
+``lambda / (M d)``, 0.137 in sine), *unresolvable* otherwise.
+
+Prints per bin the failures (resolvable and unresolvable apart) and the worst errors of
+the matched rows, and one JSON object on the last line:
+``{"bins": {"0-1.5": failures, ...}, "by_criterion": {"0-1.5": {"resolvable": n,
+"resolvable_failed": n, ...}}, "scenes_per_bin": n, ...}``.
 
 Usage: ``python bench/close_targets_000.py [--scenes 30] [--seed 0] [--verbose]``
 """
@@ -146,26 +154,37 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--verbose", action="store_true")
     args = parser.parse_args()
-    out = {}
+    out, by_cell = {}, {}
     for b, gap in enumerate(BINS):
         fails, worst = 0, np.zeros(3)
+        counts = {"resolvable": 0, "resolvable_failed": 0, "unresolvable": 0, "unresolvable_failed": 0}
         for i in range(args.scenes):
             targets, rows, failed, errs = run_scene(b, i, seed=args.seed)
+            sep = separations(targets, _SETUP.plan.waveform)
+            kind = "resolvable" if resolvable(sep) else "unresolvable"
+            counts[kind] += 1
+            counts[kind + "_failed"] += failed
             fails += failed
             good = np.array([e for e in errs if np.all(np.isfinite(e))]).reshape(-1, 3)
             if not failed and good.size:
                 worst = np.maximum(worst, np.abs(good).max(axis=0))
             if args.verbose and failed:
-                print(f"  bin {gap} scene {i}: targets "
-                      f"{[(round(t[0], 2), round(t[1] / KMH, 1), round(t[2], 1)) for t in targets]} rows "
+                print(f"  bin {gap} scene {i} ({kind}: up {sep['up']:.2f}, down {sep['down']:.2f}, angle "
+                      f"{sep['angle']:.2f} cells): targets "
+                      f"{[(round(t[0], 2), round(float(t[1]) / KMH, 1), round(float(t[2]), 1)) for t in targets]} rows "
                       f"{[(round(float(r['range_m']), 2), round(float(r['velocity_mps']) / KMH, 1), round(float(r['azimuth_deg']), 1)) for r in rows]}")
         key = f"{gap[0]:g}-{gap[1]:g}"
         out[key] = fails
-        print(f"gap {key:>7s} m: {fails:2d} of {args.scenes} failed; worst errors of the passing scenes: "
-              f"range {worst[0]:.3f} m, velocity {worst[1] / KMH:.3f} km/h, azimuth {worst[2]:.3f} deg")
+        by_cell[key] = counts
+        print(f"gap {key:>7s} m: {fails:2d} of {args.scenes} failed (resolvable: {counts['resolvable_failed']} of "
+              f"{counts['resolvable']}, unresolvable: {counts['unresolvable_failed']} of {counts['unresolvable']}); "
+              f"worst errors of the passing scenes: range {worst[0]:.3f} m, velocity {worst[1] / KMH:.3f} km/h, "
+              f"azimuth {worst[2]:.3f} deg")
     ms = 1e3 * _SETUP.t_proc / _SETUP.n_proc
+    print("resolvable = more than one Rayleigh cell apart in the up beat, the down beat (2 bins = 1.0 m) or the "
+          "apparent angle of phase 1 (lambda / (M d) = 0.137 in sine)")
     print(f"processing {ms:.2f} ms per frame")
-    print(json.dumps({"bins": out, "scenes_per_bin": args.scenes, "seed": args.seed,
+    print(json.dumps({"bins": out, "by_criterion": by_cell, "scenes_per_bin": args.scenes, "seed": args.seed,
                       "tolerance": {"range_m": TOL[0], "velocity_kmh": 0.5, "azimuth_deg": TOL[2]},
                       "processing_ms_per_frame": round(ms, 3)}))
 

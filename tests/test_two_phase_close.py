@@ -49,11 +49,12 @@ def test_random_pairs_1p5_to_3m_apart_are_all_measured():
 
 
 def test_random_pairs_within_1p5m_mostly_measured():
-    """30 fixed-seed scenes 0-1.5 m apart: 22 failed before the joint fit, 6 after (the
-    rest: pairs the first pass finds as one target, residual azimuth errors of 0.5-2 deg)."""
+    """30 fixed-seed scenes 0-1.5 m apart: 22 failed before the joint fit, 6 after it, 2
+    with the shape screen and the masked-beat rule (scene 2: azimuths 0.5-0.6 deg off;
+    scene 12: one azimuth 1 deg off)."""
     mod = _bench()
     failed = mod.run_bin(0, 30, seed=0)
-    assert len(failed) <= 8, failed
+    assert len(failed) <= 3, failed
 
 
 @pytest.mark.parametrize("noise", [1e-3, 0.02])
