@@ -411,7 +411,7 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
     new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
     if new is None:
         return None
-    return _again(plan, up, dn, new, (float("nan"), float("nan")), window)
+    return _again(plan, up, dn, new, (firsts[0][0][1], firsts[1][0][1]), window)  # the refit migrated at these
 
 
 def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float]) -> list:
