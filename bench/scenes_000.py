@@ -1,8 +1,9 @@
 """two_phase (US 7,928,897 B2): seeded random scenes for every example and waveform variant.
 
-For each example of the kind (``examples/two_phase*.toml``) and each waveform variant of
-FIG. 7 and FIG. 14-17 (the default example with ``shape`` / ``interval_ticks`` /
-``high_speed`` changed), random scenes of 1-3 point targets:
+For each example of the kind (``examples/two_phase*.toml``), the default with the
+beamformer spectrum, and each waveform variant of FIG. 7 and FIG. 14-17 (the default
+example with ``shape`` / ``interval_ticks`` / ``high_speed`` changed), random scenes of 1-3
+point targets:
 
 - ranges uniform in 5..80 m (a quarter of the targets within 1.5 m of an end);
 - azimuths uniform over ``[azimuth_min, azimuth_max]`` (a third within the last 1 deg of
@@ -72,6 +73,7 @@ EXAMPLES = {
     "two_phase_unequal": ("two_phase_unequal.toml", {}),
     "two_phase_virtual": ("two_phase_virtual.toml", {}),
     "two_phase_variable": ("two_phase_variable.toml", {}),
+    "two_phase_beamformer": ("two_phase.toml", {"spectrum": "beamformer"}),
     "fig7_high_speed": ("two_phase.toml", {"high_speed": 3}),
     "fig14_sawtooth": ("two_phase.toml", {"shape": "sawtooth"}),
     "fig15_no_gap_phase1": ("two_phase.toml", {"interval_ticks": 4 + 512}),
