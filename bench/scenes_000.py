@@ -73,12 +73,12 @@ EXAMPLES = {
     "two_phase_unequal": ("two_phase_unequal.toml", {}),
     "two_phase_virtual": ("two_phase_virtual.toml", {}),
     "two_phase_variable": ("two_phase_variable.toml", {}),
-    "two_phase_beamformer": ("two_phase.toml", {"spectrum": "beamformer"}),
     "fig7_high_speed": ("two_phase.toml", {"high_speed": 3}),
     "fig14_sawtooth": ("two_phase.toml", {"shape": "sawtooth"}),
     "fig15_no_gap_phase1": ("two_phase.toml", {"interval_ticks": 4 + 512}),
     "fig16_sawtooth_pair": ("two_phase.toml", {"shape": "sawtooth_pair"}),
     "fig17_triangle_gap": ("two_phase.toml", {"shape": "triangle_gap"}),
+    "two_phase_beamformer": ("two_phase.toml", {"spectrum": "beamformer"}),  # last: the others keep their seeds
 }
 
 

@@ -30,14 +30,17 @@ def close():
 MERGED_ON_BOTH = [47, 73, 89]  # beats within a main lobe on both ramp directions: one row, a target missed
 CROSS_PAIRINGS = [7, 24, 34]  # a merged beat's peaks paired both ways: two extra rows at wrong velocities
 MASKED_DOWN = [70, 90]  # one target's down peak masked by the other's: no refit, azimuth 1 deg off
+# bin 1.5-3 m, scene 38: the pair refitted, but the cell's velocity-less row split once more (two extra rows)
+SPLIT_AGAIN = [(1, 38)]
 
 
-@pytest.mark.parametrize("scene", MERGED_ON_BOTH + CROSS_PAIRINGS + MASKED_DOWN)
-def test_resolvable_close_pairs_are_measured(close, scene):
+@pytest.mark.parametrize("where", [(0, s) for s in MERGED_ON_BOTH + CROSS_PAIRINGS + MASKED_DOWN] + SPLIT_AGAIN,
+                         ids=lambda w: f"bin{w[0]}-scene{w[1]}")
+def test_resolvable_close_pairs_are_measured(close, where):
     """Pairs more than a Rayleigh cell apart in the up beat, the down beat or the apparent
     angle (bench/close_targets_000.separations): both targets within 0.3 m, 0.5 km/h and
     0.5 deg, and no other row."""
-    targets, rows, failed, errs = close.run_scene(0, scene)
+    targets, rows, failed, errs = close.run_scene(*where)
     assert close.resolvable(close.separations(targets, close._SETUP.plan.waveform))
     assert not failed, (targets, rows, errs)
 

@@ -479,8 +479,9 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
     for n in range(len(rows)):
         row, pos = rows[n], used[n]
         if n in taken or np.isfinite(row[1]) or pos[0] is None or any(
-                abs(row[0] - r) <= _LEFTOVER_M for r in refitted):
-            continue
+                abs(row[0] - r) <= _LEFTOVER_M for r in refitted) or any(
+                used[m][0] is not None and abs(pos[0] - used[m][0]) < _LEFTOVER_BINS for m in taken):
+            continue  # a refitted pair explains its beat (the first pass's merged beat counted once more)
         window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(row[0])
         if window is None:
             continue  # no velocity prior at this dt (variable dt): NaN by design
