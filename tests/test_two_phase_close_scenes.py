@@ -51,7 +51,8 @@ def test_shape_excess_tells_one_tone_from_two(close):
     spread over the frame; the phases' intervals differ by dt); a second tone 1.5 bins
     away at half its power departs by more than SHAPE_EXCESS (8 %), and with that tone
     known fits to 2 % again."""
-    from hil.methods.two_phase_close import SHAPE_EXCESS, shape_excess, single_tone_excess
+    from hil.methods.two_phase_close import SHAPE_EXCESS
+    from hil.methods.two_phase_shape import shape_excess, single_tone_excess
 
     close.run_scene(2, 0)
     plan = close._SETUP.plan
