@@ -9,8 +9,16 @@ amplitudes uniform in 0.05..0.1. A scene **fails** if a target has no row within
 0.3 m in range, 0.5 km/h in velocity and 0.5 deg in azimuth, or if the frame has more rows
 than targets. Seeds fixed (scene ``i`` of a bin: ``default_rng([seed, bin, i])``).
 
-Prints per bin the failures and the worst errors of the matched rows, and one JSON object
-on the last line: ``{"bins": {"0-1.5": failures, ...}, "scenes_per_bin": n, ...}``.
+Each scene is also classed by the resolution criterion (:func:`separations`,
+:func:`resolvable`): *resolvable* if the two targets are more than one Rayleigh cell apart
+in the up beat, the down beat (the Hann window's 2 bins, 1.0 m: range and velocity
+together, the beats being ``r +- k v``) or the apparent angle of phase 1 (the beamwidth
+``lambda / (M d)``, 0.137 in sine), *unresolvable* otherwise.
+
+Prints per bin the failures (resolvable and unresolvable apart) and the worst errors of
+the matched rows, and one JSON object on the last line:
+``{"bins": {"0-1.5": failures, ...}, "by_criterion": {"0-1.5": {"resolvable": n,
+"resolvable_failed": n, ...}}, "scenes_per_bin": n, ...}``.
 
 Usage: ``python bench/close_targets_000.py [--scenes 30] [--seed 0] [--verbose]``
 """
@@ -24,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.config import load_config
+from hil.constants import C
 from hil.methods import processing_plan
 from hil.schedule import compile_schedule
 from hil.vf_table import VfTable
@@ -45,6 +54,37 @@ def scene(rng: np.random.Generator, gap: tuple[float, float]) -> list[tuple[floa
     v = rng.uniform(-35.0, 95.0, 2) * KMH
     amp = rng.uniform(0.05, 0.1, 2)
     return [(r0, v[0], az[0], amp[0]), (r1, v[1], az[1], amp[1])]
+
+
+def separations(targets, w) -> dict[str, float]:
+    """The pair's distances in the three measured coordinates, each over its Rayleigh cell.
+
+    - ``up``, ``down``: beat distances on the up and the (reversed) down ramps, in units
+      of the Hann window's Rayleigh resolution, 2 FFT bins of the unpadded ramp
+      (``2 c / (2 B)`` = 1.0 m of range): the beats are ``r + k v`` and ``r - k v``
+      (``k = f_c N t_tick / B``, the Doppler shift's range equivalent, 0.065 m per m/s), so
+      a difference in velocity separates them as a difference in range does;
+    - ``angle``: distance of the apparent sines of phase 1,
+      ``sin(theta) - 2 V T1 / d`` folded into one period ``lambda / d``, in units of the
+      array's Rayleigh beamwidth ``lambda / (M d)`` in sine (0.137 here; the two phases'
+      distances differ by ``2 dV dt / d``, a few per cent of it).
+    """
+    (r0, v0, a0, _), (r1, v1, a1, _) = targets
+    f_c = w.f_start_hz + 0.5 * w.bandwidth_hz
+    k = f_c * w.samples_per_ramp * 1e-6 / w.bandwidth_hz
+    cell_m = 2.0 * C / (2.0 * w.bandwidth_hz)
+    lam, d = w.wavelength_m, w.element_spacing_m
+    period = lam / d
+    du = (np.sin(np.radians(a0)) - np.sin(np.radians(a1))) - 2.0 * (v0 - v1) * w.interval_ticks * 1e-6 / d
+    du = abs((du + 0.5 * period) % period - 0.5 * period)
+    beam = lam / (len(w.active_elements) * d)
+    return {"up": abs((r0 - r1) + k * (v0 - v1)) / cell_m, "down": abs((r0 - r1) - k * (v0 - v1)) / cell_m,
+            "angle": du / beam}
+
+
+def resolvable(sep: dict[str, float]) -> bool:
+    """More than one Rayleigh cell apart in the up beat, the down beat or the apparent angle."""
+    return max(sep.values()) > 1.0
 
 
 def evaluate(rows: np.ndarray, targets, t_mid: float):
@@ -114,26 +154,37 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--verbose", action="store_true")
     args = parser.parse_args()
-    out = {}
+    out, by_cell = {}, {}
     for b, gap in enumerate(BINS):
         fails, worst = 0, np.zeros(3)
+        counts = {"resolvable": 0, "resolvable_failed": 0, "unresolvable": 0, "unresolvable_failed": 0}
         for i in range(args.scenes):
             targets, rows, failed, errs = run_scene(b, i, seed=args.seed)
+            sep = separations(targets, _SETUP.plan.waveform)
+            kind = "resolvable" if resolvable(sep) else "unresolvable"
+            counts[kind] += 1
+            counts[kind + "_failed"] += failed
             fails += failed
             good = np.array([e for e in errs if np.all(np.isfinite(e))]).reshape(-1, 3)
             if not failed and good.size:
                 worst = np.maximum(worst, np.abs(good).max(axis=0))
             if args.verbose and failed:
-                print(f"  bin {gap} scene {i}: targets "
-                      f"{[(round(t[0], 2), round(t[1] / KMH, 1), round(t[2], 1)) for t in targets]} rows "
+                print(f"  bin {gap} scene {i} ({kind}: up {sep['up']:.2f}, down {sep['down']:.2f}, angle "
+                      f"{sep['angle']:.2f} cells): targets "
+                      f"{[(round(t[0], 2), round(float(t[1]) / KMH, 1), round(float(t[2]), 1)) for t in targets]} rows "
                       f"{[(round(float(r['range_m']), 2), round(float(r['velocity_mps']) / KMH, 1), round(float(r['azimuth_deg']), 1)) for r in rows]}")
         key = f"{gap[0]:g}-{gap[1]:g}"
         out[key] = fails
-        print(f"gap {key:>7s} m: {fails:2d} of {args.scenes} failed; worst errors of the passing scenes: "
-              f"range {worst[0]:.3f} m, velocity {worst[1] / KMH:.3f} km/h, azimuth {worst[2]:.3f} deg")
+        by_cell[key] = counts
+        print(f"gap {key:>7s} m: {fails:2d} of {args.scenes} failed (resolvable: {counts['resolvable_failed']} of "
+              f"{counts['resolvable']}, unresolvable: {counts['unresolvable_failed']} of {counts['unresolvable']}); "
+              f"worst errors of the passing scenes: range {worst[0]:.3f} m, velocity {worst[1] / KMH:.3f} km/h, "
+              f"azimuth {worst[2]:.3f} deg")
     ms = 1e3 * _SETUP.t_proc / _SETUP.n_proc
+    print("resolvable = more than one Rayleigh cell apart in the up beat, the down beat (2 bins = 1.0 m) or the "
+          "apparent angle of phase 1 (lambda / (M d) = 0.137 in sine)")
     print(f"processing {ms:.2f} ms per frame")
-    print(json.dumps({"bins": out, "scenes_per_bin": args.scenes, "seed": args.seed,
+    print(json.dumps({"bins": out, "by_criterion": by_cell, "scenes_per_bin": args.scenes, "seed": args.seed,
                       "tolerance": {"range_m": TOL[0], "velocity_kmh": 0.5, "azimuth_deg": TOL[2]},
                       "processing_ms_per_frame": round(ms, 3)}))
 

@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from hil.methods.two_phase_shape import SHAPE_BINS, shape_excess, single_tone_excess
 from hil.processing import angle
 from hil.processing.tones import fit_two_tones
 
@@ -46,6 +47,7 @@ COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, s
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
 _SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
 _MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
+SHAPE_EXCESS = 0.08  # a peak whose profile departs from one tone's by this (of its power) may hold two
 
 
 def _debug(*args: Any) -> None:
@@ -106,6 +108,83 @@ def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: f
     return out
 
 
+def _one_side_rows(plan: Any, side: Any, k: int, fit: tuple, window: tuple[float, float], *,
+                   predict: bool = True) -> list:
+    """(row, positions) of both tones of one ramp direction's fit (``k``: 0 up, 1 down):
+    its separated snapshots give the sines and velocity, its beat corrected by ``f_D`` the
+    range; the other direction's beat predicted from the velocity (or None without
+    ``predict``: a schedule of up ramps only)."""
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    moved, alpha, sines = fit
+    out = []
+    for i in (0, 1):
+        s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
+        u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
+        v = plan.velocity(u1, u2, window)
+        shift = 2.0 * v * to_bins
+        pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
+        row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
+               10.0 * np.log10(max(level, 1e-30)))
+        out.append((row, pos if predict else (moved[i], None)))
+    return out
+
+
+def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
+                      velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
+    """:func:`separate_close` for schedules of up ramps only (FIG. 14, 16): measured rows
+    whose beats are within ``CLOSE_BINS`` fitted jointly, and a measured row whose
+    profile departs from one tone's split in two (the same fit, from +-0.5 bin)."""
+    w = plan.waveform
+    taken: set[int] = set()
+
+    def window_at(r: float):
+        return (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(r)
+
+    meas = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and used[n][0] is not None]
+    pairs = sorted((abs(used[i][0] - used[k][0]), i, k) for x, i in enumerate(meas) for k in meas[x + 1:]
+                   if abs(used[i][0] - used[k][0]) < CLOSE_BINS)
+    for _, i, k in pairs:
+        window = window_at(rows[i][0])
+        if i in taken or k in taken or window is None:
+            continue
+        fit = _fit_side(plan, up, [used[i][0], used[k][0]], [rows[i][1], rows[k][1]], 1.0)
+        if fit is None:
+            continue
+        (rows[i], used[i]), (rows[k], used[k]) = _one_side_rows(plan, up, 0, fit, window, predict=False)
+        taken.update((i, k))
+    screen = single_tone_excess(plan, (up, None), np.array([[np.nan if u[0] is None else u[0], np.nan]
+                                                            for u in used]), np.array([r[1] for r in rows]))
+    for n in np.flatnonzero(screen[:, 0] >= SHAPE_EXCESS):
+        row, pos = rows[n], used[n]
+        window = window_at(row[0])
+        if n in taken or not np.isfinite(row[1]) or window is None:
+            continue
+        before = shape_excess(plan, up, pos[0], row[1], _tones(rows, used, 0, n))
+        if before < SHAPE_EXCESS:
+            continue
+        fit = _fit_side(plan, up, [pos[0] - 0.5, pos[0] + 0.5], [row[1], row[1]], 1.0)
+        if fit is None:
+            continue
+        power = np.mean(np.abs(fit[1]) ** 2, axis=1)
+        if abs(fit[2][0][0] - fit[2][1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+            continue
+        new = _one_side_rows(plan, up, 0, fit, window, predict=False)
+        rest = [x for m, x in enumerate(zip(rows, used)) if m != n]
+        if any(plan._duplicate(r, [x for x, _ in rest if np.isfinite(x[1])]) for r, _ in new) or not _explains(
+                plan, up, None, new, rest, pos, [before, -1.0]):
+            continue
+        (rows[n], used[n]) = new[0]
+        rows.append(new[1][0])
+        used.append(new[1][1])
+        taken.update((n, len(rows) - 1))
+    if not taken:
+        return rows, used
+    beats = [used[n][0] for n in taken]
+    keep = [n for n in range(len(rows)) if n in taken or np.isfinite(rows[n][1]) or used[n][0] is None
+            or min(abs(used[n][0] - b) for b in beats) >= _LEFTOVER_BINS]
+    return [rows[n] for n in keep], [used[n] for n in keep]
+
+
 def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[float, float], *,
                 reach: float = 1.0) -> list | None:
     """New (row, positions) of two first-pass targets ``a``, ``b`` = (row, (pos_up, pos_dn)).
@@ -134,19 +213,7 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
         return None
     if fits[0] is None or fits[1] is None:  # one direction only: its snapshots, its beat corrected by f_D
         k = 0 if fits[0] is not None else 1
-        moved, alpha, sines = fits[k]
-        side = (up, dn)[k]
-        out = []
-        for i in (0, 1):
-            s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
-            u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
-            v = plan.velocity(u1, u2, window)
-            shift = 2.0 * v * to_bins
-            pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
-            row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
-                   10.0 * np.log10(max(level, 1e-30)))
-            out.append((row, pos))
-        return out
+        return _one_side_rows(plan, (up, dn)[k], k, fits[k], window)
     (pu, au, su), (pd, ad, sd) = fits
     if max(abs(pu[0] - pu[1]), abs(pd[0] - pd[1])) < COINCIDENT_BINS:
         # the fit found no real split on either direction: one beat, two directions
@@ -174,11 +241,42 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
     return out
 
 
-def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, float]) -> list | None:
-    """Two targets from one up beat at ``pos`` (bins): its two tones, their velocities
-    from the separated snapshots, their down beats where those velocities put them; then
-    the pair refit. None if the tones share one direction (one target)."""
-    fit = _fit_side(plan, up, [pos - 0.5, pos + 0.5], [0.0, 0.0], 1.0)
+def _tones(rows: list, used: list, k: int, skip: int) -> list[tuple[float, float]]:
+    """(position, velocity) on side ``k`` of every row but ``skip`` (the known tones there)."""
+    return [(u[k], r[1]) for m, (r, u) in enumerate(zip(rows, used)) if m != skip and u[k] is not None]
+
+
+def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, before: list[float]) -> bool:
+    """Whether two targets split from the row at beats ``pos`` (``new``: (row, positions))
+    explain what the row did not: their beats stay within ``SHAPE_BINS`` of the row's on
+    both sides, and on the side split (the larger of ``before``, the row's
+    :func:`shape_excess` per side) each departs from tones less than the row did, with
+    the other and the other rows' beats (``rest``) as known tones."""
+    reach = SHAPE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
+    k = int(np.argmax(before))
+    side = (up, dn)[k]
+    for i in (0, 1):
+        (row, mine), (other, theirs) = new[i], new[1 - i]
+        if any(p is not None and (m is None or abs(m - p) > reach) for m, p in zip(mine, pos)):
+            _debug("split moved the beats", pos, mine)
+            return False
+        known = [(theirs[k], other[1])] + [(u[k], r[1]) for r, u in rest if u[k] is not None]
+        after = shape_excess(plan, side, mine[k], row[1], known)
+        if not after < before[k]:
+            _debug("split does not explain side", k, row, mine, "excess", after, "before", before)
+            return False
+    return True
+
+
+def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, float], *, side: int = 0,
+                velocity: float = 0.0) -> list | None:
+    """Two targets from one beat at ``pos`` (bins) of the up (``side`` 0) or the down
+    ramps (1): its two tones (following the range migration at ``velocity``), their
+    velocities from the separated snapshots, their beats on the other ramps where those
+    velocities put them; then the pair refit. None if the tones share one direction (one
+    target)."""
+    this, other = (up, dn) if side == 0 else (dn, up)
+    fit = _fit_side(plan, this, [pos - 0.5, pos + 0.5], [velocity, velocity], 1.0)
     if fit is None:
         return None
     moved, alpha, sines = fit
@@ -189,15 +287,17 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
     firsts = []
     for i in (0, 1):
         v = plan.velocity(*sines[i], window)
-        predicted = moved[i] - 2.0 * v * to_bins
+        shift = 2.0 * v * to_bins * this.sign  # up beat - reversed down beat = 2 f_D / bin
+        predicted = moved[i] - shift
         level = float(np.mean(np.abs(alpha[i]) ** 2))
-        down = plan._other_position(dn, predicted, level)
-        down = predicted if down is None else down
-        firsts.append(((0.5 * (moved[i] + down) * plan.bin_m, v, float("nan"), 0.0), (moved[i], down)))
+        there = plan._other_position(other, predicted, level)
+        there = predicted if there is None else there
+        positions = (moved[i], there) if side == 0 else (there, moved[i])
+        firsts.append(((0.5 * (moved[i] + there) * plan.bin_m, v, float("nan"), 0.0), positions))
     new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
     if new is None:
         return None
-    return _again(plan, up, dn, new, (float("nan"), float("nan")), window)
+    return _again(plan, up, dn, new, (firsts[0][0][1], firsts[1][0][1]), window)  # the refit migrated at these
 
 
 def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float]) -> list:
@@ -210,6 +310,19 @@ def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], 
     return again if again is not None else new
 
 
+def _fill_beat(plan: Any, n: int, rows: list, used: list) -> tuple:
+    """Row ``n``'s beat positions; for a measured row of the up ramps without a down beat
+    (its down peak masked by a neighbour's within a main lobe) the down beat predicted from
+    the up beat and the velocity (up - down = 2 f_D / bin). Not for a row whose up beat
+    another row shares (several pairings of one cell's peaks: :func:`_split_beat`'s and
+    the leftover rule's)."""
+    row, pos = rows[n], used[n]
+    if not np.isfinite(row[1]) or pos[0] is None or pos[1] is not None or any(
+            m != n and u[0] is not None and abs(u[0] - pos[0]) < MIN_SPLIT_BINS for m, u in enumerate(used)):
+        return pos
+    return (pos[0], pos[0] - 2.0 * row[1] * 2.0 / plan.wavelength_m / plan.bin_hz)
+
+
 def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
                    velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """Refit pairs of first-pass targets whose beats are close (module docstring).
@@ -217,15 +330,18 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
     ``rows`` are (range, velocity, azimuth, power) tuples, ``used`` their (up, down) beat
     positions; returns both lists with refitted pairs replaced and leftovers dropped.
     """
-    if dn is None or not rows:
+    if not rows:
         return rows, used
+    if dn is None:
+        return _separate_up_only(plan, up, rows, used, velocity_window)
     w = plan.waveform
-    cand = [i for i, (row, pos) in enumerate(zip(rows, used)) if np.isfinite(row[1]) and None not in pos]
+    filled = [_fill_beat(plan, n, rows, used) for n in range(len(rows))]
+    cand = [i for i, (row, pos) in enumerate(zip(rows, filled)) if np.isfinite(row[1]) and None not in pos]
     pairs = []
     for x in range(len(cand)):
         for y in range(x + 1, len(cand)):
             i, k = cand[x], cand[y]
-            gap = min(abs(used[i][0] - used[k][0]), abs(used[i][1] - used[k][1]))
+            gap = min(abs(filled[i][0] - filled[k][0]), abs(filled[i][1] - filled[k][1]))
             if gap < CLOSE_BINS:
                 pairs.append((gap, i, k))
     taken: set[int] = set()
@@ -238,7 +354,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
             window = velocity_window(rows[i][0])
             if window is None:
                 continue
-        new = _refit_pair(plan, up, dn, (rows[i], used[i]), (rows[k], used[k]), window)
+        new = _refit_pair(plan, up, dn, (rows[i], filled[i]), (rows[k], filled[k]), window)
         if new is None:
             continue
         new = _again(plan, up, dn, new, (rows[i][1], rows[k][1]), window)
@@ -249,13 +365,42 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
     for n in range(len(rows)):
         row, pos = rows[n], used[n]
         if n in taken or np.isfinite(row[1]) or pos[0] is None or any(
-                abs(row[0] - r) <= _LEFTOVER_M for r in refitted):
-            continue
+                abs(row[0] - r) <= _LEFTOVER_M for r in refitted) or any(
+                used[m][0] is not None and abs(pos[0] - used[m][0]) < _LEFTOVER_BINS for m in taken):
+            continue  # a refitted pair explains its beat (the first pass's merged beat counted once more)
         window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(row[0])
         if window is None:
             continue  # no velocity prior at this dt (variable dt): NaN by design
         new = _split_beat(plan, up, dn, pos[0], window)
         if new is None or any(plan._duplicate(r, [x for x in rows if np.isfinite(x[1])]) for r, _ in new):
+            continue
+        (rows[n], used[n]) = new[0]
+        rows.append(new[1][0])
+        used.append(new[1][1])
+        taken.update((n, len(rows) - 1))
+        refitted += [new[0][0][0], new[1][0][0]]
+    # a measured row whose beat's profile is not one tone's: two targets the detector saw as
+    # one peak on both ramp directions (beats within a main lobe); split on the direction
+    # whose profile departs more (there the tones are farther apart)
+    screen = single_tone_excess(plan, (up, dn), np.array([[np.nan if p is None else p for p in u] for u in used]),
+                                np.array([r[1] for r in rows]))
+    for n in np.flatnonzero(screen.max(axis=1) >= SHAPE_EXCESS):
+        row, pos = rows[n], used[n]
+        if n in taken or not np.isfinite(row[1]):
+            continue
+        excess = [-1.0 if p is None else shape_excess(plan, side, p, row[1], _tones(rows, used, k, n))
+                  for k, (p, side) in enumerate(zip(pos, (up, dn)))]
+        if max(excess) < SHAPE_EXCESS:
+            continue
+        window = (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(row[0])
+        if window is None:
+            continue
+        k = int(np.argmax(excess))
+        _debug("shape excess", excess, "at", pos)
+        new = _split_beat(plan, up, dn, pos[k], window, side=k, velocity=row[1])
+        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])]
+        if new is None or any(plan._duplicate(r, others) for r, _ in new) or not _explains(
+                plan, up, dn, new, [x for m, x in enumerate(zip(rows, used)) if m != n], pos, excess):
             continue
         (rows[n], used[n]) = new[0]
         rows.append(new[1][0])
@@ -286,9 +431,16 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         return rows, used
     beats = [used[n] for n in taken]
 
-    def leftover(n: int) -> bool:  # a velocity-less row at a refitted target's range or beat
-        if n in taken or np.isfinite(rows[n][1]):
+    def explained(n: int) -> bool:  # each beat of the row lies at a refitted target's beat on that side
+        known = [(k, p) for k, p in enumerate(used[n]) if p is not None]
+        return bool(known) and all(any(b[k] is not None and abs(p - b[k]) < _LEFTOVER_BINS for b in beats)
+                                   for k, p in known)
+
+    def leftover(n: int) -> bool:  # a velocity-less row at a refitted target's range or beat, or
+        if n in taken:  # a measured one (a cross-pairing of the merged beat's peaks) whose beats they explain
             return False
+        if np.isfinite(rows[n][1]):
+            return explained(n)
         if min(abs(rows[n][0] - r) for r in refitted) <= _LEFTOVER_M:
             return True
         return any(mine is not None and theirs is not None and abs(mine - theirs) < _LEFTOVER_BINS
