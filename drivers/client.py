@@ -38,7 +38,9 @@ from firmware_protocol.schema import spec_of
 
 log = logging.getLogger(__name__)
 
-#: How long the reader waits per link read; bounds how fast close() returns.
+#: How long the reader waits per link read at most; bounds how fast close() returns on a
+#: link that cannot interrupt a waiting read (the link's ``max_read_wait_s`` may lower it,
+#: or raise it when :meth:`~drivers.links.base.ByteLink.interrupt` ends the wait).
 _POLL_S = 0.05
 
 
@@ -105,6 +107,8 @@ class Client:
         if retries < 0:
             raise ValueError(f"retries must be >= 0, got {retries!r}")
         self.channel = FrameChannel(link)
+        # an idle reader wakes once per poll: as seldom as close() allows
+        self._poll_s = float(getattr(link, "max_read_wait_s", _POLL_S))
         self.timeout = timeout
         self.retries = retries
         self.node = node
@@ -292,6 +296,8 @@ class Client:
     def close(self) -> None:
         """Stop the reader and close the link."""
         self._stop.set()
+        if self._reader.is_alive() and self._reader is not threading.current_thread():
+            self.channel.link.interrupt()  # a reader waiting on the link returns now
         self._reader.join(timeout=2.0)
         self.channel.close()
 
@@ -335,7 +341,7 @@ class Client:
         while not self._stop.is_set():
             t0 = time.thread_time()  # CPU time of this thread only: blocking waits cost nothing
             try:
-                for frame in self.channel.recv(_POLL_S):
+                for frame in self.channel.recv(self._poll_s):
                     self._dispatch(frame)
             except Exception as exc:  # any failure here ends the reader: make it visible
                 if self._stop.is_set():

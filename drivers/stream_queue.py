@@ -11,6 +11,10 @@ consumer that has not started consuming yet.
 Each frame is stamped with ``time.monotonic()`` when it is queued (its arrival at the
 host); :meth:`StreamQueue.get_many` hands over every queued frame with its stamp in one
 call, so a consumer pays the lock and wake-up once per batch instead of once per block.
+A consumer that can only use whole groups of frames (the ADC driver: the blocks of a
+frame) sets :meth:`StreamQueue.wake_on`, and is then woken only by a frame that ends a
+group, by a queue holding ``count`` frames, or by its own timeout, instead of by every
+frame (each wake-up is a thread switch that costs more CPU than the frame's decoding).
 """
 from __future__ import annotations
 
@@ -41,9 +45,27 @@ class StreamQueue(Generic[T]):
         self._requests_waiting = requests_waiting
         self._items: deque[tuple[float, T]] = deque()  # (arrival time, frame)
         self._cond = threading.Condition()
+        self._urgent: Callable[[T], bool] | None = None  # wake_on's predicate
+        self._wake_count = bound
+        self._ready = False  # with wake_on: a consumer waiting now has something to do
+
+    def wake_on(self, urgent: Callable[[T], bool] | None, count: int = 0) -> None:
+        """Wake a waiting consumer only for a frame ``urgent(frame)`` is true of, or once
+        ``count`` frames (at most the bound) are queued; ``None`` restores a wake-up per
+        frame. A consumer still gets whatever is queued when its own timeout ends.
+        ``urgent`` runs in the reader thread, under the queue's lock: keep it to a glance."""
+        with self._cond:
+            self._urgent = urgent
+            self._wake_count = max(1, min(self.bound, count or self.bound))
+            self._ready = bool(self._items)
 
     def __len__(self) -> int:
         return len(self._items)
+
+    def has_ready(self) -> bool:
+        """Whether a consumer would be woken now: a frame is queued (with :meth:`wake_on`:
+        one worth waking for, or ``count`` of them)."""
+        return self._ready if self._urgent is not None else bool(self._items)
 
     def put(self, item: T, *, give_up: Callable[[], bool]) -> str:
         """Append ``item``, first waiting while the queue is full and no request waits.
@@ -59,7 +81,11 @@ class StreamQueue(Generic[T]):
                 waited = True
                 self._cond.wait(0.05)  # also re-checks give_up() and requests_waiting()
             self._items.append((time.monotonic(), item))
-            if len(self._items) == 1:  # a consumer waits only on an empty queue
+            if self._urgent is None:
+                if len(self._items) == 1:  # a consumer waits only on an empty queue
+                    self._cond.notify_all()
+            elif not self._ready and (self._urgent(item) or len(self._items) >= self._wake_count):
+                self._ready = True
                 self._cond.notify_all()
             return "waited" if waited else "queued"
 
@@ -71,6 +97,7 @@ class StreamQueue(Generic[T]):
             if not self._items:
                 raise queue.Empty
             _, item = self._items.popleft()
+            self._ready = bool(self._items)
             self._cond.notify_all()  # room for a waiting reader
             return item
 
@@ -84,12 +111,14 @@ class StreamQueue(Generic[T]):
             if n == 0:
                 return []
             out = [items.popleft() for _ in range(n)]
+            self._ready = bool(items)  # frames left over: the next call need not wait
             self._cond.notify_all()  # room for a waiting reader
             return out
 
     def _wait_for_items(self, timeout: float | None) -> None:
+        """Wait up to ``timeout`` s for a frame (with :meth:`wake_on`: for one worth waking for)."""
         deadline = None if timeout is None else time.monotonic() + timeout
-        while not self._items:
+        while not (self._ready if self._urgent is not None else self._items):
             left = None if deadline is None else deadline - time.monotonic()
             if left is not None and left <= 0:
                 return
@@ -104,6 +133,7 @@ class StreamQueue(Generic[T]):
         with self._cond:
             n = len(self._items)
             self._items.clear()
+            self._ready = False
             self._cond.notify_all()
             return n
 

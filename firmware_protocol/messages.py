@@ -301,3 +301,19 @@ def _stream_block_overhead() -> int:
 
 #: STREAM_BLOCK payload bytes besides the samples (fixed fields + the samples' length prefix).
 STREAM_BLOCK_OVERHEAD = _stream_block_overhead()
+
+#: Offset of ``StreamBlock.status`` (u16, little-endian) in a STREAM_BLOCK payload: after
+#: ``stream_id`` and ``sample_format``, one byte each. Fields are only ever appended, so it
+#: never moves.
+STREAM_BLOCK_STATUS_OFFSET = 2
+
+
+def stream_block_status(payload: bytes) -> int:
+    """``status`` of an encoded STREAM_BLOCK payload without decoding it (0 if too short).
+
+    A glance for a reader thread that must tell a frame's last block (FRAME_END) from the
+    others at the cost of two byte reads.
+    """
+    if len(payload) < STREAM_BLOCK_STATUS_OFFSET + 2:
+        return 0
+    return payload[STREAM_BLOCK_STATUS_OFFSET] | payload[STREAM_BLOCK_STATUS_OFFSET + 1] << 8

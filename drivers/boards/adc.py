@@ -24,14 +24,26 @@ from firmware_protocol.messages import (
     STREAM_BLOCK_OVERHEAD,
     BoardKind,
     DeviceState,
+    MsgId,
     SampleFormat,
     StatusRequest,
     StreamBlock,
+    StreamStatus,
     TriggerRequest,
+    stream_block_status,
 )
 
 
 log = logging.getLogger(__name__)
+
+_FRAME_END = int(StreamStatus.FRAME_END)
+_STREAM_BLOCK = int(MsgId.STREAM_BLOCK)
+
+
+def _ends_a_frame(frame) -> bool:
+    """Whether a stream frame is worth waking the consumer for: a frame's last block (or
+    an end-of-run announcement, which carries FRAME_END too), or anything not a block."""
+    return frame.msg_id != _STREAM_BLOCK or bool(stream_block_status(frame.payload) & _FRAME_END)
 
 
 class ADCBoard(Board):
@@ -169,6 +181,19 @@ class ADCBoard(Board):
         """
         if max_batch < 1:
             raise ValueError(f"max_batch must be >= 1, got {max_batch!r}")
+        take = max(16, 4 * max_batch)  # stream frames per hand-over from the reader
+        # The consumer is woken by a frame's last block (or `take` blocks), not by every
+        # block: the blocks before it wait in the queue and are decoded together with it.
+        streams = self.client.streams
+        streams.wake_on(_ends_a_frame, take)
+        try:
+            yield from self._frame_batches(n_frames, n_samples, timeout, max_batch, idle_s, take)
+        finally:
+            streams.wake_on(None)
+
+    def _frame_batches(self, n_frames: int, n_samples: int, timeout: float, max_batch: int, idle_s: float | None,
+                       take: int) -> Iterator[list[AcquiredFrame]]:
+        """The body of :meth:`frame_batches`."""
         assembler = FrameAssembler(n_samples, n_frames)
         emitted = 0
         errors_seen = self.client.channel.stats.error_count
@@ -179,7 +204,6 @@ class ADCBoard(Board):
         pending: list[tuple[float, object]] = []  # stream frames taken off the queue, not yet assembled
         ready: list[AcquiredFrame] = []
         streams = self.client.streams
-        take = max(16, 4 * max_batch)  # stream frames per hand-over from the reader
 
         def stamped(frames: list[AcquiredFrame]) -> list[AcquiredFrame]:
             for f in frames:  # frames completed by no block: when they "arrived" is unknown
@@ -246,7 +270,7 @@ class ADCBoard(Board):
                         emitted += 1
             self.decode_s += time.thread_time() - t0
             # Hand over what is complete once the queue is empty (adaptive) or a batch is full.
-            while len(ready) >= max_batch or (ready and (not len(streams) or emitted >= n_frames)):
+            while len(ready) >= max_batch or (ready and (not streams.has_ready() or emitted >= n_frames)):
                 batch, ready = ready[:max_batch], ready[max_batch:]
                 last_yield = time.monotonic()
                 yield batch

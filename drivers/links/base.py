@@ -22,6 +22,9 @@ class _LinkBase(abc.ABC):
 
     #: ``"stream"`` or ``"packet"``
     kind: str = ""
+    #: Longest a reader thread should wait in one read or receive: closing the link from
+    #: another thread waits that long for the reader, unless :meth:`interrupt` ends its wait.
+    max_read_wait_s: float = 0.05
 
     def __init__(self, url: str) -> None:
         self.url = url
@@ -34,6 +37,11 @@ class _LinkBase(abc.ABC):
     def _check_open(self) -> None:
         if self._closed:
             raise LinkError(f"link {self.url} is closed")
+
+    def interrupt(self) -> None:
+        """Make a read or receive waiting in another thread return now, ahead of closing
+        (after it the link may be unusable). Links that cannot do it keep their waits short
+        (:attr:`max_read_wait_s`); the default does nothing."""
 
     def close(self) -> None:
         """Close the link; closing twice is harmless."""

@@ -6,6 +6,8 @@ pyserial's TCP handler is reached as ``socket://HOST:PORT`` (or ``serial://socke
 """
 from __future__ import annotations
 
+import errno
+import select
 import socket
 
 import serial
@@ -13,7 +15,8 @@ import serial
 from drivers.errors import DeviceNotFoundError, LinkError
 from drivers.links.base import ByteLink
 
-_SOCKET_CHUNK = 1 << 18  # bytes read at most per call after the first on a socket:// port
+_SOCKET_CHUNK = 1 << 18  # bytes read at most per call on a socket:// port
+_AGAIN = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
 
 
 class SerialLink(ByteLink):
@@ -38,6 +41,16 @@ class SerialLink(ByteLink):
         except (serial.SerialException, ValueError) as exc:
             raise DeviceNotFoundError(f"cannot open serial port {port!r} for {url}: {exc}") from exc
         self._is_socket = port.lower().startswith("socket://")
+        # socket:// without pyserial's ?logging=: read the socket directly (one poll and one
+        # recv per read; pyserial's handler costs a select, a Timeout object and two copies
+        # per call, and a second call for what follows the first byte)
+        sock = getattr(self._port, "_socket", None) if self._is_socket else None
+        self._sock = sock if sock is not None and getattr(self._port, "logger", None) is None else None
+        if self._sock is not None:
+            self._poller = select.poll()
+            self._poller.register(self._sock, select.POLLIN)
+            # close() shuts the socket down, which ends a waiting read at once
+            self.max_read_wait_s = 1.0
 
     def _write(self, data: bytes) -> None:
         try:
@@ -48,6 +61,8 @@ class SerialLink(ByteLink):
             raise LinkError(f"write to {self.url} failed: {exc}") from exc
 
     def _read(self, timeout: float) -> bytes:
+        if self._sock is not None:
+            return self._read_socket(timeout)
         try:
             self._port.timeout = timeout
             first = self._port.read(1)  # blocks up to the timeout for the first byte
@@ -63,6 +78,29 @@ class SerialLink(ByteLink):
         except (serial.SerialException, OSError, TypeError) as exc:
             # pyserial raises TypeError from read() on a port closed under it
             raise LinkError(f"read from {self.url} failed: {exc}") from exc
+
+    def _read_socket(self, timeout: float) -> bytes:
+        """What the socket holds, waiting up to ``timeout`` s for the first byte."""
+        try:
+            if not self._poller.poll(timeout * 1e3):
+                return b""
+            data = self._sock.recv(_SOCKET_CHUNK)  # type: ignore[union-attr]
+        except OSError as exc:
+            if exc.errno in _AGAIN:
+                return b""
+            raise LinkError(f"read from {self.url} failed: {exc}") from exc
+        if not data:  # readable and empty: the peer closed the connection (pyserial's words)
+            raise LinkError(f"read from {self.url} failed: socket disconnected")
+        return data
+
+    def interrupt(self) -> None:
+        """End a read waiting in another thread (the link is being closed): on a
+        ``socket://`` port the socket is shut down, so the read sees it disconnected."""
+        if self._sock is not None:
+            try:
+                self._sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass  # not connected any more
 
     def _close(self) -> None:
         if self._is_socket:

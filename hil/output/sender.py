@@ -34,7 +34,9 @@ __all__ = ["CanSender", "SenderStats", "EGO_SPEED_MAX_AGE_S"]
 
 EGO_SPEED_MAX_AGE_S = 1.0  #: an ego speed older than this (wall clock) is no longer used
 _RX_PER_POLL = 256  # bus messages read per poll, so a busy bus cannot starve sending
-_IDLE_POLL_S = 0.02
+#: How often an idle sending thread reads the bus (0x300): each wake-up costs thread-switch
+#: CPU, and an ego speed 0.1 s old is as good as a fresh one (it is used for 1 s).
+_IDLE_POLL_S = 0.1
 
 
 @dataclass

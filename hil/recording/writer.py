@@ -264,14 +264,15 @@ class RecordingWriter:
         dropped_samples: Sequence[int] | np.ndarray | None = None,
         targets: Sequence[np.ndarray | None] | None = None,
         table: Sequence[int] | np.ndarray | None = None,
+        commit: bool = False,
     ) -> int:
         """Append a batch of consecutive frames, one HDF5 write per dataset; return the first index.
 
         The batch's data (phase 1) is written at once; its commit (flush, then the
         ``frames/valid`` marker, flushed) happens when the oldest uncommitted frame has
-        waited ``0.5 * flush_interval_s``, at once with ``flush_interval_s = 0``, else at
-        a later write, :meth:`commit_due`, :meth:`commit` or close (docs/recording-format.md,
-        "Write order and the commit rule").
+        waited ``0.5 * flush_interval_s``, at once with ``flush_interval_s = 0`` or
+        ``commit=True``, else at a later write, :meth:`commit_due`, :meth:`commit` or close
+        (docs/recording-format.md, "Write order and the commit rule").
 
         Parameters
         ----------
@@ -284,6 +285,10 @@ class RecordingWriter:
             Each frame's target rows, as for :meth:`write_frame`.
         table : sequence of int, optional
             Each frame's table, as for :meth:`write_frame` (default 0).
+        commit : bool, default False
+            Commit at once, whatever the deadline: for a caller that knows no later batch
+            could share the commit (frames further apart than the deadline), which then
+            costs no separate wake-up and runs while HDF5's code is still in the caches.
 
         Raises
         ------
@@ -325,7 +330,10 @@ class RecordingWriter:
         if not self._pending_valid:
             self._pending_since = _clock()
         self._pending_valid.append(columns["valid"])
-        self.commit_due()
+        if commit:
+            self.commit()
+        else:
+            self.commit_due()
         return first
 
     def commit_due(self) -> int:
