@@ -65,6 +65,7 @@ from hil.errors import HilError
 __all__ = ["Track", "Tracker", "TrackingError", "benedict_beta"]
 
 _OUT_OF_GATE = 1e9  # cost of a pair outside the gate (never assigned)
+_SMALL_COST = 64  # track x detection pairs up to which the cost is computed on Python floats
 
 
 class TrackingError(HilError, ValueError):
@@ -241,23 +242,24 @@ class Tracker:
             self._predict(trk, dt)
 
         ids = np.full(r.size, -1, dtype=np.int64)
-        assigned: dict[int, int] = {}  # track index -> row
-        free_rows = np.arange(r.size)
-        for want_confirmed in (True, False):
-            idx = [i for i, t in enumerate(self._tracks) if t.confirmed == want_confirmed]
-            if not idx or free_rows.size == 0:
-                continue
-            cost = self._cost([self._tracks[i] for i in idx], r[free_rows], v[free_rows], az[free_rows], t_s)
-            ti, ri = linear_sum_assignment(cost)
-            taken = []
-            for a, b in zip(ti, ri):
-                if cost[a, b] < _OUT_OF_GATE:
-                    assigned[idx[a]] = int(free_rows[b])
-                    taken.append(b)
-            free_rows = np.delete(free_rows, taken)
-
         # per-row arithmetic on Python floats (numpy scalars are several times slower)
         rl, vl, azl, pl = r.tolist(), v.tolist(), az.tolist(), p.tolist()
+        assigned: dict[int, int] = {}  # track index -> row
+        free_rows = list(range(r.size))
+        for want_confirmed in (True, False):
+            idx = [i for i, t in enumerate(self._tracks) if t.confirmed == want_confirmed]
+            if not idx or not free_rows:
+                continue
+            cost = self._cost([self._tracks[i] for i in idx], [rl[j] for j in free_rows], [vl[j] for j in free_rows],
+                              [azl[j] for j in free_rows], t_s)
+            ti, ri = linear_sum_assignment(cost)
+            taken = set()
+            for a, b in zip(ti.tolist(), ri.tolist()):
+                if cost[a, b] < _OUT_OF_GATE:
+                    assigned[idx[a]] = free_rows[b]
+                    taken.add(b)
+            free_rows = [j for k, j in enumerate(free_rows) if k not in taken]
+
         survivors: list[Track] = []
         for i, trk in enumerate(self._tracks):
             j = assigned.get(i)
@@ -272,7 +274,7 @@ class Tracker:
                 self._free.append(trk.id)
         self._tracks = survivors
 
-        for j in free_rows.tolist():  # row order = deterministic birth order
+        for j in free_rows:  # row order = deterministic birth order
             if not self._free:
                 self.untracked += 1
                 continue
@@ -296,12 +298,41 @@ class Tracker:
     def _rate_unknown(self, trk: Track) -> bool:
         return trk.hits == 1 and not trk.velocity_measured
 
-    def _cost(self, tracks: list[Track], r: np.ndarray, v: np.ndarray, az: np.ndarray, t_s: float) -> np.ndarray:
-        """Normalised squared distance, track x detection; out-of-gate pairs cost _OUT_OF_GATE."""
+    def _gate_range(self, trk: Track, t_s: float) -> float:
+        return self.gate_range_m + (self.max_speed_mps * (t_s - trk._last_hit_t_s) if self._rate_unknown(trk) else 0.0)
+
+    def _cost(self, tracks: list[Track], r: list[float], v: list[float], az: list[float], t_s: float) -> np.ndarray:
+        """Normalised squared distance, track x detection; out-of-gate pairs cost _OUT_OF_GATE.
+
+        The same arithmetic on Python floats for the few pairs of a typical frame (numpy's
+        cost per call exceeds the work there) and on arrays for many (tests hold the two
+        to the same values)."""
+        if len(tracks) * len(r) > _SMALL_COST:
+            return self._cost_arrays(tracks, np.array(r), np.array(v), np.array(az), t_s)
+        g_v, g_az, isfinite = self.gate_velocity_mps, self.gate_azimuth_deg, math.isfinite
+        out = []
+        for t in tracks:
+            gate, tr, tv, taz = self._gate_range(t, t_s), t.range_m, t.velocity_mps, t.azimuth_deg
+            row = []
+            for rj, vj, azj in zip(r, v, az):
+                d = (rj - tr) / gate
+                d2 = d * d
+                e = (vj - tv) / g_v
+                e *= e
+                if isfinite(e):
+                    d2 += e
+                e = (azj - taz) / g_az
+                e *= e
+                if isfinite(e):
+                    d2 += e
+                row.append(d2 if d2 <= 1.0 else _OUT_OF_GATE)
+            out.append(row)
+        return np.array(out)
+
+    def _cost_arrays(self, tracks: list[Track], r: np.ndarray, v: np.ndarray, az: np.ndarray, t_s: float) -> np.ndarray:
+        """:meth:`_cost` on arrays."""
         tr = np.array([t.range_m for t in tracks])[:, None]
-        gate = np.array([self.gate_range_m
-                         + (self.max_speed_mps * (t_s - t._last_hit_t_s) if self._rate_unknown(t) else 0.0)
-                         for t in tracks])[:, None]
+        gate = np.array([self._gate_range(t, t_s) for t in tracks])[:, None]
         d2 = ((r[None, :] - tr) / gate) ** 2
         tv = np.array([t.velocity_mps for t in tracks])[:, None]
         dv = ((v[None, :] - tv) / self.gate_velocity_mps) ** 2

@@ -169,3 +169,30 @@ def test_bad_input_is_named():
     with pytest.raises(TrackingError, match="gate_range_m"):
         Tracker(gate_range_m=0)
     assert benedict_beta(0.5) == pytest.approx(0.25 / 1.5)
+
+
+def test_small_scenes_cost_the_same_on_python_floats_as_on_arrays(monkeypatch):
+    # Few track x detection pairs are costed on Python floats, many on arrays: the same
+    # IDs and the same filtered states either way, NaN velocities and azimuths included.
+    import hil.tracking as tracking
+
+    rng = np.random.default_rng(11)
+    frames = []
+    for k in range(80):
+        n = int(rng.integers(0, 9))
+        r = np.sort(rng.uniform(5, 60, n))
+        v = np.where(rng.random(n) < 0.3, np.nan, rng.uniform(-20, 20, n))
+        az = np.where(rng.random(n) < 0.3, np.nan, rng.uniform(-20, 20, n))
+        frames.append(make_targets(k, r, np.full(n, -20.0), velocity_mps=v, azimuth_deg=az))
+
+    def states(small: int):
+        monkeypatch.setattr(tracking, "_SMALL_COST", small)
+        trk = Tracker(gate_range_m=8.0, gate_velocity_mps=10.0, gate_azimuth_deg=15.0)
+        ids = [trk.update(rows, k * DT).tolist() for k, rows in enumerate(frames)]
+        return ids, [(t.id, t.range_m, t.range_rate_mps, t.azimuth_deg) for t in trk.tracks]
+
+    python_ids, python_tracks = states(10**9)  # every frame on Python floats
+    array_ids, array_tracks = states(-1)  # every frame on arrays
+    assert python_ids == array_ids
+    np.testing.assert_array_equal(np.array(python_tracks), np.array(array_tracks))  # bit for bit, NaN = NaN
+    assert sum(len(i) for i in python_ids) > 200 and any(i for i in python_ids)
