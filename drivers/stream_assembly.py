@@ -69,11 +69,16 @@ class AcquiredFrame:
 
 
 class _Partial:
-    __slots__ = ("iq", "covered", "status", "dropped", "problems", "table")
+    """A frame being assembled: its samples, which of them arrived, what went wrong."""
+
+    __slots__ = ("iq", "_floats", "spans", "_in_order", "_end", "status", "dropped", "problems", "table")
 
     def __init__(self, n: int) -> None:
-        self.iq = np.zeros(n, dtype=np.complex64)
-        self.covered = np.zeros(n, dtype=bool)  # which samples arrived (duplicates do not count twice)
+        self.iq = np.empty(n, dtype=np.complex64)  # what never arrives is zeroed by zero_gaps()
+        self._floats = self.iq.view(np.float32)  # (I, Q) interleaved, as the ci16 codes come
+        self.spans: list[tuple[int, int]] = []  # [start, stop) of the samples that arrived
+        self._in_order = True  # every span began at or after the previous one's stop
+        self._end = 0  # stop of the last span
         self.status = FrameStatus.NONE
         self.dropped = 0
         self.problems: list[str] = []
@@ -82,6 +87,34 @@ class _Partial:
     def flag(self, status: FrameStatus, text: str) -> None:
         self.status |= status
         self.problems.append(text)
+
+    def overlaps(self, start: int, stop: int) -> bool:
+        """Whether any of samples ``start .. stop - 1`` arrived already."""
+        if self._in_order and start >= self._end:
+            return False  # blocks in order (the normal case): nothing to search
+        return any(a < stop and start < b for a, b in self.spans)
+
+    def put(self, start: int, codes: bytes) -> None:
+        """Samples ``start ..`` from interleaved little-endian ci16 codes, scaled to full scale 1."""
+        n = len(codes) // 4
+        # complex64 is (float32 I, float32 Q): scale the interleaved codes straight into it
+        np.multiply(np.frombuffer(codes, dtype="<i2"), np.float32(1.0 / _FULL_SCALE),
+                    out=self._floats[2 * start : 2 * (start + n)], casting="unsafe")
+        self._in_order = self._in_order and start >= self._end
+        self._end = start + n
+        self.spans.append((start, start + n))
+
+    def arrived(self) -> int:
+        """Samples that arrived (spans never overlap)."""
+        return sum(b - a for a, b in self.spans)
+
+    def zero_gaps(self) -> None:
+        """Zero the samples that never arrived."""
+        at = 0
+        for a, b in sorted(self.spans):
+            self.iq[at:a] = 0
+            at = b
+        self.iq[at:] = 0
 
 
 def _counter_delta(counter: int, expected: int) -> int:
@@ -185,13 +218,10 @@ class FrameAssembler:
         elif offset < 0 or offset + n > self.n_samples or len(block.samples) != 4 * n:
             part.flag(FrameStatus.GAP, f"block {block.block_counter}: samples {offset}..{offset + n}"
                                        f" ({len(block.samples)} bytes) do not fit frame {k} of {self.n_samples}")
-        elif part.covered[offset : offset + n].any():
+        elif part.overlaps(offset, offset + n):
             part.flag(FrameStatus.GAP, f"block {block.block_counter}: samples {offset}..{offset + n} arrived twice")
-        else:
-            # complex64 is (float32 I, float32 Q): scale the interleaved codes straight into it.
-            np.multiply(np.frombuffer(block.samples, dtype="<i2"), np.float32(1.0 / _FULL_SCALE),
-                        out=part.iq.view(np.float32)[2 * offset : 2 * (offset + n)], casting="unsafe")
-            part.covered[offset : offset + n] = True
+        elif n:
+            part.put(offset, block.samples)
         if block.status & StreamStatus.FRAME_END:
             out.append(self._finish())
         return out
@@ -242,7 +272,9 @@ class FrameAssembler:
     def _finish(self) -> AcquiredFrame:
         part = self._current
         assert part is not None
-        missing = self.n_samples - int(np.count_nonzero(part.covered))
+        missing = self.n_samples - part.arrived()
+        if missing:
+            part.zero_gaps()
         unexplained = missing - part.dropped  # what the device did not announce was lost on the link
         if unexplained > 0:
             part.flag(FrameStatus.GAP, f"{missing} of {self.n_samples} samples missing"

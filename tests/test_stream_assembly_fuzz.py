@@ -141,12 +141,24 @@ def _check_common(board: Board, frames) -> None:
             assert f.status & (FrameStatus.GAP | FrameStatus.OVERFLOW) and f.problems
 
 
+def _check_true_or_zero(board: Board, frames) -> None:
+    """Without corrupted fields, every sample of a frame is the board's own or, where it never
+    arrived, zero (never patched, never left over from other memory)."""
+    for f in frames:
+        if f.index < board.n_frames:
+            true = board.iq(f.index)
+            assert np.all((f.iq == true) | (f.iq == 0)), f"frame {f.index}: samples neither sent nor zero"
+        else:
+            assert not np.any(f.iq), f"frame {f.index} never existed but holds samples"
+
+
 @SETTINGS
 @given(st.data())
 def test_device_drops_alone_show_as_overflow_never_gap(data):
     board = Board(data, drops=True)
     frames, asm = _assemble(board, board.sent)
     _check_common(board, frames)
+    _check_true_or_zero(board, frames)
     assert [f.index for f in frames] == list(range(board.n_frames))
     for f in frames:
         lost = board.device_dropped(f.index)
@@ -164,6 +176,7 @@ def test_link_losses_duplicates_and_reordering_invalidate_exactly_the_frames_hit
     order, _ = _link(data, board.sent)
     frames, _ = _assemble(board, [board.sent[i] for i in order])
     _check_common(board, frames)
+    _check_true_or_zero(board, frames)
     assert [f.index for f in frames] == list(range(board.n_frames)), "a frame was skipped or invented"
     # Reference: a block counts only if it arrives after every block sent before it
     # (a late or repeated block is ignored); a frame is intact when all its blocks count
