@@ -74,6 +74,41 @@ def test_dbc_loads_in_strict_mode_with_the_issue_layout():
 
 # -- encoding ---------------------------------------------------------------------------
 
+_MIXED_DBC = """VERSION ""
+BU_: A
+BO_ 256 Mixed: 8 A
+ SG_ Le_Signed : 0|12@1- (0.5,-3) [-1027|1020.5] "" A
+ SG_ Le_Unsigned : 12|9@1+ (1,0) [0|511] "" A
+ SG_ Be_Signed : 39|10@0- (0.25,0) [-128|127.75] "" A
+ SG_ Be_Unsigned : 45|14@0+ (0.1,-100) [-100|1538.3] "" A
+"""
+
+
+def _random_values(msg, rng):
+    """Physical values on the raw grid, anywhere in each signal's raw range."""
+    out = {}
+    for sig in msg.signals:
+        lo, hi = (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
+        out[sig.name] = int(rng.integers(lo, hi + 1)) * sig.scale + sig.offset
+    return out
+
+
+def test_message_packer_gives_cantools_bytes_for_every_message_and_byte_order():
+    from hil.output.dbc_pack import MessagePacker
+
+    rng = np.random.default_rng(5)
+    mixed = cantools.database.load_string(_MIXED_DBC, database_format="dbc", strict=True)
+    messages = list(load_dbc().messages) + list(mixed.messages)  # ours are big-endian unsigned; Mixed has the rest
+    for msg in messages:
+        pack = MessagePacker(msg).encode
+        for _ in range(300):
+            values = _random_values(msg, rng)
+            assert pack(values) == msg.encode(values, strict=False), (msg.name, values)
+    general = load_dbc().get_message_by_frame_id(0x60B)
+    with pytest.raises(ValueError, match="Obj_1_General.Obj_ID: .* outside 0..255"):
+        MessagePacker(general).encode({**_random_values(general, rng), "Obj_ID": 256})
+
+
 def test_round_trip_and_independent_bit_level_decoder_agree_within_quantisation():
     rng = np.random.default_rng(408)
     n = 40

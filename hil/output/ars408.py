@@ -25,6 +25,8 @@ import can
 import cantools
 import numpy as np
 
+from hil.output.dbc_pack import MessagePacker
+
 __all__ = ["dbc_path", "load_dbc", "ObjectListEncoder", "DynProp", "dyn_prop", "INTERFACE_VERSION",
            "STATUS_ID", "GENERAL_ID", "QUALITY_ID", "EXTENDED_ID", "SPEED_ID", "RMS_INVALID"]
 
@@ -107,6 +109,9 @@ class ObjectListEncoder:
         self._general = db.get_message_by_frame_id(GENERAL_ID)
         self._quality = db.get_message_by_frame_id(QUALITY_ID)
         self._extended = db.get_message_by_frame_id(EXTENDED_ID)
+        # packed without cantools' per-call generality (MessagePacker is held to cantools' bytes)
+        self._pack_status, self._pack_general, self._pack_quality, self._pack_extended = (
+            MessagePacker(m).encode for m in (self._status, self._general, self._quality, self._extended))
         self._limits = {s.name: _Limits(float(s.minimum), float(s.maximum)) for s in self._general.signals}
         self._extended_values = {"Obj_ArelLong": 0.0, "Obj_ArelLat": 0.0, "Obj_Class": 0,
                                  "Obj_OrientationAngle": 0.0, "Obj_Length": 0.0, "Obj_Width": 0.0}
@@ -154,15 +159,15 @@ class ObjectListEncoder:
             Track state per row for ``Obj_2_Quality`` (probability of existence, measurement state).
         """
         n = len(rows)
-        msgs = [can.Message(arbitration_id=STATUS_ID, is_extended_id=False, data=self._status.encode(
+        msgs = [can.Message(arbitration_id=STATUS_ID, is_extended_id=False, data=self._pack_status(
             {"Obj_NofObjects": n, "Obj_MeasCounter": int(meas_counter) & 0xFFFF,
              "Obj_InterfaceVersion": INTERFACE_VERSION}))]
-        az_rad = np.deg2rad(np.nan_to_num(rows["azimuth_deg"], nan=0.0))
-        # per-object arithmetic on Python floats (numpy scalars are several times slower)
+        # per-object arithmetic on Python floats (numpy costs more per call than a cycle's work)
         r, v, power = rows["range_m"].tolist(), rows["velocity_mps"].tolist(), rows["power_db"].tolist()
-        az, cos, sin = az_rad.tolist(), np.cos(az_rad).tolist(), np.sin(az_rad).tolist()
+        az = [math.radians(a) if math.isfinite(a) else 0.0 for a in rows["azimuth_deg"].tolist()]
+        cos, sin = [math.cos(a) for a in az], [math.sin(a) for a in az]
         ids = [int(i) for i in ids]
-        general, clip, ego, thr = self._general.encode, self._clip, ego_speed_mps, self.stationary_mps
+        general, clip, ego, thr = self._pack_general, self._clip, ego_speed_mps, self.stationary_mps
         for k in range(n):
             oid, vk = ids[k], v[k]
             v_known = math.isfinite(vk)
@@ -174,10 +179,10 @@ class ObjectListEncoder:
                 "Obj_VrelLat": clip("Obj_VrelLat", vk * sin[k]) if v_known else 0.0,
                 "Obj_DynProp": dyn_prop(vk, az[k], ego, thr),
                 "Obj_RCS": clip("Obj_RCS", power[k] + self.rcs_offset_db),
-            }, strict=False)
+            })
             msgs.append(can.Message(arbitration_id=GENERAL_ID, is_extended_id=False, data=data))
             if self.quality:
-                msgs.append(can.Message(arbitration_id=QUALITY_ID, is_extended_id=False, data=self._quality.encode({
+                msgs.append(can.Message(arbitration_id=QUALITY_ID, is_extended_id=False, data=self._pack_quality({
                     "Obj_ID": oid,
                     **{s: RMS_INVALID for s in ("Obj_DistLong_rms", "Obj_DistLat_rms", "Obj_VrelLong_rms",
                                                 "Obj_VrelLat_rms", "Obj_ArelLong_rms", "Obj_ArelLat_rms",
@@ -186,6 +191,6 @@ class ObjectListEncoder:
                     "Obj_ProbOfExist": _PROB_CONFIRMED if confirmed is None or confirmed[k] else _PROB_TENTATIVE,
                 })))
             if self.extended:
-                msgs.append(can.Message(arbitration_id=EXTENDED_ID, is_extended_id=False, data=self._extended.encode(
+                msgs.append(can.Message(arbitration_id=EXTENDED_ID, is_extended_id=False, data=self._pack_extended(
                     {"Obj_ID": oid, **self._extended_values})))
         return msgs
