@@ -43,6 +43,31 @@ def test_batches_record_exactly_what_single_frames_record(tmp_path):
             assert a[name][()].tobytes() == b[name][()].tobytes(), name
 
 
+def test_extents_grown_ahead_are_ignored_by_readers_and_cut_to_the_data_at_close(tmp_path):
+    # The data phase's datasets grow in chunks of rows ahead of the data; frames/valid, the
+    # commit marker, never does. Readers count what is committed, and close leaves every
+    # dataset exactly as long as its data.
+    path = tmp_path / "r.h5"
+    frames = []
+    with RecordingWriter(path, **session_inputs(N), flush_interval_s=0.0) as w:
+        for k in range(3):
+            batch, fs = _batch(len(frames), 2)
+            w.write_frames(**batch)
+            frames += fs
+        with h5py.File(path, "r", swmr=True) as f:  # mid-session: what a reader, or a crash, sees
+            assert f["frames/valid"].shape[0] == 6
+            assert f["frames/t0_s"].shape[0] > 6 and f["frames/iq"].shape[0] > 6  # grown ahead
+        with open_recording(path) as rec:
+            assert rec.n_frames == 6 and len(rec.targets) == sum(len(fr["targets"]) for fr in frames)
+            for k, fr in enumerate(frames):
+                assert_frame_equal(rec, k, fr)
+    n_rows = sum(len(fr["targets"]) for fr in frames)
+    with h5py.File(path, "r") as f:
+        lengths = {name: f[name].shape[0] for name in ("frames/iq", "frames/valid", "frames/t0_s", "frames/status",
+                                                        "frames/dropped_samples", "frames/n_targets", "frames/table")}
+        assert lengths == dict.fromkeys(lengths, 6) and f["targets"].shape[0] == n_rows > 0
+
+
 def test_a_frame_waits_at_most_the_flush_interval_for_its_commit(tmp_path, monkeypatch):
     now = [100.0]
     monkeypatch.setattr(writer_module, "_clock", lambda: now[0])

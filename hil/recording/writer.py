@@ -42,6 +42,7 @@ _FRAME_COLUMNS = (
 
 
 _clock = time.monotonic  # when frames were written (commit deadlines); tests control it
+_IQ_GROW = 64  # frames/iq rows added ahead per extension (chunks are allocated only when written)
 
 
 
@@ -181,16 +182,20 @@ class RecordingWriter:
             compression=compression,
         )
         self._direct_iq = compression is None
-        self._iq_appender = Appender(self._iq)
+        # Extents of the data phase grow ahead (one set_extent per chunk of rows instead of
+        # per batch) and are cut to the data at close; frames/valid, the commit marker,
+        # always has exactly the committed rows (docs/recording-format.md, "Write order").
+        self._iq_appender = Appender(self._iq, grow=_IQ_GROW)
         self._columns = {
             name: Appender(frames.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
-                                                  chunks=(fmt.FRAME_CHUNK,)))
+                                                  chunks=(fmt.FRAME_CHUNK,)), grow=fmt.FRAME_CHUNK)
             for name, dtype in _FRAME_COLUMNS
         }
         self._valid = Appender(frames.create_dataset("valid", shape=(0,), maxshape=(None,), dtype=bool,
                                                       chunks=(fmt.FRAME_CHUNK,), fillvalue=False))
         self._targets = Appender(f.create_dataset("targets", shape=(0,), maxshape=(None,),
-                                                   dtype=fmt.TARGET_DTYPE, chunks=(fmt.TARGET_CHUNK,)))
+                                                   dtype=fmt.TARGET_DTYPE, chunks=(fmt.TARGET_CHUNK,)),
+                                 grow=fmt.TARGET_CHUNK)
 
         self._events = Appender(f.create_dataset("events", shape=(0,), maxshape=(None,),
                                                   dtype=fmt.EVENT_DTYPE, chunks=(fmt.EVENT_CHUNK,)))
@@ -315,7 +320,7 @@ class RecordingWriter:
             # ds[i:j] = x costs ~50 us per dataset.
             if self._direct_iq and n == 1:
                 # One chunk per frame: write it straight to the file, past the cache.
-                self._iq.id.set_extent((first + 1, self.n_samples))
+                self._iq_appender.reserve(first + 1)
                 self._iq.id.write_direct_chunk((first, 0), rows_iq.tobytes())
             else:
                 self._iq_appender.append(first, rows_iq)
@@ -437,6 +442,9 @@ class RecordingWriter:
         self._closed = True
         try:
             self.commit()
+            for appender in (self._iq_appender, *self._columns.values()):  # the rows grown ahead go
+                appender.trim(self.frames_written)
+            self._targets.trim(self._n_target_rows)
             self._frames_committed[()] = np.int64(self.frames_written)
             self._closed_utc[()] = np.bytes_(utc_now().encode("ascii")[: fmt.UTC_LEN])
             if error is not None:
