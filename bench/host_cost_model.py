@@ -1,21 +1,21 @@
 """Measure the host cost model of ``hil config show`` (``hil/host_cost.py``).
 
-For every waveform kind (its example config) the script runs two sessions on the mock
-bench, unpaced (``mock.realtime = false``, so the host runs as fast as it can) with the
-mock boards and the RF world in their own process (``mock.process = "separate"``, so
-their CPU is not counted), recording to a temporary HDF5 file, ``REPEATS`` times each (the
-lowest cost counts), once as shipped and once with ``MULT`` times the sweeps/chirps/pairs/cycles per frame (or ``1 / MULT`` of them when
-``MULT`` times does not fit the mock boards' tables: ``fmcw_sawtooth``, ``two_phase``). The host's CPU time per
-frame — the thread CPU time of the work the session itself counts (``result.timing_s``:
-link decoding and frame assembly, processing, recording, CAN output, plus the ADC
-client's reader thread), exactly ``host_ms_per_frame`` of ``bench/acquire_throughput.py``
-— at the two sizes gives the line
+For every waveform kind (its example config) the script runs sessions on the mock bench as
+a user runs them: paced (``mock.realtime = true``, frames back to back on the boards'
+clock, ``bench.frame_interval_s = 0``), the mock boards and the RF world in their own
+process (``mock.process = "separate"``, so their CPU is not counted), recording to a
+temporary HDF5 file and sending the CAN object list as the example configures it; once as
+shipped and once with ``MULT`` times the sweeps/chirps/pairs/cycles per frame (or ``1 /
+MULT`` of them when ``MULT`` times does not fit the mock boards' tables: ``fmcw_sawtooth``,
+``two_phase``). The host's CPU time per frame is that of the **whole host process**
+(``time.process_time``: every thread - session, link readers, CAN sender, BLAS - and the
+wake-ups of each), taken as the difference between a session of ``3 F`` frames and one of
+``F`` frames divided by ``2 F``, so what a session costs once (recording created and closed,
+boards armed, outputs opened) drops out; ``F`` is ``--frames`` or enough frames for one
+second, whichever is more. The lowest of ``--repeats`` such differences counts (other load
+on a shared machine only adds). The two sizes give the line
 
     cost = per_frame + per_sample x samples_per_frame   (seconds of one core)
-
-Not counted: the session's start and stop, and threads waiting on timeouts (the
-process's CPU time in a session of 3 F frames minus one of F frames was tried first and
-came out negative on this shared 2-core VM: wall-clock-bound polling dominated it).
 
 Prints one line per kind and, last, a JSON object with the constants. ``--write``
 rewrites the ``MEASURED`` block of ``hil/host_cost.py`` with them (the date, the machine
@@ -23,7 +23,7 @@ and the load average at the start are stored beside them): re-measuring is
 
     .venv/bin/python bench/host_cost_model.py --write
 
-Usage: ``python bench/host_cost_model.py [--frames 30] [--mult 4] [--repeats 2] [--kinds a,b] [--write]``
+Usage: ``python bench/host_cost_model.py [--frames 20] [--mult 4] [--repeats 2] [--kinds a,b] [--write]``
 """
 from __future__ import annotations
 
@@ -54,32 +54,33 @@ KINDS = {
 }
 
 
-def _cost_per_frame(path: Path, knob: str, mult: float, frames: int) -> tuple[int, float]:
-    """(samples per frame, host CPU seconds per frame) of ``frames`` frames of ``path`` with ``knob`` x ``mult``."""
+def _cost_per_frame(path: Path, knob: str, mult: float, frames: int, repeats: int) -> tuple[int, float]:
+    """(samples per frame, host process CPU seconds per frame) of ``path`` with ``knob`` x ``mult``:
+    the lowest of ``repeats`` differences between a session of 3 F frames and one of F frames."""
     from hil.bench import Bench
     from hil.config import load_config
+    from hil.derived import frame_period_s
 
     base = load_config(str(path))
     value = max(1, round(getattr(base.waveform, knob) * mult))
-    cfg = load_config(str(path), overrides=[f"waveform.{knob}={value}", "mock.realtime=false",
+    cfg = load_config(str(path), overrides=[f"waveform.{knob}={value}", "mock.realtime=true",
                                             'mock.process="separate"', "bench.frame_interval_s=0"])
     samples = int(cfg.waveform.tick_plan().gate.sum())
+    short = max(frames, int(1.0 / frame_period_s(cfg)) + 1)
+    costs = []
     with tempfile.TemporaryDirectory() as tmp, Bench.open(cfg) as bench:
         bench.acquire(3, out_path=Path(tmp) / "warm.h5")  # first-call costs: imports, plans, allocations
-        reader0 = bench.adc.client.stats.reader_cpu_s
-        result = bench.acquire(frames, out_path=Path(tmp) / "r.h5")
-        reader = bench.adc.client.stats.reader_cpu_s - reader0
-    if not result.ok or result.frames != frames:
-        raise RuntimeError(f"{path.name}: {result.frames} of {frames} frames ({result.error})")
-    t = result.timing_s  # thread CPU time of the work, as bench/acquire_throughput.py's host_ms_per_frame
-    work = reader + t["link_decode"] + t["processing"] + t["recording"] + t.get("output", 0.0)
-    return samples, work / frames
-
-
-def _best(path: Path, knob: str, mult: float, frames: int, repeats: int) -> tuple[int, float]:
-    """The lowest cost per frame of ``repeats`` sessions: other load on a shared machine only adds."""
-    runs = [_cost_per_frame(path, knob, mult, frames) for _ in range(repeats)]
-    return runs[0][0], min(c for _, c in runs)
+        for _ in range(repeats):
+            cpu = []
+            for n in (short, 3 * short):
+                t0 = time.process_time()
+                result = bench.acquire(n, out_path=Path(tmp) / f"r{n}.h5", overwrite=True)
+                cpu.append(time.process_time() - t0)
+                if not result.ok or result.frames != n or result.invalid_frames:
+                    raise RuntimeError(f"{path.name}: {result.frames} of {n} frames, {result.invalid_frames} invalid "
+                                       f"({result.error or 'paced: the machine may be too busy'})")
+            costs.append((cpu[1] - cpu[0]) / (2 * short))
+    return samples, min(costs)
 
 
 def measure(kinds: list[str], *, frames: int, mult: int, repeats: int = 2) -> dict[str, tuple[float, float]]:
@@ -90,11 +91,11 @@ def measure(kinds: list[str], *, frames: int, mult: int, repeats: int = 2) -> di
     for kind in kinds:
         name, knob = KINDS[kind]
         path = ROOT / "examples" / name
-        n1, c1 = _best(path, knob, 1, frames, repeats)
+        n1, c1 = _cost_per_frame(path, knob, 1, frames, repeats)
         try:
-            n2, c2 = _best(path, knob, mult, frames, repeats)
+            n2, c2 = _cost_per_frame(path, knob, mult, frames, repeats)
         except ConfigError:  # MULT times the frame does not fit the boards' tables: 1 / MULT of it
-            n2, c2 = _best(path, knob, 1 / mult, frames, repeats)
+            n2, c2 = _cost_per_frame(path, knob, 1 / mult, frames, repeats)
         per_sample = max(0.0, (c2 - c1) / (n2 - n1))
         per_frame = max(0.0, c1 - per_sample * n1)
         costs[kind] = (per_frame, per_sample)
@@ -121,9 +122,9 @@ def write(costs: dict[str, tuple[float, float]], measured: str) -> Path:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="measure the host cost model of hil config show")
-    parser.add_argument("--frames", type=int, default=30, help="frames per session")
+    parser.add_argument("--frames", type=int, default=20, help="frames of the short session (at least 1 s of them)")
     parser.add_argument("--mult", type=int, default=4, help="size factor of the second session")
-    parser.add_argument("--repeats", type=int, default=2, help="sessions per size (the lowest cost counts)")
+    parser.add_argument("--repeats", type=int, default=2, help="session pairs per size (the lowest cost counts)")
     parser.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds (default: all)")
     parser.add_argument("--write", action="store_true", help="store the constants in hil/host_cost.py")
     args = parser.parse_args()
@@ -135,7 +136,8 @@ def main() -> None:
     t0 = time.perf_counter()
     costs = measure(kinds, frames=args.frames, mult=args.mult, repeats=args.repeats)
     measured = (f"{datetime.date.today().isoformat()} on {platform.node()} ({os.cpu_count()} cores, "
-                f"load average {load:.1f} at the start), {args.frames} frames x {args.repeats} per size, x1 and x{args.mult}")
+                f"load average {load:.1f} at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= {args.frames} and >= 1 s, "
+                f"lowest of {args.repeats} per size, x1 and x{args.mult}")
     if args.write:
         print(f"wrote {write(costs, measured)}")
     print(json.dumps({"measured": measured, "seconds": round(time.perf_counter() - t0, 1),
