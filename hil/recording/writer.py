@@ -321,7 +321,7 @@ class RecordingWriter:
             if self._direct_iq and n == 1:
                 # One chunk per frame: write it straight to the file, past the cache.
                 self._iq_appender.reserve(first + 1)
-                self._iq.id.write_direct_chunk((first, 0), rows_iq.tobytes())
+                self._iq.id.write_direct_chunk((first, 0), memoryview(rows_iq).cast("B"))  # no copy
             else:
                 self._iq_appender.append(first, rows_iq)
             for name, _ in _FRAME_COLUMNS:
