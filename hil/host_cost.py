@@ -1,13 +1,15 @@
 """The host's CPU cost per frame, as a model: ``cost = per_frame + per_sample x n_samples`` seconds.
 
 ``hil config show`` divides the cost by the frame period to estimate the host load (the
-fraction of one core the host pipeline needs: link decoding, frame assembly, processing,
-recording, CAN output). A load above 1 cannot keep up: frames would be lost.
+fraction of one core the host process needs: link reading and decoding, frame assembly,
+processing, recording, CAN output, in every thread, wake-ups included). A load above 1
+cannot keep up: frames would be lost.
 
 The constants are measured, per waveform kind (its processing differs), by
-``bench/host_cost_model.py``: for each kind it runs ``hil`` sessions unpaced with the mock
-boards in their own process at two frame sizes, takes the host process's CPU time per
-frame and fits the line through both. ``python bench/host_cost_model.py --write``
+``bench/host_cost_model.py``: for each kind it runs ``hil`` sessions paced with the mock
+boards in their own process at two frame sizes, takes the whole host process's CPU time
+per frame (``time.process_time`` over a long session minus a short one, so what a session
+costs once drops out) and fits the line through both. ``python bench/host_cost_model.py --write``
 measures again and rewrites the block below (nothing else reads or writes it). A kind
 not measured uses ``"default"`` (the largest of the measured constants).
 """
