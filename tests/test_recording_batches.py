@@ -99,6 +99,20 @@ def test_a_frame_waits_at_most_the_flush_interval_for_its_commit(tmp_path, monke
         assert rec.n_frames == 5 and rec.closed_cleanly and len(rec.events) == 1
 
 
+def test_commit_true_commits_the_batch_at_once_whatever_the_deadline(tmp_path, monkeypatch):
+    # The session's way for frames further apart than half the interval: no later batch could
+    # share the commit, so it happens in the write itself.
+    monkeypatch.setattr(writer_module, "_clock", lambda: 100.0)  # the deadline never comes
+    path = tmp_path / "r.h5"
+    with RecordingWriter(path, **session_inputs(N), flush_interval_s=10.0) as w:
+        w.write_frames(**_batch(0, 2)[0])
+        assert w.frames_committed == 0  # by the deadline: not yet
+        w.write_frames(**_batch(2, 1)[0], commit=True)
+        assert w.frames_committed == 3  # this batch and the one waiting
+        with h5py.File(path, "r", swmr=True) as f:
+            assert f["frames/valid"].shape[0] == 3
+
+
 def test_flush_interval_zero_commits_every_batch(tmp_path):
     path = tmp_path / "z.h5"
     with RecordingWriter(path, **session_inputs(N)) as w:
