@@ -11,8 +11,8 @@ MULT`` of them when ``MULT`` times does not fit the mock boards' tables: ``fmcw_
 (``time.process_time``: every thread - session, link readers, CAN sender, BLAS - and the
 wake-ups of each), taken as the difference between a session of ``3 F`` frames and one of
 ``F`` frames divided by ``2 F``, so what a session costs once (recording created and closed,
-boards armed, outputs opened) drops out; ``F`` is ``--frames`` or enough frames for one
-second, whichever is more. The lowest of ``--repeats`` such differences counts (other load
+boards armed, outputs opened) drops out; ``F`` is ``--frames`` or enough frames for three
+seconds, whichever is more (``SHORT_S``). The lowest of ``--repeats`` such differences counts (other load
 on a shared machine only adds). The two sizes give the line
 
     cost = per_frame + per_sample x samples_per_frame   (seconds of one core)
@@ -38,6 +38,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+SHORT_S = 3.0  #: the short session lasts at least this long (the long one three times that)
 
 #: Example config per kind and the key that scales the samples per frame.
 KINDS = {
@@ -66,7 +67,10 @@ def _cost_per_frame(path: Path, knob: str, mult: float, frames: int, repeats: in
     cfg = load_config(str(path), overrides=[f"waveform.{knob}={value}", "mock.realtime=true",
                                             'mock.process="separate"', "bench.frame_interval_s=0"])
     samples = int(cfg.waveform.tick_plan().gate.sum())
-    short = max(frames, int(1.0 / frame_period_s(cfg)) + 1)
+    # At least 3 s of frames: a scene's events at fixed times of a session (the default's
+    # two targets cross 1.5 s in, a dozen frames refitted at ~3x the cost) then fall into
+    # both sessions and cancel instead of being charged to the 2 F frames between them.
+    short = max(frames, int(SHORT_S / frame_period_s(cfg)) + 1)
     costs = []
     with tempfile.TemporaryDirectory() as tmp, Bench.open(cfg) as bench:
         bench.acquire(3, out_path=Path(tmp) / "warm.h5")  # first-call costs: imports, plans, allocations
@@ -122,7 +126,7 @@ def write(costs: dict[str, tuple[float, float]], measured: str) -> Path:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="measure the host cost model of hil config show")
-    parser.add_argument("--frames", type=int, default=20, help="frames of the short session (at least 1 s of them)")
+    parser.add_argument("--frames", type=int, default=20, help="frames of the short session (at least SHORT_S of them)")
     parser.add_argument("--mult", type=int, default=4, help="size factor of the second session")
     parser.add_argument("--repeats", type=int, default=2, help="session pairs per size (the lowest cost counts)")
     parser.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds (default: all)")
@@ -136,7 +140,7 @@ def main() -> None:
     t0 = time.perf_counter()
     costs = measure(kinds, frames=args.frames, mult=args.mult, repeats=args.repeats)
     measured = (f"{datetime.date.today().isoformat()} on {platform.node()} ({os.cpu_count()} cores, "
-                f"load average {load:.1f} at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= {args.frames} and >= 1 s, "
+                f"load average {load:.1f} at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= {args.frames} and >= {SHORT_S:g} s, "
                 f"lowest of {args.repeats} per size, x1 and x{args.mult}")
     if args.write:
         print(f"wrote {write(costs, measured)}")

@@ -20,19 +20,19 @@ from dataclasses import dataclass
 __all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
 
 # BEGIN MEASURED (bench/host_cost_model.py --write)
-MEASURED = '2026-12-16 on vm (2 cores, load average 4.2 at the start), 30 frames x 2 per size, x1 and x4'
+MEASURED = '2026-12-16 on vm (2 cores, load average 1.1 at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= 20 and >= 3 s, lowest of 2 per size, x1 and x4'
 COSTS: dict[str, tuple[float, float]] = {
-    'stepped': (0.001208, 3.508e-08),
-    'pn_stepped': (0.001117, 1.21e-07),
-    'bitreversed': (0.001227, 1.476e-07),
-    'band_hop': (0.00115, 8.95e-08),
-    'dual_cw': (0.001178, 1.216e-07),
-    'dual_cw_random': (0.001289, 1.161e-07),
-    'two_period': (0.001157, 4.988e-08),
-    'fmcw_pattern': (0.0008678, 2.222e-07),
-    'fmcw_sawtooth': (0.001679, 2.986e-07),
-    'two_phase': (0.004092, 6.451e-08),
-    'default': (0.004092, 2.986e-07),
+    'stepped': (0.0003325, 3.478e-07),
+    'pn_stepped': (0.0009228, 3.734e-07),
+    'bitreversed': (0.0007461, 4.46e-07),
+    'band_hop': (0.0004971, 4.686e-07),
+    'dual_cw': (0.002086, 4.378e-07),
+    'dual_cw_random': (0.001935, 1.582e-07),
+    'two_period': (0.002276, 3.837e-07),
+    'fmcw_pattern': (0.00141, 8.1e-07),
+    'fmcw_sawtooth': (0.0007535, 1.937e-07),
+    'two_phase': (0.001688, 2.01e-07),
+    'default': (0.002276, 8.1e-07),
 }
 # END MEASURED
 
