@@ -164,16 +164,20 @@ class CanObjectOutput:
             return
         self._last_slot = slot
         self.cycles += 1
-        keep = np.flatnonzero(ids >= 0)
-        self.untracked += rows.size - keep.size
+        # priority order on Python floats (a frame holds a few rows): ascending, stable, NaN
+        # last, as numpy's stable argsort orders them
+        id_list = ids.tolist()
+        keep = [k for k, i in enumerate(id_list) if i >= 0]
+        self.untracked += rows.size - len(keep)
         if self.section.priority == "nearest":
-            order = np.argsort(rows["range_m"][keep], kind="stable")
+            key = rows["range_m"].tolist()
         else:
-            order = np.argsort(-rows["power_db"][keep], kind="stable")
-        chosen = keep[order]
-        if chosen.size > self.max_objects:
-            self.objects_capped += chosen.size - self.max_objects
-            chosen = chosen[: self.max_objects]
+            key = [-x for x in rows["power_db"].tolist()]
+        chosen_list = sorted(keep, key=lambda k: (key[k] != key[k], key[k]))
+        if len(chosen_list) > self.max_objects:
+            self.objects_capped += len(chosen_list) - self.max_objects
+            chosen_list = chosen_list[: self.max_objects]
+        chosen = np.array(chosen_list, dtype=np.intp)
         sel_ids = ids[chosen]
         confirmed = new = None
         if self.section.quality:
@@ -183,7 +187,7 @@ class CanObjectOutput:
         cycle = self.encoder.cycle(rows[chosen], sel_ids, frame_index, ego_speed_mps=self.sender.ego_speed_mps,
                                    confirmed=confirmed, new=new)
         if self.sender.submit(cycle):
-            self.objects_queued += chosen.size
+            self.objects_queued += len(chosen_list)
 
     def close(self) -> dict[str, Any]:
         """Flush and stop sending; the summary of the session's output (plain data)."""
