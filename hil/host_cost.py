@@ -1,13 +1,15 @@
 """The host's CPU cost per frame, as a model: ``cost = per_frame + per_sample x n_samples`` seconds.
 
 ``hil config show`` divides the cost by the frame period to estimate the host load (the
-fraction of one core the host pipeline needs: link decoding, frame assembly, processing,
-recording, CAN output). A load above 1 cannot keep up: frames would be lost.
+fraction of one core the host process needs: link reading and decoding, frame assembly,
+processing, recording, CAN output, in every thread, wake-ups included). A load above 1
+cannot keep up: frames would be lost.
 
 The constants are measured, per waveform kind (its processing differs), by
-``bench/host_cost_model.py``: for each kind it runs ``hil`` sessions unpaced with the mock
-boards in their own process at two frame sizes, takes the host process's CPU time per
-frame and fits the line through both. ``python bench/host_cost_model.py --write``
+``bench/host_cost_model.py``: for each kind it runs ``hil`` sessions paced with the mock
+boards in their own process at two frame sizes, takes the whole host process's CPU time
+per frame (``time.process_time`` over a long session minus a short one, so what a session
+costs once drops out) and fits the line through both. ``python bench/host_cost_model.py --write``
 measures again and rewrites the block below (nothing else reads or writes it). A kind
 not measured uses ``"default"`` (the largest of the measured constants).
 """
@@ -18,20 +20,19 @@ from dataclasses import dataclass
 __all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
 
 # BEGIN MEASURED (bench/host_cost_model.py --write)
-MEASURED = '2026-12-16 on vm (2 cores, load average 4.2 at the start), 30 frames x 2 per size, x1 and x4'
+MEASURED = '2026-12-16 on vm (2 cores, load average 1.1 at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= 20 and >= 3 s, lowest of 2 per size, x1 and x4'
 COSTS: dict[str, tuple[float, float]] = {
-    'stepped': (0.001208, 3.508e-08),
-    # pn_stepped, bitreversed, band_hop re-measured 2026-12-16 with the Doppler bank (bench/host_cost_model.py --kinds)
-    'pn_stepped': (0.002273, 2.193e-06),
-    'bitreversed': (0.003835, 1.474e-06),
-    'band_hop': (0.002464, 1.439e-06),
-    'dual_cw': (0.001178, 1.216e-07),
-    'dual_cw_random': (0.001289, 1.161e-07),
-    'two_period': (0.001157, 4.988e-08),
-    'fmcw_pattern': (0.0008678, 2.222e-07),
-    'fmcw_sawtooth': (0.001679, 2.986e-07),
-    'two_phase': (0.004092, 6.451e-08),
-    'default': (0.004092, 2.193e-06),
+    'stepped': (0.0003325, 3.478e-07),
+    'pn_stepped': (0.0009228, 3.734e-07),
+    'bitreversed': (0.0007461, 4.46e-07),
+    'band_hop': (0.0004971, 4.686e-07),
+    'dual_cw': (0.002086, 4.378e-07),
+    'dual_cw_random': (0.001935, 1.582e-07),
+    'two_period': (0.002276, 3.837e-07),
+    'fmcw_pattern': (0.00141, 8.1e-07),
+    'fmcw_sawtooth': (0.0007535, 1.937e-07),
+    'two_phase': (0.001688, 2.01e-07),
+    'default': (0.002276, 8.1e-07),
 }
 # END MEASURED
 
