@@ -70,8 +70,7 @@ def test_shape_excess_tells_one_tone_from_two(close):
             x += (a * amp[:, None] * np.exp(2j * np.pi * np.outer(track, t) / plan.n_fft)).astype(np.complex64)
         return x
 
-    base = plan._side(np.zeros(plan.schedule.n_samples, dtype=np.complex64), plan._up, plan._phase_up,
-                      plan._t_up, 1.0)
+    base = plan._sides(np.zeros(plan.schedule.n_samples, dtype=np.complex64))[0]  # the up ramps
 
     def side(x):
         spectrum = np.fft.fft(x * plan._window, n=plan.n_fft, axis=-1)
