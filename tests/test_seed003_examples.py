@@ -32,7 +32,9 @@ def run_example(name: str, frames: int = 2, **mock):
 
 def check_scene(cfg, result, frames: int, *, range_tol_m: float, velocity_tol_mps: float = 0.1):
     assert result.ok and result.invalid_frames == 0
-    check_rows(cfg, result.targets_last_frame, (frames - 0.5) * result.frame_duration_s,
+    # the last frame's centre: frames start every frame_interval_s (or back to back)
+    period = cfg.bench.frame_interval_s or result.frame_duration_s
+    check_rows(cfg, result.targets_last_frame, (frames - 1) * period + 0.5 * result.frame_duration_s,
                range_tol_m=range_tol_m, velocity_tol_mps=velocity_tol_mps)
 
 
