@@ -23,16 +23,16 @@ __all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
 MEASURED = '2026-12-16 on vm (2 cores, load average 1.1 at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= 20 and >= 3 s, lowest of 2 per size, x1 and x4'
 COSTS: dict[str, tuple[float, float]] = {
     'stepped': (0.0003325, 3.478e-07),
-    'pn_stepped': (0.0009228, 3.734e-07),
-    'bitreversed': (0.0007461, 4.46e-07),
-    'band_hop': (0.0004971, 4.686e-07),
+    'pn_stepped': (0.003065, 3.049e-06),  # re-measured with the Doppler bank (--kinds, 1 repeat)
+    'bitreversed': (0.004322, 1.769e-06),  # re-measured with the Doppler bank (--kinds, 1 repeat)
+    'band_hop': (0.002684, 1.455e-06),  # re-measured with the Doppler bank (--kinds, 1 repeat)
     'dual_cw': (0.002086, 4.378e-07),
     'dual_cw_random': (0.001935, 1.582e-07),
     'two_period': (0.002276, 3.837e-07),
     'fmcw_pattern': (0.00141, 8.1e-07),
     'fmcw_sawtooth': (0.0007535, 1.937e-07),
     'two_phase': (0.001688, 2.01e-07),
-    'default': (0.002276, 8.1e-07),
+    'default': (0.004322, 3.049e-06),
 }
 # END MEASURED
 
