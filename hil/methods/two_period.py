@@ -20,7 +20,7 @@ from hil.processing import ProcessingPlan, make_targets
 from hil.processing.doppler import coupling_s
 from hil.constants import C
 from hil.processing.ml import plan_refiner
-from hil.processing.residual import new_targets
+from hil.processing.residual import search_residual
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.twolook import look_positions, solve_looks
 from hil.schedule.types import TickPlan
@@ -142,15 +142,7 @@ class TwoLookPlan(ProcessingPlan):
         rows = self.ml.refine_rows(x, self._detect(x, frame_index))
         if rows.size > 1:
             self._restart_close(x, rows)
-        if rows.size:
-            profile = self.last_profile
-            residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
-            more = self._detect(residual, frame_index)
-            self.last_profile = profile
-            new = new_targets(rows, more, self.range_plan.bin_m * self.range_plan.zero_pad)
-            if new.size:
-                rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
-        return self._limit(rows)
+        return self._limit(search_residual(self, x, rows, frame_index))
 
     def _detect(self, iq, frame_index: int) -> np.ndarray:
         """Detection, the readings solved, the motion-sidelobe screen: rows before refinement."""

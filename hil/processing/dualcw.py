@@ -28,7 +28,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.doppler import DopplerPlan, coupling_s, unfold
 from hil.processing.ml import plan_refiner
-from hil.processing.residual import new_targets
+from hil.processing.residual import search_residual
 from hil.processing.spurs import explained_peaks, motion_spur_spectrum
 from hil.processing.targets import ProcessingPlan, make_targets
 from hil.processing.twolook import look_positions, solve_two_looks
@@ -128,14 +128,7 @@ class DualCwPlan(ProcessingPlan):
         """
         x = np.asarray(iq)
         rows = self.ml.refine_rows(x, self._detect(x, frame_index))
-        if rows.size:
-            profile = self.last_profile  # the frame's own profile, not the residual's
-            residual = (x - self.ml.fitted(x, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
-            more = self._detect(residual, frame_index)
-            self.last_profile = profile
-            new = new_targets(rows, more, self.range_plan.bin_m * self.range_plan.zero_pad)
-            if new.size:
-                rows = self.ml.refine_rows(x, np.concatenate([rows, new]))
+        rows = search_residual(self, x, rows, frame_index)
         rows = rows[(rows["range_m"] >= self.min_range_m) & (rows["range_m"] <= self.max_range_m)]
         return rows[np.argsort(rows["range_m"], kind="stable")]
 

@@ -68,6 +68,17 @@ def bank_velocities(max_speed_mps: float, spacing_mps: float) -> np.ndarray:
     return np.arange(-j, j + 1, dtype=np.float64) * spacing_mps
 
 
+def _residual_phase(offsets_s, freq_hz, window, residual_mps, offset_bins, n_fft) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step phase ``4 pi f_k rho e_k / c + 2 pi k delta / n_fft`` (shape (..., m, n)) and the window."""
+    e = np.asarray(offsets_s, dtype=np.float64)
+    f = np.asarray(freq_hz, dtype=np.float64)
+    rho = np.asarray(residual_mps, dtype=np.float64)
+    delta = np.asarray(offset_bins, dtype=np.float64)[..., None, None]
+    k = np.arange(e.size, dtype=np.float64)
+    phase = (4.0 * np.pi / C) * rho[..., None] * (f * e) + (2.0 * np.pi / n_fft) * delta * k
+    return phase, np.asarray(window, dtype=np.float64)
+
+
 def residual_response(offsets_s: ArrayLike, freq_hz: ArrayLike, window: ArrayLike, residual_mps: ArrayLike,
                       offset_bins: ArrayLike, n_fft: int) -> np.ndarray:
     """Range spectrum of a target left with residual velocity ``rho`` by the compensation.
@@ -93,26 +104,14 @@ def residual_response(offsets_s: ArrayLike, freq_hz: ArrayLike, window: ArrayLik
         the value ``d`` bins after the target's bin relative to a target of unit amplitude
         (``|R[0]| = K(delta)`` for ``rho = 0``, the window's scalloping).
     """
-    e = np.asarray(offsets_s, dtype=np.float64)
-    f = np.asarray(freq_hz, dtype=np.float64)
-    w = np.asarray(window, dtype=np.float64)
-    rho = np.asarray(residual_mps, dtype=np.float64)
-    delta = np.asarray(offset_bins, dtype=np.float64)[..., None, None]
-    k = np.arange(e.size, dtype=np.float64)
-    phase = (4.0 * np.pi / C) * rho[..., None] * (f * e) + (2.0 * np.pi / n_fft) * delta * k
+    phase, w = _residual_phase(offsets_s, freq_hz, window, residual_mps, offset_bins, n_fft)
     return scipy.fft.fft(np.exp(1j * phase) * (w / w.sum()), n=int(n_fft), axis=-1)
 
 
 def fold_gains(offsets_s: ArrayLike, freq_hz: ArrayLike, window: ArrayLike, residual_mps: ArrayLike,
                offset_bins: ArrayLike, n_fft: int) -> np.ndarray:
     """``|R[0]|^2`` of :func:`residual_response`: a target's power at its own bin, per unit power."""
-    e = np.asarray(offsets_s, dtype=np.float64)
-    f = np.asarray(freq_hz, dtype=np.float64)
-    w = np.asarray(window, dtype=np.float64)
-    rho = np.asarray(residual_mps, dtype=np.float64)
-    delta = np.asarray(offset_bins, dtype=np.float64)[..., None, None]
-    k = np.arange(e.size, dtype=np.float64)
-    phase = (4.0 * np.pi / C) * rho[..., None] * (f * e) + (2.0 * np.pi / n_fft) * delta * k
+    phase, w = _residual_phase(offsets_s, freq_hz, window, residual_mps, offset_bins, n_fft)
     return np.abs(np.exp(1j * phase) @ (w / w.sum())) ** 2
 
 

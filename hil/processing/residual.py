@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["joint_fit", "new_targets", "NEW_TARGET_BINS", "RESIDUAL_RANGE_DB"]
+__all__ = ["joint_fit", "new_targets", "search_residual", "NEW_TARGET_BINS", "RESIDUAL_RANGE_DB"]
 
 # A residual peak this many resolution bins from every found target is a new one; nearer,
 # it is what the fit leaves of a found one.
@@ -95,3 +95,22 @@ def new_targets(found: np.ndarray, residual_rows: np.ndarray, resolution_m: floa
     keep = (gap > NEW_TARGET_BINS * resolution_m) & (residual_rows["power_db"] >= found["power_db"].max()
                                                      - RESIDUAL_RANGE_DB)
     return residual_rows[keep]
+
+
+def search_residual(plan, iq: np.ndarray, rows: np.ndarray, frame_index: int) -> np.ndarray:
+    """``rows`` and the targets the residual holds, all refined together.
+
+    ``plan`` is a seed-003 plan with ``ml`` (its :class:`hil.processing.ml.MlRefiner`),
+    ``_detect(iq, frame_index)`` (rows before refinement), ``last_profile`` and
+    ``range_plan``. The fits of ``rows`` are subtracted, the residual detected once more,
+    and what :func:`new_targets` calls new is refined with ``rows``; ``last_profile``
+    stays the frame's own (not the residual's).
+    """
+    if not rows.size:
+        return rows
+    profile = plan.last_profile
+    residual = (iq - plan.ml.fitted(iq, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
+    more = plan._detect(residual, frame_index)
+    plan.last_profile = profile
+    new = new_targets(rows, more, plan.range_plan.bin_m * plan.range_plan.zero_pad)
+    return plan.ml.refine_rows(iq, np.concatenate([rows, new])) if new.size else rows
