@@ -38,7 +38,7 @@ def _rows(kind, targets, seed=3, **fields):
 @pytest.mark.parametrize("kind", sorted(KINDS))
 @pytest.mark.parametrize("speed", [-20.0, -12.0, -5.0, 0.0, 5.0, 8.0, 12.0, 20.0])
 def test_one_target_at_any_speed_in_the_span_is_one_row_at_its_range_and_rate(kind, speed):
-    plan, rows, t_mid = _rows(kind, [PointTarget(30.0, speed, 0.0, 0.05)])
+    plan, rows, t_mid = _rows(kind, [PointTarget(30.0, speed, 0.0, 0.05)], max_speed_mps=40.0)  # the bank, opted in
     assert plan.fold_mps == pytest.approx(7.66, abs=0.15)  # c / (2 f_c T_sweep): 256-260 us sweeps
     assert rows.size == 1, rows
     assert abs(rows["range_m"][0] - (30.0 + speed * t_mid)) < 0.02, rows

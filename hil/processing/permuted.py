@@ -35,9 +35,13 @@ from hil.schedule.types import Schedule
 __all__ = ["PermutedSweepPlan", "SweepDopplerRows", "DEFAULT_MAX_SPEED_MPS", "sweep_fold_mps", "BankDesign",
            "bank_design", "check_max_speed"]
 
-DEFAULT_MAX_SPEED_MPS = 40.0
-"""Default ``waveform.max_speed_mps`` of the permuted kinds (a schedule recorded without it
-is processed with one hypothesis, as it was)."""
+DEFAULT_MAX_SPEED_MPS = 0.0
+"""Default ``waveform.max_speed_mps`` of the permuted kinds: no Doppler bank (one hypothesis,
+rates within the fold). The bank is opt-in (the shipped examples set 40 m/s): it removes the
+ghosts of targets beyond the fold, at a price a config should choose knowingly — host CPU
+(11 hypotheses: ~6 ms per 1,024-sample frame), a model-error floor 30 dB under each
+accepted target (weaker targets are not reported) and a refusal of frames too long for the
+speed (range walk). A schedule recorded without the key is processed with one hypothesis."""
 
 _CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtracted was their sidelobe
 # What subtracting a target's model leaves, relative to its power, anywhere in the bank: up to
