@@ -170,3 +170,22 @@ def test_joint_fit_removes_overlapping_targets_and_only_them():
     v_wrong = v + np.array([0.0, 0.0, 5.0])
     left = x - ml.fitted(x, r[:2], v[:2])
     assert np.sum(np.abs(x - ml.fitted(x, r, v_wrong)) ** 2) > 0.5 * np.sum(np.abs(left) ** 2)
+
+
+@pytest.mark.parametrize("equal_groups", [True, False])
+def test_joint_fit_many_is_joint_fit_frame_by_frame(equal_groups):
+    # The batched residual search of the stepped plan must give each frame exactly the fit
+    # joint_fit gives it alone (equal groups: one batched solve; unequal: frame by frame).
+    from hil.processing.residual import joint_fit, joint_fit_many
+
+    rng = np.random.default_rng(0)
+    n = 1024
+    k = (rng.random(n) * 3).astype(np.float32)
+    kt = rng.random(n).astype(np.float32)
+    groups = np.repeat(np.arange(8), 128) if equal_groups else np.r_[np.zeros(1000, int), np.ones(24, int)]
+    x = (rng.standard_normal((5, n)) + 1j * rng.standard_normal((5, n))).astype(np.complex64)
+    ranges = [rng.random(3) * 50, np.array([]), rng.random(3) * 50, rng.random(1) * 50, rng.random(2) * 50]
+    many = joint_fit_many(x, ranges, k=k, kt=kt, groups=groups)
+    one = np.array([joint_fit(x[f], ranges[f], None, k=k, kt=kt, groups=groups) for f in range(5)])
+    np.testing.assert_array_equal(many, one)
+    assert np.all(many[1] == 0) and np.abs(many[0]).max() > 0

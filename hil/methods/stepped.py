@@ -129,16 +129,20 @@ class SteppedPlan(MlRefinedPlan, ProcessingPlan):
         and the frame refined again."""
         rows = self.ml.refine_rows_batch(iq, rows)
         rp = self.range_plan
-        for k, r in enumerate(rows):
-            if r.size == 0:
-                continue
-            x = np.asarray(iq[k])
-            residual = (x - self.ml.fitted(x, r["range_m"])).astype(np.complex64)
-            found = self.detector.peaks(self.detector.integrate(rp.spectrum(residual)))
+        busy = [k for k, r in enumerate(rows) if r.size]
+        if not busy:
+            return rows
+        x = np.asarray(iq)[busy]
+        # every frame's fits at once, one batched FFT and integration of the residuals
+        residual = (x - self.ml.fitted_many(x, [rows[k]["range_m"] for k in busy])).astype(np.complex64)
+        power = self.detector.integrate(rp.spectrum(residual))
+        for j, k in enumerate(busy):
+            r = rows[k]
+            found = self.detector.peaks(power[j])
             more = new_targets(r, make_targets(int(r["frame"][0]), found.range_m, found.power_db),
                                rp.bin_m * rp.zero_pad)
             if more.size:
-                rows[k] = self.ml.refine_rows(x, np.concatenate([r, more]))
+                rows[k] = self.ml.refine_rows(iq[k], np.concatenate([r, more]))
                 rows[k] = rows[k][np.argsort(rows[k]["range_m"], kind="stable")]
         return rows
 

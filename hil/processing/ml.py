@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from hil.constants import C
-from hil.processing.residual import joint_fit
+from hil.processing.residual import joint_fit, joint_fit_many
 
 __all__ = ["MlRefiner", "refine", "plan_refiner"]
 
@@ -433,6 +433,10 @@ class MlRefiner:
         """The targets' model signal with each group's amplitudes solved jointly, in
         acquisition order (:func:`hil.processing.residual.joint_fit`; ranges at ``t_ref_s``)."""
         return joint_fit(iq, range_m, velocity_mps, k=self._dk32, kt=self._kt32, groups=self._inv)
+
+    def fitted_many(self, iq: np.ndarray, ranges: list[np.ndarray]) -> np.ndarray:
+        """:meth:`fitted` of several frames without rates (:func:`hil.processing.residual.joint_fit_many`)."""
+        return joint_fit_many(iq, ranges, k=self._dk32, kt=self._kt32, groups=self._inv)
 
     def refine_rows(self, iq: ArrayLike, rows: np.ndarray) -> np.ndarray:
         """Refine target rows in place (``range_m``; ``velocity_mps`` where finite, if refining rate).

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["joint_fit", "new_targets", "search_residual", "NEW_TARGET_BINS", "RESIDUAL_RANGE_DB"]
+__all__ = ["joint_fit", "joint_fit_many", "new_targets", "search_residual", "NEW_TARGET_BINS", "RESIDUAL_RANGE_DB"]
 
 # A residual peak this many resolution bins from every found target is a new one; nearer,
 # it is what the fit leaves of a found one.
@@ -76,6 +76,49 @@ def joint_fit(iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike | None,
         s = steer[:, idx]
         a = np.linalg.lstsq(np.conj(s) @ s.T, np.conj(s) @ x[idx], rcond=1e-9)[0]
         out[idx] = a @ s
+    return out
+
+
+def joint_fit_many(iq: np.ndarray, ranges: list[np.ndarray], *, k: np.ndarray, kt: np.ndarray,
+                   groups: np.ndarray) -> np.ndarray:
+    """:func:`joint_fit` of several frames (no rates): ``iq`` (n_frames, n_samples), ``ranges[f]``
+    frame ``f``'s targets; returns (n_frames, n_samples) complex128, zero for a frame with none.
+
+    Frames with the same number of targets are solved together when every group has the same
+    size (one steering stack, one batched solve): the arithmetic of each frame is
+    :func:`joint_fit`'s, run over a leading frame axis; other layouts go frame by frame.
+    """
+    x = np.asarray(iq)
+    out = np.zeros(x.shape, dtype=np.complex128)
+    counts = np.bincount(groups)
+    n_groups = counts.size
+    by_size: dict[int, list[int]] = {}
+    for f, r in enumerate(ranges):
+        if len(r):
+            by_size.setdefault(len(r), []).append(f)
+    if not np.all(counts == counts[0]):
+        for frames in by_size.values():
+            for f in frames:
+                out[f] = joint_fit(x[f], ranges[f], None, k=k, kt=kt, groups=groups)
+        return out
+    order = np.argsort(groups, kind="stable")
+    eye = 1e-9 * counts[:, None, None]
+    for n_t, frames in by_size.items():
+        r = np.array([np.asarray(ranges[f], dtype=np.float64) for f in frames]).astype(np.float32)  # (F, n_t)
+        psi = r[:, :, None] * k[None, None, :]
+        steer = np.empty(psi.shape, dtype=np.complex64)
+        np.cos(psi, out=steer.real)
+        np.sin(psi, out=steer.imag)
+        s = steer[:, :, order].reshape(len(frames), n_t, n_groups, -1).transpose(0, 2, 1, 3)  # (F, G, n_t, m)
+        sh = np.conj(s)
+        gram = np.matmul(sh, s.transpose(0, 1, 3, 2)).astype(np.complex128)
+        xs = x[frames][:, order].astype(np.complex64).reshape(len(frames), n_groups, -1, 1)
+        b = np.matmul(sh, xs).astype(np.complex128)
+        gram += eye * np.eye(n_t)
+        a = np.linalg.solve(gram, b).astype(np.complex64)  # (F, G, n_t, 1)
+        fit = np.matmul(a.transpose(0, 1, 3, 2), s).reshape(len(frames), -1)
+        rows = np.asarray(frames)
+        out[rows[:, None], order[None, :]] = fit
     return out
 
 
