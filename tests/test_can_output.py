@@ -401,3 +401,17 @@ def test_unopenable_log_or_too_many_track_ids_are_output_errors(tmp_path):
         CanObjectOutput(_section(), frame_period_s=PERIOD, tracker=Tracker(max_tracks=300))
     with pytest.raises(OutputError, match="alone exceeds the budget"):
         CanObjectOutput(_section(bitrate=10_000), frame_period_s=0.001)
+
+
+def test_priority_order_is_numpys_stable_argsort_with_nan_last():
+    # The object cap keeps the first objects of this order: it must be the order numpy's
+    # stable argsort gives (ties in row order, NaN last), on many random rows with ties.
+    from hil.output.can_output import priority_order
+
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        n = int(rng.integers(0, 12))
+        key = rng.choice([1.0, 2.0, 2.5, np.nan, -3.0, 40.0], size=n)
+        keep = sorted(rng.choice(n, size=int(rng.integers(0, n + 1)), replace=False).tolist()) if n else []
+        expected = [keep[i] for i in np.argsort(key[keep], kind="stable")] if keep else []
+        assert priority_order(key.tolist(), keep) == expected, (key, keep)

@@ -92,6 +92,13 @@ def open_can_bus(section: CanOutputSection) -> can.BusABC:
                           f"at {section.bitrate} bit/s: {exc}") from exc
 
 
+def priority_order(key: list[float], keep: list[int]) -> list[int]:
+    """The indices ``keep`` ordered by ``key`` ascending, stable, NaN last: what
+    ``keep[numpy.argsort(key[keep], kind="stable")]`` gives, on Python floats (a cycle
+    holds a few rows, where numpy's call overhead is most of the cost)."""
+    return sorted(keep, key=lambda k: (key[k] != key[k], key[k]))  # key != key: NaN
+
+
 class CanObjectOutput:
     """One session's object-list output on CAN.
 
@@ -173,7 +180,7 @@ class CanObjectOutput:
             key = rows["range_m"].tolist()
         else:
             key = [-x for x in rows["power_db"].tolist()]
-        chosen_list = sorted(keep, key=lambda k: (key[k] != key[k], key[k]))
+        chosen_list = priority_order(key, keep)
         if len(chosen_list) > self.max_objects:
             self.objects_capped += len(chosen_list) - self.max_objects
             chosen_list = chosen_list[: self.max_objects]
