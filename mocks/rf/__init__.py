@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from mocks.rf.adc import CI16_FULL_SCALE, ci16_to_complex, quantize_ci16
 from mocks.rf.errors import RfModelError
+from mocks.rf.iffilter import IfFilter
 from mocks.rf.scene import (SPEED_OF_LIGHT, ArrayGeometry, CwInterferer, Interferer,
                             PointTarget)
 from mocks.rf.synth import MAX_DELAY_S, FrameSamples, RfWorld, TickTables
@@ -15,6 +16,6 @@ from mocks.rf.vco import VcoModel
 
 __all__ = [
     "CI16_FULL_SCALE", "MAX_DELAY_S", "SPEED_OF_LIGHT", "ArrayGeometry", "CwInterferer",
-    "FrameSamples", "Interferer", "PointTarget", "RfModelError", "RfWorld", "TickTables",
+    "FrameSamples", "IfFilter", "Interferer", "PointTarget", "RfModelError", "RfWorld", "TickTables",
     "VcoModel", "VcoTrajectory", "ci16_to_complex", "quantize_ci16",
 ]

@@ -111,6 +111,8 @@ class TablePlan:
         i = self.idx
         # I'(t_s): integral of f' - f_ref from 0 to each sample instant (rest start).
         self.i_t0 = self.cum0[i] + dev[i] * g + (self.c0[i] * e_g).real
+        # f'(t_s): the frequency at each sample instant (rest start), Hz (IF filter only).
+        self.f_at_t = self.f_cmd[i] + (0.0 if p is None else (self.c0[i] * np.exp(p * g)).real)
         self._targets: dict[tuple[int, int], TargetPlan] = {}
         self._tau_var: dict[int, np.ndarray] = {}
         self._tau_range: dict[int, tuple[float, float]] = {}
@@ -236,6 +238,8 @@ class TargetPlan:
             window = plan.cum0[i] - plan.cum0[j]
         P = plan.f_cmd[j] * tau_var + window + (plan.i_t0 - plan.cum0[i])
         self.C = dev[j]
+        self.F_win = plan.f_cmd[j]  # command at the window start (IF filter only)
+        self.f_base: dict[float, np.ndarray] = {}  # f'(t_s) - (1 - beta) F_j per beta (beat.py)
         if plan.pole is not None:
             q = plan.c0[j] / plan.pole
             P += q.real

@@ -9,7 +9,8 @@ the transmitted and the delayed signal (``docs/conventions.md``, I/Q convention)
 with ``f`` the VCO's actual trajectory (:mod:`mocks.rf.vco`), ``x_m`` the element the RF
 switch selects at that tick (``x_tx`` the TX element, switched too when the geometry has
 ``tx_positions_m``) and ``R(t) = R0 + v t`` at the sample instant. Thermal noise,
-an optional interferer, quantisation and clipping follow. The VCO state and the noise
+an optional IF low-pass (each tone times ``H`` at its instantaneous frequency,
+:mod:`mocks.rf.iffilter`), an optional interferer, quantisation and clipping follow. The VCO state and the noise
 stream carry over from frame to frame. Formulas: ``docs/simulation.md``.
 """
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from mocks.rf.adc import ci16_to_complex, quantize_ci16_batch
 from mocks.rf.beat import beat_batch
 from mocks.rf.errors import RfModelError
+from mocks.rf.iffilter import IfFilter
 from mocks.rf.scene import SPEED_OF_LIGHT, ArrayGeometry, Interferer, PointTarget
 from mocks.rf.plan import History, TablePlan
 from mocks.rf.trajectory import VcoTrajectory
@@ -150,6 +152,9 @@ class RfWorld:
         give bit-identical frames.
     interferer : Interferer, optional
         Extra signal added at the ADC input (e.g. :class:`~mocks.rf.scene.CwInterferer`).
+    if_filter : IfFilter, optional
+        The ADC board's anti-alias low-pass, applied to the target tones quasi-statically
+        (None: no filter, the tones at full amplitude at any frequency).
 
     Notes
     -----
@@ -165,7 +170,7 @@ class RfWorld:
 
     def __init__(self, *, targets: Sequence[PointTarget], array: ArrayGeometry,
                  vco: VcoModel, noise_rms: float = 1e-3, adc_bits: int = 12, seed: int = 1,
-                 interferer: Interferer | None = None) -> None:
+                 interferer: Interferer | None = None, if_filter: IfFilter | None = None) -> None:
         self.targets = tuple(targets)
         for i, tgt in enumerate(self.targets):
             if not isinstance(tgt, PointTarget):
@@ -182,6 +187,9 @@ class RfWorld:
             raise RfModelError(f"RfWorld adc_bits={adc_bits!r} must be an int in 1..16")
         if interferer is not None and not isinstance(interferer, Interferer):
             raise RfModelError(f"RfWorld interferer {interferer!r} has no baseband() method")
+        if if_filter is not None and not isinstance(if_filter, IfFilter):
+            raise RfModelError(f"RfWorld if_filter {if_filter!r} is not an IfFilter")
+        self.if_filter = if_filter
         self.array = array
         self.vco = vco
         self.noise_rms = float(noise_rms)
@@ -265,7 +273,7 @@ class RfWorld:
             hist = plan.history_after(st, MAX_DELAY_S)
         precise = self.adc_bits > FAST_ADC_BITS
         re, im = beat_batch(plan, self.targets, t0s, states, self.scene_epoch_s, MAX_DELAY_S,
-                            precise)
+                            precise, self.if_filter)
         if self.interferer is not None:
             for b, t0 in enumerate(t0s):
                 tone = self.interferer.baseband(t0, plan.t_s)
@@ -350,6 +358,7 @@ class RfWorld:
         if not self.targets or t_loc.size == 0:
             return out
         i_t = traj.integral_cycles(t_loc)
+        f_t = traj.frequency(t_loc) if self.if_filter is not None else None
         for k, tgt in enumerate(self.targets):
             # R0 + v t0 first: the small local time then keeps its precision.
             r = (tgt.range_m + tgt.velocity_mps * (frame_t0_s - self.scene_epoch_s)) + tgt.velocity_mps * t_loc
@@ -357,10 +366,12 @@ class RfWorld:
             # A target that has passed the radar (delay <= 0) or is beyond the simulated
             # range returns no echo at those instants; the others are unaffected.
             seen = (tau > 0.0) & (tau <= MAX_DELAY_S)
-            if seen.all():
-                cyc = traj.beat_cycles(t_loc, tau, integral_at_t=i_t)
-                out += tgt.amplitude * np.exp(2j * np.pi * cyc)
-            elif seen.any():
-                cyc = traj.beat_cycles(t_loc[seen], tau[seen], integral_at_t=i_t[seen])
-                out[seen] += tgt.amplitude * np.exp(2j * np.pi * cyc)
+            if not seen.any():
+                continue
+            cyc = traj.beat_cycles(t_loc[seen], tau[seen], integral_at_t=i_t[seen])
+            tone = tgt.amplitude * np.exp(2j * np.pi * cyc)
+            if f_t is not None:  # d/dt of the beat phase: f(t) - (1 - 2 v / c) f(t - tau)
+                keep = 1.0 - 2.0 * tgt.velocity_mps / SPEED_OF_LIGHT
+                tone *= self.if_filter.response(f_t[seen] - keep * traj.frequency(t_loc[seen] - tau[seen]))
+            out[seen] += tone
         return out
