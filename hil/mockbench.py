@@ -126,7 +126,8 @@ def start_mock_bench(config: Any, *, kinds: dict[str, str] | None = None, ports:
     scene = MockScene(
         targets=[PointTarget(t.range_m, t.velocity_mps, t.azimuth_deg, t.amplitude) for t in m.targets],
         positions_m=config.array.positions_m, tx_positions_m=config.array.tx_positions_m, seed=m.seed, noise_rms=m.noise_rms, ideal_vco=m.ideal_vco,
-        adc_bits=m.adc_bits, vco=dict(m.vco), realtime=m.realtime,
+        adc_bits=m.adc_bits, if_filter_order=m.if_filter_order, if_cutoff_hz=m.if_cutoff_hz,
+        vco=dict(m.vco), realtime=m.realtime,
         faults={name: f.as_dict() for name, f in m.faults.items() if f.enabled},
     )
     links = kinds or {name: getattr(config.links, name) for name in ("modulator", "switch", "adc")}

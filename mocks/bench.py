@@ -16,7 +16,7 @@ import numpy as np
 from mocks.boards.adc import MockAdcBoard
 from mocks.boards.modulator import MockModulator
 from mocks.boards.rf_switch import MockRfSwitch
-from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
+from mocks.rf import ArrayGeometry, IfFilter, PointTarget, RfWorld, TickTables, VcoModel
 from mocks.phy.link_faults import LinkFaults
 from mocks.rf.synth import FrameSamples
 from mocks.serve import LINK_KINDS, ServedBoard, serve, unique_can_channel
@@ -36,6 +36,8 @@ class MockScene:
     noise_rms: float = 1e-3
     ideal_vco: bool = False
     adc_bits: int = 12
+    if_filter_order: int = 0  #: ADC board's Butterworth anti-alias low-pass (0 = none)
+    if_cutoff_hz: float = 0.0  #: its -3 dB frequency, Hz
     vco: Mapping[str, Any] | None = None
     realtime: bool = True  #: stream each frame once its ticks have passed on the wall clock
     #: Board name -> keyword arguments of :class:`~mocks.phy.link_faults.LinkFaults` (seed added).
@@ -70,6 +72,7 @@ class MockBench:
             targets=list(scene.targets),
             array=ArrayGeometry(np.asarray(scene.positions_m, dtype=float), tx_positions_m=scene.tx_positions_m),
             vco=self.vco, noise_rms=scene.noise_rms, adc_bits=scene.adc_bits, seed=scene.seed,
+            if_filter=IfFilter(scene.if_filter_order, scene.if_cutoff_hz) if scene.if_filter_order else None,
         )
         self.modulator = MockModulator(self.vco, seed=scene.seed)
         self.switch = MockRfSwitch(len(scene.positions_m))

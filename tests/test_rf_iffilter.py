@@ -91,3 +91,22 @@ def test_a_bad_filter_is_refused(order, cutoff, match):
         IfFilter(order, cutoff)
     with pytest.raises(RfModelError, match="is not an IfFilter"):
         _world([], (4, 1e6))
+
+
+def test_the_mock_keys_reach_the_world_inline_and_through_the_resolved_toml():
+    """``[mock] if_filter_order / if_cutoff_hz``: the child of ``process = "separate"`` loads
+    ``config.to_toml()``, so the keys must survive it; 0 (the default) builds no filter."""
+    from benchutil import config_with
+
+    from hil.config import load_config_text
+    from hil.mockbench import start_mock_bench
+
+    tcp = {name: "tcp" for name in ("modulator", "switch", "adc")}
+    for mock, expect in (({"if_filter_order": 4, "if_cutoff_hz": 0.9e6}, (4, 0.9e6)), ({}, None)):
+        cfg = load_config_text(config_with(mock=mock).to_toml())
+        bench = start_mock_bench(cfg, kinds=tcp)
+        try:
+            filt = bench.world.if_filter
+            assert (filt.order, filt.cutoff_hz) == expect if expect else filt is None
+        finally:
+            bench.close()

@@ -13,6 +13,7 @@ from types import MappingProxyType
 from typing import Any, ClassVar
 
 from hil.config._reader import TableReader, plain
+from hil.errors import ConfigError
 from hil.config.faults import BoardFaults, read_faults
 
 __all__ = ["VCO_DEFAULTS", "MOCK_PROCESSES", "MockTarget", "MockSection"]
@@ -76,6 +77,11 @@ class MockSection:
         Linear V-f curve and instantaneous frequency steps.
     adc_bits : int
         ADC resolution, 4..16 bits.
+    if_filter_order : int
+        Poles of the ADC board's analog anti-alias low-pass (Butterworth), 0..12; 0 = no
+        filter (every beat tone at full amplitude, aliasing at full level).
+    if_cutoff_hz : float
+        Its -3 dB frequency, Hz; required (> 0) when ``if_filter_order > 0``, else 0.
     realtime : bool
         The mock ADC board streams each frame when its last tick has passed on the wall
         clock, as hardware does; false: as fast as the simulation runs.
@@ -92,13 +98,15 @@ class MockSection:
         (what tests of content and of the USB and CAN links ask for).
     """
 
-    KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "realtime", "vco",
-                                            "targets", "faults", "process")
+    KEYS: ClassVar[tuple[str, ...]] = ("seed", "noise_rms", "ideal_vco", "adc_bits", "if_filter_order",
+                                       "if_cutoff_hz", "realtime", "vco", "targets", "faults", "process")
 
     seed: int = 1
     noise_rms: float = 1e-3
     ideal_vco: bool = False
     adc_bits: int = 12
+    if_filter_order: int = 0
+    if_cutoff_hz: float = 0.0
     realtime: bool = True
     vco: Mapping[str, float] = field(default_factory=lambda: MappingProxyType(dict(VCO_DEFAULTS)))
     targets: tuple[MockTarget, ...] = ()
@@ -110,10 +118,19 @@ class MockSection:
         """Validate ``[mock]``, ``[mock.vco]`` and ``[[mock.targets]]``."""
         t = TableReader(data, "mock", cls.KEYS)
         targets = tuple(MockTarget.from_reader(r) for r in t.tables("targets", MockTarget.KEYS))
+        order = t.integer("if_filter_order", cls.if_filter_order, ge=0, le=12)
+        if order:
+            cutoff = t.number("if_cutoff_hz", gt=0.0) if t.has("if_cutoff_hz") else None
+            if cutoff is None:
+                raise ConfigError(f"{t.key('if_cutoff_hz')} is missing: required when "
+                                  f"{t.key('if_filter_order')} = {order} (> 0)")
+        else:
+            cutoff = t.number("if_cutoff_hz", cls.if_cutoff_hz, ge=0.0)  # unused without a filter
         return cls(seed=t.integer("seed", cls.seed, ge=0),
                    noise_rms=t.number("noise_rms", cls.noise_rms, ge=0.0),
                    ideal_vco=t.boolean("ideal_vco", cls.ideal_vco),
                    adc_bits=t.integer("adc_bits", cls.adc_bits, ge=4, le=16),
+                   if_filter_order=order, if_cutoff_hz=cutoff,
                    realtime=t.boolean("realtime", cls.realtime),
                    vco=_vco(t.table("vco", VCO_DEFAULTS)),
                    targets=targets,
