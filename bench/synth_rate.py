@@ -50,6 +50,10 @@ CASES = {
 }
 
 
+#: ``--set`` overrides applied to every case (e.g. ``mock.if_filter_order=4``).
+EXTRA: list[str] = []
+
+
 def build(case: str):
     """(world factory, tick tables, frame length s, samples per frame) of a case."""
     from hil.config import load_config
@@ -58,7 +62,7 @@ def build(case: str):
     from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
 
     path, overrides = CASES[case]
-    cfg = load_config(None if path is None else ROOT / path, overrides=overrides)
+    cfg = load_config(None if path is None else ROOT / path, overrides=tuple(overrides) + tuple(EXTRA))
     vco = VcoModel(ideal=cfg.mock.ideal_vco, **cfg.mock.vco)
     codes = np.linspace(0, vco.max_code, 257).round().astype(int)
     vf = VfTable(codes, vco.static_frequency(codes))
@@ -70,10 +74,15 @@ def build(case: str):
     geometry = (ArrayGeometry(np.asarray(cfg.array.positions_m, float)) if tx is None
                 else ArrayGeometry(np.asarray(cfg.array.positions_m, float), tx_positions_m=tx))
 
+    extra = {}
+    if getattr(cfg.mock, "if_filter_order", 0):  # only then: the old RF world has no such argument
+        from mocks.rf import IfFilter
+        extra["if_filter"] = IfFilter(cfg.mock.if_filter_order, cfg.mock.if_cutoff_hz)
+
     def world():
         return RfWorld(targets=[PointTarget(**dataclasses.asdict(t)) for t in cfg.mock.targets],
                        array=geometry, vco=vco, noise_rms=cfg.mock.noise_rms,
-                       adc_bits=cfg.mock.adc_bits, seed=cfg.mock.seed)
+                       adc_bits=cfg.mock.adc_bits, seed=cfg.mock.seed, **extra)
 
     return world, tables, tables.duration_s, int(np.count_nonzero(sched.sample_mask))
 
@@ -123,8 +132,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--batch", type=int, default=32, help="frames per synthesize_frames call (1k cases)")
     ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for every case (new code only), e.g. mock.if_filter_order=4")
     ap.add_argument("--worker-old", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    EXTRA.extend(args.set)
     cases = args.cases.split(",")
     if args.worker_old:  # child: the old mocks/ first on the path
         sys.path.insert(0, args.worker_old)
