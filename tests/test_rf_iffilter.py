@@ -41,6 +41,16 @@ def test_the_response_is_the_butterworth_closed_form():
     assert abs(abs(IfFilter(4, 0.45 * FS).response(np.array([0.45 * FS]))[0]) - 2 ** -0.5) < 1e-12  # -3 dB
 
 
+@pytest.mark.parametrize("order", [1, 4, 12])
+def test_far_stopband_stays_finite_in_float32_and_is_the_closed_form_down_to_1e_8(order):
+    filt = IfFilter(order, 1e4)
+    f = np.array([-1e9, -3e7, 3e7, 1e9], np.float32)  # up to the VCO's whole range above a 10 kHz cutoff
+    br, bi = filt.denominator(f.copy())
+    mag2 = 1.0 / (br.astype(np.float64) ** 2 + bi.astype(np.float64) ** 2)
+    assert np.all(np.isfinite(br)) and np.all(np.isfinite(bi))
+    np.testing.assert_allclose(np.sqrt(mag2), np.maximum(filt.magnitude(f), 1e-8), rtol=1e-4)
+
+
 @pytest.mark.parametrize("fraction", [0.05, -0.05, 0.75, -0.75, 1.5])
 def test_a_doppler_tone_on_a_constant_code_gains_h_of_the_doppler(fraction):
     """fraction = f_D / FS: in the passband, and beyond FS/2 where it would alias."""

@@ -22,6 +22,8 @@ from mocks.rf.errors import RfModelError
 
 #: Highest filter order accepted (a board's anti-alias filter is rarely above 8).
 MAX_ORDER = 12
+#: ``|H|`` below which the response is evaluated at the edge of that band instead (no overflow).
+_FLOOR = 1e-8
 
 
 class IfFilter:
@@ -49,6 +51,8 @@ class IfFilter:
         # B(jx) = sum b_n j^n x^n: the real part in even powers, the imaginary in odd ones.
         self._even = [b[n] * (-1) ** (n // 2) for n in range(0, order + 1, 2)]
         self._odd = [b[n] * (-1) ** (n // 2) for n in range(1, order + 1, 2)]
+        # Beyond |f / f_c| = x_max, |H| < _FLOOR: clipping there keeps |B|^2 finite in float32.
+        self._x_max = _FLOOR ** (-1.0 / order)
 
     def magnitude(self, f_hz: np.ndarray) -> np.ndarray:
         """``|H(f)|`` in closed form (float64)."""
@@ -63,9 +67,12 @@ class IfFilter:
     def denominator(self, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Real and imaginary part of ``B(j f / f_c)`` in the dtype of ``f_hz``.
 
-        ``H = conj(B) / |B|^2``; the RF world folds ``1 / |B|^2`` into the amplitude.
+        ``H = conj(B) / |B|^2``. Frequencies where ``|H| < 1e-8`` are taken at the edge of
+        that band (a response below any ADC's LSB either way; no overflow in float32).
         """
-        x = f_hz * f_hz.dtype.type(1.0 / self.cutoff_hz)
+        t = f_hz.dtype.type
+        x = f_hz * t(1.0 / self.cutoff_hz)
+        np.clip(x, t(-self._x_max), t(self._x_max), out=x)
         x2 = x * x
         br = _horner(self._even, x2)
         bi = _horner(self._odd, x2)
