@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from hil.methods.two_phase_close_split import separate_close_split
 from hil.methods.two_phase_shape import SHAPE_BINS, shape_excess, single_tone_excess
 from hil.processing import angle
 from hil.processing.tones import fit_two_tones
@@ -332,6 +333,8 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
     """
     if not rows:
         return rows, used
+    if getattr(plan, "split", False):  # FIG. 17: phase 1 on the up ramps, phase 2 on the down
+        return separate_close_split(plan, up, dn, rows, used, velocity_window)
     if dn is None:
         return _separate_up_only(plan, up, rows, used, velocity_window)
     w = plan.waveform

@@ -254,8 +254,8 @@ class TwoPhasePlan(TwoPhaseCells):
                         continue
                     rows.append(row)
                     used.append(positions if primary is up else positions[::-1])
-        if not self.split:  # beats of two targets within a main lobe: fitted jointly
-            rows, used = separate_close(self, up, dn, rows, used, velocity_window)
+        # beats of two targets within a main lobe: fitted jointly (FIG. 17: across the directions)
+        rows, used = separate_close(self, up, dn, rows, used, velocity_window)
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
         r, v, az, pw = (np.array(c) for c in zip(*rows))

@@ -1,0 +1,187 @@
+"""Targets close in range for FIG. 17 (``shape = "triangle_gap"``) of the ``two_phase`` kind.
+
+Phase 1 lives on the up ramps and phase 2 on the down ramps, so neither direction alone
+gives a velocity: the close-target handling of :mod:`hil.methods.two_phase_close` is done
+here across the two directions.
+
+For a pair of first-pass rows whose beats are within ``CLOSE_BINS`` on a direction, and
+for a row whose beat profile departs from one tone's (``SHAPE_EXCESS``,
+:func:`hil.methods.two_phase_shape.single_tone_excess`) or that has no velocity (its
+cell's peaks paired with no down beat: a masked one):
+
+1. on each direction the beat is split in two tones (:func:`hil.processing.tones.fit_two_tones`,
+   following the range migration); a direction whose fit finds no real split (the tones
+   closer than ``MIN_SPLIT_BINS``, of one direction, or one of them weak) stays one
+   beat, whose phase's spectrum may still show both targets' peaks;
+2. each up item (a tone, or a peak of the merged beat) gives a phase-1 sine, each down
+   item a phase-2 sine; two disjoint (up, down) associations are chosen whose Eq. 1
+   velocities put the down beats where they are (``up - down = 2 f_D / bin``) with the
+   least total mismatch; a merged direction's beat of each target is the one its velocity
+   predicts (the masked beat);
+3. each target's phase-1 and phase-2 snapshots give the refined sines, velocity and true
+   azimuth; the range is the mean of its up and down positions.
+
+A split is kept only when both associations are consistent within the down-peak search's
+reach, both targets differ in velocity or phase-1 sine, and neither duplicates another row.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from hil.methods.two_phase_cells import _DOWN_MIN_LEVEL, _DOWN_SEARCH_BINS
+from hil.methods.two_phase_shape import single_tone_excess
+from hil.processing import angle_batch
+from hil.processing.tones import fit_two_tones
+
+__all__ = ["separate_close_split"]
+
+CLOSE_BINS = 4.0  # as two_phase_close.CLOSE_BINS
+MIN_SPLIT_BINS = 0.35
+SHAPE_EXCESS = 0.08
+_ONE_DIRECTION = 0.03
+_WEAK_TONE = 0.03
+_LEFTOVER_BINS = 1.5
+
+
+def _spectrum_peaks(plan: Any, snaps: np.ndarray) -> list:
+    """Peaks (PhasePeak, strongest first) of one phase's spectrum of snapshots (K, M)."""
+    spectra = angle_batch.product_spectra(plan.waveform.spectrum, plan._cov_stack(snaps[None]), plan._mode_products)
+    return plan._grid_peaks(spectra)[0]
+
+
+def _items(plan: Any, side: Any, phase: int, starts: list[float], vel: list[float]) -> list:
+    """(position or None, snapshots (K, M), sine, level) of the targets' candidates on one
+    direction: two tones if the beat splits there, else the merged beat's peaks (position
+    None: predicted later from the velocity)."""
+    mig = plan._migration_bins_per_mps_s
+    pos = list(starts) if len(starts) == 2 and abs(starts[0] - starts[1]) >= MIN_SPLIT_BINS else [
+        float(np.mean(starts)) - 0.5, float(np.mean(starts)) + 0.5]
+    track = [p + v * mig * (side.times - plan._t_ref) for p, v in zip(pos, vel)]
+    pa, pb, alpha = fit_two_tones(side.windowed, plan._window.astype(np.float64), track[0], track[1],
+                                  n_fft=plan.n_fft, sign=side.sign, reach=1.0, min_split=MIN_SPLIT_BINS)
+    moved = [float(np.mean(pa - track[0])) + pos[0], float(np.mean(pb - track[1])) + pos[1]]
+    power = np.mean(np.abs(alpha) ** 2, axis=1)
+    snaps = [plan._per_phase(alpha[i], side.phases, phase) for i in (0, 1)]
+    peaks = [_spectrum_peaks(plan, s) for s in snaps]
+    if (abs(moved[0] - moved[1]) >= MIN_SPLIT_BINS and peaks[0] and peaks[1] and power.min() >= _WEAK_TONE * power.max()
+            and abs(peaks[0][0].u - peaks[1][0].u) >= _ONE_DIRECTION):
+        return [(moved[i], snaps[i], peaks[i][0].u, float(power[i])) for i in (0, 1)]
+    centre = float(np.mean(starts))
+    merged = plan._per_phase(plan._snapshots(side.windowed, centre, side.sign, side.times, float(np.mean(vel))),
+                             side.phases, phase)
+    return [(None, merged, p.u, p.level) for p in _spectrum_peaks(plan, merged)[:2]]
+
+
+def _solve(plan: Any, up: Any, dn: Any, ups: list[float], dns: list[float], vel: list[float],
+           window: tuple[float, float]) -> list | None:
+    """Two targets from beats ``ups`` / ``dns`` (one or two start positions each, FFT bins)
+    at about velocities ``vel``: (row, (pos_up, pos_dn)) of each, or None."""
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    a, b = _items(plan, up, 1, ups, vel), _items(plan, dn, 2, dns, vel)
+    if not a or not b or (len(a) == 1 and len(b) == 1):
+        return None
+    a, b = (a * 2)[:2], (b * 2)[:2]  # one item: both targets share it
+    centre = (float(np.mean(ups)), float(np.mean(dns)))
+    tolerance = _DOWN_SEARCH_BINS * plan.n_fft / plan.waveform.samples_per_ramp
+
+    def pair(i: int, j: int):
+        v = plan.velocity(a[i][2], b[j][2], window)
+        pu, pd = a[i][0], b[j][0]
+        shift = 2.0 * v * to_bins
+        if pu is None and pd is None:
+            pu, pd = centre
+        pu = pd + shift if pu is None else pu
+        pd = pu - shift if pd is None else pd
+        return v, pu, pd, abs(pu - pd - shift) + max(abs(pu - centre[0]), abs(pd - centre[1])) / 4.0
+
+    best = None
+    for order in ((0, 1), (1, 0)):
+        got = [pair(i, j) for i, j in zip((0, 1), order)]
+        if any(not np.isfinite(g[0]) or abs(g[1] - g[2] - 2.0 * g[0] * to_bins) > tolerance for g in got):
+            continue
+        cost = sum(g[3] for g in got)
+        if best is None or cost < best[0]:
+            best = (cost, order, got)
+    if best is None:
+        return None
+    out = []
+    for i, j, (v, pu, pd, _) in zip((0, 1), best[1], best[2]):
+        u1, u2, level = plan.refine_pair(a[i][1], b[j][1], a[i][2], b[j][2])
+        v = plan.velocity(u1, u2, window)
+        out.append(((0.5 * (pu + pd) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
+                     10.0 * np.log10(max(level, 1e-30))), (pu, pd)))
+    (r0, _), (r1, _) = out
+    if abs(r0[1] - r1[1]) < 0.1 and abs(r0[2] - r1[2]) < 0.3:
+        return None  # one target found twice
+    return out
+
+
+def _down_beats(plan: Any, dn: Any, pos: float, level: float, window: tuple[float, float]) -> list[float]:
+    """Down peaks within the velocity window's Doppler span of an up beat at ``pos``."""
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    lo, hi = pos - 2.0 * window[1] * to_bins, pos - 2.0 * window[0] * to_bins
+    cells = np.arange(int(np.floor(lo)) - 1, int(np.ceil(hi)) + 2)
+    vals = dn.power[cells % plan.n_fft]
+    peak = (vals[1:-1] > vals[:-2]) & (vals[1:-1] >= vals[2:]) & (vals[1:-1] >= _DOWN_MIN_LEVEL * level)
+    out = []
+    for c in cells[1:-1][peak]:
+        delta, _ = plan.kernel.sub_bin(dn.power, np.array([int(c % plan.n_fft)]))
+        out.append(float(c + delta[0]))
+    return out
+
+
+def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
+                         velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
+    """FIG. 17's close-target handling (module docstring); the same contract as
+    :func:`hil.methods.two_phase_close.separate_close`."""
+    if not rows or dn is None:
+        return rows, used
+    w = plan.waveform
+
+    def window_at(r: float):
+        return (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(r)
+
+    measured = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and None not in used[n]]
+    pairs = sorted((min(abs(used[i][k] - used[j][k]) for k in (0, 1)), i, j)
+                   for x, i in enumerate(measured) for j in measured[x + 1:])
+    taken: set[int] = set()
+    new_rows: list = []
+    for gap, i, j in pairs:
+        window = window_at(rows[i][0])
+        if gap >= CLOSE_BINS or i in taken or j in taken or window is None:
+            continue
+        new = _solve(plan, up, dn, [used[i][0], used[j][0]], [used[i][1], used[j][1]], [rows[i][1], rows[j][1]], window)
+        if new is not None:
+            (rows[i], used[i]), (rows[j], used[j]) = new
+            taken.update((i, j))
+    screen = single_tone_excess(plan, (up, dn), np.array([[np.nan if p is None else p for p in u] for u in used]),
+                                np.array([r[1] for r in rows]))
+    for n in range(len(rows)):
+        row, pos = rows[n], used[n]
+        window = window_at(row[0])
+        if n in taken or window is None or pos[0] is None or any(
+                m in taken and abs(used[m][0] - pos[0]) < _LEFTOVER_BINS for m in range(len(rows))):
+            continue
+        if np.isfinite(row[1]):
+            if screen[n].max() < SHAPE_EXCESS or pos[1] is None:
+                continue
+            candidates = [(pos[1], row[1])]
+        else:  # no down beat paired: every down peak of the span, at the velocity that puts it there
+            level = 10.0 ** (row[3] / 10.0)
+            to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+            candidates = [(d, (pos[0] - d) / (2.0 * to_bins)) for d in _down_beats(plan, dn, pos[0], level, window)]
+        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])]
+        for d, v in candidates:
+            new = _solve(plan, up, dn, [pos[0]], [d], [v, v], window)
+            if new is None or any(plan._duplicate(r, others + [x for x, _ in new_rows]) for r, _ in new):
+                continue
+            rows[n], used[n] = new[0]
+            new_rows.append(new[1])
+            taken.add(n)
+            break
+    for r, u in new_rows:
+        rows.append(r)
+        used.append(u)
+    return rows, used
