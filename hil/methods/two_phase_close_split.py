@@ -31,7 +31,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hil.methods.two_phase_cells import _DOWN_MIN_LEVEL, _DOWN_SEARCH_BINS
-from hil.methods.two_phase_shape import single_tone_excess
+from hil.methods.two_phase_shape import shape_excess, single_tone_excess
 from hil.processing import angle_batch
 from hil.processing.tones import fit_two_tones
 
@@ -56,8 +56,8 @@ def _items(plan: Any, side: Any, phase: int, starts: list[float], vel: list[floa
     direction: two tones if the beat splits there, else the merged beat's peaks (position
     None: predicted later from the velocity)."""
     mig = plan._migration_bins_per_mps_s
-    pos = list(starts) if len(starts) == 2 and abs(starts[0] - starts[1]) >= MIN_SPLIT_BINS else [
-        float(np.mean(starts)) - 0.5, float(np.mean(starts)) + 0.5]
+    given = len(starts) == 2 and abs(starts[0] - starts[1]) >= MIN_SPLIT_BINS  # two measured beats
+    pos = list(starts) if given else [float(np.mean(starts)) - 0.5, float(np.mean(starts)) + 0.5]
     track = [p + v * mig * (side.times - plan._t_ref) for p, v in zip(pos, vel)]
     pa, pb, alpha = fit_two_tones(side.windowed, plan._window.astype(np.float64), track[0], track[1],
                                   n_fft=plan.n_fft, sign=side.sign, reach=1.0, min_split=MIN_SPLIT_BINS)
@@ -65,8 +65,9 @@ def _items(plan: Any, side: Any, phase: int, starts: list[float], vel: list[floa
     power = np.mean(np.abs(alpha) ** 2, axis=1)
     snaps = [plan._per_phase(alpha[i], side.phases, phase) for i in (0, 1)]
     peaks = [_spectrum_peaks(plan, s) for s in snaps]
-    if (abs(moved[0] - moved[1]) >= MIN_SPLIT_BINS and peaks[0] and peaks[1] and power.min() >= _WEAK_TONE * power.max()
-            and abs(peaks[0][0].u - peaks[1][0].u) >= _ONE_DIRECTION):
+    # from one beat, two tones of one direction (or one of them weak) are one target's halves
+    if abs(moved[0] - moved[1]) >= MIN_SPLIT_BINS and peaks[0] and peaks[1] and (given or (
+            power.min() >= _WEAK_TONE * power.max() and abs(peaks[0][0].u - peaks[1][0].u) >= _ONE_DIRECTION)):
         return [(moved[i], snaps[i], peaks[i][0].u, float(power[i])) for i in (0, 1)]
     centre = float(np.mean(starts))
     merged = plan._per_phase(plan._snapshots(side.windowed, centre, side.sign, side.times, float(np.mean(vel))),
@@ -138,6 +139,7 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
     :func:`hil.methods.two_phase_close.separate_close`."""
     if not rows or dn is None:
         return rows, used
+    from hil.methods.two_phase_close import _explains, _tones  # (that module imports this one)
     w = plan.waveform
 
     def window_at(r: float):
@@ -164,8 +166,15 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
         if n in taken or window is None or pos[0] is None or any(
                 m in taken and abs(used[m][0] - pos[0]) < _LEFTOVER_BINS for m in range(len(rows))):
             continue
+        if screen[n].max() < SHAPE_EXCESS:
+            continue
+        rest = [x for m, x in enumerate(zip(rows, used)) if m != n]
+        before = [-1.0 if p is None else shape_excess(plan, side, p, row[1], _tones(rows, used, k, n))
+                  for k, (p, side) in enumerate(zip(pos, (up, dn)))]
+        if max(before) < SHAPE_EXCESS:
+            continue  # the neighbours' known tones explain the profile
         if np.isfinite(row[1]):
-            if screen[n].max() < SHAPE_EXCESS or pos[1] is None:
+            if pos[1] is None:
                 continue
             candidates = [(pos[1], row[1])]
         else:  # no down beat paired: every down peak of the span, at the velocity that puts it there
@@ -175,7 +184,8 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
         others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])]
         for d, v in candidates:
             new = _solve(plan, up, dn, [pos[0]], [d], [v, v], window)
-            if new is None or any(plan._duplicate(r, others + [x for x, _ in new_rows]) for r, _ in new):
+            if new is None or any(plan._duplicate(r, others + [x for x, _ in new_rows]) for r, _ in new) or not _explains(
+                    plan, up, dn, new, rest, pos, before):
                 continue
             rows[n], used[n] = new[0]
             new_rows.append(new[1])
@@ -184,4 +194,15 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
     for r, u in new_rows:
         rows.append(r)
         used.append(u)
-    return rows, used
+        taken.add(len(rows) - 1)
+    if not taken:
+        return rows, used
+    beats = [used[n] for n in taken]
+
+    def leftover(n: int) -> bool:  # each beat of the row lies at a refitted target's on that side
+        known = [(k, p) for k, p in enumerate(used[n]) if p is not None]
+        return n not in taken and bool(known) and all(
+            any(b[k] is not None and abs(p - b[k]) < _LEFTOVER_BINS for b in beats) for k, p in known)
+
+    keep = [n for n in range(len(rows)) if not leftover(n)]
+    return [rows[n] for n in keep], [used[n] for n in keep]
