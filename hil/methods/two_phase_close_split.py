@@ -31,7 +31,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hil.methods.two_phase_cells import _DOWN_MIN_LEVEL, _DOWN_SEARCH_BINS
-from hil.methods.two_phase_shape import shape_excess, single_tone_excess
+from hil.methods.two_phase_shape import SHAPE_BINS, shape_excess, single_tone_excess
 from hil.processing import angle_batch
 from hil.processing.tones import fit_two_tones
 
@@ -133,13 +133,29 @@ def _down_beats(plan: Any, dn: Any, pos: float, level: float, window: tuple[floa
     return out
 
 
+def _explains(plan: Any, sides: tuple, new: list, rest: list, pos: tuple, before: list[float]) -> bool:
+    """Whether two targets split from a row at beats ``pos`` explain its profile: their
+    beats within ``SHAPE_BINS`` of the row's on both directions, and on the direction that
+    departed more (``before``) the stronger target, with the weaker and the other rows'
+    beats (``rest``) as known tones, departs less than the row did. (The weaker's own
+    excess is not asked: it is measured against its smaller level, and a beat masked by
+    the stronger's is where its velocity puts it, not where the profile peaks.)"""
+    reach = SHAPE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
+    if any(p is not None and (m is None or abs(m - p) > reach) for _, mine in new for m, p in zip(mine, pos)):
+        return False
+    k = int(np.argmax(before))
+    (row, mine), (other, theirs) = sorted(new, key=lambda x: -x[0][3])
+    known = [(theirs[k], other[1])] + [(u[k], r[1]) for r, u in rest if u[k] is not None]
+    return shape_excess(plan, sides[k], mine[k], row[1], known) < before[k]
+
+
 def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
                          velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """FIG. 17's close-target handling (module docstring); the same contract as
     :func:`hil.methods.two_phase_close.separate_close`."""
     if not rows or dn is None:
         return rows, used
-    from hil.methods.two_phase_close import _explains, _tones  # (that module imports this one)
+    from hil.methods.two_phase_close import _tones  # (that module imports this one)
     w = plan.waveform
 
     def window_at(r: float):
@@ -185,7 +201,7 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
         for d, v in candidates:
             new = _solve(plan, up, dn, [pos[0]], [d], [v, v], window)
             if new is None or any(plan._duplicate(r, others + [x for x, _ in new_rows]) for r, _ in new) or not _explains(
-                    plan, up, dn, new, rest, pos, before):
+                    plan, (up, dn), new, rest, pos, before):
                 continue
             rows[n], used[n] = new[0]
             new_rows.append(new[1])
