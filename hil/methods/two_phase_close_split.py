@@ -56,6 +56,13 @@ def _items(plan: Any, side: Any, phase: int, starts: list[float], vel: list[floa
     direction: two tones if the beat splits there, else the merged beat's peaks (position
     None: predicted later from the velocity)."""
     mig = plan._migration_bins_per_mps_s
+    if len(starts) == 2 and abs(starts[0] - starts[1]) >= CLOSE_BINS:  # apart here: each beat's own snapshots
+        snaps = [plan._per_phase(plan._snapshots(side.windowed, p, side.sign, side.times, v), side.phases, phase)
+                 for p, v in zip(starts, vel)]
+        peaks = [_spectrum_peaks(plan, x) for x in snaps]
+        if not (peaks[0] and peaks[1]):
+            return []
+        return [(starts[i], snaps[i], peaks[i][0].u, peaks[i][0].level) for i in (0, 1)]
     given = len(starts) == 2 and abs(starts[0] - starts[1]) >= MIN_SPLIT_BINS  # two measured beats
     pos = list(starts) if given else [float(np.mean(starts)) - 0.5, float(np.mean(starts)) + 0.5]
     track = [p + v * mig * (side.times - plan._t_ref) for p, v in zip(pos, vel)]
