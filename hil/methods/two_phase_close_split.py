@@ -39,6 +39,7 @@ __all__ = ["separate_close_split"]
 
 CLOSE_BINS = 4.0  # as two_phase_close.CLOSE_BINS
 MIN_SPLIT_BINS = 0.35
+COINCIDENT_BINS = 0.6  # fitted tones closer than this found no real split (as in two_phase_close)
 SHAPE_EXCESS = 0.08
 _ONE_DIRECTION = 0.03
 _WEAK_TONE = 0.03
@@ -73,7 +74,7 @@ def _items(plan: Any, side: Any, phase: int, starts: list[float], vel: list[floa
     snaps = [plan._per_phase(alpha[i], side.phases, phase) for i in (0, 1)]
     peaks = [_spectrum_peaks(plan, s) for s in snaps]
     # from one beat, two tones of one direction (or one of them weak) are one target's halves
-    if abs(moved[0] - moved[1]) >= MIN_SPLIT_BINS and peaks[0] and peaks[1] and (given or (
+    if abs(moved[0] - moved[1]) >= COINCIDENT_BINS and peaks[0] and peaks[1] and (given or (
             power.min() >= _WEAK_TONE * power.max() and abs(peaks[0][0].u - peaks[1][0].u) >= _ONE_DIRECTION)):
         return [(moved[i], snaps[i], peaks[i][0].u, float(power[i])) for i in (0, 1)]
     centre = float(np.mean(starts))
