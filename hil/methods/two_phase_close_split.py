@@ -157,6 +157,56 @@ def _explains(plan: Any, sides: tuple, new: list, rest: list, pos: tuple, before
     return shape_excess(plan, sides[k], mine[k], row[1], known) < before[k]
 
 
+def _masked_down(plan: Any, up: Any, dn: Any, pos: float, level: float, window: tuple[float, float],
+                 known: list[tuple[float, float]]) -> tuple | None:
+    """One target at up beat ``pos`` whose down beat no down peak marks (masked by a
+    neighbour's within a main lobe): the down beat ``d`` swept over the velocity window's
+    Doppler span (quarter bins); at each ``d`` the phase-2 peaks, paired with the up beat's
+    phase-1 peaks by Eq. 1, give velocities; the pairing whose velocity puts the down beat
+    at ``d`` (within 0.25 bin) with the strongest phase-2 peak is kept, and refitted with
+    the down tones of ``known`` (position, velocity) within ``CLOSE_BINS`` removed.
+    Returns (row, (pos, d)) or None."""
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    m, cycles = plan.n_elements, plan.waveform.cycles
+    lo, hi = pos - 2.0 * window[1] * to_bins, pos - 2.0 * window[0] * to_bins
+    grid = np.arange(np.floor(4 * lo) / 4, hi + 0.25, 0.25)
+    peaks1 = _spectrum_peaks(plan, plan._per_phase(plan._snapshots(up.windowed, pos, up.sign, up.times), up.phases, 1))
+    if not peaks1 or not grid.size:
+        return None
+    snaps = plan._dtft(dn.windowed, np.repeat(grid[:, None], dn.times.size, axis=1), dn.sign)  # (T, J)
+    x = snaps[:, dn.phases == 2].reshape(grid.size, cycles, m)
+    spectra = angle_batch.product_spectra(plan.waveform.spectrum, plan._cov_stack(x), plan._mode_products)
+    best = None
+    for t, peaks2 in enumerate(plan._grid_peaks(spectra)):
+        if dn.power[int(round(grid[t])) % plan.n_fft] < _DOWN_MIN_LEVEL * level:
+            continue
+        for p1 in peaks1:
+            for p2 in peaks2:
+                v = plan.velocity(p1.u, p2.u, window)
+                if np.isfinite(v) and abs(pos - 2.0 * v * to_bins - grid[t]) <= 0.25 and (
+                        best is None or p2.level > best[0]):
+                    best = (p2.level, grid[t], p1.u, p2.u, v)
+    if best is None:
+        return None
+    _, d, u1, u2, v = best
+    near = [(p, w) for p, w in known if abs(p - d) < CLOSE_BINS]
+    if near:  # the neighbour's tone removed: the strongest known one
+        p, w = near[0]
+        track = [q + vv * plan._migration_bins_per_mps_s * (dn.times - plan._t_ref) for q, vv in ((d, v), (p, w))]
+        _, _, alpha = fit_two_tones(dn.windowed, plan._window.astype(np.float64), track[0], track[1],
+                                    n_fft=plan.n_fft, sign=dn.sign, reach=0.25, min_split=MIN_SPLIT_BINS)
+        s2 = plan._per_phase(alpha[0], dn.phases, 2)
+    else:
+        s2 = plan._per_phase(plan._snapshots(dn.windowed, d, dn.sign, dn.times, v), dn.phases, 2)
+    s1 = plan._per_phase(plan._snapshots(up.windowed, pos, up.sign, up.times, v), up.phases, 1)
+    u1, u2, lv = plan.refine_pair(s1, s2, u1, u2)
+    v = plan.velocity(u1, u2, window)
+    if not np.isfinite(v):
+        return None
+    d = pos - 2.0 * v * to_bins
+    return (0.5 * (pos + d) * plan.bin_m, v, plan.true_azimuth_deg(u1, v), 10.0 * np.log10(max(lv, 1e-30))), (pos, d)
+
+
 def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
                          velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """FIG. 17's close-target handling (module docstring); the same contract as
@@ -190,6 +240,13 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
         if n in taken or window is None or pos[0] is None or any(
                 m in taken and abs(used[m][0] - pos[0]) < _LEFTOVER_BINS for m in range(len(rows))):
             continue
+        if not np.isfinite(row[1]) and n not in taken:  # masked down beat: one target, swept
+            one = _masked_down(plan, up, dn, pos[0], 10.0 ** (row[3] / 10.0), window,
+                               [(u[1], r[1]) for r, u in zip(rows, used) if u[1] is not None and np.isfinite(r[1])])
+            if one is not None and not plan._duplicate(one[0], [x for x in rows if np.isfinite(x[1])]):
+                rows[n], used[n] = one
+                taken.add(n)
+                continue
         if screen[n].max() < SHAPE_EXCESS:
             continue
         rest = [x for m, x in enumerate(zip(rows, used)) if m != n]
