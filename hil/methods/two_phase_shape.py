@@ -49,6 +49,8 @@ def _migrating_kernel(plan: Any, nu: np.ndarray, a: np.ndarray, b: np.ndarray) -
     safe = np.where(moving, span, 1.0)
     spread = (np.interp(nu - a, grid, cum, left=0.0, right=cum[-1])
               - np.interp(nu - b, grid, cum, left=0.0, right=cum[-1])) / safe
+    if moving.all():
+        return spread
     still = np.interp(nu - 0.5 * (a + b), grid, k2, left=0.0, right=0.0)
     return np.where(moving, spread, still)
 
@@ -59,7 +61,8 @@ def _excursion(plan: Any, sides: tuple, velocity: np.ndarray) -> tuple[np.ndarra
     present = [s for s in sides if s is not None]
     lo = min(float(s.times[0]) for s in present) - plan._t_ref
     hi = max(float(s.times[-1]) for s in present) - plan._t_ref
-    v = np.nan_to_num(np.asarray(velocity, dtype=np.float64)) * plan._migration_bins_per_mps_s
+    v = np.asarray(velocity, dtype=np.float64)
+    v = np.where(v == v, v, 0.0) * plan._migration_bins_per_mps_s  # NaN (no velocity): no migration
     return v * lo, v * hi
 
 
@@ -126,7 +129,7 @@ def single_tone_excess(plan: Any, sides: tuple, positions: np.ndarray, velocitie
             got[k == j] = side.power[idx[k == j]]
     ec = e - e.sum(axis=1, keepdims=True) / e.shape[1]
     gm = got.sum(axis=1, keepdims=True) / got.shape[1]
-    level = np.einsum("qb,qb->q", ec, got) / np.einsum("qb,qb->q", ec, ec)
+    level = (ec * got).sum(axis=1) / (ec * ec).sum(axis=1)
     res = np.abs(got - gm - level[:, None] * ec).max(axis=1)
     out[rows, k] = np.where(level > 0, res / np.where(level > 0, level, 1.0), np.inf)
     return out
