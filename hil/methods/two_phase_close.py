@@ -20,6 +20,9 @@ A direction on which the two beats coincide (closer than ``MIN_SPLIT_BINS``) can
 split by frequency; the pair is then left as the first pass found it. Rows of the first
 pass without a velocity within half a metre of a refitted target are its leftovers (a
 merged beat counted once more) and are dropped.
+
+FIG. 17 (``shape = "triangle_gap"``: phase 1 on the up ramps, phase 2 on the down) is
+handed to :func:`hil.methods.two_phase_close_split.separate_close_split`.
 """
 from __future__ import annotations
 
