@@ -60,3 +60,13 @@ def test_separated_scenes_are_left_alone(fig17):
         assert sum(v for k, v in failures.items() if k != "wrap") == 0
         checked += 1
     assert checked >= 8
+
+
+def test_constants_match_the_other_shapes():
+    """The split module's thresholds are two_phase_close's (copied: that module imports it)."""
+    from hil.methods import two_phase_close as a
+    from hil.methods import two_phase_close_split as b
+
+    for name in ("CLOSE_BINS", "MIN_SPLIT_BINS", "COINCIDENT_BINS", "SHAPE_EXCESS", "_ONE_DIRECTION", "_WEAK_TONE",
+                 "_LEFTOVER_BINS"):
+        assert getattr(a, name) == getattr(b, name), name

@@ -10,9 +10,10 @@ for a row whose beat profile departs from one tone's (``SHAPE_EXCESS``,
 cell's peaks paired with no down beat: a masked one):
 
 1. on each direction the beat is split in two tones (:func:`hil.processing.tones.fit_two_tones`,
-   following the range migration); a direction whose fit finds no real split (the tones
-   closer than ``MIN_SPLIT_BINS``, of one direction, or one of them weak) stays one
-   beat, whose phase's spectrum may still show both targets' peaks;
+   following the range migration; two rows' beats ``CLOSE_BINS`` apart there keep their
+   own snapshots); a direction whose fit finds no real split (the tones closer than
+   ``COINCIDENT_BINS``, or, split from one beat, of one direction or one of them weak)
+   stays one beat, whose phase's spectrum may still show both targets' peaks;
 2. each up item (a tone, or a peak of the merged beat) gives a phase-1 sine, each down
    item a phase-2 sine; two disjoint (up, down) associations are chosen whose Eq. 1
    velocities put the down beats where they are (``up - down = 2 f_D / bin``) with the
@@ -22,7 +23,10 @@ cell's peaks paired with no down beat: a masked one):
    azimuth; the range is the mean of its up and down positions.
 
 A split is kept only when both associations are consistent within the down-peak search's
-reach, both targets differ in velocity or phase-1 sine, and neither duplicates another row.
+reach, both targets differ in velocity or phase-1 sine, neither duplicates another row and
+(for a row split by its shape) the split explains the profile (:func:`_explains`). A
+velocity-less row is first tried as one target whose down beat a neighbour's masks
+(:func:`_masked_down`). docs/methods.md, "FIG. 17: close targets across the ramp directions".
 """
 from __future__ import annotations
 
@@ -37,13 +41,14 @@ from hil.processing.tones import fit_two_tones
 
 __all__ = ["separate_close_split"]
 
-CLOSE_BINS = 4.0  # as two_phase_close.CLOSE_BINS
-MIN_SPLIT_BINS = 0.35
-COINCIDENT_BINS = 0.6  # fitted tones closer than this found no real split (as in two_phase_close)
-SHAPE_EXCESS = 0.08
-_ONE_DIRECTION = 0.03
-_WEAK_TONE = 0.03
-_LEFTOVER_BINS = 1.5
+# the values of hil.methods.two_phase_close's namesakes (that module imports this one)
+CLOSE_BINS = 4.0  # beats this close (FFT bins) on a direction are fitted jointly
+MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones
+COINCIDENT_BINS = 0.6  # fitted tones closer than this found no real split
+SHAPE_EXCESS = 0.08  # a profile departing from one tone's by this (of its power) may hold two
+_ONE_DIRECTION = 0.03  # tones split from one beat whose sines differ less are one target
+_WEAK_TONE = 0.03  # ... as is a second tone weaker than this (power ratio)
+_LEFTOVER_BINS = 1.5  # a row with every beat this close to a refitted target's is a leftover
 
 
 def _spectrum_peaks(plan: Any, snaps: np.ndarray) -> list:
