@@ -277,6 +277,31 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
             new_rows.append(new[1])
             taken.add(n)
             break
+    # a down peak no row explains within a measured row's Doppler span: a second target whose
+    # up beat merged with the row's (the first pass searches the up ramps only)
+    to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
+    downs = [u[1] for u in used if u[1] is not None] + [u[1] for _, u in new_rows]
+    for n in range(len(rows)):
+        row, pos = rows[n], used[n]
+        window = window_at(row[0])
+        if n in taken or window is None or not np.isfinite(row[1]) or None in pos:
+            continue
+        level = 10.0 ** (row[3] / 10.0)
+        for d in _down_beats(plan, dn, pos[0], level, window):
+            if any(abs(d - e) < _LEFTOVER_BINS for e in downs):
+                continue
+            new = _solve(plan, up, dn, [pos[0]], [pos[1], d], [row[1], (pos[0] - d) / (2.0 * to_bins)], window)
+            others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])] + [x for x, _ in new_rows]
+            if new is None or any(plan._duplicate(r, others) for r, _ in new):
+                continue
+            mine = min(new, key=lambda x: abs(x[1][1] - pos[1]))  # the row's own target
+            if abs(mine[1][1] - pos[1]) > _LEFTOVER_BINS or abs(mine[0][1] - row[1]) > 1.0:
+                continue  # the row itself must stay about where it was
+            rows[n], used[n] = mine
+            new_rows.append(new[1] if mine is new[0] else new[0])
+            downs.append(d)
+            taken.add(n)
+            break
     for r, u in new_rows:
         rows.append(r)
         used.append(u)
