@@ -23,11 +23,13 @@ def fig17():
 
 # (seed, scene) -> what the processing reported before
 MERGED_UP = [(0, 2), (0, 56), (0, 128), (1, 143)]  # up beats within a main lobe: one target missed
+UNEXPLAINED_DOWN = [(0, 47), (1, 54)]  # ... and its down peak (apart) unpaired: missed
+MASKED_DOWN = [(0, 80)]  # its down beat under the other's: a row without velocity
 WRONG_RANGE = [(0, 176)]  # two targets at one up beat: a row 0.6 m off in range
 AZIMUTH_OFF = [(0, 191), (1, 6)]  # both found, neighbour's leakage: azimuths 1.4 / 1 deg off
 
 
-@pytest.mark.parametrize("where", MERGED_UP + WRONG_RANGE + AZIMUTH_OFF, ids=lambda w: f"seed{w[0]}-scene{w[1]}")
+@pytest.mark.parametrize("where", MERGED_UP + UNEXPLAINED_DOWN + MASKED_DOWN + WRONG_RANGE + AZIMUTH_OFF, ids=lambda w: f"seed{w[0]}-scene{w[1]}")
 def test_close_targets_of_fig17_are_measured(fig17, where):
     """Every target within the bench's tolerances (0.3 m, 0.5 km/h, 0.5 deg or 6 CRB
     sigmas), no extra row; the scenes are close (two beats within 3 m on a direction)."""
