@@ -26,7 +26,9 @@ A split is kept only when both associations are consistent within the down-peak 
 reach, both targets differ in velocity or phase-1 sine, neither duplicates another row and
 (for a row split by its shape) the split explains the profile (:func:`_explains`). A
 velocity-less row is first tried as one target whose down beat a neighbour's masks
-(:func:`_masked_down`). docs/methods.md, "FIG. 17: close targets across the ramp directions".
+(:func:`_masked_down`); a down peak no row explains within a measured row's Doppler span
+is a second target in the row's up beat (the first pass searches the up ramps only).
+docs/methods.md, "FIG. 17: close targets across the ramp directions".
 """
 from __future__ import annotations
 
