@@ -134,6 +134,8 @@ class TwoPhasePlan(TwoPhaseCells):
         self._starts_all = self._idx_all[:, 0] if contiguous else None
         self._signs_both = np.repeat([1.0, -1.0], [self._up.shape[0], self._dn.shape[0]])
         self._windowed_both = np.zeros((0, n), dtype=np.complex64)
+        self._reverse = -np.arange(self.n_fft) % self.n_fft  # bin k <- -k
+        self._powers = np.zeros((0, self.n_fft))
         self._t_up = schedule.t_s[self._up[:, 0]]
         self._t_dn = schedule.t_s[self._dn[:, 0]] if self._dn.size else np.zeros(0)
         self._t_ref = float(self._t_up.mean())  # the detection's centroid in time
@@ -232,8 +234,9 @@ class TwoPhasePlan(TwoPhaseCells):
         # up ramps first; then down-ramp beats no up-ramp target explains (two targets whose
         # up beats merge have separate down beats, their Doppler shifts being opposite)
         passes = ((up, dn), (dn, up)) if dn is not None and not self.split else ((up, dn),)
-        for primary, other in passes:
-            found = self.detector.peaks(primary.power)
+        # both directions' CFAR in one screen (the down pass's detections do not depend on the up pass's)
+        detections = self.detector.peaks_many(self._powers[:len(passes)])
+        for (primary, other), found in zip(passes, detections):
             keep = np.ones(found.bin.size, dtype=bool)
             if self.waveform.dynamic_range_db and found.bin.size:
                 keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
@@ -270,15 +273,18 @@ class TwoPhasePlan(TwoPhaseCells):
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
         self._windowed_both = windowed  # (up ramps, down ramps): the second pass's joint DTFT
         j = self._up.shape[0]
-        up = _Ramps(windowed[:j], spectrum[:j], self.detector.integrate(spectrum[:j]), self._phase_up, self._t_up,
-                    1.0, self._pick_up)
         if not self._dn.size:
-            return up, None
-        down = np.empty_like(spectrum[j:])  # negative beat, bin k <- -k (0 stays, the rest reversed)
-        down[:, 0] = spectrum[j:, 0]
-        down[:, 1:] = spectrum[j:, :0:-1]
-        dn = _Ramps(windowed[j:], down, self.detector.integrate(down), self._phase_dn, self._t_dn, -1.0, self._pick_dn)
-        return up, dn
+            self._powers = self.detector.integrate(spectrum)[None]
+            return _Ramps(windowed, spectrum, self._powers[0], self._phase_up, self._t_up, 1.0, self._pick_up), None
+        # both directions integrated in one call (as many ramps each; the power of a bin does
+        # not depend on the bin order), the down ramps' then put on the reversed axis
+        powers = self.detector.integrate(spectrum.reshape(2, j, -1)) if 2 * j == spectrum.shape[0] else \
+            np.stack([self.detector.integrate(spectrum[:j]), self.detector.integrate(spectrum[j:])])
+        powers[1] = powers[1, self._reverse]
+        self._powers = powers  # (up, down) rows: the CFAR's stack (process)
+        up = _Ramps(windowed[:j], spectrum[:j], powers[0], self._phase_up, self._t_up, 1.0, self._pick_up)
+        down = spectrum[j:, self._reverse]  # negative beat, bin k <- -k (0 stays, the rest reversed)
+        return up, _Ramps(windowed[j:], down, powers[1], self._phase_dn, self._t_dn, -1.0, self._pick_dn)
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:

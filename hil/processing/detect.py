@@ -240,6 +240,14 @@ class Cfar:
             bound = self.alpha * float(np.partition(power, self.rank - 1)[self.rank - 1])
         return bound if bound == bound else -math.inf
 
+    def floors(self, powers: np.ndarray) -> np.ndarray:
+        """:meth:`floor` of each row of ``powers`` (B, n_bins) at once, shape (B,)."""
+        if self.rank is None:  # the margin test of floor() is per row: one call each
+            return np.array([self.floor(p) for p in powers])
+        bound = self.alpha * np.partition(powers, self.rank - 1, axis=-1)[:, self.rank - 1]
+        bound[np.isnan(bound)] = -math.inf
+        return bound
+
     def _statistic(self, cells: np.ndarray) -> np.ndarray:
         """``alpha`` times the training statistic along the last axis of ``cells``."""
         if self.rank is None:
@@ -376,6 +384,27 @@ class Detector:
         candidates = is_max.nonzero()[0]
         bins = candidates[p[candidates] > self.cfar.threshold_at(p, candidates)]
         return self._report(p, bins)
+
+    def peaks_many(self, powers: np.ndarray) -> list[Detections]:
+        """:meth:`peaks` of each row of ``powers`` (B, n_fft), with one screen for all.
+
+        The local maxima, the :meth:`Cfar.floor` screen and the CFAR statistic of the
+        candidates are computed for the whole stack at once (the same numbers as row by
+        row); each row's peaks are then reported as by :meth:`peaks`.
+        """
+        p = np.asarray(powers)
+        ring = np.concatenate((p[:, -1:], p, p[:, :1]), axis=1)
+        centre = ring[:, 1:-1]
+        is_max = centre > ring[:, :-2]
+        is_max &= centre >= ring[:, 2:]
+        is_max &= centre > self.cfar.floors(p)[:, None]
+        rows, cells = is_max.nonzero()
+        if rows.size:
+            threshold = self.cfar._statistic(p[rows[:, None], self.cfar._index[cells]])
+            hit = p[rows, cells] > threshold
+            rows, cells = rows[hit], cells[hit]
+        ends = np.searchsorted(rows, np.arange(p.shape[0] + 1))  # rows ascending: one slice each
+        return [self._report(p[b], cells[ends[b]:ends[b + 1]]) for b in range(p.shape[0])]
 
     def detect(self, power: np.ndarray) -> tuple[Detections, np.ndarray]:
         """Detect targets in one integrated power profile.
