@@ -336,6 +336,30 @@ def test_cfar_shortcuts_equal_the_full_threshold(cfar, zero_pad):
     assert cfar_.floor(np.full(power.size, np.nan)) == -np.inf
 
 
+@pytest.mark.parametrize("cfar", ["os", "ca"])
+def test_stacked_cfar_screen_equals_the_profile_by_profile_one(cfar):
+    """peaks_many (one screen over a stack, as two_phase uses for both ramp directions)
+    reports for every row exactly what peaks() reports for it alone; floors() is floor()
+    per row, a NaN row included."""
+    schedule = SCHEDULES["fmcw"]
+    plan = ProcessingPlan(schedule, n_fft=512, cfar=cfar, pfa=1e-2)
+    detector = plan.detector
+    rng = np.random.default_rng(5)
+    powers = []
+    for trial in range(12):
+        targets = [(rng.uniform(5, 120), 10 ** rng.uniform(-2.5, -1)) for _ in range(trial % 4)]
+        plan.process(synthesize(schedule, targets, 0.02, rng), trial)
+        powers.append(plan.last_profile.power)
+    powers.append(np.full(powers[0].size, np.nan))
+    stack = np.stack(powers)
+    many = detector.peaks_many(stack)
+    assert len(many) == stack.shape[0] and sum(d.bin.size for d in many) > 12
+    for row, found in zip(stack, many):
+        for fast, slow in zip(found, detector.peaks(row)):
+            np.testing.assert_array_equal(fast, slow)
+    np.testing.assert_array_equal(detector.cfar.floors(stack), [detector.cfar.floor(p) for p in stack])
+
+
 def test_spectrum_into_a_buffer_equals_the_allocating_paths():
     for case in ("stepped", "fmcw"):
         schedule = SCHEDULES[case] if case == "fmcw" else REFERENCE_SCHEDULES["bit_reversed"]  # in order / permuted
