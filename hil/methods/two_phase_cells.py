@@ -42,8 +42,9 @@ def _cis32(cycles: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Ramps:
-    """One ramp direction of a frame: windowed samples, range spectra (down ramps on the
-    reversed axis), their non-coherent power, phase labels, start times, beat sign, and
+    """One ramp direction of a frame: windowed samples, range spectra (on the FFT's own
+    axis: :meth:`columns` reads them on the direction's axis), their non-coherent power (on
+    the direction's axis: down ramps' reversed), phase labels, start times, beat sign, and
     the ramps of phase 1 and of phase 2 (indices, in time order)."""
 
     windowed: np.ndarray
@@ -53,6 +54,12 @@ class _Ramps:
     times: np.ndarray
     sign: float
     pick: tuple[np.ndarray, np.ndarray]
+
+    def columns(self, bins) -> np.ndarray:
+        """Spectrum columns (J, len(bins)) at ``bins`` of the direction's axis (down ramps:
+        bin ``k`` is the FFT's ``-k``; no reversed copy of the whole spectrum is made)."""
+        k = np.asarray(bins) % self.spectrum.shape[-1]
+        return self.spectrum[:, k if self.sign > 0 else -k % self.spectrum.shape[-1]]
 
 
 class PhasePeak(NamedTuple):
@@ -234,7 +241,7 @@ class TwoPhaseCells:
             return []
         m, cycles = self.n_elements, self.waveform.cycles
         # first pass: the FFT bin nearest each beat (its offset is common to all ramps)
-        snaps = primary.spectrum[:, [int(round(pos)) % self.n_fft for pos, _, _ in cells]]  # (J, D)
+        snaps = primary.columns([int(round(pos)) for pos, _, _ in cells])  # (J, D)
         x = np.stack([snaps[sel].T.reshape(-1, cycles, m) for sel in primary.pick], axis=1)  # (D, 2, K, M)
         spectra = angle_batch.product_spectra(self.waveform.spectrum, self._cov_stack(x.reshape(-1, cycles, m)),
                                         self._mode_products)

@@ -132,6 +132,10 @@ class TwoPhasePlan(TwoPhaseCells):
         self._idx_all = np.vstack([self._up, self._dn])
         contiguous = np.array_equal(self._idx_all, self._idx_all[:, :1] + np.arange(n))
         self._starts_all = self._idx_all[:, 0] if contiguous else None
+        # the frame is nothing but up and down ramps in turn from its first sample
+        n_total = schedule.n_samples
+        self._alternating = bool(n_total % (2 * n) == 0 and self._idx_all.size == n_total and np.array_equal(
+            self._idx_all, np.arange(n_total).reshape(-1, 2, n).transpose(1, 0, 2).reshape(-1, n)))
         self._signs_both = np.repeat([1.0, -1.0], [self._up.shape[0], self._dn.shape[0]])
         self._windowed_both = np.zeros((0, n), dtype=np.complex64)
         self._reverse = -np.arange(self.n_fft) % self.n_fft  # bin k <- -k
@@ -267,9 +271,14 @@ class TwoPhasePlan(TwoPhaseCells):
 
     def _sides(self, x: np.ndarray) -> tuple[_Ramps, _Ramps | None]:
         """Both ramp directions of a frame, from one gather, one window product and one FFT."""
-        starts = self._starts_all
-        rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
-        windowed = np.multiply(rows, self._window, out=rows)
+        if self._alternating:  # up, down, up, ...: the window product reads them in place (one pass)
+            windowed = np.multiply(x.reshape(-1, 2, self._window.size).transpose(1, 0, 2), self._window,
+                                   out=np.empty((2, x.size // (2 * self._window.size), self._window.size),
+                                                dtype=np.complex64)).reshape(-1, self._window.size)
+        else:
+            starts = self._starts_all
+            rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
+            windowed = np.multiply(rows, self._window, out=rows)
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
         self._windowed_both = windowed  # (up ramps, down ramps): the second pass's joint DTFT
         j = self._up.shape[0]
@@ -283,8 +292,7 @@ class TwoPhasePlan(TwoPhaseCells):
         powers[1] = powers[1, self._reverse]
         self._powers = powers  # (up, down) rows: the CFAR's stack (process)
         up = _Ramps(windowed[:j], spectrum[:j], powers[0], self._phase_up, self._t_up, 1.0, self._pick_up)
-        down = spectrum[j:, self._reverse]  # negative beat, bin k <- -k (0 stays, the rest reversed)
-        return up, _Ramps(windowed[j:], down, powers[1], self._phase_dn, self._t_dn, -1.0, self._pick_dn)
+        return up, _Ramps(windowed[j:], spectrum[j:], powers[1], self._phase_dn, self._t_dn, -1.0, self._pick_dn)
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
@@ -306,7 +314,7 @@ class TwoPhasePlan(TwoPhaseCells):
         if window is None:
             return nothing
         w = self.waveform
-        s1 = self._per_phase(up.spectrum[:, int(round(pos)) % self.n_fft], up.phases, 1)
+        s1 = self._per_phase(up.columns(int(round(pos))), up.phases, 1)
         to_bins = 2.0 / self.wavelength_m / self.bin_hz
         lo, hi = pos - 2.0 * window[1] * to_bins, pos - 2.0 * window[0] * to_bins
         cells = np.arange(int(np.floor(lo)) - 1, int(np.ceil(hi)) + 2)
@@ -317,7 +325,7 @@ class TwoPhasePlan(TwoPhaseCells):
         for c in cells[1:-1][peak]:
             delta, _ = self.kernel.sub_bin(dn.power, np.array([int(c % self.n_fft)]))
             pos_dn = float(c + delta[0])
-            s2 = self._per_phase(dn.spectrum[:, int(round(pos_dn)) % self.n_fft], dn.phases, 2)
+            s2 = self._per_phase(dn.columns(int(round(pos_dn))), dn.phases, 2)
             (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
             self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
             pairs, ambiguous = self._pair(peaks1, peaks2, window)
