@@ -45,7 +45,8 @@ class _Ramps:
     """One ramp direction of a frame: windowed samples, range spectra (on the FFT's own
     axis: :meth:`columns` reads them on the direction's axis), their non-coherent power (on
     the direction's axis: down ramps' reversed), phase labels, start times, beat sign, and
-    the ramps of phase 1 and of phase 2 (indices, in time order)."""
+    and the ramps of phase 1 then those of phase 2 (indices, each phase in time order:
+    ``snaps[..., pick].reshape(..., 2, K, M)`` are the two phases' array snapshots)."""
 
     windowed: np.ndarray
     spectrum: np.ndarray
@@ -53,7 +54,7 @@ class _Ramps:
     phases: np.ndarray
     times: np.ndarray
     sign: float
-    pick: tuple[np.ndarray, np.ndarray]
+    pick: np.ndarray
 
     def columns(self, bins) -> np.ndarray:
         """Spectrum columns (J, len(bins)) at ``bins`` of the direction's axis (down ramps:
@@ -242,9 +243,8 @@ class TwoPhaseCells:
         m, cycles = self.n_elements, self.waveform.cycles
         # first pass: the FFT bin nearest each beat (its offset is common to all ramps)
         snaps = primary.columns([int(round(pos)) for pos, _, _ in cells])  # (J, D)
-        x = np.stack([snaps[sel].T.reshape(-1, cycles, m) for sel in primary.pick], axis=1)  # (D, 2, K, M)
-        spectra = angle_batch.product_spectra(self.waveform.spectrum, self._cov_stack(x.reshape(-1, cycles, m)),
-                                        self._mode_products)
+        x = snaps[primary.pick].T.reshape(-1, cycles, m)  # (D * 2, K, M): cell by cell, phase 1 then 2
+        spectra = angle_batch.product_spectra(self.waveform.spectrum, self._cov_stack(x), self._mode_products)
         peaks = self._grid_peaks(spectra)
         spectra = spectra.reshape(len(cells), 2, -1)
         out: list[list] = []
@@ -269,11 +269,10 @@ class TwoPhaseCells:
         its range migration at its velocity, the other ramps' joined where they have its
         peak; append its row to ``out[cell]``."""
         m, cycles, w = self.n_elements, self.waveform.cycles, self.waveform
-        c = np.array([job[0] for job in jobs])
-        pos_c, level_c = np.array([cells[k][0] for k in c]), np.array([cells[k][1] for k in c])
-        lo, hi = np.array([cells[k][2] for k in c]).T
-        v = angle.select_velocity(np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs]),
-                                  spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
+        c = [job[0] for job in jobs]
+        pos_c, level_c, lo, hi, u1_0, u2_0 = np.array([(*cells[k][:2], *cells[k][2], u1, u2)
+                                                       for k, u1, u2 in jobs]).T  # one array, its columns
+        v = angle.select_velocity(u1_0, u2_0, spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
                                   wavelength_m=self.wavelength_m, v_min_mps=lo, v_max_mps=hi)
         # up beat S tau + f_D, reversed down beat S tau - f_D
         doppler_bins = 2.0 * v / self.wavelength_m / self.bin_hz * primary.sign
@@ -291,23 +290,26 @@ class TwoPhaseCells:
             snaps, snaps_o = (snaps[:, :j], snaps[joined, j:]) if primary.sign > 0 else (snaps[:, j:], snaps[joined, :j])
         else:
             snaps = self._dtft(primary.windowed, pos, primary.sign)  # (T, J)
-        x = [np.stack([snaps[:, sel].reshape(-1, cycles, m) for sel in primary.pick], axis=1)]  # (T, 2, K, M)
-        if joined:
-            x.append(np.stack([snaps_o[:, sel].reshape(-1, cycles, m) for sel in other.pick], axis=1))
-        covs = np.empty((len(jobs), 2, m, m), dtype=np.complex128)
+        x = snaps[:, primary.pick].reshape(-1, 2, cycles, m)  # (T, 2, K, M)
         alone = [t for t, p in enumerate(others) if p is None]
-        if alone:
-            covs[alone] = self._cov_stack(x[0][alone].reshape(-1, cycles, m)).reshape(-1, 2, m, m)
-        if joined:
-            both = np.concatenate([x[0][joined], x[1]], axis=2)  # (T', 2, 2K, M): up and down snapshots
-            covs[joined] = self._cov_stack(both.reshape(-1, 2 * cycles, m)).reshape(-1, 2, m, m)
-        u1, u2, level = self._refine_batch(covs, np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs]))
+        if joined:  # (T', 2, 2K, M): up and down snapshots
+            both = np.concatenate([x if not alone else x[joined],
+                                   snaps_o[:, other.pick].reshape(-1, 2, cycles, m)], axis=2)
+            covs_joined = self._cov_stack(both.reshape(-1, 2 * cycles, m)).reshape(-1, 2, m, m)
+        if not alone:  # the usual case: every target has its other-ramp peak
+            covs = covs_joined
+        else:
+            covs = np.empty((len(jobs), 2, m, m), dtype=np.complex128)
+            covs[alone] = self._cov_stack(x[alone].reshape(-1, cycles, m)).reshape(-1, 2, m, m)
+            if joined:
+                covs[joined] = covs_joined
+        u1, u2, level = self._refine_batch(covs, u1_0, u2_0)
         vel = angle.select_velocity(u1, u2, spacing_m=w.element_spacing_m, delta_t_s=self.delta_t_s,
                                     wavelength_m=self.wavelength_m, v_min_mps=lo, v_max_mps=hi)
         az = angle.select_true_azimuth(u1, vel, interval_s=self.interval_s, spacing_m=w.element_spacing_m,
                                        wavelength_m=self.wavelength_m, azimuth_min_deg=w.azimuth_min_deg,
                                        azimuth_max_deg=w.azimuth_max_deg)
-        for t, (k, pos_other) in enumerate(zip(c.tolist(), others)):
+        for t, (k, pos_other) in enumerate(zip(c, others)):
             range_m = range_alone[t] if pos_other is None else 0.5 * (pos_c[t] + pos_other) * self.bin_m
             row = (float(range_m), float(vel[t]), float(az[t]), 10.0 * np.log10(max(float(level[t]), 1e-30)))
             out[k].append((row, (float(pos_c[t]), pos_other)))

@@ -158,8 +158,9 @@ class TwoPhasePlan(TwoPhaseCells):
         self.grid_step = float(self.grid[1] - self.grid[0])
         self._modes = angle.mode_vectors(self.grid, self.calc_positions_m, self.wavelength_m)
         self._mode_products = angle_batch.mode_products(self._modes)
-        self._pick_up = tuple(np.flatnonzero(self._phase_up == p) for p in (1, 2))
-        self._pick_dn = tuple(np.flatnonzero(self._phase_dn == p) for p in (1, 2))
+        # the ramps of phase 1 then phase 2, each in time order (_Ramps.pick)
+        self._pick_up = np.concatenate([np.flatnonzero(self._phase_up == p) for p in (1, 2)])
+        self._pick_dn = np.concatenate([np.flatnonzero(self._phase_dn == p) for p in (1, 2)])
         # the DTFT kernel exp(-j 2 pi f (n - N/2)) as a product of a coarse and a fine factor,
         # n - N/2 = block offset + b, b < block: 2 sqrt(N) exponentials per ramp instead of N
         block = next((b for b in range(int(np.ceil(np.sqrt(n))), n + 1) if n % b == 0), n)
