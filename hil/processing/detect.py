@@ -336,8 +336,10 @@ class Detector:
         power *= 1.0 / n_chirps
         return power
 
-    def _sidelobe_mask(self, position: np.ndarray, bin_power: np.ndarray, level: np.ndarray) -> np.ndarray:
-        """Keep-mask: False for peaks explained by a stronger peak's sidelobes."""
+    def _sidelobe_mask(self, position: np.ndarray, bin_power: np.ndarray, level: np.ndarray,
+                       rows: np.ndarray | None = None) -> np.ndarray:
+        """Keep-mask: False for peaks explained by a stronger peak's sidelobes (of the same
+        profile, ``rows`` labelling the profile of each peak when several are tested at once)."""
         if self.sidelobe_margin_db is None or position.size < 2:
             return np.ones(position.size, dtype=bool)
         half = self.range_plan.n_fft / 2
@@ -356,6 +358,8 @@ class Detector:
         leak *= self._margin_factor
         hidden = stronger > level  # row i stronger than column j ...
         hidden &= bin_power < leak  # ... and j within i's sidelobe envelope
+        if rows is not None:
+            hidden &= rows[:, None] == rows  # ... of the same profile
         return ~np.logical_or.reduce(hidden, axis=0)
 
     def peaks(self, power: np.ndarray) -> Detections:
@@ -403,8 +407,31 @@ class Detector:
             threshold = self.cfar._statistic(p[rows[:, None], self.cfar._index[cells]])
             hit = p[rows, cells] > threshold
             rows, cells = rows[hit], cells[hit]
-        ends = np.searchsorted(rows, np.arange(p.shape[0] + 1))  # rows ascending: one slice each
-        return [self._report(p[b], cells[ends[b]:ends[b + 1]]) for b in range(p.shape[0])]
+        if self.max_targets is not None or rows.size == 0:  # per-row limits: row by row
+            ends = np.searchsorted(rows, np.arange(p.shape[0] + 1))  # rows ascending: one slice each
+            return [self._report(p[b], cells[ends[b]:ends[b + 1]]) for b in range(p.shape[0])]
+        return self._report_rows(p, ring, rows, cells)
+
+    def _report_rows(self, p: np.ndarray, ring: np.ndarray, rows: np.ndarray, bins: np.ndarray) -> list[Detections]:
+        """:meth:`_report` of every row's peaks at once (no ``max_targets``): one sub-bin
+        interpolation and one sidelobe test, peaks of different rows never hiding each other."""
+        n = p.shape[1]
+        # the ring rows hold each profile's circular neighbours: no wrap across rows
+        delta, scallop_db = self.range_plan.kernel.sub_bin(ring.reshape(-1), rows * (n + 2) + bins + 1)
+        position = np.mod(bins + delta, self.range_plan.n_fft)
+        bin_power = p[rows, bins]
+        level = bin_power / 10.0 ** (scallop_db / 10.0)
+        range_m = position * self.range_plan.bin_m
+        keep = range_m >= self.min_range_m
+        keep &= range_m <= self.max_range_m
+        if self.sidelobe_margin_db is not None and bins.size > 1:
+            keep &= self._sidelobe_mask(position, bin_power, level, rows)
+        chosen = keep.nonzero()[0]
+        chosen = chosen[np.lexsort((range_m[chosen], rows[chosen]))]  # by row, then range (stable)
+        ends = np.searchsorted(rows[chosen], np.arange(p.shape[0] + 1))
+        power_db = 10.0 * np.log10(level[chosen])
+        bins, delta, range_m = bins[chosen], delta[chosen], range_m[chosen]
+        return [Detections(bins[a:b], delta[a:b], range_m[a:b], power_db[a:b]) for a, b in zip(ends[:-1], ends[1:])]
 
     def detect(self, power: np.ndarray) -> tuple[Detections, np.ndarray]:
         """Detect targets in one integrated power profile.
