@@ -147,7 +147,8 @@ class TwoPhaseCells:
         a, b, c = np.take(spectra, rows * g + (i + np.array([[-1], [0], [1]])) % g)  # one gather
         curv = a - 2.0 * b + c
         sharp = curv < 0
-        off = np.clip(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=sharp), -0.5, 0.5)
+        off = np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=sharp)
+        np.minimum(np.maximum(off, -0.5, out=off), 0.5, out=off)  # a clip without np.clip's wrappers
         level = b - 0.25 * (a - c) * off
         width = np.divide(np.maximum(level, 0.0), -curv, out=np.zeros_like(curv), where=sharp)
         width = np.where(sharp, step * np.sqrt(width), 10 * step)

@@ -248,7 +248,7 @@ def select_true_azimuth(u1: ArrayLike, velocity_mps: ArrayLike, *, interval_s: f
                                  wavelength_m=wavelength_m)
     lo, hi = math.sin(math.radians(azimuth_min_deg)), math.sin(math.radians(azimuth_max_deg))
     s = s0 + np.round((0.5 * (lo + hi) - s0) / period) * period
-    return np.degrees(np.arcsin(np.clip(s, -1.0, 1.0)))
+    return np.degrees(np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0)))  # clip, without its wrappers
 
 
 def virtual_to_real_sine(u_virtual: ArrayLike, *, spacing_m: float, virtual_spacing_m: float) -> np.ndarray:

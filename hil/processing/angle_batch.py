@@ -39,9 +39,10 @@ def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int |
     p = np.asarray(spectra, dtype=np.float64)
     if p.ndim != 2:
         raise ConfigError(f"spectra must be a (B, n) array, got shape {p.shape}")
-    left, right = np.roll(p, 1, axis=1), np.roll(p, -1, axis=1)
+    ring = np.concatenate((p[:, -1:], p, p[:, :1]), axis=1)  # circular neighbours, one copy
     if not periodic:
-        left[:, 0] = right[:, -1] = -np.inf
+        ring[:, 0] = ring[:, -1] = -np.inf
+    left, right = ring[:, :-2], ring[:, 2:]
     vals = np.where((p > left) & (p >= right), p, -np.inf)
     order = np.argsort(-vals, axis=1, kind="stable")
     if max_peaks is not None:
@@ -163,7 +164,7 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
         scaled = (mats * (centre.conj()[:, :, None] * centre[:, None, :])).reshape(u.size, m * m)
         q = (scaled @ _zoom_products(x.tobytes(), float(wavelength_m), h, points)).real  # (Q, points)
         vals = 1.0 / np.maximum(q, np.finfo(np.float64).tiny) if kind == "capon" else q / (m * m)
-        k = np.clip(np.argmax(vals, axis=1), 1, points - 2)
+        k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
         u = u + h * offsets[k]  # the grid point u + h o_k
         h = 2.0 * h / (points - 1)
     a, b, c = np.take_along_axis(vals, k[:, None] + np.arange(-1, 2), axis=1).T
