@@ -27,6 +27,7 @@ __all__ = ["TwoPhaseCells", "PhasePeak"]
 _MIN_RELATIVE = {"capon": 0.03, "beamformer": 0.1}
 _DOWN_SEARCH_BINS = 1.5  # half-width of the down-ramp peak search, unpadded bins
 _DOWN_MIN_LEVEL = 0.1  # a down peak must reach this fraction of the up peak's power
+_THREE = np.array([[-1], [0], [1]])  # a grid peak's neighbours
 
 
 def _cis32(cycles: np.ndarray) -> np.ndarray:
@@ -144,7 +145,7 @@ class TwoPhaseCells:
             spec[:, [0, -1]] = -np.inf
         rows, i = angle_batch.batch_spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
                                              min_relative=_MIN_RELATIVE[w.spectrum])
-        a, b, c = np.take(spectra, rows * g + (i + np.array([[-1], [0], [1]])) % g)  # one gather
+        a, b, c = np.take(spectra, rows * g + (i + _THREE) % g)  # one gather
         curv = a - 2.0 * b + c
         sharp = curv < 0
         off = np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=sharp)
@@ -174,7 +175,7 @@ class TwoPhaseCells:
         m = covs.shape[-1]
         # two zooms of 9 points end at 1/16 of a grid step: the parabola there is exact to
         # ~1e-6 in sine even for a sharp Capon peak (bench/accuracy_000.py: at the bound)
-        u, level = angle_batch.refine_peaks(w.spectrum, covs.reshape(-1, m, m), np.stack([u1, u2], axis=1).ravel() * to_calc,
+        u, level = angle_batch.refine_peaks(w.spectrum, covs.reshape(-1, m, m), np.array([u1, u2]).T.ravel() * to_calc,
                                       self.grid_step, positions_m=self.calc_positions_m,
                                       wavelength_m=self.wavelength_m, zooms=2)
         ur = self._to_real(self._fold(u)).reshape(-1, 2)

@@ -245,7 +245,8 @@ class TwoPhasePlan(TwoPhaseCells):
             keep = np.ones(found.bin.size, dtype=bool)
             if self.waveform.dynamic_range_db and found.bin.size:
                 keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
-            cells = [(float(b + delta), float(primary.power[b])) for b, delta in zip(found.bin[keep], found.delta[keep])]
+            bins = found.bin[keep]  # Python numbers from here on (a handful per pass)
+            cells = list(zip((bins + found.delta[keep]).tolist(), primary.power[bins].tolist()))
             if primary is dn:  # a down beat an up-ramp target explains is no new target
                 cells = [c for c in cells if not any(abs(c[0] - d) < self._same_bins for _, d in used if d is not None)]
             windows = [self._window_at(velocity_window, pos) for pos, _ in cells]
