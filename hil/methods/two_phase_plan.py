@@ -272,7 +272,8 @@ class TwoPhasePlan(TwoPhaseCells):
         return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
 
     def _sides(self, x: np.ndarray) -> tuple[_Ramps, _Ramps | None]:
-        """Both ramp directions of a frame, from one gather, one window product and one FFT."""
+        """Both ramp directions of a frame, from one window product (a gather where the ramps do
+        not simply alternate), one FFT and one integration; sets the CFAR stack ``_powers``."""
         if self._alternating:  # up, down, up, ...: the window product reads them in place (one pass)
             windowed = np.multiply(x.reshape(-1, 2, self._window.size).transpose(1, 0, 2), self._window,
                                    out=np.empty((2, x.size // (2 * self._window.size), self._window.size),

@@ -36,7 +36,9 @@ Cost per frame
     maxima above :meth:`Cfar.floor`, a lower bound of every cell's threshold from one
     partition of the profile (usually a handful of cells). The full threshold
     (:meth:`Cfar.threshold`) is for plots and :meth:`Detector.detect`. Everything after
-    the CFAR works on those few peaks at once, so its cost is per-call overhead.
+    the CFAR works on those few peaks at once, so its cost is per-call overhead;
+    :meth:`Detector.peaks_many` does it for a stack of profiles in one pass (the same
+    detections as profile by profile).
 """
 
 from __future__ import annotations
