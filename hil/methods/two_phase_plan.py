@@ -132,8 +132,14 @@ class TwoPhasePlan(TwoPhaseCells):
         self._idx_all = np.vstack([self._up, self._dn])
         contiguous = np.array_equal(self._idx_all, self._idx_all[:, :1] + np.arange(n))
         self._starts_all = self._idx_all[:, 0] if contiguous else None
+        # the frame is nothing but up and down ramps in turn from its first sample
+        n_total = schedule.n_samples
+        self._alternating = bool(n_total % (2 * n) == 0 and self._idx_all.size == n_total and np.array_equal(
+            self._idx_all, np.arange(n_total).reshape(-1, 2, n).transpose(1, 0, 2).reshape(-1, n)))
         self._signs_both = np.repeat([1.0, -1.0], [self._up.shape[0], self._dn.shape[0]])
         self._windowed_both = np.zeros((0, n), dtype=np.complex64)
+        self._reverse = -np.arange(self.n_fft) % self.n_fft  # bin k <- -k
+        self._powers = np.zeros((0, self.n_fft))
         self._t_up = schedule.t_s[self._up[:, 0]]
         self._t_dn = schedule.t_s[self._dn[:, 0]] if self._dn.size else np.zeros(0)
         self._t_ref = float(self._t_up.mean())  # the detection's centroid in time
@@ -152,8 +158,9 @@ class TwoPhasePlan(TwoPhaseCells):
         self.grid_step = float(self.grid[1] - self.grid[0])
         self._modes = angle.mode_vectors(self.grid, self.calc_positions_m, self.wavelength_m)
         self._mode_products = angle_batch.mode_products(self._modes)
-        self._pick_up = tuple(np.flatnonzero(self._phase_up == p) for p in (1, 2))
-        self._pick_dn = tuple(np.flatnonzero(self._phase_dn == p) for p in (1, 2))
+        # the ramps of phase 1 then phase 2, each in time order (_Ramps.pick)
+        self._pick_up = np.concatenate([np.flatnonzero(self._phase_up == p) for p in (1, 2)])
+        self._pick_dn = np.concatenate([np.flatnonzero(self._phase_dn == p) for p in (1, 2)])
         # the DTFT kernel exp(-j 2 pi f (n - N/2)) as a product of a coarse and a fine factor,
         # n - N/2 = block offset + b, b < block: 2 sqrt(N) exponentials per ramp instead of N
         block = next((b for b in range(int(np.ceil(np.sqrt(n))), n + 1) if n % b == 0), n)
@@ -232,12 +239,14 @@ class TwoPhasePlan(TwoPhaseCells):
         # up ramps first; then down-ramp beats no up-ramp target explains (two targets whose
         # up beats merge have separate down beats, their Doppler shifts being opposite)
         passes = ((up, dn), (dn, up)) if dn is not None and not self.split else ((up, dn),)
-        for primary, other in passes:
-            found = self.detector.peaks(primary.power)
+        # both directions' CFAR in one screen (the down pass's detections do not depend on the up pass's)
+        detections = self.detector.peaks_many(self._powers[:len(passes)])
+        for (primary, other), found in zip(passes, detections):
             keep = np.ones(found.bin.size, dtype=bool)
             if self.waveform.dynamic_range_db and found.bin.size:
                 keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
-            cells = [(float(b + delta), float(primary.power[b])) for b, delta in zip(found.bin[keep], found.delta[keep])]
+            bins = found.bin[keep]  # Python numbers from here on (a handful per pass)
+            cells = list(zip((bins + found.delta[keep]).tolist(), primary.power[bins].tolist()))
             if primary is dn:  # a down beat an up-ramp target explains is no new target
                 cells = [c for c in cells if not any(abs(c[0] - d) < self._same_bins for _, d in used if d is not None)]
             windows = [self._window_at(velocity_window, pos) for pos, _ in cells]
@@ -263,22 +272,30 @@ class TwoPhasePlan(TwoPhaseCells):
         return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
 
     def _sides(self, x: np.ndarray) -> tuple[_Ramps, _Ramps | None]:
-        """Both ramp directions of a frame, from one gather, one window product and one FFT."""
-        starts = self._starts_all
-        rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
-        windowed = np.multiply(rows, self._window, out=rows)
+        """Both ramp directions of a frame, from one window product (a gather where the ramps do
+        not simply alternate), one FFT and one integration; sets the CFAR stack ``_powers``."""
+        if self._alternating:  # up, down, up, ...: the window product reads them in place (one pass)
+            windowed = np.multiply(x.reshape(-1, 2, self._window.size).transpose(1, 0, 2), self._window,
+                                   out=np.empty((2, x.size // (2 * self._window.size), self._window.size),
+                                                dtype=np.complex64)).reshape(-1, self._window.size)
+        else:
+            starts = self._starts_all
+            rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
+            windowed = np.multiply(rows, self._window, out=rows)
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
         self._windowed_both = windowed  # (up ramps, down ramps): the second pass's joint DTFT
         j = self._up.shape[0]
-        up = _Ramps(windowed[:j], spectrum[:j], self.detector.integrate(spectrum[:j]), self._phase_up, self._t_up,
-                    1.0, self._pick_up)
         if not self._dn.size:
-            return up, None
-        down = np.empty_like(spectrum[j:])  # negative beat, bin k <- -k (0 stays, the rest reversed)
-        down[:, 0] = spectrum[j:, 0]
-        down[:, 1:] = spectrum[j:, :0:-1]
-        dn = _Ramps(windowed[j:], down, self.detector.integrate(down), self._phase_dn, self._t_dn, -1.0, self._pick_dn)
-        return up, dn
+            self._powers = self.detector.integrate(spectrum)[None]
+            return _Ramps(windowed, spectrum, self._powers[0], self._phase_up, self._t_up, 1.0, self._pick_up), None
+        # both directions integrated in one call (as many ramps each; the power of a bin does
+        # not depend on the bin order), the down ramps' then put on the reversed axis
+        powers = self.detector.integrate(spectrum.reshape(2, j, -1)) if 2 * j == spectrum.shape[0] else \
+            np.stack([self.detector.integrate(spectrum[:j]), self.detector.integrate(spectrum[j:])])
+        powers[1] = powers[1, self._reverse]
+        self._powers = powers  # (up, down) rows: the CFAR's stack (process)
+        up = _Ramps(windowed[:j], spectrum[:j], powers[0], self._phase_up, self._t_up, 1.0, self._pick_up)
+        return up, _Ramps(windowed[j:], spectrum[j:], powers[1], self._phase_dn, self._t_dn, -1.0, self._pick_dn)
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
@@ -300,7 +317,7 @@ class TwoPhasePlan(TwoPhaseCells):
         if window is None:
             return nothing
         w = self.waveform
-        s1 = self._per_phase(up.spectrum[:, int(round(pos)) % self.n_fft], up.phases, 1)
+        s1 = self._per_phase(up.columns(int(round(pos))), up.phases, 1)
         to_bins = 2.0 / self.wavelength_m / self.bin_hz
         lo, hi = pos - 2.0 * window[1] * to_bins, pos - 2.0 * window[0] * to_bins
         cells = np.arange(int(np.floor(lo)) - 1, int(np.ceil(hi)) + 2)
@@ -311,7 +328,7 @@ class TwoPhasePlan(TwoPhaseCells):
         for c in cells[1:-1][peak]:
             delta, _ = self.kernel.sub_bin(dn.power, np.array([int(c % self.n_fft)]))
             pos_dn = float(c + delta[0])
-            s2 = self._per_phase(dn.spectrum[:, int(round(pos_dn)) % self.n_fft], dn.phases, 2)
+            s2 = self._per_phase(dn.columns(int(round(pos_dn))), dn.phases, 2)
             (peaks1, peaks2), spectra = self.phase_peaks(s1, s2)
             self.last_spectra.append({"sine": self.grid, "phase1": spectra[0], "phase2": spectra[1]})
             pairs, ambiguous = self._pair(peaks1, peaks2, window)
