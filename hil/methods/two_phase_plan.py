@@ -35,8 +35,9 @@ from scipy.signal import get_window
 from hil.constants import C
 from hil.errors import ConfigError
 from hil.methods.two_phase_cells import _DOWN_MIN_LEVEL, _DOWN_SEARCH_BINS, PhasePeak, TwoPhaseCells, _Ramps
+from hil.methods import two_phase_shape
 from hil.methods.two_phase_close import separate_close
-from hil.processing import angle, angle_batch, tones
+from hil.processing import angle, angle_batch
 from hil.processing.detect import Detector
 from hil.processing.range import WindowKernel, check_iq
 from hil.processing.targets import RangeProfile, make_targets
@@ -168,7 +169,7 @@ class TwoPhasePlan(TwoPhaseCells):
         self._dtft_coarse = np.arange(n // block) * block - n / 2
         self._dtft_fine = np.arange(block, dtype=np.float64)
         self._dtft_offsets = np.concatenate([self._dtft_coarse, self._dtft_fine])
-        tones.blas_controller()  # made now, not in the first frame with a close pair (~10 ms)
+        two_phase_shape.kernel_tables(self)  # built now, not in the first frame (~50 ms)
         self.last_profile: RangeProfile | None = None
         self.last_spectra: list[dict[str, np.ndarray]] = []
         self.last_ambiguous = False

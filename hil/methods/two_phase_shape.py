@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SHAPE_BINS", "shape_excess", "single_tone_excess"]
+__all__ = ["SHAPE_BINS", "kernel_tables", "shape_excess", "single_tone_excess"]
 
 SHAPE_BINS = 3  # half-width of the shape test, unpadded bins
 _KERNEL_STEP = 1.0 / 64  # resolution of the tabulated K^2, padded bins
@@ -26,7 +26,7 @@ _KERNEL_TABLES: "weakref.WeakKeyDictionary[Any, tuple[np.ndarray, np.ndarray, np
     weakref.WeakKeyDictionary())
 
 
-def _kernel_tables(plan: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def kernel_tables(plan: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``K(nu)^2`` of the plan's window on a fine grid and its running integral (built
     once per plan)."""
     table = _KERNEL_TABLES.get(plan.kernel)
@@ -43,7 +43,7 @@ def _migrating_kernel(plan: Any, nu: np.ndarray, a: np.ndarray, b: np.ndarray) -
     """Mean of ``K(nu - x)^2`` over ``x`` uniform between ``a`` and ``b`` (a tone whose beat
     moves from ``a`` to ``b`` bins over the ramps, evenly spread in time): the running
     integral's difference, or ``K^2`` itself where the tone hardly moves."""
-    grid, k2, cum = _kernel_tables(plan)
+    grid, k2, cum = kernel_tables(plan)
     span = b - a
     moving = np.abs(span) > 1e-3
     safe = np.where(moving, span, 1.0)

@@ -17,13 +17,12 @@ clean array snapshots of two targets whose beats merge (US 7,928,897 B2, 5th emb
 """
 from __future__ import annotations
 
-import contextlib
 import functools
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["windowed_dtft", "window_kernel", "fit_two_tones", "blas_controller"]
+__all__ = ["windowed_dtft", "window_kernel", "fit_two_tones"]
 
 
 def windowed_dtft(windowed: np.ndarray, positions: ArrayLike, *, n_fft: int, sign: float = 1.0) -> np.ndarray:
@@ -102,36 +101,13 @@ def _grid_shifts(n: int, n_fft: int, sign: float, offsets: bytes) -> np.ndarray:
 
 
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b``, called inside :func:`_one_blas_thread` (the fit holds it).
-
-    OpenBLAS threads even small complex products (measured: 21 x 256 x 11 multiply-adds
-    woke its threads, 7 x 256 x 11 did not), and its threads then spin: on the loaded
-    2-core host that made this fit 6-10 times slower and doubled the session's host CPU.
-    Row blocks small enough not to wake them cost 3-5 times the one product on one thread
-    (measured: 30 x 256 x 21 in blocks of 5 rows 90-150 us, one product 24-28 us).
+    """``a @ b``. BLAS threading is the caller's: a session runs BLAS on one thread
+    (:mod:`hil.acquisition`), where OpenBLAS would otherwise wake (and spin) its threads even
+    for these small complex products (measured: 21 x 256 x 11 multiply-adds woke them, and on
+    the loaded 2-core host that made this fit 6-10 times slower). A library function does not
+    change the process's BLAS threads itself: another thread's BLAS calls would see them.
     """
     return a @ b
-
-
-_BLAS: list = []  # threadpoolctl's controller, made once
-
-
-def blas_controller():
-    """threadpoolctl's controller of the loaded BLAS, made on the first call (~10 ms of CPU:
-    it inspects the loaded libraries; the two_phase plan makes it when it is built, so the
-    first frame with a close pair does not pay it)."""
-    if not _BLAS:
-        from threadpoolctl import ThreadpoolController
-
-        _BLAS.append(ThreadpoolController())
-    return _BLAS[0]
-
-
-@contextlib.contextmanager
-def _one_blas_thread():
-    """BLAS on one thread meanwhile (as a session has it, :mod:`hil.acquisition`)."""
-    with blas_controller().limit(limits=1, user_api="blas"):
-        yield
 
 
 class _Demodulated:
@@ -223,9 +199,8 @@ def fit_two_tones(windowed: np.ndarray, window: np.ndarray, pa: ArrayLike, pb: A
     -------
     (pa, pb, alpha) : positions per ramp (J,) each, and amplitudes (2, J)
     """
-    with _one_blas_thread():
-        return _fit(windowed, window, np.asarray(pa, dtype=np.float64), np.asarray(pb, dtype=np.float64),
-                    n_fft, sign, reach, min_split)
+    return _fit(windowed, window, np.asarray(pa, dtype=np.float64), np.asarray(pb, dtype=np.float64),
+                n_fft, sign, reach, min_split)
 
 
 def _fit(windowed, window, pa, pb, n_fft, sign, reach, min_split):
