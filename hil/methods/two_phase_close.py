@@ -327,6 +327,16 @@ def _fill_beat(plan: Any, n: int, rows: list, used: list) -> tuple:
     return (pos[0], pos[0] - 2.0 * row[1] * 2.0 / plan.wavelength_m / plan.bin_hz)
 
 
+def _take_split(rows: list, used: list, taken: set, refitted: list, n: int, new) -> None:
+    """Row ``n`` becomes the split's first target and its second is appended; both are
+    taken (not split again) and their ranges listed as refitted."""
+    (rows[n], used[n]) = new[0]
+    rows.append(new[1][0])
+    used.append(new[1][1])
+    taken.update((n, len(rows) - 1))
+    refitted.extend((new[0][0][0], new[1][0][0]))
+
+
 def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
                    velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """Refit pairs of first-pass targets whose beats are close (module docstring).
@@ -380,11 +390,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         new = _split_beat(plan, up, dn, pos[0], window)
         if new is None or any(plan._duplicate(r, [x for x in rows if np.isfinite(x[1])]) for r, _ in new):
             continue
-        (rows[n], used[n]) = new[0]
-        rows.append(new[1][0])
-        used.append(new[1][1])
-        taken.update((n, len(rows) - 1))
-        refitted += [new[0][0][0], new[1][0][0]]
+        _take_split(rows, used, taken, refitted, n, new)
     # a measured row whose beat's profile is not one tone's: two targets the detector saw as
     # one peak on both ramp directions (beats within a main lobe); split on the direction
     # whose profile departs more (there the tones are farther apart)
@@ -408,11 +414,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         if new is None or any(plan._duplicate(r, others) for r, _ in new) or not _explains(
                 plan, up, dn, new, [x for m, x in enumerate(zip(rows, used)) if m != n], pos, excess):
             continue
-        (rows[n], used[n]) = new[0]
-        rows.append(new[1][0])
-        used.append(new[1][1])
-        taken.update((n, len(rows) - 1))
-        refitted += [new[0][0][0], new[1][0][0]]
+        _take_split(rows, used, taken, refitted, n, new)
     # an up beat and a down beat both without a velocity, as far apart as a velocity of the
     # window makes them: two targets at one range and velocity, split in angle
     to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
