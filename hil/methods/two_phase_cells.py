@@ -47,7 +47,9 @@ class _Ramps:
     axis: :meth:`columns` reads them on the direction's axis), their non-coherent power (on
     the direction's axis: down ramps' reversed), phase labels, start times, beat sign, and
     and the ramps of phase 1 then those of phase 2 (indices, each phase in time order:
-    ``snaps[..., pick].reshape(..., 2, K, M)`` are the two phases' array snapshots)."""
+    ``snaps[..., pick].reshape(..., 2, K, M)`` are the two phases' array snapshots), and
+    both directions' windowed ramps as one array (carried with the ramps, not kept on the
+    plan: the second pass reads the frame it is given)."""
 
     windowed: np.ndarray
     spectrum: np.ndarray
@@ -56,6 +58,7 @@ class _Ramps:
     times: np.ndarray
     sign: float
     pick: np.ndarray
+    both: np.ndarray | None = None  #: the frame's windowed up then down ramps (the second pass's joint DTFT)
 
     def columns(self, bins) -> np.ndarray:
         """Spectrum columns (J, len(bins)) at ``bins`` of the direction's axis (down ramps:
@@ -287,7 +290,7 @@ class TwoPhaseCells:
             at = np.array([pos_c[t] if p is None else p for t, p in enumerate(others)])
             pos_o = at[:, None] + mig * (other.times - self._t_ref)
             j = self._up.shape[0]
-            snaps = self._dtft(self._windowed_both, np.concatenate([pos, pos_o] if primary.sign > 0 else [pos_o, pos],
+            snaps = self._dtft(primary.both, np.concatenate([pos, pos_o] if primary.sign > 0 else [pos_o, pos],
                                                                    axis=1), self._signs_both)
             snaps, snaps_o = (snaps[:, :j], snaps[joined, j:]) if primary.sign > 0 else (snaps[:, j:], snaps[joined, :j])
         else:

@@ -138,7 +138,6 @@ class TwoPhasePlan(TwoPhaseCells):
         self._alternating = bool(n_total % (2 * n) == 0 and self._idx_all.size == n_total and np.array_equal(
             self._idx_all, np.arange(n_total).reshape(-1, 2, n).transpose(1, 0, 2).reshape(-1, n)))
         self._signs_both = np.repeat([1.0, -1.0], [self._up.shape[0], self._dn.shape[0]])
-        self._windowed_both = np.zeros((0, n), dtype=np.complex64)
         self._reverse = -np.arange(self.n_fft) % self.n_fft  # bin k <- -k
         self._powers = np.zeros((0, self.n_fft))
         self._t_up = schedule.t_s[self._up[:, 0]]
@@ -284,19 +283,20 @@ class TwoPhasePlan(TwoPhaseCells):
             rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
             windowed = np.multiply(rows, self._window, out=rows)
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
-        self._windowed_both = windowed  # (up ramps, down ramps): the second pass's joint DTFT
         j = self._up.shape[0]
         if not self._dn.size:
             self._powers = self.detector.integrate(spectrum)[None]
-            return _Ramps(windowed, spectrum, self._powers[0], self._phase_up, self._t_up, 1.0, self._pick_up), None
+            return _Ramps(windowed, spectrum, self._powers[0], self._phase_up, self._t_up, 1.0, self._pick_up,
+                          windowed), None
         # both directions integrated in one call (as many ramps each; the power of a bin does
         # not depend on the bin order), the down ramps' then put on the reversed axis
         powers = self.detector.integrate(spectrum.reshape(2, j, -1)) if 2 * j == spectrum.shape[0] else \
             np.stack([self.detector.integrate(spectrum[:j]), self.detector.integrate(spectrum[j:])])
         powers[1] = powers[1, self._reverse]
         self._powers = powers  # (up, down) rows: the CFAR's stack (process)
-        up = _Ramps(windowed[:j], spectrum[:j], powers[0], self._phase_up, self._t_up, 1.0, self._pick_up)
-        return up, _Ramps(windowed[j:], spectrum[j:], powers[1], self._phase_dn, self._t_dn, -1.0, self._pick_dn)
+        up = _Ramps(windowed[:j], spectrum[:j], powers[0], self._phase_up, self._t_up, 1.0, self._pick_up, windowed)
+        return up, _Ramps(windowed[j:], spectrum[j:], powers[1], self._phase_dn, self._t_dn, -1.0, self._pick_dn,
+                          windowed)
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
