@@ -126,17 +126,24 @@ _SETUP: _Setup | None = None
 
 def run_scene(b: int, i: int, *, seed: int = 0):
     """(targets, rows, failed, errors) of scene ``i`` of bin ``b``."""
+    rng = np.random.default_rng([seed, b, i])
+    targets = scene(rng, BINS[b])
+    return run_targets(targets, int(rng.integers(1 << 30)), i)
+
+
+def run_targets(targets, noise_seed: int, index: int = 0):
+    """(targets, rows, failed, errors) of one frame of ``targets`` (range, velocity,
+    azimuth, amplitude) with noise seed ``noise_seed``: what :func:`run_scene` runs, for
+    tests that pin a scene by its targets rather than by the generator's indices."""
     global _SETUP
     if _SETUP is None:
         _SETUP = _Setup()
     s = _SETUP
-    rng = np.random.default_rng([seed, b, i])
-    targets = scene(rng, BINS[b])
     world = RfWorld(targets=[PointTarget(*t) for t in targets], array=ArrayGeometry(s.positions),
-                    vco=s.vco, noise_rms=1e-3, adc_bits=12, seed=int(rng.integers(1 << 30)))
+                    vco=s.vco, noise_rms=1e-3, adc_bits=12, seed=noise_seed)
     iq = world.synthesize_frame(s.tables, 0.0).iq
     t0 = time.perf_counter()
-    rows = s.plan.process(iq, i)
+    rows = s.plan.process(iq, index)
     s.t_proc += time.perf_counter() - t0
     s.n_proc += 1
     failed, errs = evaluate(rows, targets, s.t_mid)

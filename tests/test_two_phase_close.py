@@ -40,21 +40,27 @@ def test_two_tones_one_bin_apart_are_separated_exactly():
     assert np.abs(single - amps[0]).max() > 0.1 * np.abs(amps[1]).min()
 
 
-def test_random_pairs_1p5_to_3m_apart_are_all_measured():
-    """12 fixed-seed scenes of bench/close_targets_000.py (1.5-3 m apart; 4 of them failed
-    before the joint fit): every target within 0.3 m, 0.5 km/h, 0.5 deg, no extra row."""
+@pytest.mark.parametrize("seed", [0, 2])
+def test_random_pairs_1p5_to_3m_apart_are_all_measured(seed):
+    """12 fixed-seed scenes of bench/close_targets_000.py (1.5-3 m apart; with seed 0, 4 of
+    them failed before the joint fit; seed 2 was not used in the development): every target
+    within 0.3 m, 0.5 km/h, 0.5 deg, no extra row."""
     mod = _bench()
-    failed = mod.run_bin(1, 12, seed=0)
+    failed = mod.run_bin(1, 12, seed=seed)
     assert failed == [], failed
 
 
-def test_random_pairs_within_1p5m_mostly_measured():
-    """30 fixed-seed scenes 0-1.5 m apart: 22 failed before the joint fit, 6 after it, 2
-    with the shape screen and the masked-beat rule (scene 2: azimuths 0.5-0.6 deg off;
-    scene 12: one azimuth 1 deg off)."""
+def test_random_pairs_within_1p5m_resolvable_mostly_measured():
+    """30 scenes 0-1.5 m apart of seed 2, a seed the close-pair work was not tuned on (seed 0
+    was): at most 2 of the pairs resolvable by bench/close_targets_000.resolvable (more than
+    a Rayleigh cell apart in up beat, down beat or apparent angle) fail (1 did: scene 21).
+    Unresolvable pairs (scenes 0 and 24 failed) are not asserted: no processing of one
+    frame separates them."""
     mod = _bench()
-    failed = mod.run_bin(0, 30, seed=0)
-    assert len(failed) <= 3, failed
+    failed = mod.run_bin(0, 30, seed=2)
+    resolvable = [i for i in failed
+                  if mod.resolvable(mod.separations(mod.run_scene(0, i, seed=2)[0], mod._SETUP.plan.waveform))]
+    assert len(resolvable) <= 2, (resolvable, failed)
 
 
 @pytest.mark.parametrize("noise", [1e-3, 0.02])

@@ -26,21 +26,51 @@ def close():
     return _load("close_targets_000")
 
 
-# scene index of bin 0-1.5 m (seed 0) -> what the processing reported before
-MERGED_ON_BOTH = [47, 73, 89]  # beats within a main lobe on both ramp directions: one row, a target missed
-CROSS_PAIRINGS = [7, 24, 34]  # a merged beat's peaks paired both ways: two extra rows at wrong velocities
-MASKED_DOWN = [70, 90]  # one target's down peak masked by the other's: no refit, azimuth 1 deg off
-# bin 1.5-3 m, scene 38: the pair refitted, but the cell's velocity-less row split once more (two extra rows)
-SPLIT_AGAIN = [(1, 38)]
+# Scenes pinned by their targets (range m, velocity m/s, azimuth deg, amplitude) and noise
+# seed, so a change of the bench's generator cannot change what is tested. They are
+# scenes 47, 73, 89, 7, 24, 34, 70, 90 of bin 0-1.5 m and 38 of bin 1.5-3 m of
+# bench/close_targets_000.py (seed 0), each one the processing got wrong before:
+# MERGED_ON_BOTH: beats within a main lobe on both ramp directions: one row, a target missed
+MERGED_ON_BOTH = {
+    "merged-47": ([(19.64400493465, 10.368989162306, -8.937329928013, 0.089420652636),
+                   (20.028175266218, 14.758661397699, -14.322624833295, 0.057869089086)], 933652406),
+    "merged-73": ([(51.947919589798, 2.610513997198, 7.336824700737, 0.052683875433),
+                   (51.971249085388, 13.479498773692, 12.742778895872, 0.066767229549)], 976803394),
+    "merged-89": ([(17.561339760194, -3.866131496475, -1.940149386839, 0.095889859155),
+                   (18.499772514648, -4.125525171891, 17.707447977425, 0.066156494613)], 1034736662),
+}
+# CROSS_PAIRINGS: a merged beat's peaks paired both ways: two extra rows at wrong velocities
+CROSS_PAIRINGS = {
+    "cross-7": ([(17.777003445603, 16.431261214262, 11.565968303753, 0.0780290605),
+                 (18.719460540861, 11.912323142049, -10.890027295766, 0.066733073385)], 296246510),
+    "cross-24": ([(44.510310416765, 9.88283847223, 10.178974855967, 0.098565942199),
+                  (45.009434752483, 6.808475703543, 3.59884017436, 0.092741983459)], 985207579),
+    "cross-34": ([(51.388606672423, 8.924724725749, 10.21509770668, 0.061629036357),
+                  (51.602213000315, 13.292898249839, -1.091324078389, 0.061279927374)], 345293130),
+}
+# MASKED_DOWN: one target's down peak masked by the other's: no refit, azimuth 1 deg off
+MASKED_DOWN = {
+    "masked-70": ([(22.637987957965, 16.833930019726, 13.947478869066, 0.071791500682),
+                   (22.857177420309, -7.656644967489, 8.236133353966, 0.095800277319)], 793131670),
+    "masked-90": ([(51.292015892394, 14.419175449635, 8.261744547547, 0.053080269236),
+                   (52.695373779975, 14.058294787501, 14.614245507817, 0.099019323419)], 1045126750),
+}
+# SPLIT_AGAIN (1.5-3 m apart): the pair refitted, but the cell's velocity-less row split once
+# more (two extra rows)
+SPLIT_AGAIN = {
+    "split-38": ([(22.064110615585, 21.211129913656, -15.815996594507, 0.096159929515),
+                  (24.920930742718, -8.490950056636, 0.361718590508, 0.064632034989)], 840073629),
+}
+SCENES = {**MERGED_ON_BOTH, **CROSS_PAIRINGS, **MASKED_DOWN, **SPLIT_AGAIN}
 
 
-@pytest.mark.parametrize("where", [(0, s) for s in MERGED_ON_BOTH + CROSS_PAIRINGS + MASKED_DOWN] + SPLIT_AGAIN,
-                         ids=lambda w: f"bin{w[0]}-scene{w[1]}")
-def test_resolvable_close_pairs_are_measured(close, where):
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_resolvable_close_pairs_are_measured(close, name):
     """Pairs more than a Rayleigh cell apart in the up beat, the down beat or the apparent
     angle (bench/close_targets_000.separations): both targets within 0.3 m, 0.5 km/h and
     0.5 deg, and no other row."""
-    targets, rows, failed, errs = close.run_scene(*where)
+    targets, noise_seed = SCENES[name]
+    targets, rows, failed, errs = close.run_targets(targets, noise_seed)
     assert close.resolvable(close.separations(targets, close._SETUP.plan.waveform))
     assert not failed, (targets, rows, errs)
 
