@@ -134,8 +134,22 @@ class CanSender:
                 self._writer.stop()
         finally:
             if self.owns_bus:
+                self._drain_rx()
                 self.bus.shutdown()
         return self.stats
+
+    def _drain_rx(self, max_s: float = 0.5) -> None:
+        """Read what the bus has received before it is shut down. A TCP socket closed with
+        unread data resets the connection (RST, not FIN), and a socketcand server that has
+        not yet read the last cycle's frames then loses them: the bus carries everyone's
+        traffic to this client, which only reads it between cycles."""
+        deadline = time.monotonic() + max_s
+        while time.monotonic() < deadline:
+            try:
+                if self.bus.recv(timeout=0.0) is None:
+                    return
+            except can.CanError:
+                return
 
     # -- sending thread ---------------------------------------------------------------
     def _run(self) -> None:
