@@ -187,11 +187,16 @@ def test_hil_acquire_hardware_mode_reaches_the_switch_and_sends_the_object_list_
         assert "invalid frames  0" in capsys.readouterr().out
         # The server holds a new raw-mode client's frames up to RAWMODE_HOLD_S after its
         # "< ok >" (the listener never sends): a session shorter than that ends before the
-        # listener has heard it. Wait for the switch's traffic and the 3 cycles' 0x60A.
+        # listener has heard it. Wait for the switch's traffic and the 3 cycles, each whole
+        # (a cycle's 0x60A header comes before its objects: on a busy machine they may lag).
         deadline = time.monotonic() + RAWMODE_HOLD_S + 10.0
-        while time.monotonic() < deadline and not (
-                {0x610, 0x611} <= {m.arbitration_id for m in heard}
-                and sum(m.arbitration_id == 0x60A for m in heard) >= 3):
+
+        def heard_all() -> bool:
+            got = decode_messages(list(heard))
+            return ({0x610, 0x611} <= {m.arbitration_id for m in list(heard)}
+                    and len(got) >= 3 and all(c.complete for c in got))
+
+        while time.monotonic() < deadline and not heard_all():
             time.sleep(0.05)
         notifier.stop(timeout=2.0)
 
