@@ -53,8 +53,9 @@ def encode_body(body: Any) -> bytes:
     return encode_payload(body)
 
 
-def decode_body(frame: Frame) -> Any:
-    """Decode a frame's payload by its msg_id and flags (an ERROR response decodes as NAK)."""
+def decode_body(frame: Frame, *, views: bool = False) -> Any:
+    """Decode a frame's payload by its msg_id and flags (an ERROR response decodes as NAK);
+    ``views``: byte fields as memoryviews of the payload (:func:`~firmware_protocol.schema.decode_payload`)."""
     if frame.flags & _ERROR:
-        return decode_payload(lookup(MsgId.NAK, Direction.RESPONSE), frame.payload)
-    return decode_payload(lookup(frame.msg_id, frame_direction(frame)), frame.payload)
+        return decode_payload(lookup(MsgId.NAK, Direction.RESPONSE), frame.payload, views=views)
+    return decode_payload(lookup(frame.msg_id, frame_direction(frame)), frame.payload, views=views)

@@ -211,8 +211,14 @@ def encode_payload(body: Any) -> bytes:
     return b"".join(parts)
 
 
-def decode_payload(spec: MessageSpec, payload: bytes | memoryview) -> Any:
-    """Decode ``payload`` as a body of ``spec``; :class:`SchemaError` names the bad offset."""
+def decode_payload(spec: MessageSpec, payload: bytes | memoryview, *, views: bool = False) -> Any:
+    """Decode ``payload`` as a body of ``spec``; :class:`SchemaError` names the bad offset.
+
+    With ``views`` a byte field is a read-only ``memoryview`` of ``payload`` instead of a
+    copy (a stream block's samples: the reader that assembles them saves one copy).
+    """
+    if views and not isinstance(payload, memoryview):
+        payload = memoryview(payload)
     values: list[Any] = []  # in field order, so the body is built positionally (hot path)
     n = len(payload)
     off = 0
@@ -242,7 +248,7 @@ def decode_payload(spec: MessageSpec, payload: bytes | memoryview) -> Any:
             raise SchemaError(
                 f"{spec.name}.{item.name}: length {length} at offset {off - psize} runs past the payload end ({n})"
             )
-        data = bytes(payload[off : off + length])
+        data = payload[off : off + length] if views and not item.wire.text else bytes(payload[off : off + length])
         off += length
         if item.wire.text:
             try:

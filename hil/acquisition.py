@@ -116,10 +116,6 @@ class _Session:
         self.prior_counts: dict[str, dict[str, int]] = {}  # counters of drivers replaced by reconnects
         self.fruitless = 0  # recoveries since the last frame
         self.latencies: list[float] = []  # per frame, s (SessionResult.latency_s)
-        # Frames at least half a flush interval apart would each be committed alone at the
-        # next turn anyway: commit each batch as it is written (no idle turns needed).
-        flush_s = bench.config.recording.flush_interval_s
-        self.commit_each = writer is not None and interval >= 0.5 * flush_s
 
     def event(self, board: str, kind: str, detail: str = "", frame: int = -1) -> None:
         self.events([(board, kind, detail, frame)])
@@ -155,7 +151,7 @@ class _Session:
             self.writer.write_frames(
                 t0_s=[(first + k) * self.interval for k in range(n)], iq=iq, valid=[f.valid for f in batch],
                 status=[int(f.status) for f in batch], dropped_samples=[f.dropped_samples for f in batch],
-                targets=targets, table=[f.table for f in batch], commit=self.commit_each,
+                targets=targets, table=[f.table for f in batch],
             )
         t2 = time.thread_time()
         if self.outputs is not None:  # an invalid or clipped frame is never output
@@ -319,11 +315,13 @@ def _run(bench: Any, n_frames: int, *, out_path: str | Path | None, overwrite: b
     # With tables chosen per frame the host asks for the next table after every frame, as
     # early as it can: frames come one at a time (they are long: batching would gain nothing).
     result.max_batch = 1 if session.selection is not None else batch_cap(schedule.n_samples)
-    # While the stream is quiet the session looks in every quarter interval, so no recorded
-    # frame waits longer than flush_interval_s for its commit (RecordingWriter.commit_due);
-    # when each batch is committed as it is written nothing ever waits.
+    # Every batch's write commits what is due (RecordingWriter.commit_due); besides, the
+    # session is woken when the oldest uncommitted frame nears its deadline and no batch came
+    # (RecordingWriter.commit_wait_s), so no recorded frame waits longer than
+    # flush_interval_s for its commit, and a stream whose batches come in time costs no
+    # wake-up of its own.
     flush_s = cfg.recording.flush_interval_s
-    idle_s = flush_s / 4 if writer is not None and flush_s > 0 and not session.commit_each else None
+    idle_s = writer.commit_wait_s if writer is not None and flush_s > 0 else None
     bench.adc.decode_s = 0.0
     try:
         # Outputs (CAN object list) open before arming, so a bad bus fails before any frame.

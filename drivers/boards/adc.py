@@ -4,7 +4,7 @@ from __future__ import annotations
 import logging
 import queue
 import time
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -160,7 +160,7 @@ class ADCBoard(Board):
             yield from batch
 
     def frame_batches(self, n_frames: int, n_samples: int, *, timeout: float = 2.0, max_batch: int = 1,
-                      idle_s: float | None = None) -> Iterator[list[AcquiredFrame]]:
+                      idle_s: float | Callable[[], float | None] | None = None) -> Iterator[list[AcquiredFrame]]:
         """Yield the next ``n_frames`` frames from the stream, in order, in batches.
 
         A batch is every frame completed by the stream frames queued when it was taken, at
@@ -169,7 +169,10 @@ class ADCBoard(Board):
         fixed per hand-over is paid per batch. Each frame's :attr:`AcquiredFrame.arrived_s`
         is the arrival time of the block that completed it. With ``idle_s`` an empty batch
         is yielded whenever ``idle_s`` has passed without a batch, whether the stream is
-        silent or its blocks complete no frame yet (the consumer's chance to flush).
+        silent or its blocks complete no frame yet (the consumer's chance to flush). A
+        callable ``idle_s`` is asked before every wait for the seconds until the consumer
+        needs its next turn (``None``: no turn needed), so a consumer with a deadline (a
+        commit) is woken once, at the deadline, and not at all when a batch comes first.
 
         A frame with missing samples is yielded with ``valid=False``. When the stream goes
         quiet the board is asked for its state: if its run is over (IDLE), the frames whose
@@ -191,15 +194,24 @@ class ADCBoard(Board):
         finally:
             streams.wake_on(None)
 
-    def _frame_batches(self, n_frames: int, n_samples: int, timeout: float, max_batch: int, idle_s: float | None,
-                       take: int) -> Iterator[list[AcquiredFrame]]:
+    def _frame_batches(self, n_frames: int, n_samples: int, timeout: float, max_batch: int,
+                       idle_s: float | Callable[[], float | None] | None, take: int) -> Iterator[list[AcquiredFrame]]:
         """The body of :meth:`frame_batches`."""
         assembler = FrameAssembler(n_samples, n_frames)
         emitted = 0
         errors_seen = self.client.channel.stats.error_count
         interval = self.config.frame_interval_s if self.config is not None else 0.0
         quiet_s = min(timeout, max(0.25, 3.0 * interval))
-        wait_s = quiet_s if idle_s is None else min(quiet_s, max(0.001, idle_s))
+        turn_by = idle_s if callable(idle_s) else None  # the consumer's own deadline
+
+        def turn_wait() -> float:
+            """Seconds to wait for stream frames before the consumer's next turn."""
+            if turn_by is None:
+                return wait_s
+            left = turn_by()
+            return quiet_s if left is None else min(quiet_s, max(0.0, left))
+
+        wait_s = quiet_s if idle_s is None or turn_by is not None else min(quiet_s, max(0.001, idle_s))
         last_block = next_check = time.monotonic()
         pending: list[tuple[float, object]] = []  # stream frames taken off the queue, not yet assembled
         ready: list[AcquiredFrame] = []
@@ -213,7 +225,7 @@ class ADCBoard(Board):
         last_yield = time.monotonic()  # the consumer's last chance to act (commit deadlines)
 
         while emitted < n_frames:
-            items, pending = (pending, []) if pending else (self._next_stream_frames(wait_s, take), [])
+            items, pending = (pending, []) if pending else (self._next_stream_frames(turn_wait(), take), [])
             if not items:
                 if ready:  # (the queue was emptied under us, e.g. discarded)
                     yield ready
@@ -257,7 +269,7 @@ class ADCBoard(Board):
                     assembler.mark_link_error(f"{errors_now - errors_seen} link error(s) on {self.url}")
                     errors_seen = errors_now
                 try:
-                    block = decode_body(frame)
+                    block = decode_body(frame, views=True)  # samples: a view of the payload, not a copy
                 except ProtocolError as exc:
                     assembler.mark_link_error(f"undecodable stream block: {exc}")
                     continue
@@ -274,7 +286,12 @@ class ADCBoard(Board):
                 batch, ready = ready[:max_batch], ready[max_batch:]
                 last_yield = time.monotonic()
                 yield batch
-            if idle_s is not None and time.monotonic() - last_yield >= wait_s:
+            if turn_by is not None:
+                left = turn_by()
+                if left is not None and left <= 0:  # blocks came, no frame: the deadline is here
+                    last_yield = time.monotonic()
+                    yield []
+            elif idle_s is not None and time.monotonic() - last_yield >= wait_s:
                 # Blocks keep coming but no frame completed (long frames in many blocks):
                 # the consumer still gets its turn every idle_s.
                 last_yield = time.monotonic()

@@ -34,6 +34,9 @@ __all__ = ["CanSender", "SenderStats", "EGO_SPEED_MAX_AGE_S"]
 
 EGO_SPEED_MAX_AGE_S = 1.0  #: an ego speed older than this (wall clock) is no longer used
 _RX_PER_POLL = 256  # bus messages read per poll, so a busy bus cannot starve sending
+#: Frames sent whose wire length is still to be added to ``bits_sent``: counted in bulk (a
+#: frame's stuffing count is ~20 us right after the thread wakes, a few us in a loop).
+_BITS_BATCH = 256
 #: How often an idle sending thread reads the bus (0x300): each wake-up costs thread-switch
 #: CPU, and an ego speed 0.1 s old is as good as a fresh one (it is used for 1 s).
 _IDLE_POLL_S = 0.1
@@ -49,7 +52,7 @@ class SenderStats:
     dropped_bus_error: int = 0
     truncated_bus_error: int = 0
     frames_sent: int = 0
-    bits_sent: int = 0
+    bits_sent: int = 0  #: wire bits of the frames sent (counted in bulk; complete after close)
     speed_messages: int = 0
     errors: list[str] = field(default_factory=list)  #: first few interface error texts
 
@@ -89,6 +92,7 @@ class CanSender:
         self._speed_msg = load_dbc().get_message_by_frame_id(SPEED_ID)
         self._ego: tuple[float, float] | None = None  # (speed m/s signed, monotonic time)
         self._writer = can.Logger(str(log_path)) if log_path is not None else None
+        self._unsized: list[tuple[int, bytes]] = []  # (id, data) sent, not yet in bits_sent
         self.log_path = log_path
         self._thread = threading.Thread(target=self._run, name="can-output", daemon=True)
         self._closed = False
@@ -129,6 +133,8 @@ class CanSender:
         self._thread.join(max(0.0, deadline - time.monotonic()))
         if self._thread.is_alive():
             self.stats.note_error(f"sending thread still busy after {timeout_s} s at close")
+        else:
+            self._size_sent()
         try:
             if self._writer is not None and not self._thread.is_alive():
                 self._writer.stop()
@@ -187,10 +193,17 @@ class CanSender:
                 return
             msg.timestamp = time.time()
             self.stats.frames_sent += 1
-            self.stats.bits_sent += frame_bits(msg.arbitration_id, bytes(msg.data))
+            self._unsized.append((msg.arbitration_id, bytes(msg.data)))
             if self._writer is not None:
                 self._writer.on_message_received(msg)
         self.stats.cycles_sent += 1
+        if len(self._unsized) >= _BITS_BATCH:
+            self._size_sent()
+
+    def _size_sent(self) -> None:
+        """Add the exact wire length of the frames sent since the last call to ``bits_sent``."""
+        unsized, self._unsized = self._unsized, []
+        self.stats.bits_sent += sum(frame_bits(aid, data) for aid, data in unsized)
 
     def _poll_rx(self) -> None:
         for _ in range(_RX_PER_POLL):

@@ -39,6 +39,9 @@ _FRAME_COLUMNS = (
     ("n_targets", "<u4"),
     ("table", "<i2"),
 )
+#: Columns that are 0 on a good frame: not written while every waiting value is 0 (their
+#: rows read as the fill value, 0). t0_s and n_targets are always written.
+_ZERO_SKIPPED = frozenset(("status", "dropped_samples", "table"))
 
 
 _clock = time.monotonic  # when frames were written (commit deadlines); tests control it
@@ -136,8 +139,13 @@ class RecordingWriter:
         self.frames_written = 0  #: frames handed to the writer
         self.frames_committed = 0  #: frames a reader (or a crash) sees
         self._pending_valid: list[np.ndarray] = []  # commit markers of frames written, not committed
+        # the small columns and target rows of those frames, written by the commit (one write
+        # per dataset for every batch waiting instead of one per batch)
+        self._pending_columns: list[dict[str, np.ndarray]] = []
+        self._pending_rows: list[np.ndarray] = []
         self._pending_since = 0.0
-        self._n_target_rows = 0
+        self._n_target_rows = 0  # target rows handed over
+        self._target_rows_on_file = 0  # of which written (the rest wait for the commit)
         self._closed = False
         tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
         try:
@@ -271,13 +279,15 @@ class RecordingWriter:
         table: Sequence[int] | np.ndarray | None = None,
         commit: bool = False,
     ) -> int:
-        """Append a batch of consecutive frames, one HDF5 write per dataset; return the first index.
+        """Append a batch of consecutive frames; return the first index.
 
-        The batch's data (phase 1) is written at once; its commit (flush, then the
-        ``frames/valid`` marker, flushed) happens when the oldest uncommitted frame has
-        waited ``0.5 * flush_interval_s``, at once with ``flush_interval_s = 0`` or
-        ``commit=True``, else at a later write, :meth:`commit_due`, :meth:`commit` or close
-        (docs/recording-format.md, "Write order and the commit rule").
+        The batch's I/Q (phase 1) is written at once, in one HDF5 write; its small columns
+        and target rows wait in memory with its commit markers. Its commit (the waiting
+        columns and rows, one write per dataset for every batch waiting, then a flush,
+        then the ``frames/valid`` marker, flushed) happens when the oldest uncommitted
+        frame has waited ``0.5 * flush_interval_s``, at once with ``flush_interval_s = 0``
+        or ``commit=True``, else at a later write, :meth:`commit_due`, :meth:`commit` or
+        close (docs/recording-format.md, "Write order and the commit rule").
 
         Parameters
         ----------
@@ -316,25 +326,25 @@ class RecordingWriter:
             return first
         all_rows = rows[0] if n == 1 else np.concatenate(rows)
         try:
-            # Phase 1 (data), one write per dataset; low-level h5py calls: the high-level
-            # ds[i:j] = x costs ~50 us per dataset.
+            # Phase 1 (data): the I/Q now, one write (low-level h5py calls: the high-level
+            # ds[i:j] = x costs ~50 us per dataset); the small columns and the target rows
+            # wait in memory for the commit, which writes them before any commit marker.
             if self._direct_iq and n == 1:
                 # One chunk per frame: write it straight to the file, past the cache.
                 self._iq_appender.reserve(first + 1)
                 self._iq.id.write_direct_chunk((first, 0), memoryview(rows_iq).cast("B"))  # no copy
             else:
                 self._iq_appender.append(first, rows_iq)
-            for name, _ in _FRAME_COLUMNS:
-                self._columns[name].append(first, columns[name])
-            if all_rows.size:
-                self._targets.append(self._n_target_rows, all_rows)
         except (OSError, RuntimeError, ValueError) as exc:
             raise RecordingError(f"{self.path} frames {first}..{first + n - 1}: HDF5 write failed: {exc}") from exc
         self._n_target_rows += all_rows.size
         self.frames_written = first + n
         if not self._pending_valid:
             self._pending_since = _clock()
-        self._pending_valid.append(columns["valid"])
+        self._pending_valid.append(columns.pop("valid"))
+        self._pending_columns.append(columns)
+        if all_rows.size:
+            self._pending_rows.append(all_rows)
         if commit:
             self.commit()
         else:
@@ -343,13 +353,27 @@ class RecordingWriter:
 
     def commit_due(self) -> int:
         """Commit the uncommitted frames if the oldest has waited ``0.5 * flush_interval_s``
-        (the session calls this at every batch and at least every quarter interval, so a
-        frame waits at most ``0.75 * flush_interval_s`` plus the thread's wake-up delay: the
-        quarter left is the margin that keeps ``flush_interval_s`` true on a busy machine);
-        return the committed count."""
+        (the session calls this at every batch and at the latest :meth:`commit_wait_s` later,
+        so a frame waits at most ``0.75 * flush_interval_s`` plus the thread's wake-up delay:
+        the quarter left is the margin that keeps ``flush_interval_s`` true on a busy
+        machine); return the committed count."""
         if self._pending_valid and _clock() - self._pending_since >= 0.5 * self.flush_interval_s:
             return self.commit()
         return self.frames_committed
+
+    def commit_wait_s(self) -> float | None:
+        """Seconds until the oldest uncommitted frame will have waited ``0.75 *
+        flush_interval_s``: the latest the next :meth:`commit_due` may come (<= 0: now);
+        ``None`` when every frame written is committed.
+
+        A session that calls :meth:`commit_due` at every batch needs a turn of its own only
+        then: frames further apart than half the interval but closer than three quarters
+        (the built-in default: 61.5 ms frames, 0.1 s) are committed two at a time, at the
+        second one's batch, with no wake-up between frames.
+        """
+        if not self._pending_valid:
+            return None
+        return self._pending_since + 0.75 * self.flush_interval_s - _clock()
 
     def commit(self) -> int:
         """Commit every frame written so far (flush, then the ``frames/valid`` marker, flushed).
@@ -364,6 +388,7 @@ class RecordingWriter:
         first = self.frames_committed
         flags = self._pending_valid[0] if len(self._pending_valid) == 1 else np.concatenate(self._pending_valid)
         try:
+            self._write_pending(first)
             self._file.flush()  # phase 1 on the file before any commit marker
             # Phase 2: extend the commit marker last; the frames exist once this lands.
             self._valid.append(first, flags)
@@ -374,6 +399,26 @@ class RecordingWriter:
         self._pending_valid.clear()
         self.frames_committed = first + flags.size
         return self.frames_committed
+
+    def _write_pending(self, first: int) -> None:
+        """Phase 1's rest for every frame waiting from ``first`` on: the small columns and
+        the target rows, one write per dataset. A column whose waiting values are all 0 (a
+        good frame's ``status``, ``dropped_samples``, ``table``) is not written: its rows
+        exist already (grown ahead) and read as 0, the fill value, until written."""
+        batches = self._pending_columns
+        for name, _ in _FRAME_COLUMNS:
+            values = batches[0][name] if len(batches) == 1 else np.concatenate([b[name] for b in batches])
+            if name in _ZERO_SKIPPED and not values.any():
+                self._columns[name].reserve(first + values.size)
+            else:
+                self._columns[name].append(first, values)
+        if self._pending_rows:
+            rows = self._pending_rows
+            all_rows = rows[0] if len(rows) == 1 else np.concatenate(rows)
+            self._targets.append(self._target_rows_on_file, all_rows)
+            self._target_rows_on_file += all_rows.size
+            rows.clear()
+        batches.clear()
 
     def write_event(self, *, t_s: float, frame: int, board: str, kind: str, detail: str = "") -> int:
         """Append one fault/recovery event (flushed at once); return its index.
