@@ -89,3 +89,34 @@ def test_frames_before_an_outage_are_committed_before_the_reconnect_waits(tmp_pa
     assert result.ok and result.reconnects == 1, result.error
     (written, committed), = seen
     assert written >= 1 and committed == written  # nothing written waits through the outage
+
+
+def _block(frame: int, counter: int, n: int, last: bool) -> object:
+    status = StreamStatus.FRAME_END if last else StreamStatus.NONE
+    body = StreamBlock(stream_id=0, sample_format=int(SampleFormat.CI16), status=int(status), sample_count=n,
+                       block_counter=counter, first_sample_index=counter * n, dropped=0, frame_index=frame,
+                       samples=np.zeros((n, 2), "<i2").tobytes())
+    return make_frame(body, seq=counter)
+
+
+def test_a_consumer_deadline_gives_one_turn_when_it_comes_and_none_while_frames_come_first():
+    # The session's commit deadline (RecordingWriter.commit_wait_s) as the driver's idle_s:
+    # frames that arrive before it cost no empty turn; a deadline that has come gives one
+    # turn, and none more once the consumer has acted on it. No wall-clock bound is assumed.
+    queue = StreamQueue(10_000, lambda: False)
+    board = _board_on(queue, frame_interval_s=0.05)
+    for frame in range(2):
+        queue.put(_block(frame, frame, 64, True), give_up=lambda: False)
+    due = [None]  # seconds until the consumer's deadline, as commit_wait_s gives it
+    batches = board.frame_batches(3, 64, timeout=60.0, max_batch=1, idle_s=lambda: due[0])
+    assert [f.index for f in next(batches)] == [0]
+    due[0] = 30.0  # a deadline far off: the frame queued comes first, no empty turn
+    assert [f.index for f in next(batches)] == [1]
+    due[0] = 0.0  # the deadline is here and no frame: an empty turn at once
+    assert next(batches) == []
+    due[0] = None  # the consumer committed: nothing to wake it for but the next frame
+    feeder = threading.Timer(0.2, lambda: queue.put(_block(2, 2, 64, True), give_up=lambda: False))
+    feeder.start()
+    assert [f.index for f in next(batches)] == [2]
+    feeder.join()
+    assert next(batches, "end") == "end"

@@ -6,6 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
+from drivers.stream_assembly import FrameStatus
 from hil.config import load_config
 from hil.errors import ConfigError, RecordingError
 from hil.recording import RecordingWriter, open_recording
@@ -151,3 +152,48 @@ def test_the_config_key_is_validated_and_defaults_to_a_tenth_of_a_second():
         load_config(None, overrides=["recording.flush_interval_s=-0.5"])
     with pytest.raises(ConfigError, match="recording.flush_interval_s"):
         load_config(None, overrides=["recording.flush_interval_s=20"])
+
+
+def test_columns_of_good_frames_left_unwritten_read_as_zero_and_live_readers_see_every_column(tmp_path, monkeypatch):
+    # status, dropped_samples and table are 0 on a good frame; a batch where they are all 0
+    # does not write them (their rows read as the fill value), which a reader following the
+    # session and the file after close must not notice, whatever comes after.
+    now = [100.0]
+    monkeypatch.setattr(writer_module, "_clock", lambda: now[0])
+    path = tmp_path / "r.h5"
+    frames = [frame_data(3, k, N) for k in range(6)]
+    for k, fr in enumerate(frames):  # good frames, a bad one (4) amid them
+        fr["status"], fr["dropped_samples"] = (int(FrameStatus.GAP), 17) if k == 4 else (0, 0)
+    tables = [0, 0, 0, 0, 2, 0]
+    with RecordingWriter(path, **session_inputs(N), flush_interval_s=0.1) as w:
+        for k, fr in enumerate(frames):
+            w.write_frames(t0_s=[fr["t0_s"]], iq=fr["iq"][None], valid=[fr["valid"]], status=[fr["status"]],
+                           dropped_samples=[fr["dropped_samples"]], targets=[fr["targets"]], table=[tables[k]])
+            if k == 1:
+                assert w.commit_wait_s() == pytest.approx(0.075)  # frame 1 waits from its write
+                now[0] += 0.06
+                assert w.commit_due() == 2
+                assert w.commit_wait_s() is None
+                with open_recording(path) as live:  # mid-session: every column as long as valid
+                    assert live.n_frames == 2
+                    assert list(live.status[:2]) == [0, 0] and list(live.dropped_samples[:2]) == [0, 0]
+    with open_recording(path) as rec, h5py.File(path, "r") as f:
+        assert rec.n_frames == 6
+        for k, fr in enumerate(frames):
+            assert_frame_equal(rec, k, fr)
+        assert f["frames/table"][()].tolist() == tables
+        assert f["frames/status"].shape == f["frames/dropped_samples"].shape == (6,)
+
+
+def test_the_commit_deadline_counts_from_the_oldest_frame_waiting(tmp_path, monkeypatch):
+    now = [50.0]
+    monkeypatch.setattr(writer_module, "_clock", lambda: now[0])
+    with RecordingWriter(tmp_path / "d.h5", **session_inputs(N), flush_interval_s=0.2) as w:
+        assert w.commit_wait_s() is None  # nothing waits
+        w.write_frames(**_batch(0, 1)[0])
+        now[0] += 0.05
+        w.write_frames(**_batch(1, 1)[0])  # 0.05 s < 0.5 x 0.2 s: not due, still waiting
+        assert w.frames_committed == 0
+        assert w.commit_wait_s() == pytest.approx(0.15 - 0.05)  # 0.75 x 0.2 s after frame 0
+        now[0] += 0.2
+        assert w.commit_wait_s() < 0 and w.commit_due() == 2
