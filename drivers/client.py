@@ -383,12 +383,16 @@ class Client:
         pending.event.set()
 
 
+    def _giving_up(self) -> bool:
+        """Whether a reader waiting for room in the stream queue should stop waiting."""
+        return self._stop.is_set() or self._discard_streams > 0
+
     def _queue_stream(self, frame: Frame) -> None:
         """Queue a stream frame, waiting while the queue is full (never dropping it)."""
         if self._discard_streams:
             self.stats.stream_discarded += 1
             return
-        outcome = self.streams.put(frame, give_up=lambda: self._stop.is_set() or self._discard_streams > 0)
+        outcome = self.streams.put(frame, give_up=self._giving_up)
         if outcome == "waited":
             self.stats.stream_waits += 1
         elif outcome == "gave_up":

@@ -25,7 +25,8 @@ class FrameChannel:
         self._write_lock = threading.Lock()
         self._warned = False  # the first bad frame has been logged as a warning
         if isinstance(link, ByteLink):
-            self._decoder: StreamDecoder | None = StreamDecoder(on_error=self._log_error)
+            # stream blocks' payloads as views of the decoded bytes: one copy less per block
+            self._decoder: StreamDecoder | None = StreamDecoder(on_error=self._log_error, stream_views=True)
             self.stats = self._decoder.stats
             self.max_payload = MAX_PAYLOAD
         else:

@@ -58,6 +58,7 @@ class IncompatFlags(IntFlag):
 
 
 KNOWN_INCOMPAT = int(IncompatFlags.NONE)
+_STREAM_FLAG = int(Flags.STREAM)
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,8 +120,13 @@ def encode_frame(frame: Frame) -> bytes:
     return b"".join((head, frame.payload, _CRC.pack(crc)))
 
 
-def decode_frame(data: bytes | bytearray | memoryview, *, max_payload: int = MAX_PAYLOAD) -> Frame:
+def decode_frame(data: bytes | bytearray | memoryview, *, max_payload: int = MAX_PAYLOAD,
+                 stream_views: bool = False) -> Frame:
     """Parse one complete frame (without COBS) and check its CRC, length and version.
+
+    With ``stream_views`` the payload of a STREAM frame decoded from ``bytes`` is a
+    read-only ``memoryview`` of ``data`` instead of a copy (a reader passing sample blocks
+    on saves a copy per block); other frames' payloads are ``bytes`` always.
 
     Raises
     ------
@@ -153,5 +159,8 @@ def decode_frame(data: bytes | bytearray | memoryview, *, max_payload: int = MAX
         raise IncompatibleFlagsError(
             f"unknown incompatibility flags 0x{unknown:02x} at offset 1: frame refused"
         )
-    payload = bytes(memoryview(data)[HEADER_SIZE : n - CRC_SIZE])
+    if stream_views and flags & _STREAM_FLAG and isinstance(data, bytes):
+        payload = memoryview(data)[HEADER_SIZE : n - CRC_SIZE]  # immutable underneath: safe to share
+    else:
+        payload = bytes(memoryview(data)[HEADER_SIZE : n - CRC_SIZE])
     return Frame(msg_id, seq, payload, flags, node, ver, incompat)

@@ -60,6 +60,9 @@ class StreamDecoder:
         delimiter).
     on_error : callable, optional
         Called with each :class:`ProtocolError` (after it is counted), e.g. to log it.
+    stream_views : bool, default False
+        Give STREAM frames' payloads as read-only memoryviews of the decoded bytes instead
+        of copies (:func:`~firmware_protocol.frame.decode_frame`).
 
     Examples
     --------
@@ -74,8 +77,10 @@ class StreamDecoder:
         *,
         max_payload: int = MAX_PAYLOAD,
         on_error: Callable[[ProtocolError], None] | None = None,
+        stream_views: bool = False,
     ) -> None:
         self.max_payload = max_payload
+        self.stream_views = stream_views
         self.max_encoded = cobs_max_encoded(max_payload + OVERHEAD)
         self.on_error = on_error
         self.stats = DecoderStats()
@@ -151,7 +156,7 @@ class StreamDecoder:
             self._error(FramingError(f"COBS decoding of a {len(chunk)}-byte chunk failed: {exc}"))
             return
         try:
-            frame = decode_frame(raw, max_payload=self.max_payload)
+            frame = decode_frame(raw, max_payload=self.max_payload, stream_views=self.stream_views)
         except ProtocolError as exc:
             self.stats.discarded_bytes += len(chunk)
             self._error(exc)

@@ -295,3 +295,15 @@ def test_schema_hash_is_the_documented_digest_of_the_canonical_description():
 
     text = json.dumps(schema_description(), separators=(",", ":"), sort_keys=True)
     assert schema_hash() == int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
+
+
+def test_stream_views_share_stream_payloads_only_and_decode_the_same_bodies():
+    block = m.StreamBlock(sample_count=3, block_counter=9, frame_index=1, samples=bytes(range(12)), table_id=2)
+    stream = make_frame(block, seq=9)
+    answer = make_frame(m.PingResponse(nonce=5, data=b"abc"), seq=4)
+    got_stream, got_answer = StreamDecoder(stream_views=True).feed(encode_stream(stream) + encode_stream(answer))
+    assert isinstance(got_stream.payload, memoryview) and got_stream.payload.readonly
+    assert got_stream == stream and bytes(got_stream.payload) == stream.payload
+    assert type(got_answer.payload) is bytes and got_answer == answer  # responses are copies, as always
+    viewed = decode_body(got_stream, views=True)
+    assert isinstance(viewed.samples, memoryview) and viewed == block == decode_body(got_stream)
