@@ -376,7 +376,8 @@ class RecordingWriter:
         return self._pending_since + 0.75 * self.flush_interval_s - _clock()
 
     def commit(self) -> int:
-        """Commit every frame written so far (flush, then the ``frames/valid`` marker, flushed).
+        """Commit every frame written so far (its waiting columns and target rows, a flush, then
+        the ``frames/valid`` marker, flushed).
 
         Returns
         -------
