@@ -9,7 +9,11 @@ figure does not depend on the machine's other load as a wall clock would), ``--r
 times. Prints the median over repeats of the CPU ms/frame, the frame duration and their
 ratio, and a JSON object on the last line.
 
-Usage: ``python bench/processing_cost_003.py examples/stepped.toml [--frames 64] [--batch 16] [--repeats 5]``
+``--set KEY=VALUE`` (repeatable) overrides the config as for ``hil acquire``; e.g. the
+scene of ``bench/max_rate.py``'s frame-rate search is ``examples/stepped.toml --set
+timing.sample_rate_hz=4e6 --set timing.gate_delay_s=0.2e-6``.
+
+Usage: ``python bench/processing_cost_003.py examples/stepped.toml [--frames 64] [--batch 16] [--repeats 5] [--set KEY=VALUE]``
 """
 from __future__ import annotations
 
@@ -34,8 +38,9 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=64)
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     args = parser.parse_args()
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, overrides=args.set)
     vco = VcoModel(ideal=True)
     rate, gate = cfg.timing.sample_rate_hz, cfg.timing.gate_delay_s
     sched = compile_schedule(cfg.waveform, vf_table=VfTable.linear(vco.f_min_hz, vco.f_max_hz),

@@ -172,20 +172,33 @@ def test_joint_fit_removes_overlapping_targets_and_only_them():
     assert np.sum(np.abs(x - ml.fitted(x, r, v_wrong)) ** 2) > 0.5 * np.sum(np.abs(left) ** 2)
 
 
-@pytest.mark.parametrize("equal_groups", [True, False])
-def test_joint_fit_many_is_joint_fit_frame_by_frame(equal_groups):
-    # The batched residual search of the stepped plan must give each frame exactly the fit
-    # joint_fit gives it alone (equal groups: one batched solve; unequal: frame by frame).
-    from hil.processing.residual import joint_fit, joint_fit_many
+@pytest.mark.parametrize("name, rates", [("stepped", False), ("two_period", True), ("dual_cw_random", True)])
+def test_layout_fit_is_the_joint_fit_and_a_frame_gets_alone_what_it_gets_in_a_batch(name, rates):
+    # LayoutFit (the residual searches' fit on the range plan's layout: one group per sweep
+    # for stepped, per period for two_period, all 16 sequences in one for dual_cw_random)
+    # against joint_fit in acquisition order (the reference: per group, in double where it
+    # solves), on noisy frames of three targets, one of them 0.3 bin from another; and the
+    # batched stepped search's promise: each frame's residual is bit for bit its own.
+    from hil.constants import C
 
-    rng = np.random.default_rng(0)
-    n = 1024
-    k = (rng.random(n) * 3).astype(np.float32)
-    kt = rng.random(n).astype(np.float32)
-    groups = np.repeat(np.arange(8), 128) if equal_groups else np.r_[np.zeros(1000, int), np.ones(24, int)]
-    x = (rng.standard_normal((5, n)) + 1j * rng.standard_normal((5, n))).astype(np.complex64)
-    ranges = [rng.random(3) * 50, np.array([]), rng.random(3) * 50, rng.random(1) * 50, rng.random(2) * 50]
-    many = joint_fit_many(x, ranges, k=k, kt=kt, groups=groups)
-    one = np.array([joint_fit(x[f], ranges[f], None, k=k, kt=kt, groups=groups) for f in range(5)])
-    np.testing.assert_array_equal(many, one)
-    assert np.all(many[1] == 0) and np.abs(many[0]).max() > 0
+    w = ExampleWorld(name)
+    ml, rp = w.plan.ml, w.plan.range_plan
+    fit = ml.layout_fit(rp)
+    rng = np.random.default_rng(7)
+    n = w.sched.n_samples
+    x = (0.01 * (rng.standard_normal((4, n)) + 1j * rng.standard_normal((4, n)))).astype(np.complex64)
+    r = np.array([[12.0, 12.0 + 0.3 * rp.bin_m, 40.0]]) + rng.uniform(0, 5, (4, 1))
+    v = rng.uniform(-3, 3, (4, 3)) if rates else None
+    t = w.sched.t_s - ml.t_ref_s
+    for f in range(4):
+        for i in range(3):
+            phase = 4 * np.pi * w.sched.freq_hz * (r[f, i] + (0 if v is None else v[f, i]) * t) / C
+            x[f] += (0.1 / (i + 1) * np.exp(1j * (phase + i))).astype(np.complex64)
+    got = fit.acquisition(fit.residual(x, r, v))
+    for f in range(4):
+        want = x[f] - ml.fitted(x[f], r[f], None if v is None else v[f])
+        assert np.max(np.abs(got[f] - want)) < 2e-6, name  # single-precision sums of ~1e3 samples
+        alone = fit.acquisition(fit.residual(x[f:f + 1], r[f:f + 1], None if v is None else v[f:f + 1]))
+        assert alone.tobytes() == got[f:f + 1].tobytes()
+    assert np.sum(np.abs(got) ** 2) < 1.05 * 0.01 ** 2 * 2 * x.size  # the targets are gone, the noise stays
+

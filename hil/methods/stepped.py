@@ -15,7 +15,7 @@ from hil.constants import C
 from hil.methods import register_method
 from hil.processing import ProcessingPlan, make_targets
 from hil.processing.ml import MlRefinedPlan, plan_refiner
-from hil.processing.residual import new_targets
+from hil.processing.residual import may_hold_new_targets, new_targets
 from hil.schedule.types import TickPlan
 from hil.schedule.waveforms import Waveform, register_waveform, repeat_period
 
@@ -126,23 +126,38 @@ class SteppedPlan(MlRefinedPlan, ProcessingPlan):
         (their fits subtracted) is searched once: a weaker target on a stronger one's
         window main lobe (a shoulder 2-3 bins away, no local maximum of its own) is a
         peak there; the new ones (:func:`hil.processing.residual.new_targets`) are added
-        and the frame refined again."""
+        and the frame refined again.
+
+        The search runs over the batch at once: the fits of frames with equally many
+        targets in one :meth:`~hil.processing.residual.LayoutFit.residual` (one steering
+        vector per target for all sweeps), one FFT and integration of every residual, one
+        screen of where a new target could be
+        (:func:`~hil.processing.residual.may_hold_new_targets`); only a frame that passes
+        it is detected and compared with its rows, and only one with a new target refined
+        again. Each frame gets what it gets alone.
+        """
         rows = self.ml.refine_rows_batch(iq, rows)
         rp = self.range_plan
-        busy = [k for k, r in enumerate(rows) if r.size]
-        if not busy:
+        x = np.asarray(iq)
+        by_size: dict[int, list[int]] = {}
+        for k, r in enumerate(rows):
+            if r.size:
+                by_size.setdefault(r.size, []).append(k)
+        if not by_size:
             return rows
-        x = np.asarray(iq)[busy]
-        # every frame's fits at once, one batched FFT and integration of the residuals
-        residual = (x - self.ml.fitted_many(x, [rows[k]["range_m"] for k in busy])).astype(np.complex64)
-        power = self.detector.integrate(rp.spectrum(residual))
-        for j, k in enumerate(busy):
-            r = rows[k]
-            found = self.detector.peaks(power[j])
-            more = new_targets(r, make_targets(int(r["frame"][0]), found.range_m, found.power_db),
-                               rp.bin_m * rp.zero_pad)
+        fit = self.ml.layout_fit(rp)
+        busy = [k for frames in by_size.values() for k in frames]
+        spectra = [fit.residual_spectra(rp, x[frames], np.stack([rows[k]["range_m"] for k in frames]))
+                   for frames in by_size.values()]
+        power = self.detector.integrate(spectra[0] if len(spectra) == 1 else np.concatenate(spectra))
+        resolution = rp.bin_m * rp.zero_pad
+        may = may_hold_new_targets(power, [rows[k] for k in busy], self.detector, resolution)
+        for j in np.flatnonzero(may):
+            k = busy[j]
+            d = self.detector.peaks(power[j])
+            more = new_targets(rows[k], make_targets(int(rows[k]["frame"][0]), d.range_m, d.power_db), resolution)
             if more.size:
-                rows[k] = self.ml.refine_rows(iq[k], np.concatenate([r, more]))
+                rows[k] = self.ml.refine_rows(x[k], np.concatenate([rows[k], more]))
                 rows[k] = rows[k][np.argsort(rows[k]["range_m"], kind="stable")]
         return rows
 

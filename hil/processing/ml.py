@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from hil.constants import C
-from hil.processing.residual import joint_fit, joint_fit_many
+from hil.processing.residual import LayoutFit, joint_fit, solve_gram
 
 __all__ = ["MlRefiner", "refine", "plan_refiner"]
 
@@ -179,6 +179,7 @@ class MlRefiner:
         self._counts = np.bincount(inv).astype(np.float64)
         self._dk32 = (self.k - self.k.mean()).astype(np.float32)
         self._kt32 = (self.k * self.t).astype(np.float32)
+        self._layout_fits: dict[bytes, LayoutFit] = {}
         # Samples in (group, chirp, frequency) order: chirps contiguous, slowly varying phase.
         self._perm = np.lexsort((t, f, runs, inv))
         lengths = np.bincount(runs)
@@ -271,8 +272,8 @@ class MlRefiner:
             gram_runs = np.matmul(c, np.conj(c).transpose(0, 2, 1)).astype(np.complex128)  # (runs, n, n)
             gram = np.zeros((self.n_groups, n, n), dtype=np.complex128)
             np.add.at(gram, self._run_group, gram_runs)
-            gram += _RIDGE * self._counts[:, None, None] * np.eye(n)  # coincident models: split evenly
-            b[a:a + n] = np.linalg.solve(gram, b[a:a + n].T[:, :, None])[:, :, 0].T
+            # coincident models: split evenly (the residual fits' solver, with the refiner's ridge)
+            b[a:a + n] = solve_gram(gram, b[a:a + n].T[:, :, None], self._counts, ridge=_RIDGE)[:, :, 0].T
 
     def _pass(self, x: np.ndarray, fid: np.ndarray, starts: np.ndarray, counts: np.ndarray, r: np.ndarray,
               v: np.ndarray, relax: np.ndarray, live: np.ndarray) -> None:
@@ -434,9 +435,13 @@ class MlRefiner:
         acquisition order (:func:`hil.processing.residual.joint_fit`; ranges at ``t_ref_s``)."""
         return joint_fit(iq, range_m, velocity_mps, k=self._dk32, kt=self._kt32, groups=self._inv)
 
-    def fitted_many(self, iq: np.ndarray, ranges: list[np.ndarray]) -> np.ndarray:
-        """:meth:`fitted` of several frames without rates (:func:`hil.processing.residual.joint_fit_many`)."""
-        return joint_fit_many(iq, ranges, k=self._dk32, kt=self._kt32, groups=self._inv)
+    def layout_fit(self, range_plan) -> LayoutFit:
+        """The targets' joint fit on ``range_plan``'s FFT-input layout (:class:`hil.processing.residual.LayoutFit`,
+        the refiner's phases and groups; built once per index map and kept)."""
+        key = range_plan.index_map.tobytes()
+        if key not in self._layout_fits:
+            self._layout_fits[key] = LayoutFit(range_plan.index_map, self._dk32, self._kt32, self._inv)
+        return self._layout_fits[key]
 
     def refine_rows(self, iq: ArrayLike, rows: np.ndarray) -> np.ndarray:
         """Refine target rows in place (``range_m``; ``velocity_mps`` where finite, if refining rate).

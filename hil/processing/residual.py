@@ -8,13 +8,23 @@ residual ``iq - joint_fit`` holds what the detections did not explain: a weaker 
 a stronger one's main lobe (no local maximum of its own) or under its motion sidelobes (a
 scrambled Doppler phase's floor). :func:`new_targets` says which of the residual's
 detections are new targets rather than what the fits leave of the found ones.
+
+:class:`LayoutFit` is the same fit on a range plan's FFT-input layout (chirps x inputs),
+compiled once per schedule: when every chirp has the same frequencies (a stepped sweep
+repeated) and no rate is fitted, one steering vector per target serves all chirps (the
+chirps are the right-hand sides of one solve), which is what makes the residual search
+of a batch of short frames cheap (:meth:`LayoutFit.residual_spectra`).
+:func:`joint_amplitudes` (and :func:`solve_gram` below it) is the one least-squares
+solver of these fits and of the ML refinement's joint amplitudes.
 """
 from __future__ import annotations
 
 import numpy as np
+import scipy.fft
 from numpy.typing import ArrayLike
 
-__all__ = ["joint_fit", "joint_fit_many", "new_targets", "search_residual", "NEW_TARGET_BINS", "RESIDUAL_RANGE_DB"]
+__all__ = ["joint_fit", "joint_amplitudes", "solve_gram", "LayoutFit", "new_targets", "may_hold_new_targets",
+           "search_residual", "NEW_TARGET_BINS", "RESIDUAL_RANGE_DB", "RIDGE"]
 
 # A residual peak this many resolution bins from every found target is a new one; nearer,
 # it is what the fit leaves of a found one.
@@ -23,6 +33,68 @@ NEW_TARGET_BINS = 1.5
 # lacks (calibration error, VCO settling, the DAC floor: 46-57 dB SFDR, docs/methods.md)
 # less 6 dB.
 RESIDUAL_RANGE_DB = 40.0
+# Of a system's size, on the Gram matrix's diagonal: coincident models split evenly.
+RIDGE = 1e-9
+_PAIRWISE_TARGETS = 8  # up to this many targets the Gram matrix is summed pair by pair
+
+
+def solve_gram(gram: np.ndarray, b: np.ndarray, size: ArrayLike, *, ridge: float = RIDGE) -> np.ndarray:
+    """Least-squares amplitudes from normal equations: ``(G + ridge size I) a = b``.
+
+    Parameters
+    ----------
+    gram : numpy.ndarray of complex, shape (..., n_t, n_t)
+        ``G_ij = sum_n conj(s_i[n]) s_j[n]`` over each system's samples.
+    b : numpy.ndarray of complex, shape (..., n_t, k)
+        ``sum_n conj(s_i[n]) x[n]`` of ``k`` right-hand sides.
+    size : array_like, broadcastable to ``gram.shape[:-2]``
+        Samples summed in each system (the diagonal of ``G`` for unit-modulus models).
+    ridge : float, optional
+        Relative diagonal loading (default :data:`RIDGE`).
+
+    Returns
+    -------
+    numpy.ndarray of complex128, shape (..., n_t, k)
+        Solved in double precision (the sums may be single).
+    """
+    g = gram.astype(np.complex128)  # a copy: the caller's sums stay as they were
+    n_t = g.shape[-1]
+    g[..., np.arange(n_t), np.arange(n_t)] += ridge * np.asarray(size, dtype=np.float64)[..., None]
+    return np.linalg.solve(g, b.astype(np.complex128, copy=False))
+
+
+def joint_amplitudes(steer: np.ndarray, x: np.ndarray, *, ridge: float = RIDGE) -> np.ndarray:
+    """Joint least-squares amplitudes ``a`` of ``x ~ a @ steer`` per system.
+
+    Parameters
+    ----------
+    steer : numpy.ndarray of complex, shape (..., n_t, n)
+        Each target's model over the system's ``n`` samples, of unit modulus.
+    x : numpy.ndarray of complex, shape (..., k, n)
+        ``k`` signals sharing the models (e.g. the chirps of a repeated sweep).
+    ridge : float, optional
+        As for :func:`solve_gram`.
+
+    Returns
+    -------
+    numpy.ndarray of complex128, shape (..., k, n_t)
+        ``a[..., j, :]`` minimises ``|x[..., j, :] - a[..., j, :] @ steer|``; the model is
+        ``a @ steer``. Every system's arithmetic is the same whatever else is in the batch
+        (products and sums along the sample axis, one stacked solve).
+    """
+    sh = np.conj(steer)
+    n_t, n = steer.shape[-2:]
+    if n_t <= _PAIRWISE_TARGETS:  # a few targets: pair by pair, not a stack of tiny matrix products
+        gram = np.empty((*steer.shape[:-2], n_t, n_t), dtype=np.result_type(steer, np.complex64))
+        gram[..., np.arange(n_t), np.arange(n_t)] = n  # unit modulus (cos^2 + sin^2 = 1 to 1e-7)
+        for i in range(n_t):
+            for j in range(i + 1, n_t):
+                gram[..., i, j] = np.einsum("...n,...n->...", sh[..., i, :], steer[..., j, :])
+                gram[..., j, i] = np.conj(gram[..., i, j])
+    else:
+        gram = np.matmul(sh, np.swapaxes(steer, -1, -2))
+    b = np.matmul(sh, np.swapaxes(x, -1, -2))
+    return np.swapaxes(solve_gram(gram, b, n, ridge=ridge), -1, -2)
 
 
 def joint_fit(iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike | None, *, k: np.ndarray,
@@ -63,63 +135,146 @@ def joint_fit(iq: ArrayLike, range_m: ArrayLike, velocity_mps: ArrayLike | None,
     if np.all(counts == counts[0]):  # equal groups: all solved at once
         order = np.argsort(groups, kind="stable")
         s = steer[:, order].reshape(r.size, n_groups, -1).transpose(1, 0, 2)  # (groups, n_t, m)
-        sh = np.conj(s)
-        gram = np.matmul(sh, s.transpose(0, 2, 1)).astype(np.complex128)  # (groups, n_t, n_t)
-        b = np.matmul(sh, x[order].astype(np.complex64).reshape(n_groups, -1, 1)).astype(np.complex128)
-        gram += 1e-9 * counts[:, None, None] * np.eye(r.size)  # coincident models: split evenly
-        a = np.linalg.solve(gram, b).astype(np.complex64)  # (groups, n_t, 1)
-        out[order] = np.matmul(a.transpose(0, 2, 1), s).ravel()
+        a = joint_amplitudes(s, x[order].astype(np.complex64).reshape(n_groups, 1, -1)).astype(np.complex64)
+        out[order] = np.matmul(a, s).ravel()  # (groups, 1, m)
         return out
-    steer = steer.astype(np.complex128)
     for g in range(n_groups):
         idx = np.flatnonzero(groups == g)
         s = steer[:, idx]
-        a = np.linalg.lstsq(np.conj(s) @ s.T, np.conj(s) @ x[idx], rcond=1e-9)[0]
-        out[idx] = a @ s
+        a = joint_amplitudes(s, x[idx].astype(np.complex64)[None, :])
+        out[idx] = (a @ s)[0]
     return out
 
 
-def joint_fit_many(iq: np.ndarray, ranges: list[np.ndarray], *, k: np.ndarray, kt: np.ndarray,
-                   groups: np.ndarray) -> np.ndarray:
-    """:func:`joint_fit` of several frames (no rates): ``iq`` (n_frames, n_samples), ``ranges[f]``
-    frame ``f``'s targets; returns (n_frames, n_samples) complex128, zero for a frame with none.
+class LayoutFit:
+    """:func:`joint_fit` on a range plan's FFT-input layout, compiled once per schedule.
 
-    Frames with the same number of targets are solved together when every group has the same
-    size (one steering stack, one batched solve): the arithmetic of each frame is
-    :func:`joint_fit`'s, run over a leading frame axis; other layouts go frame by frame.
+    Parameters
+    ----------
+    index_map : numpy.ndarray of int, shape (n_chirps, m)
+        Sample index of each FFT input (:attr:`hil.processing.range.RangePlan.index_map`).
+    k, kt, groups : numpy.ndarray, shape (n_samples,)
+        As for :func:`joint_fit` (acquisition order); every chirp lies in one group.
+
+    Attributes
+    ----------
+    shared : bool
+        Every chirp has the same ``k`` (a repeated sweep): without rates one steering
+        vector per target serves all chirps.
+
+    Raises
+    ------
+    ValueError
+        If a chirp spans two coherence groups, or the groups hold unequal numbers of chirps.
     """
-    x = np.asarray(iq)
-    out = np.zeros(x.shape, dtype=np.complex128)
-    counts = np.bincount(groups)
-    n_groups = counts.size
-    by_size: dict[int, list[int]] = {}
-    for f, r in enumerate(ranges):
-        if len(r):
-            by_size.setdefault(len(r), []).append(f)
-    if not np.all(counts == counts[0]):
-        for frames in by_size.values():
-            for f in frames:
-                out[f] = joint_fit(x[f], ranges[f], None, k=k, kt=kt, groups=groups)
+
+    def __init__(self, index_map: np.ndarray, k: np.ndarray, kt: np.ndarray, groups: np.ndarray) -> None:
+        idx = np.asarray(index_map)
+        g = np.asarray(groups)[idx]
+        if np.any(g != g[:, :1]):
+            raise ValueError("LayoutFit: a chirp spans two coherence groups")
+        chirp_group = np.unique(g[:, 0], return_inverse=True)[1].ravel()
+        per_group = np.bincount(chirp_group)
+        if np.any(per_group != per_group[0]):
+            raise ValueError(f"LayoutFit: the groups hold unequal numbers of chirps {per_group.tolist()}")
+        self.index_map = idx
+        self.n_chirps, self.m = idx.shape
+        self.n_groups = per_group.size
+        self._by_group = np.argsort(chirp_group, kind="stable")  # chirps, group by group
+        self._singles = self.n_groups == self.n_chirps
+        self.k = np.ascontiguousarray(np.asarray(k, dtype=np.float32)[idx])
+        self.kt = np.ascontiguousarray(np.asarray(kt, dtype=np.float32)[idx])
+        self.shared = bool(np.all(self.k == self.k[:1]))
+        self._in_order = bool(np.array_equal(idx.ravel(), np.arange(idx.size)))
+
+    def layout(self, iq: np.ndarray) -> np.ndarray:
+        """Frames ``(..., n_samples)`` -> FFT inputs ``(..., n_chirps, m)`` (a view when in order)."""
+        x = np.asarray(iq)
+        if self._in_order:
+            return x.reshape(*x.shape[:-1], self.n_chirps, self.m)
+        return x[..., self.index_map]
+
+    def acquisition(self, layout: np.ndarray) -> np.ndarray:
+        """:meth:`layout` inverted: ``(..., n_chirps, m)`` -> ``(..., n_samples)``."""
+        lead = layout.shape[:-2]
+        if self._in_order:
+            return layout.reshape(*lead, -1)
+        out = np.empty((*lead, self.index_map.size), dtype=layout.dtype)
+        out[..., self.index_map] = layout
         return out
-    order = np.argsort(groups, kind="stable")
-    eye = 1e-9 * counts[:, None, None]
-    for n_t, frames in by_size.items():
-        r = np.array([np.asarray(ranges[f], dtype=np.float64) for f in frames]).astype(np.float32)  # (F, n_t)
-        psi = r[:, :, None] * k[None, None, :]
+
+    def residual_spectra(self, range_plan, iq: np.ndarray, range_m: np.ndarray,
+                         velocity_mps: np.ndarray | None = None) -> np.ndarray:
+        """The range spectra of :meth:`residual`, ``range_plan.spectrum(iq - fit)`` (windowed
+        into the FFT's buffer, which runs in place; in acquisition order only as a view when
+        the samples are in FFT order). ``range_plan`` is the one this fit was built on.
+
+        Returns
+        -------
+        numpy.ndarray of complex64, shape (F, n_chirps, n_fft)
+        """
+        res = self.residual(iq, range_m, velocity_mps)
+        out = np.empty((*res.shape[:-1], range_plan.n_fft), dtype=np.complex64)
+        range_plan.window_into(self.acquisition(res), out)
+        result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
+        if not np.may_share_memory(result, out):
+            np.copyto(out, result)
+        return out
+
+    def _steer(self, r: np.ndarray, v: np.ndarray | None, shared: bool) -> np.ndarray:
+        """``exp(j (k r + kt v))``: (F, n_t, m) when ``shared`` else (F, n_t, n_chirps, m), complex64."""
+        k, kt = (self.k[0], self.kt[0]) if shared else (self.k, self.kt)
+        at = (...,) + (None,) * k.ndim  # targets' values against the samples' axes
+        psi = r.astype(np.float32)[at] * k
+        if v is not None:
+            psi += v.astype(np.float32)[at] * kt
         steer = np.empty(psi.shape, dtype=np.complex64)
         np.cos(psi, out=steer.real)
         np.sin(psi, out=steer.imag)
-        s = steer[:, :, order].reshape(len(frames), n_t, n_groups, -1).transpose(0, 2, 1, 3)  # (F, G, n_t, m)
-        sh = np.conj(s)
-        gram = np.matmul(sh, s.transpose(0, 1, 3, 2)).astype(np.complex128)
-        xs = x[frames][:, order].astype(np.complex64).reshape(len(frames), n_groups, -1, 1)
-        b = np.matmul(sh, xs).astype(np.complex128)
-        gram += eye * np.eye(n_t)
-        a = np.linalg.solve(gram, b).astype(np.complex64)  # (F, G, n_t, 1)
-        fit = np.matmul(a.transpose(0, 1, 3, 2), s).reshape(len(frames), -1)
-        rows = np.asarray(frames)
-        out[rows[:, None], order[None, :]] = fit
-    return out
+        return steer
+
+    def residual(self, iq: np.ndarray, range_m: np.ndarray, velocity_mps: np.ndarray | None = None) -> np.ndarray:
+        """``iq - fit`` of frames with equally many targets, on the layout.
+
+        Parameters
+        ----------
+        iq : numpy.ndarray of complex, shape (F, n_samples)
+            Frames in acquisition order.
+        range_m : numpy.ndarray, shape (F, n_t)
+            Each frame's targets' ranges.
+        velocity_mps : numpy.ndarray, shape (F, n_t), optional
+            Their rates (NaN: 0); None: no rate (the fit of a range-only plan).
+
+        Returns
+        -------
+        numpy.ndarray of complex64, shape (F, n_chirps, m)
+            The residual on the layout (:meth:`acquisition` gives it in acquisition order).
+            Each frame's numbers are those it gets alone (the batch is a leading axis of
+            every product and of the solve).
+        """
+        x = self.layout(np.asarray(iq).astype(np.complex64, copy=False))
+        r = np.asarray(range_m, dtype=np.float64)
+        v = None if velocity_mps is None else np.nan_to_num(np.asarray(velocity_mps, dtype=np.float64))
+        if v is not None and not v.any():
+            v = None
+        if v is None and self.shared and self._singles:
+            s = self._steer(r, None, True)  # (F, n_t, m): one vector per target, the chirps its right-hand sides
+            a = joint_amplitudes(s, x).astype(np.complex64)  # (F, chirps, n_t)
+            return x - np.matmul(a, s)
+        s = self._steer(r, v, False).transpose(0, 2, 1, 3)  # (F, chirps, n_t, m)
+        if self._singles:  # a group per chirp
+            a = joint_amplitudes(s, x[:, :, None, :]).astype(np.complex64)  # (F, chirps, 1, n_t)
+            return x - np.matmul(a, s)[:, :, 0, :]
+        n_f, n_t = s.shape[0], s.shape[2]
+        per = self.n_chirps // self.n_groups
+        s = s[:, self._by_group].reshape(n_f, self.n_groups, per, n_t, self.m).transpose(0, 1, 3, 2, 4).reshape(
+            n_f, self.n_groups, n_t, per * self.m)
+        xg = x[:, self._by_group].reshape(n_f, self.n_groups, 1, per * self.m)
+        a = joint_amplitudes(s, xg).astype(np.complex64)  # (F, groups, 1, n_t)
+        res = (xg - np.matmul(a, s)).reshape(n_f, self.n_groups * per, self.m)
+        out = np.empty_like(res)
+        out[:, self._by_group] = res
+        return out
 
 
 def new_targets(found: np.ndarray, residual_rows: np.ndarray, resolution_m: float) -> np.ndarray:
@@ -140,19 +295,79 @@ def new_targets(found: np.ndarray, residual_rows: np.ndarray, resolution_m: floa
     return residual_rows[keep]
 
 
+def may_hold_new_targets(power: np.ndarray, found: list[np.ndarray], detector, resolution_m: float) -> np.ndarray:
+    """Which residual profiles can hold a new target at all (cheaply, for a whole batch).
+
+    A new target is a detection of :meth:`detector.peaks <hil.processing.detect.Detector.peaks>`
+    that :func:`new_targets` keeps, so it is a local maximum above the CFAR floor
+    (:meth:`~hil.processing.detect.Cfar.floors`, a lower bound of every cell's threshold),
+    farther than ``NEW_TARGET_BINS`` resolution bins less half an FFT bin (the sub-bin
+    offset) from every found row, and within ``RESIDUAL_RANGE_DB`` plus the largest
+    scalloping correction of the strongest. A profile with no such cell has none (the
+    usual frame: what the fits leave sits on the found targets); the others go through
+    the detector and :func:`new_targets` as they are.
+
+    Parameters
+    ----------
+    power : numpy.ndarray, shape (B, n_fft)
+        Integrated residual power profiles.
+    found : list of numpy.ndarray of TARGET_DTYPE
+        Each profile's found rows.
+    detector : hil.processing.detect.Detector
+        The plan's detector (its CFAR, its range plan's axis and window kernel).
+    resolution_m : float
+        As for :func:`new_targets`.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (B,)
+    """
+    p = np.asarray(power)
+    rp = detector.range_plan
+    ring = np.concatenate((p[:, -1:], p, p[:, :1]), axis=1)
+    centre = ring[:, 1:-1]
+    cell = centre > ring[:, :-2]
+    cell &= centre >= ring[:, 2:]
+    cell &= centre > detector.cfar.floors(p)[:, None]
+    rows, bins = cell.nonzero()
+    if not rows.size:
+        return np.zeros(p.shape[0], dtype=bool)
+    sizes = np.array([r.size for r in found])
+    width = int(sizes.max(initial=0))
+    if width == 0:
+        return np.zeros(p.shape[0], dtype=bool)
+    # each profile's found ranges (padded with inf: no neighbour) and strongest level
+    ref = np.full((p.shape[0], width), np.inf)
+    ref[np.arange(width) < sizes[:, None]] = np.concatenate([r["range_m"] for r in found])
+    level = np.concatenate([r["power_db"] for r in found])
+    strongest = np.full(p.shape[0], np.inf)
+    some = sizes > 0
+    strongest[some] = np.maximum.reduceat(level, (np.cumsum(sizes) - sizes)[some])
+    gap = np.abs(bins[:, None] * rp.bin_m - ref[rows]).min(axis=1)
+    far = gap > NEW_TARGET_BINS * resolution_m - 0.5 * rp.bin_m - 1e-9
+    far |= (bins == 0) | (bins == rp.n_fft - 1)  # the offset may wrap the reading round the axis
+    level_db = 10.0 * np.log10(np.maximum(p[rows, bins], np.finfo(np.float64).tiny))
+    strong = level_db - float(rp.kernel.scallop_db_grid.min()) >= strongest[rows] - RESIDUAL_RANGE_DB - 1e-9
+    out = np.zeros(p.shape[0], dtype=bool)
+    out[rows[far & strong]] = True
+    return out
+
+
 def search_residual(plan, iq: np.ndarray, rows: np.ndarray, frame_index: int) -> np.ndarray:
     """``rows`` and the targets the residual holds, all refined together.
 
     ``plan`` is a seed-003 plan with ``ml`` (its :class:`hil.processing.ml.MlRefiner`),
     ``_detect(iq, frame_index)`` (rows before refinement), ``last_profile`` and
-    ``range_plan``. The fits of ``rows`` are subtracted, the residual detected once more,
-    and what :func:`new_targets` calls new is refined with ``rows``; ``last_profile``
-    stays the frame's own (not the residual's).
+    ``range_plan``. The fits of ``rows`` are subtracted (:meth:`LayoutFit.residual`, the
+    refiner's :meth:`~hil.processing.ml.MlRefiner.layout_fit`), the residual detected once
+    more, and what :func:`new_targets` calls new is refined with ``rows``;
+    ``last_profile`` stays the frame's own (not the residual's).
     """
     if not rows.size:
         return rows
     profile = plan.last_profile
-    residual = (iq - plan.ml.fitted(iq, rows["range_m"], rows["velocity_mps"])).astype(np.complex64)
+    fit = plan.ml.layout_fit(plan.range_plan)
+    residual = fit.acquisition(fit.residual(np.asarray(iq)[None], rows["range_m"][None], rows["velocity_mps"][None]))[0]
     more = plan._detect(residual, frame_index)
     plan.last_profile = profile
     new = new_targets(rows, more, plan.range_plan.bin_m * plan.range_plan.zero_pad)

@@ -252,7 +252,10 @@ class ProcessingPlan:
             return []
         spectra = self._spectra(x)
         power = self.detector.integrate(spectra)
-        found = [self._peaks(power[k], k) for k in range(x.shape[0])]
+        if type(self)._peaks is ProcessingPlan._peaks:  # the detector's: one screen for the batch (same detections)
+            found = self.detector.peaks_many(power)
+        else:
+            found = [self._peaks(power[k], k) for k in range(x.shape[0])]
         out = self.refine_batch(x, self.detected_rows(spectra, power, found, first))
         self.last_profile = RangeProfile(first + x.shape[0] - 1, self.range_plan.range_m, spectra[-1],
                                          power[-1].copy(), self.detector.cfar.threshold)
