@@ -213,7 +213,11 @@ class LayoutFit:
         -------
         numpy.ndarray of complex64, shape (F, n_chirps, n_fft)
         """
-        res = self.residual(iq, range_m, velocity_mps)
+        return self.residual_spectra_of(range_plan, self.residual(iq, range_m, velocity_mps))
+
+    def residual_spectra_of(self, range_plan, residual: np.ndarray) -> np.ndarray:
+        """:meth:`residual_spectra` of a :meth:`residual` already computed."""
+        res = residual
         out = np.empty((*res.shape[:-1], range_plan.n_fft), dtype=np.complex64)
         range_plan.window_into(self.acquisition(res), out)
         result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
@@ -295,7 +299,8 @@ def new_targets(found: np.ndarray, residual_rows: np.ndarray, resolution_m: floa
     return residual_rows[keep]
 
 
-def may_hold_new_targets(power: np.ndarray, found: list[np.ndarray], detector, resolution_m: float) -> np.ndarray:
+def may_hold_new_targets(power: np.ndarray, found: list[np.ndarray], detector, resolution_m: float, *,
+                         readings: bool = True) -> np.ndarray:
     """Which residual profiles can hold a new target at all (cheaply, for a whole batch).
 
     A new target is a detection of :meth:`detector.peaks <hil.processing.detect.Detector.peaks>`
@@ -305,7 +310,9 @@ def may_hold_new_targets(power: np.ndarray, found: list[np.ndarray], detector, r
     offset) from every found row, and within ``RESIDUAL_RANGE_DB`` plus the largest
     scalloping correction of the strongest. A profile with no such cell has none (the
     usual frame: what the fits leave sits on the found targets); the others go through
-    the detector and :func:`new_targets` as they are.
+    the detector and :func:`new_targets` as they are. With ``readings=False`` (a plan
+    whose rows' ranges are solved from several readings, ``R + v c`` apart, not the
+    profile's positions) only the floor and the level are screened.
 
     Parameters
     ----------
@@ -317,6 +324,8 @@ def may_hold_new_targets(power: np.ndarray, found: list[np.ndarray], detector, r
         The plan's detector (its CFAR, its range plan's axis and window kernel).
     resolution_m : float
         As for :func:`new_targets`.
+    readings : bool, optional
+        The found rows' ranges are positions on the profile's axis. Default True.
 
     Returns
     -------
@@ -343,9 +352,12 @@ def may_hold_new_targets(power: np.ndarray, found: list[np.ndarray], detector, r
     strongest = np.full(p.shape[0], np.inf)
     some = sizes > 0
     strongest[some] = np.maximum.reduceat(level, (np.cumsum(sizes) - sizes)[some])
-    gap = np.abs(bins[:, None] * rp.bin_m - ref[rows]).min(axis=1)
-    far = gap > NEW_TARGET_BINS * resolution_m - 0.5 * rp.bin_m - 1e-9
-    far |= (bins == 0) | (bins == rp.n_fft - 1)  # the offset may wrap the reading round the axis
+    if readings:
+        gap = np.abs(bins[:, None] * rp.bin_m - ref[rows]).min(axis=1)
+        far = gap > NEW_TARGET_BINS * resolution_m - 0.5 * rp.bin_m - 1e-9
+        far |= (bins == 0) | (bins == rp.n_fft - 1)  # the offset may wrap the reading round the axis
+    else:
+        far = np.ones(rows.size, dtype=bool)
     level_db = 10.0 * np.log10(np.maximum(p[rows, bins], np.finfo(np.float64).tiny))
     strong = level_db - float(rp.kernel.scallop_db_grid.min()) >= strongest[rows] - RESIDUAL_RANGE_DB - 1e-9
     out = np.zeros(p.shape[0], dtype=bool)
@@ -357,18 +369,26 @@ def search_residual(plan, iq: np.ndarray, rows: np.ndarray, frame_index: int) ->
     """``rows`` and the targets the residual holds, all refined together.
 
     ``plan`` is a seed-003 plan with ``ml`` (its :class:`hil.processing.ml.MlRefiner`),
-    ``_detect(iq, frame_index)`` (rows before refinement), ``last_profile`` and
-    ``range_plan``. The fits of ``rows`` are subtracted (:meth:`LayoutFit.residual`, the
-    refiner's :meth:`~hil.processing.ml.MlRefiner.layout_fit`), the residual detected once
-    more, and what :func:`new_targets` calls new is refined with ``rows``;
+    ``detector``, ``_detect(iq, frame_index)`` (rows before refinement), ``last_profile``
+    and ``range_plan``. The fits of ``rows`` are subtracted (:meth:`LayoutFit.residual`,
+    the refiner's :meth:`~hil.processing.ml.MlRefiner.layout_fit`) and the residual's
+    profile screened (:func:`may_hold_new_targets`: a local maximum above the CFAR floor
+    within reach of the strongest level); if it passes, the residual is detected as the
+    frame was and what :func:`new_targets` calls new is refined with ``rows``.
     ``last_profile`` stays the frame's own (not the residual's).
     """
     if not rows.size:
         return rows
+    rp = plan.range_plan
+    fit = plan.ml.layout_fit(rp)
+    x = np.asarray(iq)
+    residual = fit.residual(x[None], rows["range_m"][None], rows["velocity_mps"][None])
+    power = plan.detector.integrate(fit.residual_spectra_of(rp, residual))
+    resolution = rp.bin_m * rp.zero_pad
+    if not may_hold_new_targets(power, [rows], plan.detector, resolution, readings=False)[0]:
+        return rows
     profile = plan.last_profile
-    fit = plan.ml.layout_fit(plan.range_plan)
-    residual = fit.acquisition(fit.residual(np.asarray(iq)[None], rows["range_m"][None], rows["velocity_mps"][None]))[0]
-    more = plan._detect(residual, frame_index)
+    more = plan._detect(fit.acquisition(residual)[0], frame_index)
     plan.last_profile = profile
-    new = new_targets(rows, more, plan.range_plan.bin_m * plan.range_plan.zero_pad)
-    return plan.ml.refine_rows(iq, np.concatenate([rows, new])) if new.size else rows
+    new = new_targets(rows, more, resolution)
+    return plan.ml.refine_rows(x, np.concatenate([rows, new])) if new.size else rows
