@@ -202,3 +202,45 @@ def test_layout_fit_is_the_joint_fit_and_a_frame_gets_alone_what_it_gets_in_a_ba
         assert alone.tobytes() == got[f:f + 1].tobytes()
     assert np.sum(np.abs(got) ** 2) < 1.05 * 0.01 ** 2 * 2 * x.size  # the targets are gone, the noise stays
 
+
+
+@pytest.mark.parametrize("name", ["stepped", "two_period"])
+def test_the_residual_screen_passes_every_profile_that_holds_a_new_target(name):
+    # may_hold_new_targets lets the searches skip the detector on a residual that cannot
+    # hold a new target; the reference is the detector and new_targets themselves, on the
+    # residuals of seeded scenes: single targets (nothing new: what the fit leaves sits on
+    # the target), pairs on each other's main lobe (something new) and noise alone.
+    from hil.processing import make_targets
+    from hil.processing.residual import may_hold_new_targets, new_targets
+
+    w = ExampleWorld(name)
+    plan, rp = w.plan, w.plan.range_plan
+    rng = np.random.default_rng(12)
+    fit = plan.ml.layout_fit(rp)
+    resolution = rp.bin_m * rp.zero_pad
+    screened, held = 0, 0
+    for trial in range(24):
+        r1 = rng.uniform(8, 50)
+        scene = [(r1, 0.0, 10 ** rng.uniform(-2, -0.8))]
+        if trial % 3 == 1:  # a weaker one 2.2-3 bins away, 6-25 dB down: a shoulder
+            scene.append((r1 + rng.choice([-1, 1]) * rng.uniform(2.2, 3.0) * resolution, 0.0,
+                          scene[0][2] * 10 ** (-rng.uniform(6, 25) / 20)))
+        array = ArrayGeometry(np.asarray(w.cfg.array.positions_m, dtype=float))
+        world = RfWorld(targets=[PointTarget(r, v, 0.0, a) for r, v, a in scene], array=array, vco=w.vco,
+                        noise_rms=w.cfg.mock.noise_rms, adc_bits=w.cfg.mock.adc_bits, seed=trial)
+        x = world.synthesize_frame(w.tables, 0.0).iq
+        rows = plan.ml.refine_rows(x, plan._detect(x, 0) if name == "two_period" else plan.process(x, 0)[:1])
+        v = rows["velocity_mps"][None] if name == "two_period" else None
+        residual = fit.residual(x[None], rows["range_m"][None], v)
+        power = plan.detector.integrate(fit.spectra(rp, residual))
+        may = may_hold_new_targets(power, [rows], plan.detector, resolution, readings=name == "stepped")[0]
+        if name == "stepped":
+            d = plan.detector.peaks(power[0])
+            more = make_targets(0, d.range_m, d.power_db)
+        else:
+            more = plan._detect(fit.acquisition(residual)[0], 0)
+        new = new_targets(rows, more, resolution).size > 0
+        assert may or not new, (scene, rows)
+        screened += not may
+        held += new
+    assert screened >= 8 and held >= 2, (screened, held)  # the screen screens, and new targets occur

@@ -129,9 +129,8 @@ class SteppedPlan(MlRefinedPlan, ProcessingPlan):
         and the frame refined again.
 
         The search runs over the batch at once: the fits of frames with equally many
-        targets in one :meth:`~hil.processing.residual.LayoutFit.residual` (one steering
-        vector per target for all sweeps), one FFT and integration of every residual, one
-        screen of where a new target could be
+        targets in one :meth:`~hil.processing.residual.LayoutFit.residual`, one FFT and
+        integration of every residual, one screen of where a new target could be
         (:func:`~hil.processing.residual.may_hold_new_targets`); only a frame that passes
         it is detected and compared with its rows, and only one with a new target refined
         again. Each frame gets what it gets alone.
@@ -147,7 +146,7 @@ class SteppedPlan(MlRefinedPlan, ProcessingPlan):
             return rows
         fit = self.ml.layout_fit(rp)
         busy = [k for frames in by_size.values() for k in frames]
-        spectra = [fit.residual_spectra(rp, x[frames], np.stack([rows[k]["range_m"] for k in frames]))
+        spectra = [fit.spectra(rp, fit.residual(x[frames], np.stack([rows[k]["range_m"] for k in frames])))
                    for frames in by_size.values()]
         power = self.detector.integrate(spectra[0] if len(spectra) == 1 else np.concatenate(spectra))
         resolution = rp.bin_m * rp.zero_pad

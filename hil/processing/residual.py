@@ -10,12 +10,16 @@ scrambled Doppler phase's floor). :func:`new_targets` says which of the residual
 detections are new targets rather than what the fits leave of the found ones.
 
 :class:`LayoutFit` is the same fit on a range plan's FFT-input layout (chirps x inputs),
-compiled once per schedule: when every chirp has the same frequencies (a stepped sweep
-repeated) and no rate is fitted, one steering vector per target serves all chirps (the
-chirps are the right-hand sides of one solve), which is what makes the residual search
-of a batch of short frames cheap (:meth:`LayoutFit.residual_spectra`).
-:func:`joint_amplitudes` (and :func:`solve_gram` below it) is the one least-squares
-solver of these fits and of the ML refinement's joint amplitudes.
+compiled once per schedule and run over a batch of frames (a leading axis of every product
+and of the solve), with the Gram matrices of a few targets summed pair by pair rather than
+as a stack of tiny matrix products; when every chirp has the same frequencies and no rate
+is fitted, one steering vector per target serves all chirps. :func:`may_hold_new_targets`
+screens a batch's residual profiles for where a new target could be at all, so the
+detector and :func:`new_targets` run only on the few that pass. These make the residual
+search of a batch of short frames cheap (``SteppedPlan.refine_batch``).
+:func:`joint_amplitudes` (and :func:`solve_gram` below it) is the one least-squares solver
+of these fits and of the ML refinement's joint amplitudes; other joint fits (the Doppler
+bank's CLEAN, ``fmcw_pattern``'s split of a shared peak) can call it too.
 """
 from __future__ import annotations
 
@@ -203,23 +207,17 @@ class LayoutFit:
         out[..., self.index_map] = layout
         return out
 
-    def residual_spectra(self, range_plan, iq: np.ndarray, range_m: np.ndarray,
-                         velocity_mps: np.ndarray | None = None) -> np.ndarray:
-        """The range spectra of :meth:`residual`, ``range_plan.spectrum(iq - fit)`` (windowed
-        into the FFT's buffer, which runs in place; in acquisition order only as a view when
-        the samples are in FFT order). ``range_plan`` is the one this fit was built on.
+    def spectra(self, range_plan, residual: np.ndarray) -> np.ndarray:
+        """``range_plan.spectrum`` of a :meth:`residual` (``range_plan`` the one this fit was
+        built on), windowed into the FFT's buffer, which runs in place (in acquisition order
+        only as a view when the samples are in FFT order).
 
         Returns
         -------
         numpy.ndarray of complex64, shape (F, n_chirps, n_fft)
         """
-        return self.residual_spectra_of(range_plan, self.residual(iq, range_m, velocity_mps))
-
-    def residual_spectra_of(self, range_plan, residual: np.ndarray) -> np.ndarray:
-        """:meth:`residual_spectra` of a :meth:`residual` already computed."""
-        res = residual
-        out = np.empty((*res.shape[:-1], range_plan.n_fft), dtype=np.complex64)
-        range_plan.window_into(self.acquisition(res), out)
+        out = np.empty((*residual.shape[:-1], range_plan.n_fft), dtype=np.complex64)
+        range_plan.window_into(self.acquisition(residual), out)
         result = scipy.fft.fft(out, axis=-1, overwrite_x=True, workers=1)
         if not np.may_share_memory(result, out):
             np.copyto(out, result)
@@ -383,7 +381,7 @@ def search_residual(plan, iq: np.ndarray, rows: np.ndarray, frame_index: int) ->
     fit = plan.ml.layout_fit(rp)
     x = np.asarray(iq)
     residual = fit.residual(x[None], rows["range_m"][None], rows["velocity_mps"][None])
-    power = plan.detector.integrate(fit.residual_spectra_of(rp, residual))
+    power = plan.detector.integrate(fit.spectra(rp, residual))
     resolution = rp.bin_m * rp.zero_pad
     if not may_hold_new_targets(power, [rows], plan.detector, resolution, readings=False)[0]:
         return rows
