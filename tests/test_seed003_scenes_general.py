@@ -204,8 +204,8 @@ def test_layout_fit_is_the_joint_fit_and_a_frame_gets_alone_what_it_gets_in_a_ba
 
 
 
-@pytest.mark.parametrize("name", ["stepped", "two_period"])
-def test_the_residual_screen_passes_every_profile_that_holds_a_new_target(name):
+@pytest.mark.parametrize("name, pad", [("stepped", 1), ("stepped", 2), ("two_period", 1)])
+def test_the_residual_screen_passes_every_profile_that_holds_a_new_target(name, pad):
     # may_hold_new_targets lets the searches skip the detector on a residual that cannot
     # hold a new target; the reference is the detector and new_targets themselves, on the
     # residuals of seeded scenes: single targets (nothing new: what the fit leaves sits on
@@ -214,17 +214,24 @@ def test_the_residual_screen_passes_every_profile_that_holds_a_new_target(name):
     from hil.processing.residual import may_hold_new_targets, new_targets
 
     w = ExampleWorld(name)
-    plan, rp = w.plan, w.plan.range_plan
+    plan = w.plan
+    if pad > 1:  # zero padding: FFT bins finer than the resolution the distance rule counts in
+        plan = processing_plan(w.sched, **{**w.cfg.processing.plan_options(),
+                                           "n_fft": pad * plan.range_plan.samples_per_chirp})
+    rp = plan.range_plan
     rng = np.random.default_rng(12)
     fit = plan.ml.layout_fit(rp)
     resolution = rp.bin_m * rp.zero_pad
     screened, held = 0, 0
-    for trial in range(24):
+    for trial in range(30):
         r1 = rng.uniform(8, 50)
-        scene = [(r1, 0.0, 10 ** rng.uniform(-2, -0.8))]
+        scene = [(r1, 0.0, 10 ** rng.uniform(-2, -0.8) if trial % 3 < 2 else 0.15)]
         if trial % 3 == 1:  # a weaker one 2.2-3 bins away, 6-25 dB down: a shoulder
             scene.append((r1 + rng.choice([-1, 1]) * rng.uniform(2.2, 3.0) * resolution, 0.0,
                           scene[0][2] * 10 ** (-rng.uniform(6, 25) / 20)))
+        if trial % 3 == 2:  # one 3.5-8 bins away, 34-42 dB down: near the level rule's edge
+            scene.append((r1 + rng.choice([-1, 1]) * rng.uniform(3.5, 8.0) * resolution, 0.0,
+                          scene[0][2] * 10 ** (-rng.uniform(34, 42) / 20)))
         array = ArrayGeometry(np.asarray(w.cfg.array.positions_m, dtype=float))
         world = RfWorld(targets=[PointTarget(r, v, 0.0, a) for r, v, a in scene], array=array, vco=w.vco,
                         noise_rms=w.cfg.mock.noise_rms, adc_bits=w.cfg.mock.adc_bits, seed=trial)
@@ -243,4 +250,4 @@ def test_the_residual_screen_passes_every_profile_that_holds_a_new_target(name):
         assert may or not new, (scene, rows)
         screened += not may
         held += new
-    assert screened >= 8 and held >= 2, (screened, held)  # the screen screens, and new targets occur
+    assert screened >= 6 and held >= 2, (screened, held)  # the screen screens, and new targets occur
