@@ -22,7 +22,7 @@ __all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
 # BEGIN MEASURED (bench/host_cost_model.py --write)
 MEASURED = '2026-12-16 on vm (2 cores, load average 1.1 at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= 20 and >= 3 s, lowest of 2 per size, x1 and x4'
 COSTS: dict[str, tuple[float, float]] = {
-    'stepped': (0.0003325, 3.478e-07),
+    'stepped': (0.0001943, 1.298e-07),  # re-measured with the cheap residual search (--kinds stepped --repeats 3, load 6.2-9.3; main 8e54891 right after: 0.410 / 1.785 ms at x1 / x4)
     'pn_stepped': (0.003065, 3.049e-06),  # re-measured with the Doppler bank (--kinds, 1 repeat)
     'bitreversed': (0.004322, 1.769e-06),  # re-measured with the Doppler bank (--kinds, 1 repeat)
     'band_hop': (0.002684, 1.455e-06),  # re-measured with the Doppler bank (--kinds, 1 repeat)
