@@ -172,20 +172,82 @@ def test_joint_fit_removes_overlapping_targets_and_only_them():
     assert np.sum(np.abs(x - ml.fitted(x, r, v_wrong)) ** 2) > 0.5 * np.sum(np.abs(left) ** 2)
 
 
-@pytest.mark.parametrize("equal_groups", [True, False])
-def test_joint_fit_many_is_joint_fit_frame_by_frame(equal_groups):
-    # The batched residual search of the stepped plan must give each frame exactly the fit
-    # joint_fit gives it alone (equal groups: one batched solve; unequal: frame by frame).
-    from hil.processing.residual import joint_fit, joint_fit_many
+@pytest.mark.parametrize("name, rates", [("stepped", False), ("two_period", True), ("dual_cw_random", True)])
+def test_layout_fit_is_the_joint_fit_and_a_frame_gets_alone_what_it_gets_in_a_batch(name, rates):
+    # LayoutFit (the residual searches' fit on the range plan's layout: one group per sweep
+    # for stepped, per period for two_period, all 16 sequences in one for dual_cw_random)
+    # against joint_fit in acquisition order (the reference: per group, in double where it
+    # solves), on noisy frames of three targets, one of them 0.3 bin from another; and the
+    # batched stepped search's promise: each frame's residual is bit for bit its own.
+    from hil.constants import C
 
-    rng = np.random.default_rng(0)
-    n = 1024
-    k = (rng.random(n) * 3).astype(np.float32)
-    kt = rng.random(n).astype(np.float32)
-    groups = np.repeat(np.arange(8), 128) if equal_groups else np.r_[np.zeros(1000, int), np.ones(24, int)]
-    x = (rng.standard_normal((5, n)) + 1j * rng.standard_normal((5, n))).astype(np.complex64)
-    ranges = [rng.random(3) * 50, np.array([]), rng.random(3) * 50, rng.random(1) * 50, rng.random(2) * 50]
-    many = joint_fit_many(x, ranges, k=k, kt=kt, groups=groups)
-    one = np.array([joint_fit(x[f], ranges[f], None, k=k, kt=kt, groups=groups) for f in range(5)])
-    np.testing.assert_array_equal(many, one)
-    assert np.all(many[1] == 0) and np.abs(many[0]).max() > 0
+    w = ExampleWorld(name)
+    ml, rp = w.plan.ml, w.plan.range_plan
+    fit = ml.layout_fit(rp)
+    rng = np.random.default_rng(7)
+    n = w.sched.n_samples
+    x = (0.01 * (rng.standard_normal((4, n)) + 1j * rng.standard_normal((4, n)))).astype(np.complex64)
+    r = np.array([[12.0, 12.0 + 0.3 * rp.bin_m, 40.0]]) + rng.uniform(0, 5, (4, 1))
+    v = rng.uniform(-3, 3, (4, 3)) if rates else None
+    t = w.sched.t_s - ml.t_ref_s
+    for f in range(4):
+        for i in range(3):
+            phase = 4 * np.pi * w.sched.freq_hz * (r[f, i] + (0 if v is None else v[f, i]) * t) / C
+            x[f] += (0.1 / (i + 1) * np.exp(1j * (phase + i))).astype(np.complex64)
+    got = fit.acquisition(fit.residual(x, r, v))
+    for f in range(4):
+        want = x[f] - ml.fitted(x[f], r[f], None if v is None else v[f])
+        assert np.max(np.abs(got[f] - want)) < 2e-6, name  # single-precision sums of ~1e3 samples
+        alone = fit.acquisition(fit.residual(x[f:f + 1], r[f:f + 1], None if v is None else v[f:f + 1]))
+        assert alone.tobytes() == got[f:f + 1].tobytes()
+    assert np.sum(np.abs(got) ** 2) < 1.05 * 0.01 ** 2 * 2 * x.size  # the targets are gone, the noise stays
+
+
+
+@pytest.mark.parametrize("name, pad", [("stepped", 1), ("stepped", 2), ("two_period", 1)])
+def test_the_residual_screen_passes_every_profile_that_holds_a_new_target(name, pad):
+    # may_hold_new_targets lets the searches skip the detector on a residual that cannot
+    # hold a new target; the reference is the detector and new_targets themselves, on the
+    # residuals of seeded scenes: single targets (nothing new: what the fit leaves sits on
+    # the target), pairs on each other's main lobe (something new) and noise alone.
+    from hil.processing import make_targets
+    from hil.processing.residual import may_hold_new_targets, new_targets
+
+    w = ExampleWorld(name)
+    plan = w.plan
+    if pad > 1:  # zero padding: FFT bins finer than the resolution the distance rule counts in
+        plan = processing_plan(w.sched, **{**w.cfg.processing.plan_options(),
+                                           "n_fft": pad * plan.range_plan.samples_per_chirp})
+    rp = plan.range_plan
+    rng = np.random.default_rng(12)
+    fit = plan.ml.layout_fit(rp)
+    resolution = rp.bin_m * rp.zero_pad
+    screened, held = 0, 0
+    for trial in range(30):
+        r1 = rng.uniform(8, 50)
+        scene = [(r1, 0.0, 10 ** rng.uniform(-2, -0.8) if trial % 3 < 2 else 0.15)]
+        if trial % 3 == 1:  # a weaker one 2.2-3 bins away, 6-25 dB down: a shoulder
+            scene.append((r1 + rng.choice([-1, 1]) * rng.uniform(2.2, 3.0) * resolution, 0.0,
+                          scene[0][2] * 10 ** (-rng.uniform(6, 25) / 20)))
+        if trial % 3 == 2:  # one 3.5-8 bins away, 34-42 dB down: near the level rule's edge
+            scene.append((r1 + rng.choice([-1, 1]) * rng.uniform(3.5, 8.0) * resolution, 0.0,
+                          scene[0][2] * 10 ** (-rng.uniform(34, 42) / 20)))
+        array = ArrayGeometry(np.asarray(w.cfg.array.positions_m, dtype=float))
+        world = RfWorld(targets=[PointTarget(r, v, 0.0, a) for r, v, a in scene], array=array, vco=w.vco,
+                        noise_rms=w.cfg.mock.noise_rms, adc_bits=w.cfg.mock.adc_bits, seed=trial)
+        x = world.synthesize_frame(w.tables, 0.0).iq
+        rows = plan.ml.refine_rows(x, plan._detect(x, 0) if name == "two_period" else plan.process(x, 0)[:1])
+        v = rows["velocity_mps"][None] if name == "two_period" else None
+        residual = fit.residual(x[None], rows["range_m"][None], v)
+        power = plan.detector.integrate(fit.spectra(rp, residual))
+        may = may_hold_new_targets(power, [rows], plan.detector, resolution, readings=name == "stepped")[0]
+        if name == "stepped":
+            d = plan.detector.peaks(power[0])
+            more = make_targets(0, d.range_m, d.power_db)
+        else:
+            more = plan._detect(fit.acquisition(residual)[0], 0)
+        new = new_targets(rows, more, resolution).size > 0
+        assert may or not new, (scene, rows)
+        screened += not may
+        held += new
+    assert screened >= 6 and held >= 2, (screened, held)  # the screen screens, and new targets occur
