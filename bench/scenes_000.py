@@ -179,6 +179,37 @@ def beats_m(targets, w: dict) -> list[np.ndarray]:
     return sides
 
 
+def pair_resolvable(a, b, wf, w: dict) -> bool:
+    """Whether two targets are more than one Rayleigh cell apart in the up beat, the down
+    beat (shapes with down ramps) or the apparent angle of phase 1
+    (``bench/close_targets_000.separations``, generalised): the Hann window's cell is
+    2 bins of the unpadded ramp, ``2 c / (2 B)`` of range; the apparent sine
+    ``sin(theta) - 2 V T1 / d`` folded into one period ``lambda / d``, over the array's
+    beamwidth ``lambda / D`` with ``D = (x_last - x_first) M / (M - 1)`` (``M d`` for
+    equal spacing; the real spacing, not a virtual one)."""
+    beats = beats_m([a, b], w)
+    cell_m = 2.0 * 299792458.0 / (2.0 * w["bandwidth_hz"])
+    sep = [abs(x[0] - x[1]) / cell_m for x in beats]
+    lam, d = wf.wavelength_m, wf.element_spacing_m
+    period = lam / d
+    du = (np.sin(np.radians(a[2])) - np.sin(np.radians(b[2]))) - 2.0 * (a[1] - b[1]) * wf.interval_ticks * 1e-6 / d
+    du = abs((du + 0.5 * period) % period - 0.5 * period)
+    slots = wf.active_slots
+    m = len(slots)
+    beam = lam / ((slots[-1] - slots[0]) * d * m / (m - 1))
+    return max(sep + [du / beam]) > 1.0
+
+
+def close_resolvable(targets, w: dict, wf) -> bool:
+    """A close scene whose every close pair (:func:`close_scene`) is resolvable (:func:`pair_resolvable`)."""
+    beats = beats_m(targets, w)
+    for i in range(len(targets)):
+        for k in range(i + 1, len(targets)):
+            if any(abs(b[i] - b[k]) < CLOSE_M for b in beats) and not pair_resolvable(targets[i], targets[k], wf, w):
+                return False
+    return True
+
+
 def close_scene(targets, w: dict) -> bool:
     """Two targets whose beats are within ``CLOSE_M`` on a ramp direction."""
     if len(targets) < 2:
@@ -268,11 +299,12 @@ def main() -> None:
     args = parser.parse_args()
     names = args.only or list(EXAMPLES)
     out: dict[str, dict] = {}
-    header = f"{'example':22s} {'scenes':>6s} {'failed':>6s} {'close':>9s} " + " ".join(f"{k:>8s}" for k in KINDS)
+    header = (f"{'example':22s} {'scenes':>6s} {'failed':>6s} {'close':>9s} {'resolv.':>9s} "
+              + " ".join(f"{k:>8s}" for k in KINDS))
     print(header + f" {'ms/frame':>8s} {'session':>8s}")
     for name in names:
         ex = Example(name)
-        failed = close_failed = n_close = wraps = 0
+        failed = close_failed = n_close = wraps = n_res = res_failed = 0
         kinds = dict.fromkeys(KINDS, 0)
         for i in range(args.scenes):
             targets, rows, f = ex.run_direct(i, args.seed)
@@ -282,11 +314,15 @@ def main() -> None:
             n_close += close
             failed += bad and not close
             close_failed += bad and close
+            res = close and close_resolvable(targets, ex.w, ex.cfg.waveform)
+            n_res += res
+            res_failed += bad and res
             if not close:
                 for k in KINDS:
                     kinds[k] += f[k]
             if args.verbose and (bad or f["wrap"]):
-                print(f"  {name} scene {i}{' (close)' if close else ''}: {f} {fmt(targets, rows)}")
+                tag = (' (close, resolvable)' if res else ' (close)') if close else ''
+                print(f"  {name} scene {i}{tag}: {f} {fmt(targets, rows)}")
         sess_failed = 0
         for i in range(args.session):
             targets, rows, f = ex.run_session(i, args.seed)
@@ -295,19 +331,22 @@ def main() -> None:
             if args.verbose and sum(f.values()):
                 print(f"  {name} session scene {i}: {f} {fmt(targets, rows)}")
         ms = 1e3 * ex.t_proc / max(ex.n_proc, 1)
-        print(f"{name:22s} {args.scenes - n_close:6d} {failed:6d} {close_failed:4d}/{n_close:<4d} "
+        print(f"{name:22s} {args.scenes - n_close:6d} {failed:6d} {close_failed:4d}/{n_close:<4d} {res_failed:4d}/{n_res:<4d} "
               + " ".join(f"{kinds[k]:8d}" for k in KINDS)
               + f" {ms:8.2f} {f'{sess_failed}/{args.session}' if args.session else '-':>8s}")
         out[name] = {"scenes": args.scenes - n_close, "failed": failed, "close_scenes": n_close, "wrap_all": wraps,
-                     "close_failed": close_failed, **kinds, "cpu_ms_per_frame": round(ms, 2),
+                     "close_failed": close_failed,
+                     "close_resolvable": n_res, "close_resolvable_failed": res_failed, **kinds, "cpu_ms_per_frame": round(ms, 2),
                      "session_scenes": args.session, "session_failed": sess_failed}
     print(f"tolerances: range 0.3 m; velocity 0.5 km/h, azimuth 0.5 deg or {CRB_SIGMAS:g} sigma of the CRB if larger;"
           f" 'close' = scenes with two beats < {CLOSE_M:g} m apart on a ramp direction (failed/count),"
-          " not in the other columns")
+          " not in the other columns; 'resolv.' = the close scenes whose close pairs are more than one Rayleigh"
+          " cell apart in a beat or the apparent angle (failed/count)")
     print(json.dumps({"examples": out, "scenes_per_example": args.scenes, "seed": args.seed,
                       "tolerance": {"range_m": TOL[0], "velocity_kmh": 0.5, "azimuth_deg": TOL[2],
                                     "or_crb_sigmas": CRB_SIGMAS},
                       "total_failed": sum(v["failed"] for v in out.values()),
+                      "total_close_resolvable_failed": sum(v["close_resolvable_failed"] for v in out.values()),
                       "total_session_failed": sum(v["session_failed"] for v in out.values())}))
 
 

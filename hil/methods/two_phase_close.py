@@ -40,7 +40,7 @@ __all__ = ["separate_close", "CLOSE_BINS"]
 
 log = logging.getLogger(__name__)
 
-CLOSE_BINS = 4.0  # beats this close (FFT bins, either direction) are fitted jointly
+CLOSE_BINS = 12.0  # beats this close (FFT bins, either direction; 3 m at 512 bins) are fitted jointly
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its derivative fit anything)
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
@@ -51,6 +51,7 @@ COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, s
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
 _SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
 _MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
+ALONE_BINS = (3.0, 6.0)  # tones closer than [0] on one direction, [1] apart on the other: the other's snapshots alone
 SHAPE_EXCESS = 0.08  # a peak whose profile departs from one tone's by this (of its power) may hold two
 
 
@@ -233,11 +234,19 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
         return abs(vu[i] - vd[j]) / 0.5 + abs(pu[i] - pd[j] - 2.0 * v * to_bins)
 
     order = (0, 1) if mismatch(0, 0) + mismatch(1, 1) <= mismatch(0, 1) + mismatch(1, 0) else (1, 0)
+    # a direction whose tones are much closer than the other's gives biased snapshots (the
+    # fit's residual leakage, through T1 / dt, degrees of true azimuth): the far one alone
+    gaps = (abs(pu[0] - pu[1]), abs(pd[0] - pd[1]))
+    alone = None
+    if min(gaps) < ALONE_BINS[0] and max(gaps) >= ALONE_BINS[1]:
+        alone = int(np.argmax(gaps))
     out = []
     for i, j in zip((0, 1), order):
-        m1 = np.vstack([plan._per_phase(au[i], up.phases, 1), plan._per_phase(ad[j], dn.phases, 1)])
-        m2 = np.vstack([plan._per_phase(au[i], up.phases, 2), plan._per_phase(ad[j], dn.phases, 2)])
-        u1, u2, level = plan.refine_pair(m1, m2, *su[i])
+        parts = [(au[i], up.phases), (ad[j], dn.phases)] if alone is None else \
+            [((au[i], up.phases), (ad[j], dn.phases))[alone]]
+        m1 = np.vstack([plan._per_phase(a, ph, 1) for a, ph in parts])
+        m2 = np.vstack([plan._per_phase(a, ph, 2) for a, ph in parts])
+        u1, u2, level = plan.refine_pair(m1, m2, *(su[i] if alone != 1 else sd[j]))
         v = plan.velocity(u1, u2, window)
         row = (0.5 * (pu[i] + pd[j]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
                10.0 * np.log10(max(level, 1e-30)))

@@ -44,7 +44,7 @@ from hil.processing.tones import fit_two_tones
 __all__ = ["separate_close_split"]
 
 # the values of hil.methods.two_phase_close's namesakes (that module imports this one)
-CLOSE_BINS = 4.0  # beats this close (FFT bins) on a direction are fitted jointly
+CLOSE_BINS = 12.0  # beats this close (FFT bins) on a direction are fitted jointly
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones
 COINCIDENT_BINS = 0.6  # fitted tones closer than this found no real split
 SHAPE_EXCESS = 0.08  # a profile departing from one tone's by this (of its power) may hold two
@@ -214,6 +214,28 @@ def _masked_down(plan: Any, up: Any, dn: Any, pos: float, level: float, window: 
     return (0.5 * (pos + d) * plan.bin_m, v, plan.true_azimuth_deg(u1, v), 10.0 * np.log10(max(lv, 1e-30))), (pos, d)
 
 
+def _drop_cross_pairings(rows: list, used: list) -> tuple[list, list]:
+    """Rows of the first pass that pair one target's up beat with another's down beat: a
+    measured row whose up beat another measured row has and whose down beat a third one
+    has, each of those two with its other beat its own (shared with no row). Such a ghost
+    passes the Eq. 1 consistency test by chance; left in, the pair refit takes it for a
+    target. Returns both lists without them."""
+    meas = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and None not in used[n]]
+
+    def sharing(n: int, k: int) -> list[int]:
+        return [m for m in meas if m != n and abs(used[m][k] - used[n][k]) < MIN_SPLIT_BINS]
+
+    ghosts = set()
+    for n in meas:
+        ups, dns = sharing(n, 0), sharing(n, 1)
+        if any(not sharing(a, 1) and not sharing(b, 0) for a in ups for b in dns if a != b):
+            ghosts.add(n)
+    if not ghosts:
+        return rows, used
+    keep = [n for n in range(len(rows)) if n not in ghosts]
+    return [rows[n] for n in keep], [used[n] for n in keep]
+
+
 def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
                          velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """FIG. 17's close-target handling (module docstring); the same contract as
@@ -226,6 +248,7 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
     def window_at(r: float):
         return (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(r)
 
+    rows, used = _drop_cross_pairings(rows, used)
     measured = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and None not in used[n]]
     pairs = sorted((min(abs(used[i][k] - used[j][k]) for k in (0, 1)), i, j)
                    for x, i in enumerate(measured) for j in measured[x + 1:])
