@@ -142,6 +142,7 @@ def run_targets(targets, noise_seed: int, index: int = 0):
     world = RfWorld(targets=[PointTarget(*t) for t in targets], array=ArrayGeometry(s.positions),
                     vco=s.vco, noise_rms=1e-3, adc_bits=12, seed=noise_seed)
     iq = world.synthesize_frame(s.tables, 0.0).iq
+    s.plan.wrap.clear()  # scenes are independent frames (no previous frame's targets)
     t0 = time.perf_counter()
     rows = s.plan.process(iq, index)
     s.t_proc += time.perf_counter() - t0

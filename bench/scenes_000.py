@@ -254,6 +254,7 @@ class Example:
                         vco=self.vco, noise_rms=float(self.dict["mock"]["noise_rms"]),
                         adc_bits=int(self.dict["mock"].get("adc_bits", 12)), seed=world_seed)
         iq = world.synthesize_frame(self.tables, 0.0).iq
+        self.plan.wrap.clear()  # scenes are independent frames (no previous frame's targets)
         t0 = time.process_time()
         rows = self.plan.process(iq, i)
         self.t_proc += time.process_time() - t0

@@ -37,6 +37,7 @@ from hil.errors import ConfigError
 from hil.methods.two_phase_cells import _DOWN_MIN_LEVEL, _DOWN_SEARCH_BINS, PhasePeak, TwoPhaseCells, _Ramps
 from hil.methods import two_phase_shape
 from hil.methods.two_phase_close import separate_close
+from hil.methods.two_phase_wrap import WrapMemory
 from hil.processing import angle, angle_batch
 from hil.processing.detect import Detector
 from hil.processing.range import WindowKernel, check_iq
@@ -172,6 +173,9 @@ class TwoPhasePlan(TwoPhaseCells):
         self.last_profile: RangeProfile | None = None
         self.last_spectra: list[dict[str, np.ndarray]] = []
         self.last_ambiguous = False
+        # the previous frame's rows: a target at an end of the span kept on its side (two_phase_wrap)
+        self.wrap = WrapMemory(period_sine=self.wavelength_m / w.element_spacing_m, azimuth_min_deg=w.azimuth_min_deg,
+                               azimuth_max_deg=w.azimuth_max_deg)
 
     # -- array DSP of one range cell ---------------------------------------------------
     def _to_real(self, u_calc: np.ndarray) -> np.ndarray:
@@ -265,6 +269,7 @@ class TwoPhasePlan(TwoPhaseCells):
                     used.append(positions if primary is up else positions[::-1])
         # beats of two targets within a main lobe: fitted jointly (FIG. 17: across the directions)
         rows, used = separate_close(self, up, dn, rows, used, velocity_window)
+        rows = self.wrap.resolve(rows, int(frame_index))
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
         r, v, az, pw = (np.array(c) for c in zip(*rows))
