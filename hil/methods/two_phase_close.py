@@ -55,6 +55,18 @@ ALONE_BINS = (3.0, 6.0)  # tones closer than [0] on one direction, [1] apart on 
 SHAPE_EXCESS = 0.08  # a peak whose profile departs from one tone's by this (of its power) may hold two
 
 
+def _win(window: tuple, i: int) -> tuple[float, float]:
+    """Target ``i``'s velocity window: ``window`` is one (lo, hi) for both targets or a
+    pair of them, one per first-pass target (variable dt: each from its own track)."""
+    return window[i] if isinstance(window[0], tuple) else window
+
+
+def _union(window: tuple) -> tuple[float, float]:
+    """The smallest window holding both targets' (:func:`_win`)."""
+    a, b = _win(window, 0), _win(window, 1)
+    return (min(a[0], b[0]), max(a[1], b[1]))
+
+
 def _debug(*args: Any) -> None:
     log.debug("two_phase close targets: %s", " ".join(map(str, args)))
 
@@ -86,6 +98,7 @@ def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: f
     """Two targets in one beat on both ramp directions (same range and velocity): two plane
     waves fitted to each phase's covariance (:func:`hil.processing.angle.two_source_fit`),
     paired across the phases by level within Eq. 18's window."""
+    window = _union(window)
     m_up = plan._snapshots(up.windowed, pos_up, up.sign, up.times, v)
     m_dn = plan._snapshots(dn.windowed, pos_dn, dn.sign, dn.times, v)
     found = []
@@ -125,7 +138,7 @@ def _one_side_rows(plan: Any, side: Any, k: int, fit: tuple, window: tuple[float
     for i in (0, 1):
         s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
         u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
-        v = plan.velocity(u1, u2, window)
+        v = plan.velocity(u1, u2, _win(window, i))
         shift = 2.0 * v * to_bins
         pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
         row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
@@ -226,8 +239,8 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
                               0.5 * (vel[0] + vel[1]), window)
         if merged is not None:
             return merged
-    vu = [plan.velocity(u1, u2, window) for u1, u2 in su]
-    vd = [plan.velocity(u1, u2, window) for u1, u2 in sd]
+    vu = [plan.velocity(u1, u2, _win(window, i)) for i, (u1, u2) in enumerate(su)]  # tones keep their order
+    vd = [plan.velocity(u1, u2, _win(window, i)) for i, (u1, u2) in enumerate(sd)]
 
     def mismatch(i: int, j: int) -> float:  # up tone i with down tone j
         v = 0.5 * (vu[i] + vd[j])
@@ -247,7 +260,7 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
         m1 = np.vstack([plan._per_phase(a, ph, 1) for a, ph in parts])
         m2 = np.vstack([plan._per_phase(a, ph, 2) for a, ph in parts])
         u1, u2, level = plan.refine_pair(m1, m2, *(su[i] if alone != 1 else sd[j]))
-        v = plan.velocity(u1, u2, window)
+        v = plan.velocity(u1, u2, _win(window, i))
         row = (0.5 * (pu[i] + pd[j]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
                10.0 * np.log10(max(level, 1e-30)))
         out.append((row, (pu[i], pd[j])))
@@ -263,20 +276,24 @@ def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, be
     """Whether two targets split from the row at beats ``pos`` (``new``: (row, positions))
     explain what the row did not: their beats stay within ``SHAPE_BINS`` of the row's on
     both sides, and on the side split (the larger of ``before``, the row's
-    :func:`shape_excess` per side) each departs from tones less than the row did, with
-    the other and the other rows' beats (``rest``) as known tones."""
+    :func:`shape_excess` per side) the stronger departs from tones less than the row
+    did, with the weaker and the other rows' beats (``rest``) as known tones. (The
+    weaker's own excess is not asked, as in FIG. 17's ``_explains``: it is measured
+    against its smaller level, and refused a right split of a pair 1.2 bins apart,
+    amplitudes 0.076 and 0.099.)"""
     reach = SHAPE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
     k = int(np.argmax(before))
     side = (up, dn)[k]
-    for i in (0, 1):
-        (row, mine), (other, theirs) = new[i], new[1 - i]
+    for row, mine in new:
         if any(p is not None and (m is None or abs(m - p) > reach) for m, p in zip(mine, pos)):
             _debug("split moved the beats", pos, mine)
             return False
+    for i in (int(np.argmax([new[0][0][3], new[1][0][3]])),):
+        (row, mine), (other, theirs) = new[i], new[1 - i]
         known = [(theirs[k], other[1])] + [(u[k], r[1]) for r, u in rest if u[k] is not None]
         after = shape_excess(plan, side, mine[k], row[1], known)
         if not after < before[k]:
-            _debug("split does not explain side", k, row, mine, "excess", after, "before", before)
+            _debug("split does not explain side", k, row, mine, "excess", after, "before", before, "new", new)
             return False
     return True
 
@@ -375,9 +392,9 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         if i in taken or k in taken:
             continue
         window = (w.v_min_mps, w.v_max_mps)
-        if velocity_window is not None:
-            window = velocity_window(rows[i][0])
-            if window is None:
+        if velocity_window is not None:  # each target its own (variable dt: from its track)
+            window = (velocity_window(rows[i][0]), velocity_window(rows[k][0]))
+            if None in window:
                 continue
         new = _refit_pair(plan, up, dn, (rows[i], filled[i]), (rows[k], filled[k]), window)
         if new is None:
