@@ -288,7 +288,11 @@ def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, be
         if any(p is not None and (m is None or abs(m - p) > reach) for m, p in zip(mine, pos)):
             _debug("split moved the beats", pos, mine)
             return False
-    for i in (int(np.argmax([new[0][0][3], new[1][0][3]])),):
+    i = int(np.argmax([new[0][0][3], new[1][0][3]]))
+    if new[1 - i][0][3] < new[i][0][3] + 10.0 * np.log10(_WEAK_TONE):
+        _debug("split's weaker target is noise", new)
+        return False  # (its spectrum peak, not only its fitted tone's power)
+    for i in (i,):
         (row, mine), (other, theirs) = new[i], new[1 - i]
         known = [(theirs[k], other[1])] + [(u[k], r[1]) for r, u in rest if u[k] is not None]
         after = shape_excess(plan, side, mine[k], row[1], known)
