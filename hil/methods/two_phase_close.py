@@ -40,7 +40,7 @@ __all__ = ["separate_close", "CLOSE_BINS"]
 
 log = logging.getLogger(__name__)
 
-CLOSE_BINS = 12.0  # beats this close (FFT bins, either direction; 3 m at 512 bins) are fitted jointly
+CLOSE_BINS = 6.0  # beats this close (unpadded bins, either direction: 3 m) are fitted jointly (_close_bins)
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its derivative fit anything)
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
@@ -65,6 +65,11 @@ def _union(window: tuple) -> tuple[float, float]:
     """The smallest window holding both targets' (:func:`_win`)."""
     a, b = _win(window, 0), _win(window, 1)
     return (min(a[0], b[0]), max(a[1], b[1]))
+
+
+def close_bins(plan: Any) -> float:
+    """``CLOSE_BINS`` in the plan's FFT bins (zero padding counted)."""
+    return CLOSE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
 
 
 def _debug(*args: Any) -> None:
@@ -160,7 +165,7 @@ def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
 
     meas = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and used[n][0] is not None]
     pairs = sorted((abs(used[i][0] - used[k][0]), i, k) for x, i in enumerate(meas) for k in meas[x + 1:]
-                   if abs(used[i][0] - used[k][0]) < CLOSE_BINS)
+                   if abs(used[i][0] - used[k][0]) < close_bins(plan))
     for _, i, k in pairs:
         window = window_at(rows[i][0])
         if i in taken or k in taken or window is None:
@@ -388,7 +393,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         for y in range(x + 1, len(cand)):
             i, k = cand[x], cand[y]
             gap = min(abs(filled[i][0] - filled[k][0]), abs(filled[i][1] - filled[k][1]))
-            if gap < CLOSE_BINS:
+            if gap < close_bins(plan):
                 pairs.append((gap, i, k))
     taken: set[int] = set()
     refitted: list[float] = []

@@ -44,13 +44,18 @@ from hil.processing.tones import fit_two_tones
 __all__ = ["separate_close_split"]
 
 # the values of hil.methods.two_phase_close's namesakes (that module imports this one)
-CLOSE_BINS = 12.0  # beats this close (FFT bins) on a direction are fitted jointly
+CLOSE_BINS = 6.0  # beats this close (unpadded bins: 3 m) on a direction are fitted jointly (_close_bins)
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones
 COINCIDENT_BINS = 0.6  # fitted tones closer than this found no real split
 SHAPE_EXCESS = 0.08  # a profile departing from one tone's by this (of its power) may hold two
 _ONE_DIRECTION = 0.03  # tones split from one beat whose sines differ less are one target
 _WEAK_TONE = 0.03  # ... as is a second tone weaker than this (power ratio)
 _LEFTOVER_BINS = 1.5  # a row with every beat this close to a refitted target's is a leftover
+
+
+def _close_bins(plan: Any) -> float:
+    """``CLOSE_BINS`` in the plan's FFT bins (two_phase_close.close_bins)."""
+    return CLOSE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
 
 
 def _spectrum_peaks(plan: Any, snaps: np.ndarray) -> list:
@@ -64,7 +69,7 @@ def _items(plan: Any, side: Any, phase: int, starts: list[float], vel: list[floa
     direction: two tones if the beat splits there, else the merged beat's peaks (position
     None: predicted later from the velocity)."""
     mig = plan._migration_bins_per_mps_s
-    if len(starts) == 2 and abs(starts[0] - starts[1]) >= CLOSE_BINS:  # apart here: each beat's own snapshots
+    if len(starts) == 2 and abs(starts[0] - starts[1]) >= _close_bins(plan):  # apart here: each beat's own snapshots
         snaps = [plan._per_phase(plan._snapshots(side.windowed, p, side.sign, side.times, v), side.phases, phase)
                  for p, v in zip(starts, vel)]
         peaks = [_spectrum_peaks(plan, x) for x in snaps]
@@ -196,7 +201,7 @@ def _masked_down(plan: Any, up: Any, dn: Any, pos: float, level: float, window: 
     if best is None:
         return None
     _, d, u1, u2, v = best
-    near = [(p, w) for p, w in known if abs(p - d) < CLOSE_BINS]
+    near = [(p, w) for p, w in known if abs(p - d) < _close_bins(plan)]
     if near:  # the neighbour's tone removed: the strongest known one
         p, w = near[0]
         track = [q + vv * plan._migration_bins_per_mps_s * (dn.times - plan._t_ref) for q, vv in ((d, v), (p, w))]
@@ -256,7 +261,7 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
     new_rows: list = []
     for gap, i, j in pairs:
         window = window_at(rows[i][0])
-        if gap >= CLOSE_BINS or i in taken or j in taken or window is None:
+        if gap >= _close_bins(plan) or i in taken or j in taken or window is None:
             continue
         new = _solve(plan, up, dn, [used[i][0], used[j][0]], [used[i][1], used[j][1]], [rows[i][1], rows[j][1]], window)
         if new is not None:
