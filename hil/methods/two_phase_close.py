@@ -396,6 +396,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
             if gap < close_bins(plan):
                 pairs.append((gap, i, k))
     taken: set[int] = set()
+    paired: set[int] = set()  # taken by the pair refit (still screened: a third tone may hide in one's beat)
     refitted: list[float] = []
     for _, i, k in sorted(pairs):
         if i in taken or k in taken:
@@ -410,6 +411,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
             continue
         new = _again(plan, up, dn, new, (rows[i][1], rows[k][1]), window)
         taken.update((i, k))
+        paired.update((i, k))
         (rows[i], used[i]), (rows[k], used[k]) = new
         refitted += [rows[i][0], rows[k][0]]
     # a velocity-less row (its cell's pairing ambiguous): two targets in one up beat, split it
@@ -433,7 +435,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
                                 np.array([r[1] for r in rows]))
     for n in np.flatnonzero(screen.max(axis=1) >= SHAPE_EXCESS):
         row, pos = rows[n], used[n]
-        if n in taken or not np.isfinite(row[1]):
+        if (n in taken and n not in paired) or not np.isfinite(row[1]):
             continue
         excess = [-1.0 if p is None else shape_excess(plan, side, p, row[1], _tones(rows, used, k, n))
                   for k, (p, side) in enumerate(zip(pos, (up, dn)))]
