@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from drivers.stream_assembly import FrameStatus
 from hil.config import load_config_text
 from hil.config.overrides import parse_override
 from hil.errors import ConfigError
@@ -175,12 +176,13 @@ def reprocess_recording(path: str | os.PathLike[str], *, overrides: list[str] | 
         selection = recorded_selection(rec, cfg)  # several tables: each frame with its own, as live
         tables = np.asarray(rec.table)
         valid = np.asarray(rec.valid, dtype=bool)
+        clipped = (np.asarray(rec.status).astype(np.int64) & int(FrameStatus.CLIPPING)) != 0
         rows: list[np.ndarray] = []
         n_targets = np.zeros(rec.n_frames, dtype=np.int64)
         start = time.perf_counter()
         for k in range(rec.n_frames):
-            if not valid[k]:
-                continue  # live records no targets for an invalid frame
+            if not valid[k] or clipped[k]:
+                continue  # live records no targets for an invalid or clipped frame (nor feeds it to the plan)
             if selection is not None:
                 t = selection.process(np.asarray(rec.iq[k]), k, float(rec.t0_s[k]), int(tables[k]))
             else:

@@ -87,3 +87,33 @@ def test_only_ambiguous_rows_near_the_ends_move():
     want = np.degrees(np.arcsin(np.sin(np.radians(-20.02)) + lam_over_d))
     assert got[0][2] == pytest.approx(want, abs=1e-9) and got[0][:2] == (30.3, 5.1)
     assert got[1] == (50.2, 1.0, 0.5, -20.0) and got[2] == (70.0, 5.0, -20.02, -20.0)
+
+
+def test_a_session_keeps_the_side_and_reprocesses_bit_for_bit(tmp_path):
+    """The real session (mock boards inline, unpaced) of ``examples/two_phase.toml`` with one
+    target at 19.98 deg at noise 2e-3, 10 frames recorded: from the fourth frame on the
+    recorded azimuth is on its side, and ``hil process`` (reprocess_recording, frames in
+    order) reproduces the recorded rows exactly."""
+    import tomllib
+
+    import tomli_w
+
+    from hil.bench import Bench
+    from hil.config import load_config_text
+    from hil.offline import reprocess_recording
+
+    d = tomllib.loads((ROOT / "examples" / "two_phase.toml").read_text())
+    d["mock"].update({"realtime": False, "process": "inline", "noise_rms": 2e-3, "seed": 5,
+                      "targets": [{"range_m": 25.0, "velocity_mps": 8.0, "azimuth_deg": 19.98, "amplitude": 0.05}]})
+    d.get("output", {}).pop("can", None)
+    cfg = load_config_text(tomli_w.dumps(d), source="<wrap session>")
+    out = tmp_path / "rec.h5"
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(10, out_path=out)
+    assert result.ok and not result.invalid_frames
+    again = reprocess_recording(out)
+    assert again.matches_recorded
+    assert again.targets.tobytes() == again.recorded_targets.tobytes()
+    rows = again.recorded_targets
+    late = rows[(rows["frame"] >= 3) & (np.abs(rows["range_m"] - 25.0) < 5.0)]
+    assert late.size >= 7 and np.all(np.abs(late["azimuth_deg"] - 19.98) < 0.3), late["azimuth_deg"]
