@@ -1,7 +1,8 @@
 """Targets close in range for the ``two_phase`` kind (US 7,928,897 B2, 5th embodiment).
 
-Two targets whose beats lie within the window's main lobe on the up or the down ramps
-(``CLOSE_BINS``) leak into each other's array snapshots: every ramp's DTFT at one beat
+Two targets whose beats lie within 3 m of each other on the up or the down ramps
+(``CLOSE_BINS`` unpadded bins; the window's main lobe and first sidelobes) leak into each
+other's array snapshots: every ramp's DTFT at one beat
 holds a part of the other target, with its own direction, which biases both phases'
 apparent sines and, through ``T1 / dt`` (Eq. 12), the true azimuth by degrees. Here such
 a pair found by the first pass (:meth:`TwoPhasePlan.process`) is fitted again:
@@ -14,7 +15,10 @@ a pair found by the first pass (:meth:`TwoPhasePlan.process`) is fitted again:
 3. the up and down tones are associated the way that makes velocity and beat positions
    consistent (up - down = 2 f_D / bin);
 4. each target's up and down snapshots together give the final sines, velocity, true
-   azimuth; the range is the mean of its up and down positions.
+   azimuth (only the far direction's when one direction's tones are much closer than the
+   other's, ``ALONE_BINS``: the near one's fit leaves its residual leakage); the range is
+   the mean of its up and down positions. Each target's velocity candidate is taken in
+   its own window (variable dt: its track's).
 
 A direction on which the two beats coincide (closer than ``MIN_SPLIT_BINS``) cannot be
 split by frequency; the pair is then left as the first pass found it. Rows of the first

@@ -22,6 +22,8 @@ cell's peaks paired with no down beat: a masked one):
 3. each target's phase-1 and phase-2 snapshots give the refined sines, velocity and true
    azimuth; the range is the mean of its up and down positions.
 
+First-pass rows pairing one target's up beat with another's down beat (both beats shared
+with rows that each have a beat of their own) are dropped (:func:`_drop_cross_pairings`).
 A split is kept only when both associations are consistent within the down-peak search's
 reach, both targets differ in velocity or phase-1 sine, neither duplicates another row and
 (for a row split by its shape) the split explains the profile (:func:`_explains`). A
