@@ -32,11 +32,15 @@ An azimuth one period ``lambda / d`` of sine off (the other candidate of Eq. 12;
 velocity right) is ``wrap``: not counted as a failure of the scene. With the examples'
 ``d = 1.46 lambda`` at Eq. 14's limit for +-20 deg, the candidates' period 0.6849 leaves
 only 0.0006 of sine beyond the span (+-20.03 deg), so a target within the estimate's
-error of an end of the span is reported at the other end; no processing can tell.
+error of an end of the span is reported at the other end; no processing of one frame can
+tell (across frames the plan's ``wrap`` memory does, :mod:`hil.methods.two_phase_wrap`;
+the scenes here are independent frames, so it is cleared before each).
 Scenes with two targets whose beats lie within 3 m of range on a ramp direction (the
 Doppler shifts the up beat by ``+k v`` and the down beat by ``-k v``, ``k`` = 0.065 m per
 m/s here: targets 3 m apart in range may share a beat) are counted apart as ``close``
-(``bench/close_targets_000.py`` studies them).
+(``bench/close_targets_000.py`` studies them); those whose every close pair is more than
+one Rayleigh cell apart in a beat or the apparent angle (:func:`pair_resolvable`) are
+also counted as ``resolv.`` (``close_resolvable``, ``close_resolvable_failed``).
 
 Prints a table per example and one JSON object on the last line.
 
