@@ -117,3 +117,25 @@ def test_a_session_keeps_the_side_and_reprocesses_bit_for_bit(tmp_path):
     rows = again.recorded_targets
     late = rows[(rows["frame"] >= 3) & (np.abs(rows["range_m"] - 25.0) < 5.0)]
     assert late.size >= 7 and np.all(np.abs(late["azimuth_deg"] - 19.98) < 0.3), late["azimuth_deg"]
+
+
+def test_reprocessing_skips_clipped_frames_as_the_session_does(tmp_path):
+    """A session records a clipped frame (ADC at full scale) with no targets and does not
+    feed it to the plan; ``hil process`` must do the same, or a plan's state across frames
+    (and the frame's own rows) would differ from the session's. One target at amplitude 3
+    (full scale 1) clips every frame: recorded and reprocessed targets are both none."""
+    from benchutil import config_with
+
+    from hil.bench import Bench
+    from hil.offline import reprocess_recording
+    from hil.recording import open_recording
+
+    cfg = config_with(mock={"targets": [{"range_m": 15.0, "velocity_mps": 0.0, "azimuth_deg": 0.0, "amplitude": 3.0}]})
+    out = tmp_path / "clipped.h5"
+    with Bench.open(cfg) as bench:
+        result = bench.acquire(2, out_path=out)
+    assert result.clipped_frames == 2
+    with open_recording(out) as rec:
+        assert np.all(np.asarray(rec.valid)) and np.asarray(rec.targets).size == 0
+    again = reprocess_recording(out)
+    assert again.targets.size == 0 and again.matches_recorded
