@@ -1,7 +1,8 @@
 """Targets close in range for the ``two_phase`` kind (US 7,928,897 B2, 5th embodiment).
 
-Two targets whose beats lie within the window's main lobe on the up or the down ramps
-(``CLOSE_BINS``) leak into each other's array snapshots: every ramp's DTFT at one beat
+Two targets whose beats lie within 3 m of each other on the up or the down ramps
+(``CLOSE_BINS`` unpadded bins; the window's main lobe and first sidelobes) leak into each
+other's array snapshots: every ramp's DTFT at one beat
 holds a part of the other target, with its own direction, which biases both phases'
 apparent sines and, through ``T1 / dt`` (Eq. 12), the true azimuth by degrees. Here such
 a pair found by the first pass (:meth:`TwoPhasePlan.process`) is fitted again:
@@ -14,7 +15,10 @@ a pair found by the first pass (:meth:`TwoPhasePlan.process`) is fitted again:
 3. the up and down tones are associated the way that makes velocity and beat positions
    consistent (up - down = 2 f_D / bin);
 4. each target's up and down snapshots together give the final sines, velocity, true
-   azimuth; the range is the mean of its up and down positions.
+   azimuth (only the far direction's when one direction's tones are much closer than the
+   other's, ``ALONE_BINS``: the near one's fit leaves its residual leakage); the range is
+   the mean of its up and down positions. Each target's velocity candidate is taken in
+   its own window (variable dt: its track's).
 
 A direction on which the two beats coincide (closer than ``MIN_SPLIT_BINS``) cannot be
 split by frequency; the pair is then left as the first pass found it. Rows of the first
@@ -40,7 +44,7 @@ __all__ = ["separate_close", "CLOSE_BINS"]
 
 log = logging.getLogger(__name__)
 
-CLOSE_BINS = 4.0  # beats this close (FFT bins, either direction) are fitted jointly
+CLOSE_BINS = 6.0  # beats this close (unpadded bins, either direction: 3 m) are fitted jointly (_close_bins)
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its derivative fit anything)
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
@@ -51,7 +55,25 @@ COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, s
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
 _SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
 _MIGRATION_MPS = 0.1  # a velocity change this small moves the migration < 0.01 bin over a frame
+ALONE_BINS = (3.0, 6.0)  # tones closer than [0] on one direction, [1] apart on the other: the other's snapshots alone
 SHAPE_EXCESS = 0.08  # a peak whose profile departs from one tone's by this (of its power) may hold two
+
+
+def _win(window: tuple, i: int) -> tuple[float, float]:
+    """Target ``i``'s velocity window: ``window`` is one (lo, hi) for both targets or a
+    pair of them, one per first-pass target (variable dt: each from its own track)."""
+    return window[i] if isinstance(window[0], tuple) else window
+
+
+def _union(window: tuple) -> tuple[float, float]:
+    """The smallest window holding both targets' (:func:`_win`)."""
+    a, b = _win(window, 0), _win(window, 1)
+    return (min(a[0], b[0]), max(a[1], b[1]))
+
+
+def close_bins(plan: Any) -> float:
+    """``CLOSE_BINS`` in the plan's FFT bins (zero padding counted)."""
+    return CLOSE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
 
 
 def _debug(*args: Any) -> None:
@@ -85,6 +107,7 @@ def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: f
     """Two targets in one beat on both ramp directions (same range and velocity): two plane
     waves fitted to each phase's covariance (:func:`hil.processing.angle.two_source_fit`),
     paired across the phases by level within Eq. 18's window."""
+    window = _union(window)
     m_up = plan._snapshots(up.windowed, pos_up, up.sign, up.times, v)
     m_dn = plan._snapshots(dn.windowed, pos_dn, dn.sign, dn.times, v)
     found = []
@@ -124,7 +147,7 @@ def _one_side_rows(plan: Any, side: Any, k: int, fit: tuple, window: tuple[float
     for i in (0, 1):
         s1, s2 = plan._per_phase(alpha[i], side.phases, 1), plan._per_phase(alpha[i], side.phases, 2)
         u1, u2, level = plan.refine_pair(s1, s2, *sines[i])
-        v = plan.velocity(u1, u2, window)
+        v = plan.velocity(u1, u2, _win(window, i))
         shift = 2.0 * v * to_bins
         pos = (moved[i], moved[i] - shift) if k == 0 else (moved[i] + shift, moved[i])
         row = (0.5 * (pos[0] + pos[1]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
@@ -146,7 +169,7 @@ def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
 
     meas = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and used[n][0] is not None]
     pairs = sorted((abs(used[i][0] - used[k][0]), i, k) for x, i in enumerate(meas) for k in meas[x + 1:]
-                   if abs(used[i][0] - used[k][0]) < CLOSE_BINS)
+                   if abs(used[i][0] - used[k][0]) < close_bins(plan))
     for _, i, k in pairs:
         window = window_at(rows[i][0])
         if i in taken or k in taken or window is None:
@@ -225,20 +248,28 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
                               0.5 * (vel[0] + vel[1]), window)
         if merged is not None:
             return merged
-    vu = [plan.velocity(u1, u2, window) for u1, u2 in su]
-    vd = [plan.velocity(u1, u2, window) for u1, u2 in sd]
+    vu = [plan.velocity(u1, u2, _win(window, i)) for i, (u1, u2) in enumerate(su)]  # tones keep their order
+    vd = [plan.velocity(u1, u2, _win(window, i)) for i, (u1, u2) in enumerate(sd)]
 
     def mismatch(i: int, j: int) -> float:  # up tone i with down tone j
         v = 0.5 * (vu[i] + vd[j])
         return abs(vu[i] - vd[j]) / 0.5 + abs(pu[i] - pd[j] - 2.0 * v * to_bins)
 
     order = (0, 1) if mismatch(0, 0) + mismatch(1, 1) <= mismatch(0, 1) + mismatch(1, 0) else (1, 0)
+    # a direction whose tones are much closer than the other's gives biased snapshots (the
+    # fit's residual leakage, through T1 / dt, degrees of true azimuth): the far one alone
+    gaps = (abs(pu[0] - pu[1]), abs(pd[0] - pd[1]))
+    alone = None
+    if min(gaps) < ALONE_BINS[0] and max(gaps) >= ALONE_BINS[1]:
+        alone = int(np.argmax(gaps))
     out = []
     for i, j in zip((0, 1), order):
-        m1 = np.vstack([plan._per_phase(au[i], up.phases, 1), plan._per_phase(ad[j], dn.phases, 1)])
-        m2 = np.vstack([plan._per_phase(au[i], up.phases, 2), plan._per_phase(ad[j], dn.phases, 2)])
-        u1, u2, level = plan.refine_pair(m1, m2, *su[i])
-        v = plan.velocity(u1, u2, window)
+        parts = [(au[i], up.phases), (ad[j], dn.phases)] if alone is None else \
+            [((au[i], up.phases), (ad[j], dn.phases))[alone]]
+        m1 = np.vstack([plan._per_phase(a, ph, 1) for a, ph in parts])
+        m2 = np.vstack([plan._per_phase(a, ph, 2) for a, ph in parts])
+        u1, u2, level = plan.refine_pair(m1, m2, *(su[i] if alone != 1 else sd[j]))
+        v = plan.velocity(u1, u2, _win(window, i))
         row = (0.5 * (pu[i] + pd[j]) * plan.bin_m, v, plan.true_azimuth_deg(u1, v),
                10.0 * np.log10(max(level, 1e-30)))
         out.append((row, (pu[i], pd[j])))
@@ -254,20 +285,28 @@ def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, be
     """Whether two targets split from the row at beats ``pos`` (``new``: (row, positions))
     explain what the row did not: their beats stay within ``SHAPE_BINS`` of the row's on
     both sides, and on the side split (the larger of ``before``, the row's
-    :func:`shape_excess` per side) each departs from tones less than the row did, with
-    the other and the other rows' beats (``rest``) as known tones."""
+    :func:`shape_excess` per side) the stronger departs from tones less than the row
+    did, with the weaker and the other rows' beats (``rest``) as known tones. (The
+    weaker's own excess is not asked, as in FIG. 17's ``_explains``: it is measured
+    against its smaller level, and refused a right split of a pair 1.2 bins apart,
+    amplitudes 0.076 and 0.099.)"""
     reach = SHAPE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
     k = int(np.argmax(before))
     side = (up, dn)[k]
-    for i in (0, 1):
-        (row, mine), (other, theirs) = new[i], new[1 - i]
+    for row, mine in new:
         if any(p is not None and (m is None or abs(m - p) > reach) for m, p in zip(mine, pos)):
             _debug("split moved the beats", pos, mine)
             return False
+    i = int(np.argmax([new[0][0][3], new[1][0][3]]))
+    if new[1 - i][0][3] < new[i][0][3] + 10.0 * np.log10(_WEAK_TONE):
+        _debug("split's weaker target is noise", new)
+        return False  # (its spectrum peak, not only its fitted tone's power)
+    for i in (i,):
+        (row, mine), (other, theirs) = new[i], new[1 - i]
         known = [(theirs[k], other[1])] + [(u[k], r[1]) for r, u in rest if u[k] is not None]
         after = shape_excess(plan, side, mine[k], row[1], known)
         if not after < before[k]:
-            _debug("split does not explain side", k, row, mine, "excess", after, "before", before)
+            _debug("split does not explain side", k, row, mine, "excess", after, "before", before, "new", new)
             return False
     return True
 
@@ -358,23 +397,25 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         for y in range(x + 1, len(cand)):
             i, k = cand[x], cand[y]
             gap = min(abs(filled[i][0] - filled[k][0]), abs(filled[i][1] - filled[k][1]))
-            if gap < CLOSE_BINS:
+            if gap < close_bins(plan):
                 pairs.append((gap, i, k))
     taken: set[int] = set()
+    paired: set[int] = set()  # taken by the pair refit (still screened: a third tone may hide in one's beat)
     refitted: list[float] = []
     for _, i, k in sorted(pairs):
         if i in taken or k in taken:
             continue
         window = (w.v_min_mps, w.v_max_mps)
-        if velocity_window is not None:
-            window = velocity_window(rows[i][0])
-            if window is None:
+        if velocity_window is not None:  # each target its own (variable dt: from its track)
+            window = (velocity_window(rows[i][0]), velocity_window(rows[k][0]))
+            if None in window:
                 continue
         new = _refit_pair(plan, up, dn, (rows[i], filled[i]), (rows[k], filled[k]), window)
         if new is None:
             continue
         new = _again(plan, up, dn, new, (rows[i][1], rows[k][1]), window)
         taken.update((i, k))
+        paired.update((i, k))
         (rows[i], used[i]), (rows[k], used[k]) = new
         refitted += [rows[i][0], rows[k][0]]
     # a velocity-less row (its cell's pairing ambiguous): two targets in one up beat, split it
@@ -398,7 +439,7 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
                                 np.array([r[1] for r in rows]))
     for n in np.flatnonzero(screen.max(axis=1) >= SHAPE_EXCESS):
         row, pos = rows[n], used[n]
-        if n in taken or not np.isfinite(row[1]):
+        if (n in taken and n not in paired) or not np.isfinite(row[1]):
             continue
         excess = [-1.0 if p is None else shape_excess(plan, side, p, row[1], _tones(rows, used, k, n))
                   for k, (p, side) in enumerate(zip(pos, (up, dn)))]

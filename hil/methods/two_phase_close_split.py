@@ -22,6 +22,8 @@ cell's peaks paired with no down beat: a masked one):
 3. each target's phase-1 and phase-2 snapshots give the refined sines, velocity and true
    azimuth; the range is the mean of its up and down positions.
 
+First-pass rows pairing one target's up beat with another's down beat (both beats shared
+with rows that each have a beat of their own) are dropped (:func:`_drop_cross_pairings`).
 A split is kept only when both associations are consistent within the down-peak search's
 reach, both targets differ in velocity or phase-1 sine, neither duplicates another row and
 (for a row split by its shape) the split explains the profile (:func:`_explains`). A
@@ -44,13 +46,18 @@ from hil.processing.tones import fit_two_tones
 __all__ = ["separate_close_split"]
 
 # the values of hil.methods.two_phase_close's namesakes (that module imports this one)
-CLOSE_BINS = 4.0  # beats this close (FFT bins) on a direction are fitted jointly
+CLOSE_BINS = 6.0  # beats this close (unpadded bins: 3 m) on a direction are fitted jointly (_close_bins)
 MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones
 COINCIDENT_BINS = 0.6  # fitted tones closer than this found no real split
 SHAPE_EXCESS = 0.08  # a profile departing from one tone's by this (of its power) may hold two
 _ONE_DIRECTION = 0.03  # tones split from one beat whose sines differ less are one target
 _WEAK_TONE = 0.03  # ... as is a second tone weaker than this (power ratio)
 _LEFTOVER_BINS = 1.5  # a row with every beat this close to a refitted target's is a leftover
+
+
+def _close_bins(plan: Any) -> float:
+    """``CLOSE_BINS`` in the plan's FFT bins (two_phase_close.close_bins)."""
+    return CLOSE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
 
 
 def _spectrum_peaks(plan: Any, snaps: np.ndarray) -> list:
@@ -64,7 +71,7 @@ def _items(plan: Any, side: Any, phase: int, starts: list[float], vel: list[floa
     direction: two tones if the beat splits there, else the merged beat's peaks (position
     None: predicted later from the velocity)."""
     mig = plan._migration_bins_per_mps_s
-    if len(starts) == 2 and abs(starts[0] - starts[1]) >= CLOSE_BINS:  # apart here: each beat's own snapshots
+    if len(starts) == 2 and abs(starts[0] - starts[1]) >= _close_bins(plan):  # apart here: each beat's own snapshots
         snaps = [plan._per_phase(plan._snapshots(side.windowed, p, side.sign, side.times, v), side.phases, phase)
                  for p, v in zip(starts, vel)]
         peaks = [_spectrum_peaks(plan, x) for x in snaps]
@@ -196,7 +203,7 @@ def _masked_down(plan: Any, up: Any, dn: Any, pos: float, level: float, window: 
     if best is None:
         return None
     _, d, u1, u2, v = best
-    near = [(p, w) for p, w in known if abs(p - d) < CLOSE_BINS]
+    near = [(p, w) for p, w in known if abs(p - d) < _close_bins(plan)]
     if near:  # the neighbour's tone removed: the strongest known one
         p, w = near[0]
         track = [q + vv * plan._migration_bins_per_mps_s * (dn.times - plan._t_ref) for q, vv in ((d, v), (p, w))]
@@ -214,6 +221,28 @@ def _masked_down(plan: Any, up: Any, dn: Any, pos: float, level: float, window: 
     return (0.5 * (pos + d) * plan.bin_m, v, plan.true_azimuth_deg(u1, v), 10.0 * np.log10(max(lv, 1e-30))), (pos, d)
 
 
+def _drop_cross_pairings(rows: list, used: list) -> tuple[list, list]:
+    """Rows of the first pass that pair one target's up beat with another's down beat: a
+    measured row whose up beat another measured row has and whose down beat a third one
+    has, each of those two with its other beat its own (shared with no row). Such a ghost
+    passes the Eq. 1 consistency test by chance; left in, the pair refit takes it for a
+    target. Returns both lists without them."""
+    meas = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and None not in used[n]]
+
+    def sharing(n: int, k: int) -> list[int]:
+        return [m for m in meas if m != n and abs(used[m][k] - used[n][k]) < MIN_SPLIT_BINS]
+
+    ghosts = set()
+    for n in meas:
+        ups, dns = sharing(n, 0), sharing(n, 1)
+        if any(not sharing(a, 1) and not sharing(b, 0) for a in ups for b in dns if a != b):
+            ghosts.add(n)
+    if not ghosts:
+        return rows, used
+    keep = [n for n in range(len(rows)) if n not in ghosts]
+    return [rows[n] for n in keep], [used[n] for n in keep]
+
+
 def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
                          velocity_window: Callable[[float], tuple[float, float] | None] | None) -> tuple[list, list]:
     """FIG. 17's close-target handling (module docstring); the same contract as
@@ -226,6 +255,7 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
     def window_at(r: float):
         return (w.v_min_mps, w.v_max_mps) if velocity_window is None else velocity_window(r)
 
+    rows, used = _drop_cross_pairings(rows, used)
     measured = [n for n in range(len(rows)) if np.isfinite(rows[n][1]) and None not in used[n]]
     pairs = sorted((min(abs(used[i][k] - used[j][k]) for k in (0, 1)), i, j)
                    for x, i in enumerate(measured) for j in measured[x + 1:])
@@ -233,7 +263,7 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
     new_rows: list = []
     for gap, i, j in pairs:
         window = window_at(rows[i][0])
-        if gap >= CLOSE_BINS or i in taken or j in taken or window is None:
+        if gap >= _close_bins(plan) or i in taken or j in taken or window is None:
             continue
         new = _solve(plan, up, dn, [used[i][0], used[j][0]], [used[i][1], used[j][1]], [rows[i][1], rows[j][1]], window)
         if new is not None:
