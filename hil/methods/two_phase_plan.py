@@ -60,6 +60,20 @@ class _RampAxis:
     bin_m: float
 
 
+def _integrate(spectra: np.ndarray) -> np.ndarray:
+    """Non-coherent integration, ``mean |X|^2`` over the ramps (axis 1) of spectrum stacks
+    (B, J, K) -> (B, K) float64: the magnitudes in the spectrum's precision (complex64:
+    |X| to an ulp, its square to ~1e-7 relative), summed in float64. Fewer and more common
+    array operations than :meth:`hil.processing.detect.Detector.integrate` (whose result it
+    equals to ~2e-7 relative): the frame's first pass after the thread slept pays for
+    every distinct code path afresh (docs/architecture.md, "host path")."""
+    mag = np.abs(spectra)
+    np.multiply(mag, mag, out=mag)
+    power = np.add.reduce(mag, axis=1, dtype=np.float64)
+    power *= 1.0 / spectra.shape[1]
+    return power
+
+
 class TwoPhasePlan(TwoPhaseCells):
     """Frame I/Q -> target rows for a ``two_phase`` schedule.
 
@@ -285,13 +299,13 @@ class TwoPhasePlan(TwoPhaseCells):
         spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
         j = self._up.shape[0]
         if not self._dn.size:
-            self._powers = self.detector.integrate(spectrum)[None]
+            self._powers = _integrate(spectrum[None])
             return _Ramps(windowed, spectrum, self._powers[0], self._phase_up, self._t_up, 1.0, self._pick_up,
                           windowed), None
-        # both directions integrated in one call (as many ramps each; the power of a bin does
+        # both directions integrated at once (as many ramps each; the power of a bin does
         # not depend on the bin order), the down ramps' then put on the reversed axis
-        powers = self.detector.integrate(spectrum.reshape(2, j, -1)) if 2 * j == spectrum.shape[0] else \
-            np.stack([self.detector.integrate(spectrum[:j]), self.detector.integrate(spectrum[j:])])
+        powers = _integrate(spectrum.reshape(2, j, -1)) if 2 * j == spectrum.shape[0] else \
+            np.concatenate([_integrate(spectrum[None, :j]), _integrate(spectrum[None, j:])])
         powers[1] = powers[1, self._reverse]
         self._powers = powers  # (up, down) rows: the CFAR's stack (process)
         up = _Ramps(windowed[:j], spectrum[:j], powers[0], self._phase_up, self._t_up, 1.0, self._pick_up, windowed)

@@ -67,7 +67,7 @@ def check_iq(x: np.ndarray, n_samples: int, *, where: str = "iq", one_frame: boo
     InputError
         Naming ``where``, the dtype or shape found and what is expected.
     """
-    if not np.issubdtype(x.dtype, np.complexfloating):
+    if x.dtype.kind != "c":  # complex floating (no issubdtype: it is Python code, slow cold)
         raise InputError(f"{where} has dtype {x.dtype}; expected complex I/Q samples (complex64 or complex128): "
                          "real samples would be taken as I with Q = 0, mirroring every target 6 dB down")
     if one_frame and x.ndim != 1:
