@@ -88,9 +88,10 @@ class TwoPhaseCells:
     def _cov_stack(self, x: np.ndarray) -> np.ndarray:
         """Loaded sample covariances of snapshot stacks ``x``, shape (B, K, M) -> (B, M, M)."""
         x = x.astype(np.complex128)
-        # sum over snapshots of the outer products: a few hundred products, no BLAS call per matrix
-        r = (x[:, :, :, None] * x.conj()[:, :, None, :]).sum(axis=1)
-        r /= x.shape[1]
+        # sum over snapshots of the outer products x_k x_k^H, one batched product (the same
+        # matmul code the spectra use: fewer distinct code paths for the frame after a sleep)
+        r = np.matmul(x.transpose(0, 2, 1), x.conj())
+        r *= 1.0 / x.shape[1]
         loading = self.waveform.diagonal_loading
         if loading:
             m = r.shape[1]

@@ -47,7 +47,7 @@ def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int |
     order = np.argsort(-vals, axis=1, kind="stable")
     if max_peaks is not None:
         order = order[:, :max_peaks]
-    top = np.take_along_axis(vals, order, axis=1)
+    top = np.take(vals, order + (vals.shape[1] * np.arange(vals.shape[0]))[:, None])  # flat: no take_along_axis
     ok = top > -np.inf
     if min_relative > 0.0:
         ok &= top >= min_relative * top[:, :1]
@@ -116,6 +116,9 @@ def _quadratic_spectra(kind: str, mats: np.ndarray, modes: np.ndarray) -> np.nda
     return q / (modes.shape[-1] ** 2)
 
 
+_THREE = np.arange(-1, 2)  # a peak's neighbours
+
+
 @functools.lru_cache(maxsize=8)
 def _zoom_offsets(points: int) -> np.ndarray:
     offsets = np.linspace(-1.0, 1.0, points)
@@ -167,7 +170,7 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
         k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
         u = u + h * offsets[k]  # the grid point u + h o_k
         h = 2.0 * h / (points - 1)
-    a, b, c = np.take_along_axis(vals, k[:, None] + np.arange(-1, 2), axis=1).T
+    a, b, c = np.take(vals, (k + points * np.arange(k.size))[:, None] + _THREE).T  # flat: no take_along_axis
     curv = a - 2.0 * b + c
     offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0),
                                    -1.0), 1.0)
