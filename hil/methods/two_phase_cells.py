@@ -12,6 +12,7 @@ of targets (the cost of a frame is mostly per-call overhead: 5 x 5 covariances).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -30,11 +31,17 @@ _DOWN_MIN_LEVEL = 0.1  # a down peak must reach this fraction of the up peak's p
 _THREE = np.array([[-1], [0], [1]])  # a grid peak's neighbours
 
 
-def _cis32(cycles: np.ndarray) -> np.ndarray:
-    """``exp(-j 2 pi cycles)`` in complex64: whole cycles removed in float64, then float32
-    cos and sin (vectorised; numpy's complex exp is ~20 times slower)."""
-    phi = (2.0 * np.pi) * (cycles - np.rint(cycles)).astype(np.float32)
-    out = np.empty(phi.shape, dtype=np.complex64)
+def _db(power: float) -> float:
+    """``10 log10(power)`` of a Python float (``-inf`` at zero), without a numpy scalar."""
+    return 10.0 * math.log10(power) if power > 0 else -math.inf
+
+
+def _cis(cycles: np.ndarray, dtype=np.complex64) -> np.ndarray:
+    """``exp(-j 2 pi cycles)`` in ``dtype`` (complex64 or complex128): whole cycles removed
+    in float64, then cos and sin in the matching real precision (vectorised; numpy's complex
+    exp is ~20 times slower)."""
+    out = np.empty(cycles.shape, dtype=dtype)
+    phi = (2.0 * np.pi) * (cycles - np.rint(cycles)).astype(out.real.dtype)
     np.cos(phi, out=out.real)
     np.sin(phi, out=out.imag)
     np.negative(out.imag, out=out.imag)
@@ -200,15 +207,17 @@ class TwoPhaseCells:
     def _dtft(self, windowed: np.ndarray, pos: np.ndarray, sign) -> np.ndarray:
         """Windowed DTFT of each ramp ``j`` (rows of ``windowed``, (J, N)) at ``sign *
         pos[t, j]`` FFT bins (``sign`` one for all rows or one per row), phase referred to
-        the window's centre: (T, J) complex64.
+        the window's centre: (T, J), of ``windowed``'s dtype (complex64; complex128 with the
+        plan's ``precision="double"``).
 
         ``exp(-j 2 pi f (n - N/2))`` is the product of a coarse factor (one per block of
-        samples) and a fine one (within a block), each from float32 cos and sin of phases
-        reduced to whole cycles in float64: the kernel agrees with the direct one to float32
-        rounding (~2e-7 relative), at 2 sqrt(N) instead of N cos/sin pairs per ramp.
+        samples) and a fine one (within a block), each from cos and sin (in ``windowed``'s
+        precision) of phases reduced to whole cycles in float64: the kernel agrees with the
+        direct one to that precision's rounding (complex64: ~2e-7 relative), at 2 sqrt(N)
+        instead of N cos/sin pairs per ramp.
         """
         f = (np.asarray(sign) / self.n_fft) * pos
-        both = _cis32(np.multiply.outer(f, self._dtft_offsets))  # (T, J, A + B)
+        both = _cis(np.multiply.outer(f, self._dtft_offsets), windowed.dtype)  # (T, J, A + B)
         a = self._dtft_coarse.size
         coarse, fine = both[..., :a], both[..., a:]
         blocks = windowed.reshape(windowed.shape[0], -1, self._dtft_block)  # (J, A, B)
@@ -258,7 +267,7 @@ class TwoPhaseCells:
         for c, (pos, level, window) in enumerate(cells):
             self.last_spectra.append({"sine": self.grid, "phase1": spectra[c, 0], "phase2": spectra[c, 1]})
             peaks1, peaks2 = peaks[2 * c], peaks[2 * c + 1]
-            out.append([((pos * self.bin_m, float("nan"), float("nan"), 10.0 * np.log10(level)), (pos, None))])
+            out.append([((pos * self.bin_m, math.nan, math.nan, _db(level)), (pos, None))])
             if not peaks1 or not peaks2 or window is None:  # no direction (e.g. FIG. 8(B)) or no velocity prior
                 continue
             pairs, ambiguous = self._pair(peaks1, peaks2, window)
@@ -315,7 +324,8 @@ class TwoPhaseCells:
         az = angle.select_true_azimuth(u1, vel, interval_s=self.interval_s, spacing_m=w.element_spacing_m,
                                        wavelength_m=self.wavelength_m, azimuth_min_deg=w.azimuth_min_deg,
                                        azimuth_max_deg=w.azimuth_max_deg)
-        for t, (k, pos_other) in enumerate(zip(c, others)):
-            range_m = range_alone[t] if pos_other is None else 0.5 * (pos_c[t] + pos_other) * self.bin_m
-            row = (float(range_m), float(vel[t]), float(az[t]), 10.0 * np.log10(max(float(level[t]), 1e-30)))
-            out[k].append((row, (float(pos_c[t]), pos_other)))
+        # Python numbers from here on (math, not numpy scalars: fewer code paths per frame)
+        for k, pos_other, p, r_alone, vt, at, lv in zip(c, others, pos_c.tolist(), range_alone.tolist(), vel.tolist(),
+                                                      az.tolist(), level.tolist()):
+            range_m = r_alone if pos_other is None else 0.5 * (p + pos_other) * self.bin_m
+            out[k].append(((range_m, vt, at, 10.0 * math.log10(max(lv, 1e-30))), (p, pos_other)))

@@ -46,6 +46,7 @@ from hil.schedule.waveforms import waveform_from_dict
 
 __all__ = ["TwoPhasePlan", "PhasePeak"]
 
+_PRECISION = {"single": np.complex64, "double": np.complex128}  # the per-ramp stages' dtype
 _AMBIGUITY_DB = 3.0  # pairings whose level/shape costs differ by less are ambiguous (Eq. 18, 5th embodiment)
 
 
@@ -85,6 +86,14 @@ class TwoPhasePlan(TwoPhaseCells):
         Range window (scipy.signal name). Default ``"hann"``.
     n_fft : int, optional
         Range FFT length (zero padding). Default: twice the samples per ramp.
+    precision : {"single", "double"}, optional
+        Arithmetic of the per-ramp stages (window, range FFT, the second pass's DTFT):
+        ``"single"`` (default) in complex64, ``"double"`` in complex128 (the float64
+        reference the single-precision rows are held to, ``tests/test_two_phase_precision.py``).
+        The array stages (covariances, spectra, refinement) are float64 in both. Single
+        precision's rounding (~6e-8 relative) is some 70 dB below a 12-bit ADC's
+        quantisation; it halves the bytes of the frame's largest arrays, which the frame
+        after an idle wait reads from memory afresh.
     **detector_options :
         Passed to :class:`~hil.processing.detect.Detector`.
 
@@ -101,10 +110,14 @@ class TwoPhasePlan(TwoPhaseCells):
     """
 
     def __init__(self, schedule: Schedule, *, window: str | tuple = "hann", n_fft: int | None = None,
-                 **detector_options: Any) -> None:
+                 precision: str = "single", **detector_options: Any) -> None:
         self.schedule = schedule
         self.waveform = w = waveform_from_dict(schedule.waveform)
         where = f"processing of waveform {w.kind!r}"
+        if precision not in _PRECISION:
+            raise ConfigError(f"{where}: precision = {precision!r} must be one of {list(_PRECISION)}")
+        self.precision = precision
+        self._complex = _PRECISION[precision]
         n = w.samples_per_ramp
         order = np.lexsort((schedule.index_in_chirp, schedule.chirp))
         if order.size % n:
@@ -136,7 +149,7 @@ class TwoPhasePlan(TwoPhaseCells):
         if self.n_fft < n:
             raise ConfigError(f"{where}: n_fft = {n_fft!r} must be >= samples_per_ramp ({n})")
         win = np.asarray(get_window(window, n, fftbins=True), dtype=np.float64)
-        self._window = (win / win.sum()).astype(np.float32)
+        self._window = (win / win.sum()).astype(np.float32 if precision == "single" else np.float64)
         self.bin_hz = 1.0 / (self.n_fft * self.tick_s)  # ramps sample every tick
         self.bin_m = C * self.bin_hz / (2.0 * self.slope_hz_per_s)
         self.range_m = np.arange(self.n_fft) * self.bin_m
@@ -242,7 +255,7 @@ class TwoPhasePlan(TwoPhaseCells):
         """
         x = np.asarray(iq)
         check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
-        x = x.astype(np.complex64, copy=False)
+        x = x.astype(self._complex, copy=False)
         up, dn = self._sides(x)
         self.last_profile = RangeProfile(int(frame_index), self.range_m, up.spectrum, up.power,
                                          self.detector.cfar.threshold)
@@ -291,7 +304,7 @@ class TwoPhasePlan(TwoPhaseCells):
         if self._alternating:  # up, down, up, ...: the window product reads them in place (one pass)
             windowed = np.multiply(x.reshape(-1, 2, self._window.size).transpose(1, 0, 2), self._window,
                                    out=np.empty((2, x.size // (2 * self._window.size), self._window.size),
-                                                dtype=np.complex64)).reshape(-1, self._window.size)
+                                                dtype=self._complex)).reshape(-1, self._window.size)
         else:
             starts = self._starts_all
             rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
@@ -314,7 +327,7 @@ class TwoPhasePlan(TwoPhaseCells):
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
-        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or np.isnan(row[1])) for r in rows)
+        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or row[1] != row[1]) for r in rows)  # NaN: no velocity
 
     def _window_at(self, velocity_window, pos: float) -> tuple[float, float] | None:
         """The velocity interval of a detection at ``pos`` FFT bins (:meth:`process`)."""

@@ -53,7 +53,6 @@ __all__ = ["RangePlan", "WindowKernel", "check_iq"]
 _GRID_TOLERANCE = 0.05  # allowed deviation of a frequency from the uniform grid, in steps
 _NEIGHBOURS = np.array([-1, 0, 1])  # bins read around a peak by the sub-bin interpolation
 _TINY = np.finfo(np.float64).tiny
-_STENCIL = np.array([[1.0, 0.5], [-2.0, 0.0], [1.0, -0.5]])  # logs (a, b, c) -> (a - 2 b + c, (a - c) / 2)
 
 
 def check_iq(x: np.ndarray, n_samples: int, *, where: str = "iq", one_frame: bool = False) -> None:
@@ -370,7 +369,9 @@ class WindowKernel:
         # Logs of power are twice the table's log magnitudes; the factor cancels in p.
         around = np.take(power, np.asarray(bins)[:, None] + _NEIGHBOURS, mode="wrap")
         logs = np.log(np.maximum(around, _TINY, dtype=np.float64))
-        curvature, half_slope = (logs @ _STENCIL).T
+        a, b, c = logs.T
+        curvature = a - 2.0 * b + c  # elementwise, not a small matmul: common code, cheap after a sleep
+        half_slope = 0.5 * (a - c)
         p = np.divide(half_slope, curvature, out=np.zeros(curvature.shape), where=curvature < 0)
         delta = np.interp(p, self.p_grid, self.delta_grid)
         return delta, np.interp(delta, self.delta_grid, self.scallop_db_grid)

@@ -1,0 +1,83 @@
+"""The two_phase processing's single-precision path held to its float64 reference, row by row.
+
+The default plan runs its per-ramp stages (window, range FFT, power integration, the second
+pass's DTFT) in complex64/float32 and its array stages in float64; ``precision="double"``
+runs the same arithmetic in complex128/float64 throughout. Single precision's rounding
+(~6e-8 relative) is ~70 dB below the 12-bit ADC's quantisation step of the mock bench, so
+the rows may differ only by rounding carried through the fits: the tolerances below are
+~80-700 times the largest differences seen on these scenes, four frames each (6e-6 deg,
+2.4e-7 m/s, 6e-8 m, 1.4e-7 dB), and far below what the method resolves (tenths of a
+degree, ~0.1 m/s, ~0.01 m).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.config import load_config
+from hil.errors import ConfigError
+from hil.methods.two_phase_plan import TwoPhasePlan, _integrate
+from hil.processing.detect import Detector
+from hil.schedule import compile_schedule
+from two_phase_world import KMH, make_world
+from mocks.rf import TickTables
+
+ROOT = Path(__file__).resolve().parents[1]
+TOLERANCE = {"range_m": 1e-5, "velocity_mps": 2e-5, "azimuth_deg": 5e-4, "power_db": 1e-4}
+SCENES = {  # example config, targets (range m, velocity m/s, azimuth deg, amplitude) or None: its own
+    "default": ("two_phase", None),
+    "wide": ("two_phase_wide", None),
+    "unequal": ("two_phase_unequal", None),
+    "virtual": ("two_phase_virtual", None),
+    "signs_and_ends": ("two_phase", [(6.0, -10.0, -18.0, 0.08), (78.0, 26.0, 18.0, 0.06),
+                                     (35.0, 0.0, 0.0, 0.05)]),
+    "close_pair": ("two_phase", [(30.0, 30 * KMH, 5.0, 0.1), (30.8, 60 * KMH, -10.0, 0.07)]),
+}
+
+
+def _plans_and_frames(name, n_frames=2):
+    example, targets = SCENES[name]
+    cfg = load_config(ROOT / "examples" / f"{example}.toml")
+    if targets is None:
+        targets = [(t.range_m, t.velocity_mps, t.azimuth_deg, t.amplitude) for t in cfg.mock.targets]
+    world, vf = make_world(targets, cfg.array.positions_m, noise_rms=cfg.mock.noise_rms, seed=3,
+                           tx_positions=cfg.array.tx_positions_m)
+    sched = compile_schedule(cfg.waveform, vf_table=vf, sample_rate_hz=cfg.timing.sample_rate_hz,
+                             gate_delay_s=cfg.timing.gate_delay_s)
+    tables = TickTables(sched.tick_period_s, sched.dac_code, sched.element, sched.sample_mask, sched.gate_delay_s)
+    iq = [world.synthesize_frame(tables, k * tables.duration_s).iq for k in range(n_frames)]
+    options = cfg.processing.plan_options()
+    return TwoPhasePlan(sched, **options), TwoPhasePlan(sched, precision="double", **options), iq
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_single_precision_rows_are_the_float64_rows(name):
+    single, double, iq = _plans_and_frames(name)
+    n_measured = 0
+    for k, x in enumerate(iq):
+        got, want = single.process(x, k), double.process(x, k)
+        assert got.size == want.size, f"frame {k}: {got.size} rows, the float64 reference has {want.size}"
+        for field in ("velocity_mps", "azimuth_deg"):
+            np.testing.assert_array_equal(np.isnan(got[field]), np.isnan(want[field]))
+        for field, tol in TOLERANCE.items():
+            np.testing.assert_allclose(got[field], want[field], rtol=0, atol=tol, err_msg=f"frame {k}: {field}")
+        n_measured += int(np.isfinite(want["velocity_mps"]).sum())
+    assert n_measured >= 2  # the scene's targets are measured (velocity and azimuth), not only ranged
+
+
+def test_the_default_is_single_precision_and_a_bad_precision_is_refused():
+    single, double, iq = _plans_and_frames("default", n_frames=1)
+    assert single._sides(np.asarray(iq[0], np.complex64))[0].spectrum.dtype == np.complex64
+    assert double._sides(np.asarray(iq[0], np.complex128))[0].spectrum.dtype == np.complex128
+    with pytest.raises(ConfigError, match="precision = 'half'"):
+        TwoPhasePlan(single.schedule, precision="half")
+
+
+@pytest.mark.parametrize("dtype, rtol", [(np.complex64, 1e-6), (np.complex128, 1e-13)])
+def test_ramp_integration_is_the_detectors(dtype, rtol):
+    rng = np.random.default_rng(4)
+    spectra = (rng.standard_normal((2, 60, 256)) + 1j * rng.standard_normal((2, 60, 256))).astype(dtype)
+    want = np.stack([Detector.integrate(s.astype(np.complex128)) for s in spectra])
+    np.testing.assert_allclose(_integrate(spectra), want, rtol=rtol)
