@@ -8,6 +8,13 @@ over frames of the process CPU time of ``plan.process`` (``time.process_time``: 
 CPU that ``real_time_factor`` counts, all threads; the wall-clock median is printed too),
 BLAS on one thread as in a session. On the shared 2-core VM the figures of one run can
 be 1.5 times those of another: compare versions in alternating runs.
+
+Then the same frames again the way a session meets them (the **cold** figure): a
+``--sleep-ms`` wait (default 60 ms, about the default frame) before each call, the thread
+CPU time (``time.thread_time``) around it. While the thread sleeps, the VM's caches lose
+the code and data the call runs through, and the call pays for them afresh: the cold
+median is about twice the hot one (docs/architecture.md, "host path"). ``--sleep-ms 0``
+skips it.
 Scenes:
 
 * every ``examples/two_phase*.toml`` with its own targets (``two_phase_variable``: its base
@@ -22,9 +29,10 @@ Scenes:
   lobe (the close-pair path of :mod:`hil.methods.two_phase_close`).
 
 Prints one line per scene and a JSON object on the last line:
-``{"ms_per_frame": {scene: median}, "mean_ms": {...}, "p90_ms": {...}, "frames": n, "seed": s}``.
+``{"ms_per_frame": {scene: median}, "mean_ms": {...}, "p90_ms": {...}, "cold_ms_per_frame": {...},
+"frames": n, "seed": s, "sleep_ms": w}``.
 
-Usage: ``python bench/two_phase_cost.py [--frames 40] [--seed 0] [--scene NAME ...]``
+Usage: ``python bench/two_phase_cost.py [--frames 40] [--seed 0] [--scene NAME ...] [--sleep-ms 60]``
 """
 from __future__ import annotations
 
@@ -91,12 +99,12 @@ def frames_and_plan(name: str, n_frames: int, seed: int):
     return processing_plan(sched, **cfg.processing.plan_options()), iq, len(targets)
 
 
-def measure(name: str, n_frames: int, seed: int) -> dict:
+def measure(name: str, n_frames: int, seed: int, sleep_s: float = 0.0) -> dict:
     with threadpool_limits(limits=1, user_api="blas"):  # as in a session (hil.acquisition)
-        return _measure(name, n_frames, seed)
+        return _measure(name, n_frames, seed, sleep_s)
 
 
-def _measure(name: str, n_frames: int, seed: int) -> dict:
+def _measure(name: str, n_frames: int, seed: int, sleep_s: float = 0.0) -> dict:
     plan, iq, n_targets = frames_and_plan(name, n_frames, seed)
     plan.process(iq[0], 0)  # warm-up (imports, caches)
     cpu, wall, rows = [], [], []
@@ -106,10 +114,16 @@ def _measure(name: str, n_frames: int, seed: int) -> dict:
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         rows.append(out.size)
+    cold = []
+    for k, x in enumerate(iq if sleep_s > 0 else []):  # each call after an idle wait, as in a session
+        time.sleep(sleep_s)
+        c0 = time.thread_time()
+        plan.process(x, k)
+        cold.append(time.thread_time() - c0)
     ms, wall_ms = 1e3 * np.asarray(cpu), 1e3 * np.asarray(wall)
     return {"median": float(np.median(ms)), "mean": float(ms.mean()), "p90": float(np.percentile(ms, 90)),
             "max": float(ms.max()), "wall_median": float(np.median(wall_ms)), "rows": float(np.mean(rows)),
-            "targets": n_targets}
+            "targets": n_targets, "cold_median": float(1e3 * np.median(cold)) if cold else float("nan")}
 
 
 def main() -> None:
@@ -117,15 +131,19 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scene", action="append", help=f"one of {list(EXAMPLES) + ['two_phase_60s', 'two_phase_run'] + list(CLOSE)} (default all)")
+    parser.add_argument("--sleep-ms", type=float, default=60.0,
+                        help="idle wait before each call of the cold pass (0: no cold pass)")
     args = parser.parse_args()
     names = args.scene or list(EXAMPLES) + ["two_phase_60s", "two_phase_run"] + list(CLOSE)
-    med, mean, p90 = {}, {}, {}
+    med, mean, p90, cold = {}, {}, {}, {}
     for name in names:
-        r = measure(name, args.frames, args.seed)
-        med[name], mean[name], p90[name] = (round(r[k], 3) for k in ("median", "mean", "p90"))
+        r = measure(name, args.frames, args.seed, args.sleep_ms / 1e3)
+        med[name], mean[name], p90[name], cold[name] = (round(r[k], 3) for k in ("median", "mean", "p90", "cold_median"))
         print(f"{name:20s} CPU {r['median']:6.2f} ms/frame median, mean {r['mean']:6.2f}, p90 {r['p90']:6.2f}, "
-              f"max {r['max']:6.2f} (wall median {r['wall_median']:6.2f}); rows {r['rows']:.2f} per frame ({r['targets']} targets)")
-    print(json.dumps({"ms_per_frame": med, "mean_ms": mean, "p90_ms": p90, "frames": args.frames, "seed": args.seed}))
+              f"max {r['max']:6.2f} (wall median {r['wall_median']:6.2f}); cold {r['cold_median']:6.2f}; "
+              f"rows {r['rows']:.2f} per frame ({r['targets']} targets)")
+    print(json.dumps({"ms_per_frame": med, "mean_ms": mean, "p90_ms": p90, "cold_ms_per_frame": cold,
+                      "frames": args.frames, "seed": args.seed, "sleep_ms": args.sleep_ms}))
 
 
 if __name__ == "__main__":
