@@ -269,11 +269,12 @@ class TwoPhasePlan(TwoPhaseCells):
         # both directions' CFAR in one screen (the down pass's detections do not depend on the up pass's)
         detections = self.detector.peaks_many(self._powers[:len(passes)])
         for (primary, other), found in zip(passes, detections):
-            keep = np.ones(found.bin.size, dtype=bool)
-            if self.waveform.dynamic_range_db and found.bin.size:
+            bins, delta = found.bin, found.delta
+            if self.waveform.dynamic_range_db and bins.size:
                 keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
-            bins = found.bin[keep]  # Python numbers from here on (a handful per pass)
-            cells = list(zip((bins + found.delta[keep]).tolist(), primary.power[bins].tolist()))
+                bins, delta = bins[keep], delta[keep]
+            # Python numbers from here on (a handful per pass)
+            cells = list(zip((bins + delta).tolist(), primary.power[bins].tolist()))
             if primary is dn:  # a down beat an up-ramp target explains is no new target
                 cells = [c for c in cells if not any(abs(c[0] - d) < self._same_bins for _, d in used if d is not None)]
             windows = [self._window_at(velocity_window, pos) for pos, _ in cells]
@@ -294,9 +295,10 @@ class TwoPhasePlan(TwoPhaseCells):
         rows, used = separate_close(self, up, dn, rows, used, velocity_window)
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
-        r, v, az, pw = (np.array(c) for c in zip(*rows))
-        order = np.argsort(r, kind="stable")
-        return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
+        table = np.array(rows)  # (n, 4): range, velocity, azimuth, power
+        table = table[np.argsort(table[:, 0], kind="stable")]
+        return make_targets(int(frame_index), table[:, 0], table[:, 3], velocity_mps=table[:, 1],
+                            azimuth_deg=table[:, 2])
 
     def _sides(self, x: np.ndarray) -> tuple[_Ramps, _Ramps | None]:
         """Both ramp directions of a frame, from one window product (a gather where the ramps do
