@@ -15,11 +15,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.fft
 
 from hil.config import load_config
 from hil.errors import ConfigError
 from hil.methods.two_phase_plan import TwoPhasePlan, _integrate
+from hil.processing import angle_batch
 from hil.processing.detect import Detector
+from hil.processing.range import fft_rows
 from hil.schedule import compile_schedule
 from two_phase_world import KMH, make_world
 from mocks.rf import TickTables
@@ -81,3 +84,25 @@ def test_ramp_integration_is_the_detectors(dtype, rtol):
     spectra = (rng.standard_normal((2, 60, 256)) + 1j * rng.standard_normal((2, 60, 256))).astype(dtype)
     want = np.stack([Detector.integrate(s.astype(np.complex128)) for s in spectra])
     np.testing.assert_allclose(_integrate(spectra), want, rtol=rtol)
+
+
+@pytest.mark.parametrize("dtype", [np.complex64, np.complex128])
+@pytest.mark.parametrize("shape", [(256,), (12, 256), (2, 3, 40)])
+def test_fft_rows_is_scipy_fft_of_each_row(dtype, shape):
+    rng = np.random.default_rng(5)
+    x = (rng.standard_normal(shape) + 1j * rng.standard_normal(shape)).astype(dtype)
+    got = fft_rows(x)
+    assert got.dtype == dtype
+    np.testing.assert_array_equal(got, scipy.fft.fft(x, axis=-1, workers=1))
+
+
+def test_inverse_is_numpy_inv_and_refuses_a_singular_matrix():
+    rng = np.random.default_rng(6)
+    x = rng.standard_normal((7, 6, 5)) + 1j * rng.standard_normal((7, 6, 5))
+    covs = np.matmul(x.transpose(0, 2, 1), x.conj()) / 6 + 0.01 * np.eye(5)
+    np.testing.assert_array_equal(angle_batch.inverse(covs), np.linalg.inv(covs))
+    singular = covs.copy()
+    singular[3] = np.outer(x[3, 0], x[3, 0].conj())  # rank one
+    singular[3, :, 0] = singular[3, :, 1] = 0.0
+    with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
+        angle_batch.inverse(singular)

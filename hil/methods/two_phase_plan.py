@@ -39,7 +39,7 @@ from hil.methods import two_phase_shape
 from hil.methods.two_phase_close import separate_close
 from hil.processing import angle, angle_batch
 from hil.processing.detect import Detector
-from hil.processing.range import WindowKernel, check_iq
+from hil.processing.range import WindowKernel, check_iq, fft_rows
 from hil.processing.targets import RangeProfile, make_targets
 from hil.schedule.types import Schedule
 from hil.schedule.waveforms import waveform_from_dict
@@ -311,7 +311,8 @@ class TwoPhasePlan(TwoPhaseCells):
             starts = self._starts_all
             rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
             windowed = np.multiply(rows, self._window, out=rows)
-        spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
+        spectrum = fft_rows(windowed) if self.n_fft == windowed.shape[-1] else \
+            scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)  # zero padding
         j = self._up.shape[0]
         if not self._dn.size:
             self._powers = _integrate(spectrum[None])

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from hil.errors import ConfigError
 from hil.processing.angle import SPECTRA, mode_vectors
 
-__all__ = ["batch_spectra", "mode_products", "product_spectra", "batch_spectrum_peaks", "refine_peaks"]
+__all__ = ["batch_spectra", "mode_products", "product_spectra", "batch_spectrum_peaks", "refine_peaks", "inverse"]
 
 
 def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int | None = None,
@@ -104,7 +104,35 @@ def _spectrum_matrices(kind: str, covs: np.ndarray) -> np.ndarray:
     """The matrices whose quadratic forms make the spectrum: ``R^-1`` (Capon) or ``R``."""
     if kind not in SPECTRA:
         raise ConfigError(f"spectrum = {kind!r} must be one of {list(SPECTRA)}")
-    return np.linalg.inv(covs) if kind == "capon" else covs
+    return inverse(covs) if kind == "capon" else covs
+
+
+def _compiled_inv():
+    """numpy's compiled batched inverse (the gufunc :func:`numpy.linalg.inv` calls), if it
+    is there and gives ``inv``'s numbers on a probe (not public API: otherwise ``inv``)."""
+    try:
+        from numpy.linalg import _umath_linalg
+        probe = np.array([[[2.0, 0.5j], [-0.5j, 1.0]], [[3.0, 1.0], [1.0, 2.0 + 0j]]])
+        ok = np.array_equal(_umath_linalg.inv(probe, signature="D->D"), np.linalg.inv(probe))
+    except Exception:  # noqa: BLE001 - whatever a private API does, the public path stays
+        return None
+    return _umath_linalg.inv if ok else None
+
+
+_INV = _compiled_inv()
+
+
+def inverse(covs: np.ndarray) -> np.ndarray:
+    """:func:`numpy.linalg.inv` of a (P, M, M) complex128 stack, without its Python layer
+    (argument checks, an ``errstate`` context) when that is possible: ~65 us less on the
+    frame after an idle wait (docs/architecture.md, "host path"). A singular matrix still
+    raises :class:`numpy.linalg.LinAlgError` (the result is checked, and the public path
+    taken for the error)."""
+    if _INV is not None and covs.dtype == np.complex128 and covs.ndim == 3:
+        out = _INV(covs, signature="D->D")
+        if np.isfinite(out).all():
+            return out
+    return np.linalg.inv(covs)
 
 
 def _quadratic_spectra(kind: str, mats: np.ndarray, modes: np.ndarray) -> np.ndarray:

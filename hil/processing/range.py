@@ -48,11 +48,40 @@ from hil.constants import C
 from hil.errors import ConfigError, InputError
 from hil.schedule.types import Schedule
 
-__all__ = ["RangePlan", "WindowKernel", "check_iq"]
+__all__ = ["RangePlan", "WindowKernel", "check_iq", "fft_rows"]
 
 _GRID_TOLERANCE = 0.05  # allowed deviation of a frequency from the uniform grid, in steps
 _NEIGHBOURS = np.array([-1, 0, 1])  # bins read around a peak by the sub-bin interpolation
 _TINY = np.finfo(np.float64).tiny
+
+
+def _compiled_c2c():
+    """scipy's compiled pocketfft ``c2c``, if it is there and gives ``scipy.fft.fft``'s
+    numbers on a probe (it is not public API: any change of it leaves :func:`fft_rows` on
+    ``scipy.fft.fft``)."""
+    try:
+        from scipy.fft._pocketfft.pypocketfft import c2c
+        probe = (np.arange(24.0) % 7 + 1j * (np.arange(24.0) % 5)).astype(np.complex64).reshape(2, 12)
+        ok = np.array_equal(c2c(probe, (1,), True, 0, None, 1), scipy.fft.fft(probe, axis=-1, workers=1))
+    except Exception:  # noqa: BLE001 - whatever a private API does, the public path stays
+        return None
+    return c2c if ok else None
+
+
+_C2C = _compiled_c2c()
+
+
+def fft_rows(x: np.ndarray) -> np.ndarray:
+    """Forward FFT of each row (last axis) of complex ``x``, one thread, unnormalised:
+    ``scipy.fft.fft(x, axis=-1, workers=1)``.
+
+    The same pocketfft transform, called without scipy.fft's Python dispatch when that is
+    possible (:func:`_compiled_c2c`): about 85 us less per call on the frame after an idle
+    wait, when every Python layer is paid for afresh (docs/architecture.md, "host path").
+    """
+    if _C2C is not None and x.dtype.kind == "c" and x.ndim >= 1 and x.shape[-1] > 0:
+        return _C2C(x, (x.ndim - 1,), True, 0, None, 1)
+    return scipy.fft.fft(x, axis=-1, workers=1)
 
 
 def check_iq(x: np.ndarray, n_samples: int, *, where: str = "iq", one_frame: bool = False) -> None:
