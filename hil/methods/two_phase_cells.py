@@ -155,13 +155,13 @@ class TwoPhaseCells:
             spec[:, [0, -1]] = -np.inf
         rows, i = angle_batch.batch_spectrum_peaks(spec, periodic=self.periodic, max_peaks=w.max_peaks,
                                              min_relative=_MIN_RELATIVE[w.spectrum])
-        a, b, c = np.take(spectra, rows * g + (i + _THREE) % g)  # one gather
+        a, b, c = spectra.take(rows * g + (i + _THREE) % g)  # one gather (methods, not np.* wrappers)
         curv = a - 2.0 * b + c
         sharp = curv < 0
-        off = np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=sharp)
+        off = np.divide(0.5 * (a - c), curv, out=np.zeros(curv.shape), where=sharp)
         np.minimum(np.maximum(off, -0.5, out=off), 0.5, out=off)  # a clip without np.clip's wrappers
         level = b - 0.25 * (a - c) * off
-        width = np.divide(np.maximum(level, 0.0), -curv, out=np.zeros_like(curv), where=sharp)
+        width = np.divide(np.maximum(level, 0.0), -curv, out=np.zeros(curv.shape), where=sharp)
         width = np.where(sharp, step * np.sqrt(width), 10 * step)
         u = self._to_real(self._fold(self.grid[i] + off * step))
         peaks: list[list[PhasePeak]] = [[] for _ in range(spectra.shape[0])]
@@ -234,9 +234,9 @@ class TwoPhaseCells:
         """:meth:`_other_position` of several predictions at once."""
         reach = _DOWN_SEARCH_BINS * self.n_fft / self.waveform.samples_per_ramp
         lo, hi = np.floor(predicted - reach).astype(int), np.ceil(predicted + reach).astype(int)
-        cells = lo[:, None] + np.arange(int(np.max(hi - lo)) + 1)
+        cells = lo[:, None] + np.arange(int((hi - lo).max()) + 1)
         vals = np.where(cells <= hi[:, None], other.power[cells % self.n_fft], -np.inf)
-        k = np.argmax(vals, axis=1)
+        k = vals.argmax(axis=1)
         rows = np.arange(k.size)
         found = (k > 0) & (k < hi - lo) & (vals[rows, k] >= _DOWN_MIN_LEVEL * level)
         out: list[float | None] = [None] * k.size

@@ -225,7 +225,7 @@ def select_velocity(u1: ArrayLike, u2: ArrayLike, *, spacing_m: float, delta_t_s
     period = wavelength_m / (2.0 * delta_t_s)
     v0 = velocity_candidates(u1, u2, spacing_m=spacing_m, delta_t_s=delta_t_s, wavelength_m=wavelength_m)
     centre = 0.5 * (v_min_mps + v_max_mps)
-    return v0 + np.round((centre - v0) / period) * period
+    return v0 + np.rint((centre - v0) / period) * period  # rint: np.round's rounding, a ufunc
 
 
 def true_azimuth_candidates(u1: ArrayLike, velocity_mps: ArrayLike, *, interval_s: float, spacing_m: float,
@@ -247,7 +247,7 @@ def select_true_azimuth(u1: ArrayLike, velocity_mps: ArrayLike, *, interval_s: f
     s0 = true_azimuth_candidates(u1, velocity_mps, interval_s=interval_s, spacing_m=spacing_m,
                                  wavelength_m=wavelength_m)
     lo, hi = math.sin(math.radians(azimuth_min_deg)), math.sin(math.radians(azimuth_max_deg))
-    s = s0 + np.round((0.5 * (lo + hi) - s0) / period) * period
+    s = s0 + np.rint((0.5 * (lo + hi) - s0) / period) * period
     return np.degrees(np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0)))  # clip, without its wrappers
 
 

@@ -44,14 +44,14 @@ def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int |
         ring[:, 0] = ring[:, -1] = -np.inf
     left, right = ring[:, :-2], ring[:, 2:]
     vals = np.where((p > left) & (p >= right), p, -np.inf)
-    order = np.argsort(-vals, axis=1, kind="stable")
+    order = (-vals).argsort(axis=1, kind="stable")  # methods, not the np.* wrappers
     if max_peaks is not None:
         order = order[:, :max_peaks]
-    top = np.take(vals, order + (vals.shape[1] * np.arange(vals.shape[0]))[:, None])  # flat: no take_along_axis
+    top = vals.take(order + (vals.shape[1] * np.arange(vals.shape[0]))[:, None])  # flat: no take_along_axis
     ok = top > -np.inf
     if min_relative > 0.0:
         ok &= top >= min_relative * top[:, :1]
-    rows, k = np.nonzero(ok)
+    rows, k = ok.nonzero()
     return rows, order[rows, k]
 
 
@@ -195,11 +195,11 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
         scaled = (mats * (centre.conj()[:, :, None] * centre[:, None, :])).reshape(u.size, m * m)
         q = (scaled @ _zoom_products(x.tobytes(), float(wavelength_m), h, points)).real  # (Q, points)
         vals = 1.0 / np.maximum(q, np.finfo(np.float64).tiny) if kind == "capon" else q / (m * m)
-        k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
+        k = np.minimum(np.maximum(vals.argmax(axis=1), 1), points - 2)
         u = u + h * offsets[k]  # the grid point u + h o_k
         h = 2.0 * h / (points - 1)
-    a, b, c = np.take(vals, (k + points * np.arange(k.size))[:, None] + _THREE).T  # flat: no take_along_axis
+    a, b, c = vals.take((k + points * np.arange(k.size))[:, None] + _THREE).T  # flat: no take_along_axis
     curv = a - 2.0 * b + c
-    offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0),
+    offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros(curv.shape), where=curv < 0),
                                    -1.0), 1.0)
     return u + offset * h, b - 0.25 * (a - c) * offset

@@ -430,7 +430,7 @@ class Detector:
             keep &= self._sidelobe_mask(position, bin_power, level, rows)
         chosen = keep.nonzero()[0]
         chosen = chosen[np.lexsort((range_m[chosen], rows[chosen]))]  # by row, then range (stable)
-        ends = np.searchsorted(rows[chosen], np.arange(p.shape[0] + 1))
+        ends = rows[chosen].searchsorted(np.arange(p.shape[0] + 1))
         power_db = 10.0 * np.log10(level[chosen])
         bins, delta, range_m = bins[chosen], delta[chosen], range_m[chosen]
         return [Detections(bins[a:b], delta[a:b], range_m[a:b], power_db[a:b]) for a, b in zip(ends[:-1], ends[1:])]

@@ -396,7 +396,7 @@ class WindowKernel:
         """
         # One gather, one log and one product for all peaks (few: per-call costs dominate).
         # Logs of power are twice the table's log magnitudes; the factor cancels in p.
-        around = np.take(power, np.asarray(bins)[:, None] + _NEIGHBOURS, mode="wrap")
+        around = np.asarray(power).take(np.asarray(bins)[:, None] + _NEIGHBOURS, mode="wrap")
         logs = np.log(np.maximum(around, _TINY, dtype=np.float64))
         a, b, c = logs.T
         curvature = a - 2.0 * b + c  # elementwise, not a small matmul: common code, cheap after a sleep
