@@ -22,6 +22,7 @@ from hil.errors import ConfigError
 from hil.methods.two_phase_plan import TwoPhasePlan, _integrate
 from hil.processing import angle_batch
 from hil.processing.detect import Detector
+from hil.processing import range as range_module
 from hil.processing.range import fft_rows
 from hil.schedule import compile_schedule
 from two_phase_world import KMH, make_world
@@ -106,3 +107,11 @@ def test_inverse_is_numpy_inv_and_refuses_a_singular_matrix():
     singular[3, :, 0] = singular[3, :, 1] = 0.0
     with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
         angle_batch.inverse(singular)
+
+
+def test_window_kernel_interpolation_is_numpys():
+    rng = np.random.default_rng(7)
+    xp = np.sort(rng.uniform(-1, 1, 50))
+    fp = rng.standard_normal(50)
+    for x in (rng.uniform(-1.5, 1.5, 200), 0.25, np.array([[-2.0, 0.0], [0.3, 2.0]])):
+        np.testing.assert_array_equal(range_module._interp(x, xp, fp), np.interp(x, xp, fp))

@@ -71,6 +71,23 @@ def _compiled_c2c():
 _C2C = _compiled_c2c()
 
 
+def _compiled_interp():
+    """numpy's compiled real :func:`numpy.interp` (what its Python wrapper calls after
+    checking for complex ``fp``), if it is there and gives ``np.interp``'s numbers on a
+    probe (not public API: otherwise ``np.interp``). Used on float tables only."""
+    try:
+        from numpy._core.multiarray import interp
+        xp, fp = np.array([0.0, 1.0, 3.0]), np.array([1.0, -1.0, 2.0])
+        x = np.array([-1.0, 0.5, 2.0, 4.0])
+        ok = np.array_equal(interp(x, xp, fp), np.interp(x, xp, fp))
+    except Exception:  # noqa: BLE001 - whatever a private API does, the public path stays
+        return np.interp
+    return interp if ok else np.interp
+
+
+_interp = _compiled_interp()
+
+
 def fft_rows(x: np.ndarray) -> np.ndarray:
     """Forward FFT of each row (last axis) of complex ``x``, one thread, unnormalised:
     ``scipy.fft.fft(x, axis=-1, workers=1)``.
@@ -375,7 +392,7 @@ class WindowKernel:
         """``max K(nu)`` over ``|nu| >= distance`` (FFT bins): the most a tone can leak there."""
         # beyond the table's last point (n_fft / 2, the farthest circular distance) interp
         # holds its last value
-        return np.interp(np.abs(distance), self._env_nu, self._env)
+        return _interp(np.abs(distance), self._env_nu, self._env)
 
     def sub_bin(self, power: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Offsets and scalloping losses of peaks.
@@ -402,5 +419,5 @@ class WindowKernel:
         curvature = a - 2.0 * b + c  # elementwise, not a small matmul: common code, cheap after a sleep
         half_slope = 0.5 * (a - c)
         p = np.divide(half_slope, curvature, out=np.zeros(curvature.shape), where=curvature < 0)
-        delta = np.interp(p, self.p_grid, self.delta_grid)
-        return delta, np.interp(delta, self.delta_grid, self.scallop_db_grid)
+        delta = _interp(p, self.p_grid, self.delta_grid)
+        return delta, _interp(delta, self.delta_grid, self.scallop_db_grid)
