@@ -13,6 +13,7 @@ of targets (the cost of a frame is mostly per-call overhead: 5 x 5 covariances).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -47,15 +48,15 @@ def _cis(cycles: np.ndarray, dtype=np.complex64) -> np.ndarray:
     return out
 
 
-class _Ramps(NamedTuple):
+@dataclass(frozen=True)
+class _Ramps:
     """One ramp direction of a frame: windowed samples, range spectra (on the FFT's own
     axis: :meth:`columns` reads them on the direction's axis), their non-coherent power (on
     the direction's axis: down ramps' reversed), phase labels, start times, beat sign, and
     and the ramps of phase 1 then those of phase 2 (indices, each phase in time order:
     ``snaps[..., pick].reshape(..., 2, K, M)`` are the two phases' array snapshots), and
     both directions' windowed ramps as one array (carried with the ramps, not kept on the
-    plan: the second pass reads the frame it is given). A named tuple: two per frame, made
-    without a dataclass's Python ``__init__``."""
+    plan: the second pass reads the frame it is given)."""
 
     windowed: np.ndarray
     spectrum: np.ndarray
