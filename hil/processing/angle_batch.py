@@ -18,6 +18,9 @@ from hil.processing.angle import SPECTRA, mode_vectors
 
 __all__ = ["batch_spectra", "mode_products", "product_spectra", "batch_spectrum_peaks", "refine_peaks", "inverse"]
 
+_THREE = np.arange(-1, 2)  # a peak's neighbours
+_TINY = float(np.finfo(np.float64).tiny)  # once, not an np.finfo lookup per call
+
 
 def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int | None = None,
                          min_relative: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -96,7 +99,7 @@ def product_spectra(kind: str, covs: np.ndarray, products: np.ndarray, *, chunk:
     q = np.concatenate([(flat[i:i + chunk] @ prod_t).real for i in range(0, flat.shape[0], chunk)]) \
         if flat.shape[0] > chunk else (flat @ prod_t).real
     if kind == "capon":
-        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
+        return 1.0 / np.maximum(q, _TINY)
     return q / (covs.shape[-1] ** 2)
 
 
@@ -140,11 +143,8 @@ def _quadratic_spectra(kind: str, mats: np.ndarray, modes: np.ndarray) -> np.nda
     left = np.matmul(modes.conj(), mats)  # (P, G, M), broadcasting one grid over P
     q = (left * modes).sum(axis=-1).real
     if kind == "capon":
-        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
+        return 1.0 / np.maximum(q, _TINY)
     return q / (modes.shape[-1] ** 2)
-
-
-_THREE = np.arange(-1, 2)  # a peak's neighbours
 
 
 @functools.lru_cache(maxsize=8)
@@ -194,7 +194,7 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
         centre = mode_vectors(u, x, wavelength_m)
         scaled = (mats * (centre.conj()[:, :, None] * centre[:, None, :])).reshape(u.size, m * m)
         q = (scaled @ _zoom_products(x.tobytes(), float(wavelength_m), h, points)).real  # (Q, points)
-        vals = 1.0 / np.maximum(q, np.finfo(np.float64).tiny) if kind == "capon" else q / (m * m)
+        vals = 1.0 / np.maximum(q, _TINY) if kind == "capon" else q / (m * m)
         k = np.minimum(np.maximum(vals.argmax(axis=1), 1), points - 2)
         u = u + h * offsets[k]  # the grid point u + h o_k
         h = 2.0 * h / (points - 1)
