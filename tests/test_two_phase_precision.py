@@ -5,8 +5,8 @@ pass's DTFT) in complex64/float32 and its array stages in float64; ``precision="
 runs the same arithmetic in complex128/float64 throughout. Single precision's rounding
 (~6e-8 relative) is ~70 dB below the 12-bit ADC's quantisation step of the mock bench, so
 the rows may differ only by rounding carried through the fits: the tolerances below are
-~80-700 times the largest differences seen on these scenes, four frames each (6e-6 deg,
-2.4e-7 m/s, 6e-8 m, 1.4e-7 dB), and far below what the method resolves (tenths of a
+~17-160 times the largest differences seen on these scenes, four frames each (4.9e-6 deg,
+2.2e-7 m/s, 5.7e-7 m, 6.1e-7 dB), and far below what the method resolves (tenths of a
 degree, ~0.1 m/s, ~0.01 m).
 """
 from __future__ import annotations
@@ -79,7 +79,7 @@ def test_the_default_is_single_precision_and_a_bad_precision_is_refused():
         TwoPhasePlan(single.schedule, precision="half")
 
 
-@pytest.mark.parametrize("dtype, rtol", [(np.complex64, 1e-6), (np.complex128, 1e-13)])
+@pytest.mark.parametrize("dtype, rtol", [(np.complex64, 4e-6), (np.complex128, 1e-13)])  # 60 ulps of the sum
 def test_ramp_integration_is_the_detectors(dtype, rtol):
     rng = np.random.default_rng(4)
     spectra = (rng.standard_normal((2, 60, 256)) + 1j * rng.standard_normal((2, 60, 256))).astype(dtype)

@@ -63,14 +63,15 @@ class _RampAxis:
 
 def _integrate(spectra: np.ndarray) -> np.ndarray:
     """Non-coherent integration, ``mean |X|^2`` over the ramps (axis 1) of spectrum stacks
-    (B, J, K) -> (B, K) float64: the magnitudes in the spectrum's precision (complex64:
-    |X| to an ulp, its square to ~1e-7 relative), summed in float64. Fewer and more common
-    array operations than :meth:`hil.processing.detect.Detector.integrate` (whose result it
-    equals to ~2e-7 relative): the frame's first pass after the thread slept pays for
-    every distinct code path afresh (docs/architecture.md, "host path")."""
+    (B, J, K) -> (B, K) float64: magnitudes, squares and their sum in the spectrum's
+    precision (complex64: |X| to an ulp, the sum of J squares to at most J ulps, ~4e-6
+    relative for 60 ramps, typically ~3e-7), then float64. Fewer and more common array
+    operations than :meth:`hil.processing.detect.Detector.integrate` (no einsum, no casting
+    reduction): the frame's first pass after the thread slept pays for every distinct code
+    path afresh (docs/architecture.md, "host path")."""
     mag = np.abs(spectra)
     np.multiply(mag, mag, out=mag)
-    power = np.add.reduce(mag, axis=1, dtype=np.float64)
+    power = mag.sum(axis=1).astype(np.float64)
     power *= 1.0 / spectra.shape[1]
     return power
 
