@@ -138,7 +138,8 @@ def main() -> None:
     med, mean, p90, cold = {}, {}, {}, {}
     for name in names:
         r = measure(name, args.frames, args.seed, args.sleep_ms / 1e3)
-        med[name], mean[name], p90[name], cold[name] = (round(r[k], 3) for k in ("median", "mean", "p90", "cold_median"))
+        keys = ("median", "mean", "p90", "cold_median")
+        med[name], mean[name], p90[name], cold[name] = (round(r[k], 3) for k in keys)
         print(f"{name:20s} CPU {r['median']:6.2f} ms/frame median, mean {r['mean']:6.2f}, p90 {r['p90']:6.2f}, "
               f"max {r['max']:6.2f} (wall median {r['wall_median']:6.2f}); cold {r['cold_median']:6.2f}; "
               f"rows {r['rows']:.2f} per frame ({r['targets']} targets)")

@@ -331,7 +331,8 @@ class TwoPhasePlan(TwoPhaseCells):
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
-        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or row[1] != row[1]) for r in rows)  # NaN: no velocity
+        # row[1] != row[1]: NaN, no velocity
+        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or row[1] != row[1]) for r in rows)
 
     def _window_at(self, velocity_window, pos: float) -> tuple[float, float] | None:
         """The velocity interval of a detection at ``pos`` FFT bins (:meth:`process`)."""
