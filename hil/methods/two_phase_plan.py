@@ -40,13 +40,14 @@ from hil.methods.two_phase_close import separate_close
 from hil.methods.two_phase_wrap import WrapMemory
 from hil.processing import angle, angle_batch
 from hil.processing.detect import Detector
-from hil.processing.range import WindowKernel, check_iq
+from hil.processing.range import WindowKernel, check_iq, fft_rows
 from hil.processing.targets import RangeProfile, make_targets
 from hil.schedule.types import Schedule
 from hil.schedule.waveforms import waveform_from_dict
 
 __all__ = ["TwoPhasePlan", "PhasePeak"]
 
+_PRECISION = {"single": np.complex64, "double": np.complex128}  # the per-ramp stages' dtype
 _AMBIGUITY_DB = 3.0  # pairings whose level/shape costs differ by less are ambiguous (Eq. 18, 5th embodiment)
 
 
@@ -61,6 +62,21 @@ class _RampAxis:
     bin_m: float
 
 
+def _integrate(spectra: np.ndarray) -> np.ndarray:
+    """Non-coherent integration, ``mean |X|^2`` over the ramps (axis 1) of spectrum stacks
+    (B, J, K) -> (B, K) float64: magnitudes, squares and their sum in the spectrum's
+    precision (complex64: |X| to an ulp, the sum of J squares to at most J ulps, ~4e-6
+    relative for 60 ramps, typically ~3e-7), then float64. Fewer and more common array
+    operations than :meth:`hil.processing.detect.Detector.integrate` (no einsum, no casting
+    reduction): the frame's first pass after the thread slept pays for every distinct code
+    path afresh (docs/architecture.md, "host path")."""
+    mag = np.abs(spectra)
+    np.multiply(mag, mag, out=mag)
+    power = mag.sum(axis=1).astype(np.float64)
+    power *= 1.0 / spectra.shape[1]
+    return power
+
+
 class TwoPhasePlan(TwoPhaseCells):
     """Frame I/Q -> target rows for a ``two_phase`` schedule.
 
@@ -72,6 +88,14 @@ class TwoPhasePlan(TwoPhaseCells):
         Range window (scipy.signal name). Default ``"hann"``.
     n_fft : int, optional
         Range FFT length (zero padding). Default: twice the samples per ramp.
+    precision : {"single", "double"}, optional
+        Arithmetic of the per-ramp stages (window, range FFT, the second pass's DTFT):
+        ``"single"`` (default) in complex64, ``"double"`` in complex128 (the float64
+        reference the single-precision rows are held to, ``tests/test_two_phase_precision.py``).
+        The array stages (covariances, spectra, refinement) are float64 in both. Single
+        precision's rounding (~6e-8 relative) is some 70 dB below a 12-bit ADC's
+        quantisation; it halves the bytes of the frame's largest arrays, which the frame
+        after an idle wait reads from memory afresh.
     **detector_options :
         Passed to :class:`~hil.processing.detect.Detector`.
 
@@ -88,10 +112,14 @@ class TwoPhasePlan(TwoPhaseCells):
     """
 
     def __init__(self, schedule: Schedule, *, window: str | tuple = "hann", n_fft: int | None = None,
-                 **detector_options: Any) -> None:
+                 precision: str = "single", **detector_options: Any) -> None:
         self.schedule = schedule
         self.waveform = w = waveform_from_dict(schedule.waveform)
         where = f"processing of waveform {w.kind!r}"
+        if precision not in _PRECISION:
+            raise ConfigError(f"{where}: precision = {precision!r} must be one of {list(_PRECISION)}")
+        self.precision = precision
+        self._complex = _PRECISION[precision]
         n = w.samples_per_ramp
         order = np.lexsort((schedule.index_in_chirp, schedule.chirp))
         if order.size % n:
@@ -123,7 +151,7 @@ class TwoPhasePlan(TwoPhaseCells):
         if self.n_fft < n:
             raise ConfigError(f"{where}: n_fft = {n_fft!r} must be >= samples_per_ramp ({n})")
         win = np.asarray(get_window(window, n, fftbins=True), dtype=np.float64)
-        self._window = (win / win.sum()).astype(np.float32)
+        self._window = (win / win.sum()).astype(np.float32 if precision == "single" else np.float64)
         self.bin_hz = 1.0 / (self.n_fft * self.tick_s)  # ramps sample every tick
         self.bin_m = C * self.bin_hz / (2.0 * self.slope_hz_per_s)
         self.range_m = np.arange(self.n_fft) * self.bin_m
@@ -232,7 +260,7 @@ class TwoPhasePlan(TwoPhaseCells):
         """
         x = np.asarray(iq)
         check_iq(x, self.schedule.n_samples, where=f"frame {frame_index}: iq", one_frame=True)
-        x = x.astype(np.complex64, copy=False)
+        x = x.astype(self._complex, copy=False)
         up, dn = self._sides(x)
         self.last_profile = RangeProfile(int(frame_index), self.range_m, up.spectrum, up.power,
                                          self.detector.cfar.threshold)
@@ -246,11 +274,12 @@ class TwoPhasePlan(TwoPhaseCells):
         # both directions' CFAR in one screen (the down pass's detections do not depend on the up pass's)
         detections = self.detector.peaks_many(self._powers[:len(passes)])
         for (primary, other), found in zip(passes, detections):
-            keep = np.ones(found.bin.size, dtype=bool)
-            if self.waveform.dynamic_range_db and found.bin.size:
+            bins, delta = found.bin, found.delta
+            if self.waveform.dynamic_range_db and bins.size:
                 keep = found.power_db >= found.power_db.max() - self.waveform.dynamic_range_db
-            bins = found.bin[keep]  # Python numbers from here on (a handful per pass)
-            cells = list(zip((bins + found.delta[keep]).tolist(), primary.power[bins].tolist()))
+                bins, delta = bins[keep], delta[keep]
+            # Python numbers from here on (a handful per pass)
+            cells = list(zip((bins + delta).tolist(), primary.power[bins].tolist()))
             if primary is dn:  # a down beat an up-ramp target explains is no new target
                 cells = [c for c in cells if not any(abs(c[0] - d) < self._same_bins for _, d in used if d is not None)]
             windows = [self._window_at(velocity_window, pos) for pos, _ in cells]
@@ -272,9 +301,10 @@ class TwoPhasePlan(TwoPhaseCells):
         rows = self.wrap.resolve(rows, int(frame_index))
         if not rows:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0))
-        r, v, az, pw = (np.array(c) for c in zip(*rows))
-        order = np.argsort(r, kind="stable")
-        return make_targets(int(frame_index), r[order], pw[order], velocity_mps=v[order], azimuth_deg=az[order])
+        table = np.array(rows)  # (n, 4): range, velocity, azimuth, power
+        table = table[np.argsort(table[:, 0], kind="stable")]
+        return make_targets(int(frame_index), table[:, 0], table[:, 3], velocity_mps=table[:, 1],
+                            azimuth_deg=table[:, 2])
 
     def _sides(self, x: np.ndarray) -> tuple[_Ramps, _Ramps | None]:
         """Both ramp directions of a frame, from one window product (a gather where the ramps do
@@ -282,21 +312,22 @@ class TwoPhasePlan(TwoPhaseCells):
         if self._alternating:  # up, down, up, ...: the window product reads them in place (one pass)
             windowed = np.multiply(x.reshape(-1, 2, self._window.size).transpose(1, 0, 2), self._window,
                                    out=np.empty((2, x.size // (2 * self._window.size), self._window.size),
-                                                dtype=np.complex64)).reshape(-1, self._window.size)
+                                                dtype=self._complex)).reshape(-1, self._window.size)
         else:
             starts = self._starts_all
             rows = x[self._idx_all] if starts is None else sliding_window_view(x, self._idx_all.shape[1])[starts]
             windowed = np.multiply(rows, self._window, out=rows)
-        spectrum = scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)
+        spectrum = fft_rows(windowed) if self.n_fft == windowed.shape[-1] else \
+            scipy.fft.fft(windowed, n=self.n_fft, axis=-1, workers=1)  # zero padding
         j = self._up.shape[0]
         if not self._dn.size:
-            self._powers = self.detector.integrate(spectrum)[None]
+            self._powers = _integrate(spectrum[None])
             return _Ramps(windowed, spectrum, self._powers[0], self._phase_up, self._t_up, 1.0, self._pick_up,
                           windowed), None
-        # both directions integrated in one call (as many ramps each; the power of a bin does
+        # both directions integrated at once (as many ramps each; the power of a bin does
         # not depend on the bin order), the down ramps' then put on the reversed axis
-        powers = self.detector.integrate(spectrum.reshape(2, j, -1)) if 2 * j == spectrum.shape[0] else \
-            np.stack([self.detector.integrate(spectrum[:j]), self.detector.integrate(spectrum[j:])])
+        powers = _integrate(spectrum.reshape(2, j, -1)) if 2 * j == spectrum.shape[0] else \
+            np.concatenate([_integrate(spectrum[None, :j]), _integrate(spectrum[None, j:])])
         powers[1] = powers[1, self._reverse]
         self._powers = powers  # (up, down) rows: the CFAR's stack (process)
         up = _Ramps(windowed[:j], spectrum[:j], powers[0], self._phase_up, self._t_up, 1.0, self._pick_up, windowed)
@@ -305,7 +336,8 @@ class TwoPhasePlan(TwoPhaseCells):
 
     @staticmethod
     def _duplicate(row: tuple[float, float, float, float], rows: list) -> bool:
-        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or np.isnan(row[1])) for r in rows)
+        # row[1] != row[1]: NaN, no velocity
+        return any(abs(row[0] - r[0]) < 0.5 and (abs(row[1] - r[1]) < 0.5 or row[1] != row[1]) for r in rows)
 
     def _window_at(self, velocity_window, pos: float) -> tuple[float, float] | None:
         """The velocity interval of a detection at ``pos`` FFT bins (:meth:`process`)."""

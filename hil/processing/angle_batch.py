@@ -16,7 +16,10 @@ from numpy.typing import ArrayLike
 from hil.errors import ConfigError
 from hil.processing.angle import SPECTRA, mode_vectors
 
-__all__ = ["batch_spectra", "mode_products", "product_spectra", "batch_spectrum_peaks", "refine_peaks"]
+__all__ = ["batch_spectra", "mode_products", "product_spectra", "batch_spectrum_peaks", "refine_peaks", "inverse"]
+
+_THREE = np.arange(-1, 2)  # a peak's neighbours
+_TINY = float(np.finfo(np.float64).tiny)  # once, not an np.finfo lookup per call
 
 
 def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int | None = None,
@@ -44,14 +47,14 @@ def batch_spectrum_peaks(spectra: ArrayLike, *, periodic: bool, max_peaks: int |
         ring[:, 0] = ring[:, -1] = -np.inf
     left, right = ring[:, :-2], ring[:, 2:]
     vals = np.where((p > left) & (p >= right), p, -np.inf)
-    order = np.argsort(-vals, axis=1, kind="stable")
+    order = (-vals).argsort(axis=1, kind="stable")  # methods, not the np.* wrappers
     if max_peaks is not None:
         order = order[:, :max_peaks]
-    top = np.take_along_axis(vals, order, axis=1)
+    top = vals.take(order + (vals.shape[1] * np.arange(vals.shape[0]))[:, None])  # flat: no take_along_axis
     ok = top > -np.inf
     if min_relative > 0.0:
         ok &= top >= min_relative * top[:, :1]
-    rows, k = np.nonzero(ok)
+    rows, k = ok.nonzero()
     return rows, order[rows, k]
 
 
@@ -96,7 +99,7 @@ def product_spectra(kind: str, covs: np.ndarray, products: np.ndarray, *, chunk:
     q = np.concatenate([(flat[i:i + chunk] @ prod_t).real for i in range(0, flat.shape[0], chunk)]) \
         if flat.shape[0] > chunk else (flat @ prod_t).real
     if kind == "capon":
-        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
+        return 1.0 / np.maximum(q, _TINY)
     return q / (covs.shape[-1] ** 2)
 
 
@@ -104,7 +107,35 @@ def _spectrum_matrices(kind: str, covs: np.ndarray) -> np.ndarray:
     """The matrices whose quadratic forms make the spectrum: ``R^-1`` (Capon) or ``R``."""
     if kind not in SPECTRA:
         raise ConfigError(f"spectrum = {kind!r} must be one of {list(SPECTRA)}")
-    return np.linalg.inv(covs) if kind == "capon" else covs
+    return inverse(covs) if kind == "capon" else covs
+
+
+def _compiled_inv():
+    """numpy's compiled batched inverse (the gufunc :func:`numpy.linalg.inv` calls), if it
+    is there and gives ``inv``'s numbers on a probe (not public API: otherwise ``inv``)."""
+    try:
+        from numpy.linalg import _umath_linalg
+        probe = np.array([[[2.0, 0.5j], [-0.5j, 1.0]], [[3.0, 1.0], [1.0, 2.0 + 0j]]])
+        ok = np.array_equal(_umath_linalg.inv(probe, signature="D->D"), np.linalg.inv(probe))
+    except Exception:  # noqa: BLE001 - whatever a private API does, the public path stays
+        return None
+    return _umath_linalg.inv if ok else None
+
+
+_INV = _compiled_inv()
+
+
+def inverse(covs: np.ndarray) -> np.ndarray:
+    """:func:`numpy.linalg.inv` of a (P, M, M) complex128 stack, without its Python layer
+    (argument checks, an ``errstate`` context) when that is possible: ~65 us less on the
+    frame after an idle wait (docs/architecture.md, "host path"). A singular matrix still
+    raises :class:`numpy.linalg.LinAlgError` (the result is checked, and the public path
+    taken for the error)."""
+    if _INV is not None and covs.dtype == np.complex128 and covs.ndim == 3:
+        out = _INV(covs, signature="D->D")
+        if np.isfinite(out).all():
+            return out
+    return np.linalg.inv(covs)
 
 
 def _quadratic_spectra(kind: str, mats: np.ndarray, modes: np.ndarray) -> np.ndarray:
@@ -112,7 +143,7 @@ def _quadratic_spectra(kind: str, mats: np.ndarray, modes: np.ndarray) -> np.nda
     left = np.matmul(modes.conj(), mats)  # (P, G, M), broadcasting one grid over P
     q = (left * modes).sum(axis=-1).real
     if kind == "capon":
-        return 1.0 / np.maximum(q, np.finfo(np.float64).tiny)
+        return 1.0 / np.maximum(q, _TINY)
     return q / (modes.shape[-1] ** 2)
 
 
@@ -163,12 +194,12 @@ def refine_peaks(kind: str, covs: np.ndarray, u0: ArrayLike, step: float, *, pos
         centre = mode_vectors(u, x, wavelength_m)
         scaled = (mats * (centre.conj()[:, :, None] * centre[:, None, :])).reshape(u.size, m * m)
         q = (scaled @ _zoom_products(x.tobytes(), float(wavelength_m), h, points)).real  # (Q, points)
-        vals = 1.0 / np.maximum(q, np.finfo(np.float64).tiny) if kind == "capon" else q / (m * m)
-        k = np.minimum(np.maximum(np.argmax(vals, axis=1), 1), points - 2)
+        vals = 1.0 / np.maximum(q, _TINY) if kind == "capon" else q / (m * m)
+        k = np.minimum(np.maximum(vals.argmax(axis=1), 1), points - 2)
         u = u + h * offsets[k]  # the grid point u + h o_k
         h = 2.0 * h / (points - 1)
-    a, b, c = np.take_along_axis(vals, k[:, None] + np.arange(-1, 2), axis=1).T
+    a, b, c = vals.take((k + points * np.arange(k.size))[:, None] + _THREE).T  # flat: no take_along_axis
     curv = a - 2.0 * b + c
-    offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros_like(curv), where=curv < 0),
+    offset = np.minimum(np.maximum(np.divide(0.5 * (a - c), curv, out=np.zeros(curv.shape), where=curv < 0),
                                    -1.0), 1.0)
     return u + offset * h, b - 0.25 * (a - c) * offset

@@ -48,12 +48,57 @@ from hil.constants import C
 from hil.errors import ConfigError, InputError
 from hil.schedule.types import Schedule
 
-__all__ = ["RangePlan", "WindowKernel", "check_iq"]
+__all__ = ["RangePlan", "WindowKernel", "check_iq", "fft_rows"]
 
 _GRID_TOLERANCE = 0.05  # allowed deviation of a frequency from the uniform grid, in steps
 _NEIGHBOURS = np.array([-1, 0, 1])  # bins read around a peak by the sub-bin interpolation
 _TINY = np.finfo(np.float64).tiny
-_STENCIL = np.array([[1.0, 0.5], [-2.0, 0.0], [1.0, -0.5]])  # logs (a, b, c) -> (a - 2 b + c, (a - c) / 2)
+
+
+def _compiled_c2c():
+    """scipy's compiled pocketfft ``c2c``, if it is there and gives ``scipy.fft.fft``'s
+    numbers on a probe (it is not public API: any change of it leaves :func:`fft_rows` on
+    ``scipy.fft.fft``)."""
+    try:
+        from scipy.fft._pocketfft.pypocketfft import c2c
+        probe = (np.arange(24.0) % 7 + 1j * (np.arange(24.0) % 5)).astype(np.complex64).reshape(2, 12)
+        ok = np.array_equal(c2c(probe, (1,), True, 0, None, 1), scipy.fft.fft(probe, axis=-1, workers=1))
+    except Exception:  # noqa: BLE001 - whatever a private API does, the public path stays
+        return None
+    return c2c if ok else None
+
+
+_C2C = _compiled_c2c()
+
+
+def _compiled_interp():
+    """numpy's compiled real :func:`numpy.interp` (what its Python wrapper calls after
+    checking for complex ``fp``), if it is there and gives ``np.interp``'s numbers on a
+    probe (not public API: otherwise ``np.interp``). Used on float tables only."""
+    try:
+        from numpy._core.multiarray import interp
+        xp, fp = np.array([0.0, 1.0, 3.0]), np.array([1.0, -1.0, 2.0])
+        x = np.array([-1.0, 0.5, 2.0, 4.0])
+        ok = np.array_equal(interp(x, xp, fp), np.interp(x, xp, fp))
+    except Exception:  # noqa: BLE001 - whatever a private API does, the public path stays
+        return np.interp
+    return interp if ok else np.interp
+
+
+_interp = _compiled_interp()
+
+
+def fft_rows(x: np.ndarray) -> np.ndarray:
+    """Forward FFT of each row (last axis) of complex ``x``, one thread, unnormalised:
+    ``scipy.fft.fft(x, axis=-1, workers=1)``.
+
+    The same pocketfft transform, called without scipy.fft's Python dispatch when that is
+    possible (:func:`_compiled_c2c`): about 85 us less per call on the frame after an idle
+    wait, when every Python layer is paid for afresh (docs/architecture.md, "host path").
+    """
+    if _C2C is not None and x.dtype.kind == "c" and x.ndim >= 1 and x.shape[-1] > 0:
+        return _C2C(x, (x.ndim - 1,), True, 0, None, 1)
+    return scipy.fft.fft(x, axis=-1, workers=1)
 
 
 def check_iq(x: np.ndarray, n_samples: int, *, where: str = "iq", one_frame: bool = False) -> None:
@@ -67,7 +112,7 @@ def check_iq(x: np.ndarray, n_samples: int, *, where: str = "iq", one_frame: boo
     InputError
         Naming ``where``, the dtype or shape found and what is expected.
     """
-    if not np.issubdtype(x.dtype, np.complexfloating):
+    if x.dtype.kind != "c":  # complex floating (no issubdtype: it is Python code, slow cold)
         raise InputError(f"{where} has dtype {x.dtype}; expected complex I/Q samples (complex64 or complex128): "
                          "real samples would be taken as I with Q = 0, mirroring every target 6 dB down")
     if one_frame and x.ndim != 1:
@@ -347,7 +392,7 @@ class WindowKernel:
         """``max K(nu)`` over ``|nu| >= distance`` (FFT bins): the most a tone can leak there."""
         # beyond the table's last point (n_fft / 2, the farthest circular distance) interp
         # holds its last value
-        return np.interp(np.abs(distance), self._env_nu, self._env)
+        return _interp(np.abs(distance), self._env_nu, self._env)
 
     def sub_bin(self, power: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Offsets and scalloping losses of peaks.
@@ -368,9 +413,11 @@ class WindowKernel:
         """
         # One gather, one log and one product for all peaks (few: per-call costs dominate).
         # Logs of power are twice the table's log magnitudes; the factor cancels in p.
-        around = np.take(power, np.asarray(bins)[:, None] + _NEIGHBOURS, mode="wrap")
+        around = np.asarray(power).take(np.asarray(bins)[:, None] + _NEIGHBOURS, mode="wrap")
         logs = np.log(np.maximum(around, _TINY, dtype=np.float64))
-        curvature, half_slope = (logs @ _STENCIL).T
+        a, b, c = logs.T
+        curvature = a - 2.0 * b + c  # elementwise, not a small matmul: common code, cheap after a sleep
+        half_slope = 0.5 * (a - c)
         p = np.divide(half_slope, curvature, out=np.zeros(curvature.shape), where=curvature < 0)
-        delta = np.interp(p, self.p_grid, self.delta_grid)
-        return delta, np.interp(delta, self.delta_grid, self.scallop_db_grid)
+        delta = _interp(p, self.p_grid, self.delta_grid)
+        return delta, _interp(delta, self.delta_grid, self.scallop_db_grid)
