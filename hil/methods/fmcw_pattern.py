@@ -20,8 +20,10 @@ import numpy as np
 
 from hil.methods import register_method
 from hil.methods.two_period import TwoLookPlan
+from hil.processing.ml import plan_refiner
 from hil.processing.range import check_iq
 from hil.processing import Cfar, RangeProfile, make_targets
+from hil.processing.pairing import coherence, noise_variance, period_amplitudes, split_threshold
 from hil.processing.twolook import solve_two_looks
 from hil.schedule.pn import pn_order
 from hil.schedule.types import TickPlan
@@ -35,6 +37,13 @@ _COHERENCE_WEIGHT = 6.0
 # A peak holding two targets is split by up to this many resolution bins: two readings that
 # close merge into one peak under the Hann window (a weak one up to ~3 bins from a strong).
 _SPLIT_BINS = 3.0
+# Least coherence across periods of each row of a kept split (hil.processing.pairing): a
+# wrong pairing's periods add at random (1 / P on average over P periods).
+_MIN_COHERENCE = 0.5
+# Extra refinement calls for a frame with a split peak (its two targets' fits are coupled).
+_SHARED_PASSES = 3
+import os
+_DEBUG = bool(os.environ.get("FPDEBUG"))
 
 
 @register_waveform
@@ -156,6 +165,12 @@ class PatternPlan(TwoLookPlan):
             cfar = Cfar(rp.n_fft, n_looks=int(rows.size), zero_pad=rp.zero_pad, **cfar_opts)
             self._looks.append((rows, cfar, float(self.coefficients_s[rows].mean())))
         self.max_speed_mps = float(schedule.waveform.get("max_speed_mps", 40.0))
+        self._pfa = float(self.detector.cfar.pfa)
+        # One amplitude per target over the whole frame: the phase from period to period is
+        # used (sharp in rate, ambiguous by lambda / (2 T)), for a split peak's two targets.
+        self._frame_ml = plan_refiner(schedule, self.range_plan, coherent="element", with_rate=True,
+                                      joint_amplitudes=True)
+        self._period = np.unique(self.ml.groups, return_inverse=True)[1].ravel()  # period of each sample
 
     def process(self, iq, frame_index: int) -> np.ndarray:
         """Process one frame: paired peaks with ``range_m`` and ``velocity_mps``."""
@@ -197,38 +212,83 @@ class PatternPlan(TwoLookPlan):
             pairs.append((i, j))
             cost[i, :] = np.inf
             cost[:, j] = np.inf
-        pairs += shared_peak_pairs(pairs, feasible, a.power_db, b.power_db, np.abs(v) / self.max_speed_mps)
+        looks = (a, b, r2, c1, c2)
         if not pairs:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
+        rows, _ = self._pair_rows(x, frame_index, pairs, looks, spectrum)
+        # A peak left unpaired may be a second target of a paired peak of the other period:
+        # candidates in order of cost, the first whose split is significant and whose rows are
+        # each one target in every period taken (a split that is not: no row, not a ghost).
+        for left, side, candidates in shared_peak_candidates(pairs, feasible, a.power_db, b.power_db,
+                                                             np.abs(v) / self.max_speed_mps):
+            for cand in candidates:
+                extra = (left, cand) if side == 0 else (cand, left)
+                if sum(p[1 - side] == cand for p in pairs) >= 2:  # a peak holds two at most
+                    continue
+                trial, groups = self._pair_rows(x, frame_index, pairs + [extra], looks, spectrum)
+                if groups is None:
+                    continue
+                coh = coherence(period_amplitudes(x, self.ml.k, self.ml.t, self._period, trial["range_m"],
+                                                  trial["velocity_mps"]))
+                if _DEBUG:
+                    print("coherence", extra, [(round(float(coh[g[0]]), 3), round(float(coh[g[1]]), 3)) for g in groups])
+                if all(min(coh[g[0]], coh[g[1]]) >= _MIN_COHERENCE for g in groups):
+                    pairs, rows = pairs + [extra], trial
+                    break
+        return self._limit(rows)
+
+    def _pair_rows(self, x, frame_index: int, pairs: list, looks, spectrum):
+        """Rows of the pairs, shared peaks split (:meth:`_split_shared`), refined.
+
+        Returns the rows (range ascending) and per split the rows of its two targets, or
+        ``None`` for them if a split's second tone is not significant.
+        """
+        a, b, r2, c1, c2 = looks
         i, j = (np.array(t) for t in zip(*pairs))
         readings = [a.range_m[i].astype(np.float64), r2[i, j].astype(np.float64)]
         sharing = np.zeros(i.size, dtype=bool)
-        for side, (peaks, partners, other) in enumerate(((i, j, b), (j, i, a))):
+        splits = []
+        for side, (peaks, partners, other, own) in enumerate(((i, j, b, a), (j, i, a, b))):
             for shared in np.flatnonzero(np.bincount(peaks) == 2):  # one peak, two targets
                 two = np.flatnonzero(peaks == shared)
-                self._split_shared(x, side, two, readings, 10.0 ** (other.power_db[partners[two]] / 10.0), c1, c2)
+                t_stat, t_min = self._split_shared(x, side, two, readings, float(own.range_m[shared]),
+                                                   10.0 ** (other.power_db[partners[two]] / 10.0), c1, c2, spectrum)
+                if _DEBUG:
+                    print("split", side, two, round(t_stat, 1), round(t_min, 1))
+                if not t_stat >= t_min:
+                    return None, None
+                splits.append(two)
                 sharing[two] = True
         range_m, velocity = solve_two_looks(readings[0], readings[1], c1, c2)
         range_m = np.mod(range_m, self.span_m)
         order = np.argsort(range_m)
+        rank = np.argsort(order)
         level = 0.5 * (a.power_db[i] + b.power_db[j])
         rows = self.ml.refine_rows(x, make_targets(int(frame_index), range_m[order], level[order],
                                                    velocity_mps=velocity[order]))
+        if splits:  # two targets of one peak: their fits are coupled, RELAX needs more passes
+            for _ in range(_SHARED_PASSES):
+                self._frame_ml.refine_rows(x, rows)
+                self.ml.refine_rows(x, rows)
         if rows.size > 1:  # a shared peak's pair keeps its split: read alone, each would take the whole peak
             self._restart_close(x, rows, skip=sharing[order])
-        return self._limit(rows)
+        if _DEBUG:
+            print("rows", np.round(rows["range_m"], 3), np.round(rows["velocity_mps"], 3))
+        return rows, [(int(rank[two[0]]), int(rank[two[1]])) for two in splits]
 
-
-    def _split_shared(self, x, side: int, two: np.ndarray, readings: list, levels: np.ndarray, c1: float,
-                      c2: float) -> None:
-        """The two readings of one peak of period ``side`` that holds two targets, in place.
+    def _split_shared(self, x, side: int, two: np.ndarray, readings: list, peak_m: float, levels: np.ndarray,
+                      c1: float, c2: float, spectrum: np.ndarray) -> tuple[float, float]:
+        """The two readings of one peak of period ``side`` that holds two targets, in place;
+        returns the split's statistic and its threshold (:mod:`hil.processing.pairing`).
 
         The targets' readings in the other period are their own peaks; in this one both sit
-        within a few bins of the peak's reading ``m``, at ``m - w_2 d`` and ``m + w_1 d``
-        (``w`` their power shares, from the other period: the peak is their power-weighted
-        centroid). ``d`` is the split, within ``+-_SPLIT_BINS``, that lets the two tones' joint
-        least-squares fit over this period's samples explain the most energy; the ML
-        refinement then starts from it (from ``d = 0`` it cannot tell the two apart).
+        within a few bins of the peak's reading ``m`` (``peak_m``), at ``m - w_2 d`` and
+        ``m + w_1 d`` (``w`` their power shares, from the other period: the peak is their
+        power-weighted centroid), each in its own pair's fold of the axis. ``d`` is the split,
+        within ``+-_SPLIT_BINS``, that lets the two tones' joint least-squares fit over this
+        period's samples explain the most energy ``E_2``; the ML refinement then starts from
+        it (from ``d = 0`` it cannot tell the two apart). The statistic is ``(E_2 - E_1) /
+        sigma^2``, ``E_1`` the most a single tone near the peak explains.
         """
         rp = self.range_plan
         rows = np.flatnonzero(rp.chirp_phase == side)
@@ -236,21 +296,46 @@ class PatternPlan(TwoLookPlan):
         group = np.searchsorted(rows, self.schedule.chirp[samples])
         k, t = self.ml.k[samples], self.ml.t[samples]
         xs = np.asarray(x)[samples].astype(np.complex128)
-        w = levels / levels.sum()
-        m = readings[side][two].mean()
-        d = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 20 * int(_SPLIT_BINS) + 1) * rp.bin_m * rp.zero_pad
-        shared = np.stack([m - w[1] * d, m + w[0] * d])  # (2, n_d)
+        fold = (readings[side][two] - peak_m)[:, None]  # each pair's fold of the shared reading (0 or +-span)
+        cells = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 20 * int(_SPLIT_BINS) + 1)
+        d = cells * rp.bin_m * rp.zero_pad
         own = readings[1 - side][two][:, None]
-        r, v = solve_two_looks(*((shared, own) if side == 0 else (own, shared)), c1, c2)
-        steer = np.exp(1j * k[None, None, :] * (r[..., None] + v[..., None] * t[None, None, :]))  # (2, n_d, n)
-        energy = np.zeros(d.size)
+        # Each target's shared reading over +-_SPLIT_BINS; the pair (u, w) whose two targets'
+        # frame-coherent fit (one amplitude each over every period: the phase from period to
+        # period is used, which tells two targets of one peak apart) explains the most energy.
+        grid = peak_m + d[None, :] + fold  # (2, n_d)
+        r, v = solve_two_looks(*((grid, own) if side == 0 else (own, grid)), c1, c2)
+        kk, tt, xx = self.ml.k, self.ml.t, np.asarray(x).astype(np.complex128)
+        s_all = np.exp(1j * kk[None, None, :] * (r[..., None] + v[..., None] * tt[None, None, :]))  # (2, n_d, N)
+        n = kk.size
+        b_all = np.conj(s_all) @ xx  # (2, n_d)
+        cross = np.conj(s_all[0]) @ s_all[1].T  # (n_d, n_d)
+        det = np.maximum(n * n - np.abs(cross) ** 2, 1e-9 * n * n)
+        b0, b1 = b_all[0][:, None], b_all[1][None, :]
+        power = (n * np.abs(b0) ** 2 + n * np.abs(b1) ** 2 - 2.0 * (cross * np.conj(b0) * b1).real) / det
+        u, w_ = np.unravel_index(int(np.argmax(power)), power.shape)
+        shared = np.stack([grid[0], grid[1]])  # chosen below
+        r, v = r[:, [u, w_]], v[:, [u, w_]]  # (2 targets, 2): target 0 at u, target 1 at w
+        r, v = np.array([r[0, 0], r[1, 1]]), np.array([v[0, 0], v[1, 1]])
+        choice = np.array([grid[0, u], grid[1, w_]])
+        # the statistic over the shared look's periods: these two tones against the best single tone
+        single = peak_m + d + fold[0]
+        r1, v1 = solve_two_looks(*((single, own[0]) if side == 0 else (own[0], single)), c1, c2)
+        steer = np.exp(1j * k[None, :] * (r[:, None] + v[:, None] * t[None, :]))  # (2, n)
+        steer1 = np.exp(1j * k[None, :] * (r1[:, None] + v1[:, None] * t[None, :]))  # (n_d, n)
+        energy2 = 0.0
+        energy1 = np.zeros(d.size)
         for g in range(rows.size):
-            s_g = steer[:, :, group == g]  # (2, n_d, m)
-            b_g = np.einsum("tdn,n->dt", np.conj(s_g), xs[group == g])
-            gram = np.einsum("tdn,udn->dtu", np.conj(s_g), s_g)
-            gram += 1e-6 * gram[:, :1, :1].real * np.eye(2)
-            energy += np.einsum("dt,dt->d", np.conj(b_g), np.linalg.solve(gram, b_g[..., None])[..., 0]).real
-        readings[side][two] = shared[:, int(np.argmax(energy))]
+            s_g = steer[:, group == g]
+            b_g = np.conj(s_g) @ xs[group == g]
+            gram = np.conj(s_g) @ s_g.T
+            gram += 1e-6 * gram[0, 0].real * np.eye(2)
+            energy2 += float(np.vdot(b_g, np.linalg.solve(gram, b_g)).real)
+            energy1 += np.abs(np.conj(steer1[:, group == g]) @ xs[group == g]) ** 2 / np.count_nonzero(group == g)
+        readings[side][two] = choice
+        sigma2 = noise_variance(spectrum[rows], rp.window)
+        trials = 2.0 * _SPLIT_BINS / 2.0 + 1.0  # independent splits searched: the span in Rayleigh cells (2 bins)
+        return float((energy2 - energy1.max()) / sigma2), split_threshold(rows.size, self._pfa, trials)
 
     def _coherence(self, x, r1, r2, c1, c2, mask) -> np.ndarray:
         """Coherence across the periods of each candidate pair's target, 0..1.
@@ -274,19 +359,19 @@ class PatternPlan(TwoLookPlan):
         return coh
 
 
-def shared_peak_pairs(pairs: list[tuple[int, int]], feasible: np.ndarray, level_a: np.ndarray,
-                      level_b: np.ndarray, speed_cost: np.ndarray) -> list[tuple[int, int]]:
-    """Second partners for peaks that hold two targets: pairs of each peak left unpaired.
+def shared_peak_candidates(pairs: list[tuple[int, int]], feasible: np.ndarray, level_a: np.ndarray,
+                           level_b: np.ndarray, speed_cost: np.ndarray) -> list[tuple[int, int, list[int]]]:
+    """Candidate second partners for peaks left unpaired, best first.
 
     Two targets whose readings in one period coincide within a few bins (fp+ of one at fp+
     of the other, while their fp- lie apart) give one peak there and two in the other period;
-    one-to-one pairing leaves one of the two unpaired. A peak left over in one period is
+    one-to-one pairing leaves one of the two unpaired. A peak left over in one period may be
     paired with an already paired peak of the other that can hold it: the implied rate
     within ``max_speed_mps`` (``feasible``) and that peak's level at least the leftover's
     less 3 dB (it holds the leftover's power plus its own partner's, give or take their
-    relative phase). Of those, the one whose level is nearest the sum of its two partners'
-    levels (two tones in one bin add in power on average), then the slowest. Each peak
-    holds at most two targets.
+    relative phase). They are ordered by how near that peak's level is to the sum of its
+    two partners' levels (two tones in one bin add in power on average), then the slowest;
+    the caller tries them in turn.
 
     Parameters
     ----------
@@ -300,35 +385,28 @@ def shared_peak_pairs(pairs: list[tuple[int, int]], feasible: np.ndarray, level_
 
     Returns
     -------
-    list of (int, int)
-        The extra pairs.
+    list of (leftover, side, candidates)
+        ``side`` 0: a leftover of period 1, candidates peaks of period 2; 1: the reverse.
+        Strongest leftover first.
     """
-    extra: list[tuple[int, int]] = []
+    out = []
     partner = [dict(pairs), {j: i for i, j in pairs}]  # per period: peak -> its partner in the other
     levels = (np.asarray(level_a, dtype=np.float64), np.asarray(level_b, dtype=np.float64))
-    for side in (0, 1):  # leftovers of period 1 (side 0), then of period 2
+    left_over = [(levels[side][k], side, int(k)) for side in (0, 1) for k in range(levels[side].size)
+                 if int(k) not in partner[side]]
+    for _, side, left in sorted(left_over, reverse=True):
         other = 1 - side
         ok = feasible if side == 0 else feasible.T  # [leftover, candidate]
         speed = speed_cost if side == 0 else speed_cost.T
-        doubled: set[int] = set()
-        for left in np.argsort(levels[side])[::-1]:  # strongest leftover first
-            if int(left) in partner[side]:
+        scored = []
+        for cand, its_partner in partner[other].items():
+            if not ok[left, cand] or levels[other][cand] < levels[side][left] - 3.0:
                 continue
-            best, best_cost = None, np.inf
-            for cand, its_partner in partner[other].items():
-                if cand in doubled or not ok[left, cand] or levels[other][cand] < levels[side][left] - 3.0:
-                    continue
-                both = 10.0 * np.log10(10.0 ** (levels[side][left] / 10.0) + 10.0 ** (levels[side][its_partner] / 10.0))
-                c = abs(levels[other][cand] - both) + speed[left, cand]
-                if c < best_cost:
-                    best, best_cost = cand, c
-            if best is not None:
-                doubled.add(best)
-                extra.append((int(left), best) if side == 0 else (best, int(left)))
-        for i, j in extra:
-            partner[0].setdefault(i, j)
-            partner[1].setdefault(j, i)
-    return extra
+            both = 10.0 * np.log10(10.0 ** (levels[side][left] / 10.0) + 10.0 ** (levels[side][its_partner] / 10.0))
+            scored.append((abs(levels[other][cand] - both) + speed[left, cand], int(cand)))
+        if scored:
+            out.append((left, side, [c for _, c in sorted(scored)]))
+    return out
 
 
 def plan(schedule, **options) -> PatternPlan:
