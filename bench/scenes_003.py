@@ -139,10 +139,18 @@ class KindBench:
         tv = max(self.spec.rate_tol_mps, 6 * self.crb1[1] / np.sqrt(snr)) if self.spec.rate else np.nan
         return tr, tv
 
-    def classify(self, targets) -> str:
+    def classify(self, targets, triples: bool = False) -> str:
         """"ok", "unresolvable" (readings within RESOLUTION_BINS in every look), "masked", or
-        "coincident" (within RESOLUTION_BINS in some looks, not all)."""
+        "coincident" (within RESOLUTION_BINS in some looks, not all). With ``triples``
+        (``--triples``) also "unresolvable": three targets' readings pairwise within
+        RESOLUTION_BINS in one look (one main lobe holding three; fmcw_pattern splits a
+        peak into two tones at most)."""
         out = "ok"
+        if triples and len(targets) >= 3:
+            reading = np.array([[r + v * c for c in self.look_c] for r, v, _ in targets[:3]]) / self.bin_m
+            gaps = np.abs(reading[:, None, :] - reading[None, :, :])  # (3, 3, looks)
+            if np.any(np.all(gaps[np.triu_indices(3, 1)] < RESOLUTION_BINS, axis=0)):
+                return "unresolvable"
         for i in range(len(targets)):
             for j in range(i + 1, len(targets)):
                 (ri, vi, ai), (rj, vj, aj) = targets[i][:3], targets[j][:3]
@@ -247,6 +255,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--kinds", nargs="*", default=list(KINDS))
     parser.add_argument("--verbose", action="store_true", help="print every failing scene")
+    parser.add_argument("--triples", action="store_true",
+                        help="class three readings within RESOLUTION_BINS in one look as unresolvable")
     args = parser.parse_args()
     t0 = time.perf_counter()
     summary = {}
@@ -262,7 +272,7 @@ def main() -> None:
         jobs += [("session", draw_scene(rng, kb.spec)) for _ in range(args.session)]
         for k, (family, scene) in enumerate(jobs):
             seed = args.seed * 1_000_003 + k
-            cls = kb.classify(scene)
+            cls = kb.classify(scene, triples=args.triples)
             if family == "session":
                 rows, t_mid = kb.run_session(scene, seed)
                 cls = "session" if cls == "ok" else cls

@@ -38,12 +38,11 @@ _COHERENCE_WEIGHT = 6.0
 # close merge into one peak under the Hann window (a weak one up to ~3 bins from a strong).
 _SPLIT_BINS = 3.0
 # Least coherence across periods of each row of a kept split (hil.processing.pairing): a
-# wrong pairing's periods add at random (1 / P on average over P periods).
-_MIN_COHERENCE = 0.5
+# wrong pairing's periods add at random (1 / P on average); four amplitudes of uniform
+# phase and Rayleigh magnitude reach 0.8 with probability 0.8 % (2e5 draws).
+_MIN_COHERENCE = 0.8
 # Extra refinement calls for a frame with a split peak (its two targets' fits are coupled).
 _SHARED_PASSES = 3
-import os
-_DEBUG = bool(os.environ.get("FPDEBUG"))
 
 
 @register_waveform
@@ -230,8 +229,6 @@ class PatternPlan(TwoLookPlan):
                     continue
                 coh = coherence(period_amplitudes(x, self.ml.k, self.ml.t, self._period, trial["range_m"],
                                                   trial["velocity_mps"]))
-                if _DEBUG:
-                    print("coherence", extra, [(round(float(coh[g[0]]), 3), round(float(coh[g[1]]), 3)) for g in groups])
                 if all(min(coh[g[0]], coh[g[1]]) >= _MIN_COHERENCE for g in groups):
                     pairs, rows = pairs + [extra], trial
                     break
@@ -248,13 +245,11 @@ class PatternPlan(TwoLookPlan):
         readings = [a.range_m[i].astype(np.float64), r2[i, j].astype(np.float64)]
         sharing = np.zeros(i.size, dtype=bool)
         splits = []
-        for side, (peaks, partners, other, own) in enumerate(((i, j, b, a), (j, i, a, b))):
+        for side, (peaks, own) in enumerate(((i, a), (j, b))):
             for shared in np.flatnonzero(np.bincount(peaks) == 2):  # one peak, two targets
                 two = np.flatnonzero(peaks == shared)
                 t_stat, t_min = self._split_shared(x, side, two, readings, float(own.range_m[shared]),
-                                                   10.0 ** (other.power_db[partners[two]] / 10.0), c1, c2, spectrum)
-                if _DEBUG:
-                    print("split", side, two, round(t_stat, 1), round(t_min, 1))
+                                                   c1, c2, spectrum)
                 if not t_stat >= t_min:
                     return None, None
                 splits.append(two)
@@ -272,23 +267,22 @@ class PatternPlan(TwoLookPlan):
                 self.ml.refine_rows(x, rows)
         if rows.size > 1:  # a shared peak's pair keeps its split: read alone, each would take the whole peak
             self._restart_close(x, rows, skip=sharing[order])
-        if _DEBUG:
-            print("rows", np.round(rows["range_m"], 3), np.round(rows["velocity_mps"], 3))
         return rows, [(int(rank[two[0]]), int(rank[two[1]])) for two in splits]
 
-    def _split_shared(self, x, side: int, two: np.ndarray, readings: list, peak_m: float, levels: np.ndarray,
-                      c1: float, c2: float, spectrum: np.ndarray) -> tuple[float, float]:
+    def _split_shared(self, x, side: int, two: np.ndarray, readings: list, peak_m: float, c1: float, c2: float,
+                      spectrum: np.ndarray) -> tuple[float, float]:
         """The two readings of one peak of period ``side`` that holds two targets, in place;
         returns the split's statistic and its threshold (:mod:`hil.processing.pairing`).
 
-        The targets' readings in the other period are their own peaks; in this one both sit
-        within a few bins of the peak's reading ``m`` (``peak_m``), at ``m - w_2 d`` and
-        ``m + w_1 d`` (``w`` their power shares, from the other period: the peak is their
-        power-weighted centroid), each in its own pair's fold of the axis. ``d`` is the split,
-        within ``+-_SPLIT_BINS``, that lets the two tones' joint least-squares fit over this
-        period's samples explain the most energy ``E_2``; the ML refinement then starts from
-        it (from ``d = 0`` it cannot tell the two apart). The statistic is ``(E_2 - E_1) /
-        sigma^2``, ``E_1`` the most a single tone near the peak explains.
+        The targets' readings in the other period are their own peaks, so each target's
+        reading here fixes its range and rate. Both readings are searched over
+        ``+-_SPLIT_BINS`` around the peak's ``peak_m`` (each in its own pair's fold of the
+        axis; 0.05-bin grid): the pair whose two targets' frame-coherent fit (one amplitude
+        each over every period, the phase from period to period included) explains the most
+        energy. A fit of this period alone cannot tell two tones of one peak apart (the ML
+        refinement from the peak stayed 0.1-0.3 m off); the phase between periods can. The
+        statistic is ``(E_2 - E_1) / sigma^2`` over this period's samples (one amplitude per
+        period and tone): the two tones found against the best single tone near the peak.
         """
         rp = self.range_plan
         rows = np.flatnonzero(rp.chirp_phase == side)
@@ -314,9 +308,7 @@ class PatternPlan(TwoLookPlan):
         b0, b1 = b_all[0][:, None], b_all[1][None, :]
         power = (n * np.abs(b0) ** 2 + n * np.abs(b1) ** 2 - 2.0 * (cross * np.conj(b0) * b1).real) / det
         u, w_ = np.unravel_index(int(np.argmax(power)), power.shape)
-        shared = np.stack([grid[0], grid[1]])  # chosen below
-        r, v = r[:, [u, w_]], v[:, [u, w_]]  # (2 targets, 2): target 0 at u, target 1 at w
-        r, v = np.array([r[0, 0], r[1, 1]]), np.array([v[0, 0], v[1, 1]])
+        r, v = np.array([r[0, u], r[1, w_]]), np.array([v[0, u], v[1, w_]])
         choice = np.array([grid[0, u], grid[1, w_]])
         # the statistic over the shared look's periods: these two tones against the best single tone
         single = peak_m + d + fold[0]
