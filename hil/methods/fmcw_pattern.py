@@ -41,6 +41,8 @@ _SPLIT_BINS = 3.0
 # wrong pairing's periods add at random (1 / P on average); four amplitudes of uniform
 # phase and Rayleigh magnitude reach 0.8 with probability 0.8 % (2e5 draws).
 _MIN_COHERENCE = 0.8
+# A shared peak's level may lie this far below its leftover's (two tones in antiphase).
+_SHARED_LEVEL_DB = 10.0
 # Extra refinement calls for a frame with a split peak (its two targets' fits are coupled).
 _SHARED_PASSES = 3
 
@@ -291,7 +293,7 @@ class PatternPlan(TwoLookPlan):
         k, t = self.ml.k[samples], self.ml.t[samples]
         xs = np.asarray(x)[samples].astype(np.complex128)
         fold = (readings[side][two] - peak_m)[:, None]  # each pair's fold of the shared reading (0 or +-span)
-        cells = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 20 * int(_SPLIT_BINS) + 1)
+        cells = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 40 * int(_SPLIT_BINS) + 1)
         d = cells * rp.bin_m * rp.zero_pad
         own = readings[1 - side][two][:, None]
         # Each target's shared reading over +-_SPLIT_BINS; the pair (u, w) whose two targets'
@@ -300,21 +302,32 @@ class PatternPlan(TwoLookPlan):
         grid = peak_m + d[None, :] + fold  # (2, n_d)
         r, v = solve_two_looks(*((grid, own) if side == 0 else (own, grid)), c1, c2)
         kk, tt, xx = self.ml.k, self.ml.t, np.asarray(x).astype(np.complex128)
-        s_all = np.exp(1j * kk[None, None, :] * (r[..., None] + v[..., None] * tt[None, None, :]))  # (2, n_d, N)
-        n = kk.size
-        b_all = np.conj(s_all) @ xx  # (2, n_d)
-        cross = np.conj(s_all[0]) @ s_all[1].T  # (n_d, n_d)
+        # Along the grid both targets' phases move alike, by alpha_n per step (R and v are
+        # linear in the shared reading, with the same slopes): steering at step i is the
+        # first step's times exp(j i alpha_n), and the two targets' cross products depend on
+        # the difference of their steps only.
+        n_d, n = d.size, kk.size
+        alpha = kk * ((r[0, 1] - r[0, 0]) + (v[0, 1] - v[0, 0]) * tt)  # (n,)
+        shifts = np.empty((2 * n_d - 1, n), dtype=np.complex128)  # exp(j m alpha_n), m = -(n_d - 1) .. n_d - 1
+        shifts[n_d - 1] = 1.0
+        # products of one factor (numpy's complex exp is ~8x slower; 1e-14 apart after 120 steps)
+        np.cumprod(np.broadcast_to(np.exp(1j * alpha), (n_d - 1, n)), axis=0, out=shifts[n_d:])
+        shifts[:n_d - 1] = np.conj(shifts[n_d:][::-1])
+        base = np.exp(1j * kk[None, :] * (r[:, :1] + v[:, :1] * tt[None, :]))  # (2, n): each target's first step
+        steps = shifts[n_d - 1:]  # exp(j i alpha_n), i = 0 .. n_d - 1
+        b_all = np.conj(steps) @ (np.conj(base) * xx[None, :]).T  # (n_d, 2): conj(s_t,i) . x
+        q = shifts @ (np.conj(base[0]) * base[1])  # (2 n_d - 1,): sum conj(s_0,u) s_1,w at w - u
+        cross = q[np.arange(n_d)[None, :] - np.arange(n_d)[:, None] + n_d - 1]  # (n_d, n_d) [u, w]
         det = np.maximum(n * n - np.abs(cross) ** 2, 1e-9 * n * n)
-        b0, b1 = b_all[0][:, None], b_all[1][None, :]
+        b0, b1 = b_all[:, 0][:, None], b_all[:, 1][None, :]
         power = (n * np.abs(b0) ** 2 + n * np.abs(b1) ** 2 - 2.0 * (cross * np.conj(b0) * b1).real) / det
         u, w_ = np.unravel_index(int(np.argmax(power)), power.shape)
         r, v = np.array([r[0, u], r[1, w_]]), np.array([v[0, u], v[1, w_]])
         choice = np.array([grid[0, u], grid[1, w_]])
-        # the statistic over the shared look's periods: these two tones against the best single tone
-        single = peak_m + d + fold[0]
-        r1, v1 = solve_two_looks(*((single, own[0]) if side == 0 else (own[0], single)), c1, c2)
-        steer = np.exp(1j * k[None, :] * (r[:, None] + v[:, None] * t[None, :]))  # (2, n)
-        steer1 = np.exp(1j * k[None, :] * (r1[:, None] + v1[:, None] * t[None, :]))  # (n_d, n)
+        # the statistic over the shared look's periods: these two tones against the best
+        # single tone near the peak (the first target's steering, shifted along the grid)
+        steer = np.exp(1j * k[None, :] * (r[:, None] + v[:, None] * t[None, :]))  # (2, n_s)
+        single = np.conj(steps[:, samples]) * (np.conj(base[0, samples]) * xs)[None, :]  # (n_d, n_s)
         energy2 = 0.0
         energy1 = np.zeros(d.size)
         for g in range(rows.size):
@@ -323,7 +336,7 @@ class PatternPlan(TwoLookPlan):
             gram = np.conj(s_g) @ s_g.T
             gram += 1e-6 * gram[0, 0].real * np.eye(2)
             energy2 += float(np.vdot(b_g, np.linalg.solve(gram, b_g)).real)
-            energy1 += np.abs(np.conj(steer1[:, group == g]) @ xs[group == g]) ** 2 / np.count_nonzero(group == g)
+            energy1 += np.abs(single[:, group == g].sum(axis=1)) ** 2 / np.count_nonzero(group == g)
         readings[side][two] = choice
         sigma2 = noise_variance(spectrum[rows], rp.window)
         trials = 2.0 * _SPLIT_BINS / 2.0 + 1.0  # independent splits searched: the span in Rayleigh cells (2 bins)
@@ -360,8 +373,8 @@ def shared_peak_candidates(pairs: list[tuple[int, int]], feasible: np.ndarray, l
     one-to-one pairing leaves one of the two unpaired. A peak left over in one period may be
     paired with an already paired peak of the other that can hold it: the implied rate
     within ``max_speed_mps`` (``feasible``) and that peak's level at least the leftover's
-    less 3 dB (it holds the leftover's power plus its own partner's, give or take their
-    relative phase). They are ordered by how near that peak's level is to the sum of its
+    less ``_SHARED_LEVEL_DB`` (it holds the leftover's power plus its own partner's, give or
+    take their relative phase: two tones a fraction of a bin apart in antiphase cancel). They are ordered by how near that peak's level is to the sum of its
     two partners' levels (two tones in one bin add in power on average), then the slowest;
     the caller tries them in turn.
 
@@ -392,7 +405,7 @@ def shared_peak_candidates(pairs: list[tuple[int, int]], feasible: np.ndarray, l
         speed = speed_cost if side == 0 else speed_cost.T
         scored = []
         for cand, its_partner in partner[other].items():
-            if not ok[left, cand] or levels[other][cand] < levels[side][left] - 3.0:
+            if not ok[left, cand] or levels[other][cand] < levels[side][left] - _SHARED_LEVEL_DB:
                 continue
             both = 10.0 * np.log10(10.0 ** (levels[side][left] / 10.0) + 10.0 ** (levels[side][its_partner] / 10.0))
             scored.append((abs(levels[other][cand] - both) + speed[left, cand], int(cand)))
