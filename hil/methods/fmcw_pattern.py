@@ -23,7 +23,7 @@ from hil.methods.two_period import TwoLookPlan
 from hil.processing.ml import plan_refiner
 from hil.processing.range import check_iq
 from hil.processing import Cfar, RangeProfile, make_targets
-from hil.processing.pairing import coherence, noise_variance, period_amplitudes, split_threshold
+from hil.processing.pairing import coherence, coherent_fit, noise_variance, period_amplitudes, split_threshold
 from hil.processing.twolook import solve_two_looks
 from hil.schedule.pn import pn_order
 from hil.schedule.types import TickPlan
@@ -43,6 +43,8 @@ _SPLIT_BINS = 3.0
 _MIN_COHERENCE = 0.8
 # A shared peak's level may lie this far below its leftover's (two tones in antiphase).
 _SHARED_LEVEL_DB = 10.0
+# Candidate peaks tried per leftover (best first by level).
+_MAX_CANDIDATES = 3
 # Extra refinement calls for a frame with a split peak (its two targets' fits are coupled).
 _SHARED_PASSES = 3
 
@@ -216,46 +218,84 @@ class PatternPlan(TwoLookPlan):
         looks = (a, b, r2, c1, c2)
         if not pairs:
             return make_targets(int(frame_index), np.zeros(0), np.zeros(0), velocity_mps=np.zeros(0))
-        rows, _ = self._pair_rows(x, frame_index, pairs, looks, spectrum)
-        # A peak left unpaired may be a second target of a paired peak of the other period:
-        # candidates in order of cost, the first whose split is significant and whose rows are
-        # each one target in every period taken (a split that is not: no row, not a ghost).
-        for left, side, candidates in shared_peak_candidates(pairs, feasible, a.power_db, b.power_db,
-                                                             np.abs(v) / self.max_speed_mps):
-            for cand in candidates:
+        peaks = (feasible, a.power_db, b.power_db, np.abs(v) / self.max_speed_mps)
+        rows, _, rank = self._pair_rows(x, frame_index, pairs, looks, spectrum)
+        single = list(pairs)
+        pairs, rows, rank = self._share(x, frame_index, pairs, rows, rank, looks, spectrum, peaks)
+        # A one-to-one pair whose row is not one target in every period (two peaks that each
+        # hold two targets of a chain, read as one crossed pair): its two peaks are tried as
+        # leftovers instead, and that is kept only if both find a share.
+        if len(pairs) > 1:
+            coh = self._row_coherence(x, rows)
+            for pair in [q for q in single if coh[rank[pairs.index(q)]] < _MIN_COHERENCE]:
+                if pair not in pairs or any(q != pair and (q[0] == pair[0] or q[1] == pair[1]) for q in pairs):
+                    continue  # gone already, or one of its peaks is shared
+                base = [q for q in pairs if q != pair]
+                b_rows, _, b_rank = self._pair_rows(x, frame_index, base, looks, spectrum)
+                if b_rows is None:
+                    continue
+                t_pairs, t_rows, t_rank = self._share(x, frame_index, base, b_rows, b_rank, looks, spectrum, peaks)
+                if any(q[0] == pair[0] for q in t_pairs) and any(q[1] == pair[1] for q in t_pairs):
+                    pairs, rows, rank = t_pairs, t_rows, t_rank
+        return self._limit(rows)
+
+    def _row_coherence(self, x, rows: np.ndarray) -> np.ndarray:
+        """Each row's coherence across the periods (:func:`hil.processing.pairing.coherence`)."""
+        return coherence(period_amplitudes(x, self.ml.k, self.ml.t, self._period, rows["range_m"],
+                                           rows["velocity_mps"]))
+
+    def _share(self, x, frame_index: int, pairs: list, rows: np.ndarray, rank: np.ndarray, looks, spectrum,
+               peaks) -> tuple[list, np.ndarray, np.ndarray]:
+        """Peaks left unpaired given a second target of a paired peak of the other period.
+
+        Per leftover (strongest first) up to ``_MAX_CANDIDATES`` candidates
+        (:func:`shared_peak_candidates`); of those whose split is significant and whose rows
+        of every split are each one target in every period (coherence at least
+        ``_MIN_COHERENCE``), the most coherent is kept. A leftover none passes for gives no
+        row (a miss, not a ghost). Returns the pairs, their rows and each pair's row.
+        """
+        a, b = looks[0], looks[1]
+        for left, side, candidates in shared_peak_candidates(pairs, *peaks):
+            best = None
+            for cand in candidates[:_MAX_CANDIDATES]:
                 extra = (left, cand) if side == 0 else (cand, left)
                 if sum(p[1 - side] == cand for p in pairs) >= 2:  # a peak holds two at most
                     continue
-                trial, groups = self._pair_rows(x, frame_index, pairs + [extra], looks, spectrum)
+                trial, groups, t_rank = self._pair_rows(x, frame_index, pairs + [extra], looks, spectrum)
                 if groups is None:
                     continue
-                coh = coherence(period_amplitudes(x, self.ml.k, self.ml.t, self._period, trial["range_m"],
-                                                  trial["velocity_mps"]))
-                if all(min(coh[g[0]], coh[g[1]]) >= _MIN_COHERENCE for g in groups):
-                    pairs, rows = pairs + [extra], trial
-                    break
-        return self._limit(rows)
+                coh = self._row_coherence(x, trial)
+                score = min(min(coh[g[0]], coh[g[1]]) for g in groups)
+                if score >= _MIN_COHERENCE and (best is None or score > best[0]):
+                    best = (score, pairs + [extra], trial, t_rank)
+            if best is not None:
+                _, pairs, rows, rank = best
+        return pairs, rows, rank
 
     def _pair_rows(self, x, frame_index: int, pairs: list, looks, spectrum):
         """Rows of the pairs, shared peaks split (:meth:`_split_shared`), refined.
 
-        Returns the rows (range ascending) and per split the rows of its two targets, or
-        ``None`` for them if a split's second tone is not significant.
+        Returns the rows (range ascending), per split the rows of its two targets, and each
+        pair's row; ``None`` for all three if a split's second tone is not significant.
         """
         a, b, r2, c1, c2 = looks
         i, j = (np.array(t) for t in zip(*pairs))
         readings = [a.range_m[i].astype(np.float64), r2[i, j].astype(np.float64)]
         sharing = np.zeros(i.size, dtype=bool)
-        splits = []
-        for side, (peaks, own) in enumerate(((i, a), (j, b))):
-            for shared in np.flatnonzero(np.bincount(peaks) == 2):  # one peak, two targets
-                two = np.flatnonzero(peaks == shared)
-                t_stat, t_min = self._split_shared(x, side, two, readings, float(own.range_m[shared]),
-                                                   c1, c2, spectrum)
-                if not t_stat >= t_min:
-                    return None, None
-                splits.append(two)
-                sharing[two] = True
+        shared_peaks = [np.flatnonzero(np.bincount(peaks) == 2) for peaks in (i, j)]  # one peak, two targets
+        # a split uses its targets' readings in the other period: with shared peaks in both
+        # (a chain of three targets) each side is split again with the other's split readings
+        for sweep in range(2 if all(sp.size for sp in shared_peaks) else 1):
+            splits = []
+            for side, (peaks, own) in enumerate(((i, a), (j, b))):
+                for shared in shared_peaks[side]:
+                    two = np.flatnonzero(peaks == shared)
+                    t_stat, t_min = self._split_shared(x, side, two, readings, float(own.range_m[shared]),
+                                                       c1, c2, spectrum)
+                    if sweep and not t_stat >= t_min:
+                        return None, None, None
+                    splits.append(two)
+                    sharing[two] = True
         range_m, velocity = solve_two_looks(readings[0], readings[1], c1, c2)
         range_m = np.mod(range_m, self.span_m)
         order = np.argsort(range_m)
@@ -269,7 +309,7 @@ class PatternPlan(TwoLookPlan):
                 self.ml.refine_rows(x, rows)
         if rows.size > 1:  # a shared peak's pair keeps its split: read alone, each would take the whole peak
             self._restart_close(x, rows, skip=sharing[order])
-        return rows, [(int(rank[two[0]]), int(rank[two[1]])) for two in splits]
+        return rows, [(int(rank[two[0]]), int(rank[two[1]])) for two in splits], rank
 
     def _split_shared(self, x, side: int, two: np.ndarray, readings: list, peak_m: float, c1: float, c2: float,
                       spectrum: np.ndarray) -> tuple[float, float]:
@@ -291,8 +331,15 @@ class PatternPlan(TwoLookPlan):
         samples = np.flatnonzero(np.isin(self.schedule.chirp, rows))
         group = np.searchsorted(rows, self.schedule.chirp[samples])
         k, t = self.ml.k[samples], self.ml.t[samples]
-        xs = np.asarray(x)[samples].astype(np.complex128)
-        fold = (readings[side][two] - peak_m)[:, None]  # each pair's fold of the shared reading (0 or +-span)
+        # the other pairs' targets (their current readings) fitted over the frame and removed
+        others = np.setdiff1d(np.arange(readings[0].size), two)
+        xx = np.asarray(x).astype(np.complex128)
+        if others.size:
+            r_o, v_o = solve_two_looks(readings[0][others], readings[1][others], c1, c2)
+            xx = xx - coherent_fit(xx, self.ml.k, self.ml.t, np.mod(r_o, self.span_m), v_o)[0].sum(axis=0)
+        xs = xx[samples]
+        # each pair's fold of the shared reading (0 or +-span; the reading may be split already)
+        fold = (np.round((readings[side][two] - peak_m) / self.span_m) * self.span_m)[:, None]
         cells = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 40 * int(_SPLIT_BINS) + 1)
         d = cells * rp.bin_m * rp.zero_pad
         own = readings[1 - side][two][:, None]
@@ -301,7 +348,7 @@ class PatternPlan(TwoLookPlan):
         # period is used, which tells two targets of one peak apart) explains the most energy.
         grid = peak_m + d[None, :] + fold  # (2, n_d)
         r, v = solve_two_looks(*((grid, own) if side == 0 else (own, grid)), c1, c2)
-        kk, tt, xx = self.ml.k, self.ml.t, np.asarray(x).astype(np.complex128)
+        kk, tt = self.ml.k, self.ml.t
         # Along the grid both targets' phases move alike, by alpha_n per step (R and v are
         # linear in the shared reading, with the same slopes): steering at step i is the
         # first step's times exp(j i alpha_n), and the two targets' cross products depend on

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import gammainccinv
 
-__all__ = ["noise_variance", "split_threshold", "period_amplitudes", "coherence"]
+__all__ = ["noise_variance", "split_threshold", "coherent_fit", "period_amplitudes", "coherence"]
 
 
 def noise_variance(spectrum: np.ndarray, window: ArrayLike) -> float:
@@ -54,6 +54,37 @@ def noise_variance(spectrum: np.ndarray, window: ArrayLike) -> float:
 def split_threshold(n_periods: int, pfa: float, trials: float) -> float:
     """Least ``(E_2 - E_1) / sigma^2`` for a second tone: ``P(Gamma(n_periods) > t) = pfa / trials``."""
     return float(gammainccinv(float(n_periods), pfa / max(1.0, trials)))
+
+
+def coherent_fit(iq: ArrayLike, k: ArrayLike, t: ArrayLike, range_m: ArrayLike,
+                 velocity_mps: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Targets ``exp(j k_n (R_i + v_i t_n))`` fitted jointly with one amplitude each over all samples.
+
+    Parameters
+    ----------
+    iq : array_like of complex, shape (n,)
+    k, t : array_like, shape (n,)
+        ``4 pi f_n / c`` (rad/m) and the instant from the ranges' reference (s) of each sample.
+    range_m, velocity_mps : array_like, shape (n_targets,)
+
+    Returns
+    -------
+    fits : numpy.ndarray of complex128, shape (n_targets, n)
+        Each target's fitted signal (least squares, double precision).
+    steer : numpy.ndarray of complex128, shape (n_targets, n)
+    """
+    x = np.asarray(iq, dtype=np.complex128)
+    kk = np.asarray(k, dtype=np.float64)
+    tt = np.asarray(t, dtype=np.float64)
+    r = np.atleast_1d(np.asarray(range_m, dtype=np.float64))
+    v = np.atleast_1d(np.asarray(velocity_mps, dtype=np.float64))
+    steer = np.exp(1j * kk[None, :] * (r[:, None] + v[:, None] * tt[None, :]))  # (n_t, n)
+    if r.size == 0:
+        return steer, steer
+    gram = np.conj(steer) @ steer.T
+    gram += 1e-9 * x.size * np.eye(r.size)
+    amp = np.linalg.solve(gram, np.conj(steer) @ x)  # (n_t,): one per target over the frame
+    return amp[:, None] * steer, steer
 
 
 def period_amplitudes(iq: ArrayLike, k: ArrayLike, t: ArrayLike, groups: ArrayLike, range_m: ArrayLike,
@@ -84,21 +115,13 @@ def period_amplitudes(iq: ArrayLike, k: ArrayLike, t: ArrayLike, groups: ArrayLi
         In double precision (``k R`` is ~1e5 rad).
     """
     x = np.asarray(iq, dtype=np.complex128)
-    kk = np.asarray(k, dtype=np.float64)
-    tt = np.asarray(t, dtype=np.float64)
     g = np.asarray(groups, dtype=np.intp)
-    r = np.atleast_1d(np.asarray(range_m, dtype=np.float64))
-    v = np.atleast_1d(np.asarray(velocity_mps, dtype=np.float64))
-    steer = np.exp(1j * kk[None, :] * (r[:, None] + v[:, None] * tt[None, :]))  # (n_t, n)
-    gram = np.conj(steer) @ steer.T
-    gram += 1e-9 * x.size * np.eye(r.size)
-    amp = np.linalg.solve(gram, np.conj(steer) @ x)  # (n_t,): one per target over the frame
-    fits = amp[:, None] * steer
+    fits, steer = coherent_fit(x, k, t, range_m, velocity_mps)
     residual = x - fits.sum(axis=0)
     n_groups = int(g.max()) + 1
     size = np.bincount(g, minlength=n_groups)
-    out = np.zeros((r.size, n_groups), dtype=np.complex128)
-    for i in range(r.size):  # x less the others' fits = residual + own fit
+    out = np.zeros((steer.shape[0], n_groups), dtype=np.complex128)
+    for i in range(steer.shape[0]):  # x less the others' fits = residual + own fit
         own = np.conj(steer[i]) * (residual + fits[i])
         out[i] = np.bincount(g, weights=own.real, minlength=n_groups) + 1j * np.bincount(
             g, weights=own.imag, minlength=n_groups)
