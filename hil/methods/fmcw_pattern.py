@@ -254,8 +254,13 @@ class PatternPlan(TwoLookPlan):
         ``_MIN_COHERENCE``), the most coherent is kept. A leftover none passes for gives no
         row (a miss, not a ghost). Returns the pairs, their rows and each pair's row.
         """
-        a, b = looks[0], looks[1]
-        for left, side, candidates in shared_peak_candidates(pairs, *peaks):
+        done: set[tuple[int, int]] = set()
+        while True:  # candidates again after each leftover: a leftover placed may hold the next
+            todo = [c for c in shared_peak_candidates(pairs, *peaks) if (c[0], c[1]) not in done]
+            if not todo:
+                break
+            left, side, candidates = todo[0]
+            done.add((left, side))
             best = None
             for cand in candidates[:_MAX_CANDIDATES]:
                 extra = (left, cand) if side == 0 else (cand, left)
@@ -371,23 +376,25 @@ class PatternPlan(TwoLookPlan):
         u, w_ = np.unravel_index(int(np.argmax(power)), power.shape)
         r, v = np.array([r[0, u], r[1, w_]]), np.array([v[0, u], v[1, w_]])
         choice = np.array([grid[0, u], grid[1, w_]])
-        # the statistic over the shared look's periods: these two tones against the best
-        # single tone near the peak (the first target's steering, shifted along the grid)
-        steer = np.exp(1j * k[None, :] * (r[:, None] + v[:, None] * t[None, :]))  # (2, n_s)
-        single = np.conj(steps[:, samples]) * (np.conj(base[0, samples]) * xs)[None, :]  # (n_d, n_s)
-        energy2 = 0.0
-        energy1 = np.zeros(d.size)
+        # The statistic over the shared look's periods (one amplitude per period and tone):
+        # the most two tones explain anywhere on the grid against the most one tone does
+        # (a likelihood ratio for a second tone: both maximised).
+        energy2 = np.zeros((n_d, n_d))
+        energy1 = np.zeros(n_d)
         for g in range(rows.size):
-            s_g = steer[:, group == g]
-            b_g = np.conj(s_g) @ xs[group == g]
-            gram = np.conj(s_g) @ s_g.T
-            gram += 1e-6 * gram[0, 0].real * np.eye(2)
-            energy2 += float(np.vdot(b_g, np.linalg.solve(gram, b_g)).real)
-            energy1 += np.abs(single[:, group == g].sum(axis=1)) ** 2 / np.count_nonzero(group == g)
+            idx = samples[group == g]
+            m = idx.size
+            bg = np.conj(steps[:, idx]) @ (np.conj(base[:, idx]) * xx[idx][None, :]).T  # (n_d, 2)
+            qg = shifts[:, idx] @ (np.conj(base[0, idx]) * base[1, idx])
+            cg = qg[np.arange(n_d)[None, :] - np.arange(n_d)[:, None] + n_d - 1]
+            dg = np.maximum(m * m - np.abs(cg) ** 2, 1e-6 * m * m)
+            b0, b1 = bg[:, 0][:, None], bg[:, 1][None, :]
+            energy2 += (m * np.abs(b0) ** 2 + m * np.abs(b1) ** 2 - 2.0 * (cg * np.conj(b0) * b1).real) / dg
+            energy1 += (np.abs(bg) ** 2).max(axis=1) / m
         readings[side][two] = choice
         sigma2 = noise_variance(spectrum[rows], rp.window)
         trials = 2.0 * _SPLIT_BINS / 2.0 + 1.0  # independent splits searched: the span in Rayleigh cells (2 bins)
-        return float((energy2 - energy1.max()) / sigma2), split_threshold(rows.size, self._pfa, trials)
+        return float((energy2.max() - energy1.max()) / sigma2), split_threshold(rows.size, self._pfa, trials)
 
     def _coherence(self, x, r1, r2, c1, c2, mask) -> np.ndarray:
         """Coherence across the periods of each candidate pair's target, 0..1.
