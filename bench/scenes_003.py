@@ -247,6 +247,25 @@ def draw_coincident(rng: np.random.Generator, kb: KindBench) -> list[tuple[float
     return None
 
 
+def draw_near(rng: np.random.Generator, kb: KindBench) -> list[tuple[float, float, float]] | None:
+    """Two targets whose readings lie 2-6 bins apart in every look (resolvable, each in
+    the other's near sidelobes), rates drawn independently; half with a third anywhere."""
+    vmax = kb.spec.vmax_mps
+    for _ in range(100):
+        r1 = rng.uniform(5, 60)
+        v1, v2 = (rng.uniform(-vmax, vmax, 2) if vmax else (0.0, 0.0))
+        look = int(rng.integers(0, kb.look_c.size))
+        r2 = r1 + (v1 - v2) * kb.look_c[look] + rng.choice([-1, 1]) * rng.uniform(2.0, 6.0) * kb.bin_m
+        sep = np.abs((r1 - r2) + (v1 - v2) * kb.look_c) / kb.bin_m
+        if 5 <= r2 <= 60 and np.all(sep >= RESOLUTION_BINS) and np.all(sep <= 6.0):
+            a1, a2 = np.exp(rng.uniform(np.log(0.01), np.log(0.2), 2))
+            scene = [(float(r1), float(v1), float(a1)), (float(r2), float(v2), float(a2))]
+            if rng.uniform() < 0.5:
+                scene.append(draw_scene(rng, kb.spec)[0])
+            return scene
+    return None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description="seed-003 kinds on random scenes")
     parser.add_argument("--scenes", type=int, default=100)
@@ -255,6 +274,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--kinds", nargs="*", default=list(KINDS))
     parser.add_argument("--verbose", action="store_true", help="print every failing scene")
+    parser.add_argument("--near", type=int, default=0,
+                        help="scenes per kind with two targets 2-6 bins apart in every look (class 'near')")
     parser.add_argument("--triples", action="store_true",
                         help="class three readings within RESOLUTION_BINS in one look as unresolvable")
     args = parser.parse_args()
@@ -264,12 +285,15 @@ def main() -> None:
         kb = KindBench(name)
         rng = np.random.default_rng([args.seed, sum(map(ord, name))])
         tally = {c: {"scenes": 0, "targets": 0, "missed": 0, "ghosts": 0, "range_err": 0, "rate_err": 0,
-                     "failed_scenes": 0, "dr": [], "dv": []} for c in ("ok", "coincident", "unresolvable", "masked", "session")}
+                     "failed_scenes": 0, "dr": [], "dv": []} for c in ("ok", "coincident", "near", "unresolvable", "masked", "session")}
         worst = {"dr_over_tol": 0.0, "dv_over_tol": 0.0}
         jobs = [("random", draw_scene(rng, kb.spec)) for _ in range(args.scenes)]
         if name == "fmcw_pattern":
             jobs += [("coincident", s) for s in (draw_coincident(rng, kb) for _ in range(args.coincident)) if s]
         jobs += [("session", draw_scene(rng, kb.spec)) for _ in range(args.session)]
+        if args.near:  # after the default jobs, from their own stream: the default scenes unchanged
+            near_rng = np.random.default_rng([args.seed, sum(map(ord, name)), 7])
+            jobs += [("near", s) for s in (draw_near(near_rng, kb) for _ in range(args.near)) if s]
         for k, (family, scene) in enumerate(jobs):
             seed = args.seed * 1_000_003 + k
             cls = kb.classify(scene, triples=args.triples)
@@ -280,6 +304,8 @@ def main() -> None:
                 rows, t_mid = kb.run_direct(scene, seed), kb.t_mid
                 if family == "coincident" and cls == "ok":  # the draw's coincidence was more than RESOLUTION_BINS
                     cls = "coincident"
+                if family == "near" and cls == "ok":
+                    cls = "near"
             s = kb.score(scene, rows, t_mid)
             tl = tally[cls]
             tl["scenes"] += 1
@@ -288,7 +314,7 @@ def main() -> None:
                 tl[key] += s[key]
             bad = s["missed"] or s["ghosts"] or s["range_err"] or s["rate_err"]
             tl["failed_scenes"] += bool(bad)
-            if cls in ("ok", "coincident", "session"):
+            if cls in ("ok", "coincident", "near", "session"):
                 worst["dr_over_tol"] = max(worst["dr_over_tol"], s["worst_dr_over_tol"])
                 worst["dv_over_tol"] = max(worst["dv_over_tol"], s["worst_dv_over_tol"])
             if bad and args.verbose:
@@ -305,7 +331,7 @@ def main() -> None:
     print(f"{'kind':18s} {'class':13s} {'scenes':>6s} {'tgts':>5s} {'miss':>5s} {'ghost':>5s} {'R err':>5s} "
           f"{'v err':>5s} {'failed':>6s} {'dR p95/max m':>13s} {'dv p95/max m/s':>15s}")
     for name, s in summary.items():
-        for c in ("ok", "coincident", "session", "unresolvable", "masked"):
+        for c in ("ok", "coincident", "near", "session", "unresolvable", "masked"):
             if c in s:
                 t = s[c]
                 tag = f"{name}{' (info)' if s['info_only'] else ''}"

@@ -1,10 +1,11 @@
 """fmcw_pattern with two targets in one peak: the split kept only when it is real.
 
-Pinned scenes (targets and noise seed fixed; drawn by ``bench/scenes_003.py`` on seed 1, the
-seed the split rules were tuned on) that failed on the code before this work (8e54891: a
-shared reading taken in two folds of the axis, a leftover doubled onto the wrong peak, a
-split refined 0.1-0.3 m off), a count over the bench's scenes on seed 2 (not tuned on), and
-the split's statistics against closed forms (:mod:`hil.processing.pairing`).
+Pinned scenes (targets and noise seed fixed; drawn by ``bench/scenes_003.py`` on seeds 1
+and 2, the seeds looked at while the rules were made) that failed on the code before this
+work (8e54891: a shared reading taken in two folds of the axis, a leftover doubled onto the
+wrong peak, a split refined 0.1-0.3 m off, a chain of three targets crossed), a count over
+the bench's scenes on seed 3 (not looked at before the rules were fixed), and the split's
+statistics against closed forms (:mod:`hil.processing.pairing`).
 """
 from __future__ import annotations
 
@@ -41,6 +42,8 @@ def kb(bench):
 
 # (targets (range m, rate m/s, amplitude FS), noise seed): on 8e54891 each missed a target,
 # reported a ghost or was off by more than the tolerance (bench scene number and then).
+# Each passes here with 6 noise seeds of 6 (the pin is not a lucky draw; seed 1's #111, a
+# chain whose leftover's own peak also blends a third target, passed with 1 of 6: left out).
 PINNED = [
     ([(12.4916, 36.1117, 0.1196), (33.2476, -18.186, 0.0131)], 1000147),  # #144: 2 missed, 2 ghosts
     ([(28.144, -20.6067, 0.0214), (39.8575, 10.1381, 0.0134), (54.4908, 36.7709, 0.0249)], 1000129),  # 1 + 1 ghost
@@ -50,6 +53,16 @@ PINNED = [
     ([(34.8112, -32.6416, 0.0115), (46.5978, 0.0, 0.016)], 1000062),  # #59: 0.23 m / 0.6 m/s off
     ([(39.0156, -9.0291, 0.0229), (45.8325, 8.4496, 0.1762), (53.9064, -34.5151, 0.1043)], 1000146),  # 0.1 m off
     ([(41.8706, -34.5562, 0.0569), (48.0331, -18.3486, 0.0271), (26.6025, 0.0, 0.0441)], 1000132),  # 0.16 m off
+    # chains: two peaks each holding two of three targets (2 missed + 1 ghost; 1 missed)
+    ([(23.5, -11.1501, 0.105), (33.8204, 16.0118, 0.0326), (19.4388, 0.0, 0.0468)], 1000191),
+    ([(28.0743, -28.6568, 0.1921), (31.5163, -19.8995, 0.0231), (5.55, 29.3152, 0.0776)], 1000105),
+    # a shared peak more than 3 dB below its leftover (two tones near antiphase): 1 missed
+    ([(29.1736, 15.5415, 0.1008), (26.371, 22.4791, 0.082)], 1000186),
+    ([(49.5217, 18.0823, 0.0247), (52.8363, 9.7387, 0.0228)], 2000116),
+    # a weak target 0.2 bin from a strong one's reading: 0.1 m off (the split's grid too coarse)
+    ([(45.84, 1.166, 0.0205), (33.7137, 32.9028, 0.1827)], 2000160),
+    # a weak leftover placed on the wrong peak: 1 missed + 1 ghost
+    ([(45.1029, 24.3556, 0.0105), (50.7955, 9.2542, 0.0269), (52.0393, 31.533, 0.1492)], 2000175),
 ]
 
 
@@ -61,11 +74,11 @@ def test_pinned_scene_every_target_once_within_tolerance(kb, scene, seed):
 
 
 def test_scene_counts_on_an_untuned_seed(bench, kb):
-    """The bench's 100 random and 100 coincident scenes of seed 2 (scenes_003 --seed 2
-    --triples), ok and coincident classes together: on 8e54891 22 missed / 17 ghost rows /
-    32 range errors (this test fails there), here 8 / 1 / 4. Unresolvable scenes (readings within
-    2 bins in both periods, or three in one period's main lobe) are not counted."""
-    seed = 2
+    """The bench's 100 random and 100 coincident scenes of seed 3 (scenes_003 --seed 3
+    --triples), ok and coincident classes together: on 8e54891 27 missed / 22 ghost rows /
+    34 range errors (this test fails there), here 1 / 0 / 2. Unresolvable scenes (readings
+    within 2 bins in both periods, or three in one period's main lobe) are not counted."""
+    seed = 3
     rng = np.random.default_rng([seed, sum(map(ord, "fmcw_pattern"))])
     jobs = [bench.draw_scene(rng, kb.spec) for _ in range(100)]
     jobs += [s for s in (bench.draw_coincident(rng, kb) for _ in range(100)) if s]
@@ -79,9 +92,9 @@ def test_scene_counts_on_an_untuned_seed(bench, kb):
         for key in total:
             total[key] += s[key]
     assert counted >= 190
-    assert total["ghosts"] <= 2, total
-    assert total["missed"] <= 12, total
-    assert total["range_err"] <= 7, total
+    assert total["ghosts"] <= 1, total
+    assert total["missed"] <= 3, total
+    assert total["range_err"] <= 4, total
 
 
 def test_split_threshold_is_the_gamma_quantile():
