@@ -224,7 +224,8 @@ class PatternPlan(TwoLookPlan):
         pairs, rows, rank = self._share(x, frame_index, pairs, rows, rank, looks, spectrum, peaks)
         # A one-to-one pair whose row is not one target in every period (two peaks that each
         # hold two targets of a chain, read as one crossed pair): its two peaks are tried as
-        # leftovers instead, and that is kept only if both find a share.
+        # leftovers instead, and that is kept if both find a share, or if no row is lost and
+        # every row is then coherent (a peak of a target read twice, left unused).
         if len(pairs) > 1:
             coh = self._row_coherence(x, rows)
             for pair in [q for q in single if coh[rank[pairs.index(q)]] < _MIN_COHERENCE]:
@@ -235,9 +236,20 @@ class PatternPlan(TwoLookPlan):
                 if b_rows is None:
                     continue
                 t_pairs, t_rows, t_rank = self._share(x, frame_index, base, b_rows, b_rank, looks, spectrum, peaks)
-                if any(q[0] == pair[0] for q in t_pairs) and any(q[1] == pair[1] for q in t_pairs):
+                placed = any(q[0] == pair[0] for q in t_pairs) and any(q[1] == pair[1] for q in t_pairs)
+                if placed or (t_rows.size >= rows.size and self._row_coherence(x, t_rows).min() >= _MIN_COHERENCE):
                     pairs, rows, rank = t_pairs, t_rows, t_rank
         return self._limit(rows)
+
+    def _duplicates(self, rows: np.ndarray) -> bool:
+        """Whether two rows read within a resolution bin of each other in both periods (one
+        target twice: no processing of these looks tells such two apart)."""
+        c = np.array([self._looks[0][2], self._looks[1][2]])
+        reading = rows["range_m"][None, :] + rows["velocity_mps"][None, :] * c[:, None]  # (2, n)
+        gap = np.abs(reading[:, :, None] - reading[:, None, :]).max(axis=0)
+        gap = np.minimum(gap, self.span_m - gap)  # on the axis' circle
+        np.fill_diagonal(gap, np.inf)
+        return bool(np.any(gap < self.range_plan.bin_m * self.range_plan.zero_pad))
 
     def _row_coherence(self, x, rows: np.ndarray) -> np.ndarray:
         """Each row's coherence across the periods (:func:`hil.processing.pairing.coherence`)."""
@@ -268,6 +280,8 @@ class PatternPlan(TwoLookPlan):
                     continue
                 trial, groups, t_rank = self._pair_rows(x, frame_index, pairs + [extra], looks, spectrum)
                 if groups is None:
+                    continue
+                if self._duplicates(trial):  # the leftover's row took another's target
                     continue
                 coh = self._row_coherence(x, trial)
                 score = min(min(coh[g[0]], coh[g[1]]) for g in groups)

@@ -27,6 +27,8 @@ __all__ = ["FmcwSawtooth", "FmcwPlan"]
 # A target with another peaking within this many resolution bins has its fold checked
 # with the neighbour subtracted (its leakage biases the range walk).
 _CLOSE_BINS = 6.0
+# Folds either side of the range walk's tried by likelihood for such a target.
+_FOLDS = 4
 
 
 @register_waveform
@@ -175,23 +177,42 @@ class FmcwPlan(MlRefinedPlan, ProcessingPlan):
         return rows
 
     def _refold_close(self, x: np.ndarray, rows: np.ndarray) -> None:
-        """:meth:`refine_batch`'s fold check on one frame's rows, in place."""
+        """:meth:`refine_batch`'s fold check on one frame's rows, in place.
+
+        Each target with a neighbour within ``_CLOSE_BINS`` is read on the residual (the
+        others' joint fits subtracted): the folds ``v + m span`` (``m`` within
+        ``+-_FOLDS`` of the range walk's, and the current one), each refined there from the
+        same peak (range ``- m span f_c / S``), and the one of the largest likelihood (the
+        matched energy over each element's chirps) kept. The folds differ only in the range
+        walk over the frame (``span T_frame``, ~0.05 bin) and its beat across the chirp
+        band; the walk read from two half-frame peaks is biased by a neighbour's leakage by a
+        fold and more, the likelihood with the neighbour's fit removed is not, but its margin
+        between folds is small (~0.07 % of the target's matched energy per fold, measured at
+        the truth of two scenes), so a weak target's fold stays noise-limited.
+        """
         rp = self.range_plan
         v = np.nan_to_num(rows["velocity_mps"])
         apparent = rows["range_m"] + v * self.coupling_s  # where each peaks in the range FFT
         gap = np.abs(apparent[:, None] - apparent[None, :]) + np.diag(np.full(rows.size, np.inf))
         close = np.flatnonzero(gap.min(axis=1) < _CLOSE_BINS * rp.bin_m * rp.zero_pad)
         changed = False
+        span = self.doppler.span_mps
         for i in close:
             others = np.arange(rows.size) != i
             residual = (x - self.ml.fitted(x, rows["range_m"][others], v[others])).astype(np.complex64)
             b = np.array([int(round(apparent[i] / rp.bin_m)) % rp.n_fft])
-            v_residual = self._velocity(rp.spectrum(residual)[None], np.zeros(1, dtype=np.intp), b)[0]
-            folds = np.round((v_residual - v[i]) / self.doppler.span_mps)
-            if np.isfinite(folds) and folds != 0:
-                dv = folds * self.doppler.span_mps
-                rows["velocity_mps"][i] = v[i] + dv
-                rows["range_m"][i] -= dv * self.coupling_s  # the same peak, read with the new rate
+            v_walk = self._velocity(rp.spectrum(residual)[None], np.zeros(1, dtype=np.intp), b)[0]
+            walk = np.round((v_walk - v[i]) / span) if np.isfinite(v_walk) else 0.0
+            folds = np.unique(np.concatenate([[0.0], walk + np.arange(-_FOLDS, _FOLDS + 1)]))
+            r0 = rows["range_m"][i] - folds * span * self.coupling_s
+            v0 = v[i] + folds * span
+            r_f, v_f = self.ml.refine_batch(np.broadcast_to(residual, (folds.size, residual.size)), r0,
+                                            np.arange(folds.size), v0)
+            sums = self.ml.group_sums(residual, r_f, v_f)
+            best = int(np.argmax(np.sum(np.abs(sums) ** 2, axis=1)))
+            if folds[best] != 0:
+                rows["velocity_mps"][i] = v_f[best]
+                rows["range_m"][i] = r_f[best]
                 changed = True
         if changed:
             self.ml.refine_rows(x, rows)
