@@ -207,7 +207,8 @@ class PatternPlan(TwoLookPlan):
         v = (a.range_m[:, None] - r2) / (c1 - c2)
         cost = np.abs(a.power_db[:, None] - b.power_db[None, :]) + np.abs(v) / self.max_speed_mps
         cost[~np.any(ok, axis=0)] = np.inf
-        cost += _COHERENCE_WEIGHT * (1.0 - self._coherence(x, a.range_m, r2, c1, c2, np.isfinite(cost)))
+        pre = self._coherence(x, a.range_m, r2, c1, c2, np.isfinite(cost))
+        cost += _COHERENCE_WEIGHT * (1.0 - pre)
         feasible = np.isfinite(cost)
         pairs = []
         while np.isfinite(cost).any():
@@ -226,9 +227,12 @@ class PatternPlan(TwoLookPlan):
         # hold two targets of a chain, read as one crossed pair): its two peaks are tried as
         # leftovers instead, and that is kept if both find a share, or if no row is lost and
         # every row is then coherent (a peak of a target read twice, left unused).
-        if len(pairs) > 1:
+        # (Screened by the pairing's coherence, before refinement: a crossed pair's periods add
+        # at random there too, so one reaching _MIN_COHERENCE is not looked at again.)
+        suspects = [q for q in single if pre[q] < _MIN_COHERENCE]
+        if len(pairs) > 1 and suspects:
             coh = self._row_coherence(x, rows)
-            for pair in [q for q in single if coh[rank[pairs.index(q)]] < _MIN_COHERENCE]:
+            for pair in [q for q in suspects if q in pairs and coh[rank[pairs.index(q)]] < _MIN_COHERENCE]:
                 if pair not in pairs or any(q != pair and (q[0] == pair[0] or q[1] == pair[1]) for q in pairs):
                     continue  # gone already, or one of its peaks is shared
                 base = [q for q in pairs if q != pair]

@@ -72,19 +72,23 @@ def coherent_fit(iq: ArrayLike, k: ArrayLike, t: ArrayLike, range_m: ArrayLike,
     fits : numpy.ndarray of complex128, shape (n_targets, n)
         Each target's fitted signal (least squares, double precision).
     steer : numpy.ndarray of complex128, shape (n_targets, n)
+    amplitudes : numpy.ndarray of complex128, shape (n_targets,)
     """
     x = np.asarray(iq, dtype=np.complex128)
     kk = np.asarray(k, dtype=np.float64)
     tt = np.asarray(t, dtype=np.float64)
     r = np.atleast_1d(np.asarray(range_m, dtype=np.float64))
     v = np.atleast_1d(np.asarray(velocity_mps, dtype=np.float64))
-    steer = np.exp(1j * kk[None, :] * (r[:, None] + v[:, None] * tt[None, :]))  # (n_t, n)
+    phase = kk[None, :] * (r[:, None] + v[:, None] * tt[None, :])  # (n_t, n)
+    steer = np.empty(phase.shape, dtype=np.complex128)  # cos and sin: numpy's complex exp is slower
+    np.cos(phase, out=steer.real)
+    np.sin(phase, out=steer.imag)
     if r.size == 0:
-        return steer, steer
+        return steer, steer, np.zeros(0, dtype=np.complex128)
     gram = np.conj(steer) @ steer.T
     gram += 1e-9 * x.size * np.eye(r.size)
     amp = np.linalg.solve(gram, np.conj(steer) @ x)  # (n_t,): one per target over the frame
-    return amp[:, None] * steer, steer
+    return amp[:, None] * steer, steer, amp
 
 
 def period_amplitudes(iq: ArrayLike, k: ArrayLike, t: ArrayLike, groups: ArrayLike, range_m: ArrayLike,
@@ -116,16 +120,13 @@ def period_amplitudes(iq: ArrayLike, k: ArrayLike, t: ArrayLike, groups: ArrayLi
     """
     x = np.asarray(iq, dtype=np.complex128)
     g = np.asarray(groups, dtype=np.intp)
-    fits, steer = coherent_fit(x, k, t, range_m, velocity_mps)
+    fits, steer, amp = coherent_fit(x, k, t, range_m, velocity_mps)
     residual = x - fits.sum(axis=0)
     n_groups = int(g.max()) + 1
-    size = np.bincount(g, minlength=n_groups)
-    out = np.zeros((steer.shape[0], n_groups), dtype=np.complex128)
-    for i in range(steer.shape[0]):  # x less the others' fits = residual + own fit
-        own = np.conj(steer[i]) * (residual + fits[i])
-        out[i] = np.bincount(g, weights=own.real, minlength=n_groups) + 1j * np.bincount(
-            g, weights=own.imag, minlength=n_groups)
-    return out / size
+    member = (g[None, :] == np.arange(n_groups)[:, None]).astype(np.float64)  # (G, n)
+    # target i's matched sum of x less the others' fits: conj(s_i) residual + a_i |s_i|^2
+    own = np.conj(steer) * residual[None, :] + amp[:, None]
+    return (own @ member.T) / member.sum(axis=1)
 
 
 def coherence(amplitudes: ArrayLike) -> np.ndarray:
