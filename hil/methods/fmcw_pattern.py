@@ -46,7 +46,7 @@ _SHARED_LEVEL_DB = 10.0
 # Candidate peaks tried per leftover (best first by level).
 _MAX_CANDIDATES = 3
 # Extra refinement calls for a frame with a split peak (its two targets' fits are coupled).
-_SHARED_PASSES = 3
+_SHARED_PASSES = 1
 
 
 @register_waveform
