@@ -149,11 +149,14 @@ class PatternPlan(TwoLookPlan):
     seed's fp- and fp+), often several bins: peaks are detected in each period's own
     integrated power (CFAR set for its number of looks) and paired — strongest pairs of
     similar level first, only if the velocity they imply is within ``max_speed_mps``. A
-    peak left unpaired is paired with one of the other period that can hold two targets
-    (:func:`shared_peak_pairs`), whose two readings are then split
-    (:meth:`_split_shared`); one no peak can hold is not reported. After the ML refinement
+    peak left unpaired may be a second target of a paired peak of the other period
+    (:meth:`_share`, candidates from :func:`shared_peak_candidates`): that peak's two
+    readings are split (:meth:`_split_shared`) and the split kept only if its second tone is
+    significant against the noise and both rows are coherent across the periods
+    (:mod:`hil.processing.pairing`); a leftover no candidate passes for is not reported. A
+    crossed one-to-one pair (incoherent) is tried as two leftovers. After the ML refinement
     targets next to another (not sharing a peak) are read again on the residual
-    (:meth:`TwoLookPlan._restart_close`).
+    (:meth:`TwoLookPlan._restart_close`). docs/methods.md, "fmcw_pattern", states the rules.
     """
 
     def __init__(self, schedule, **options) -> None:
@@ -353,14 +356,12 @@ class PatternPlan(TwoLookPlan):
         rows = np.flatnonzero(rp.chirp_phase == side)
         samples = np.flatnonzero(np.isin(self.schedule.chirp, rows))
         group = np.searchsorted(rows, self.schedule.chirp[samples])
-        k, t = self.ml.k[samples], self.ml.t[samples]
         # the other pairs' targets (their current readings) fitted over the frame and removed
         others = np.setdiff1d(np.arange(readings[0].size), two)
         xx = np.asarray(x).astype(np.complex128)
         if others.size:
             r_o, v_o = solve_two_looks(readings[0][others], readings[1][others], c1, c2)
             xx = xx - coherent_fit(xx, self.ml.k, self.ml.t, np.mod(r_o, self.span_m), v_o)[0].sum(axis=0)
-        xs = xx[samples]
         # each pair's fold of the shared reading (0 or +-span; the reading may be split already)
         fold = (np.round((readings[side][two] - peak_m) / self.span_m) * self.span_m)[:, None]
         cells = np.linspace(-_SPLIT_BINS, _SPLIT_BINS, 40 * int(_SPLIT_BINS) + 1)
