@@ -27,7 +27,8 @@ whose window main lobe it lies in.
 
 Prints a table and, last line, one JSON object with the counts per kind.
 
-Usage: ``python bench/scenes_003.py [--scenes 100] [--session 2] [--seed 1] [--kinds ...]``
+Usage: ``python bench/scenes_003.py [--scenes 100] [--session 2] [--seed 1] [--kinds ...] [--vmax V]``
+(``--vmax 38``: the Doppler-bank kinds beyond their fold, with ``max_speed_mps = 40``).
 """
 from __future__ import annotations
 
@@ -247,7 +248,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--kinds", nargs="*", default=list(KINDS))
     parser.add_argument("--verbose", action="store_true", help="print every failing scene")
+    parser.add_argument("--vmax", type=float, default=None,
+                        help="draw rates up to this |v|, m/s, for every kind run (default: each kind's own)")
     args = parser.parse_args()
+    if args.vmax is not None:
+        for name in args.kinds:
+            KINDS[name] = dataclasses.replace(KINDS[name], vmax_mps=float(args.vmax))
     t0 = time.perf_counter()
     summary = {}
     for name in args.kinds:

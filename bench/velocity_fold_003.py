@@ -5,7 +5,7 @@ Each scene: 1-3 point targets at 5-60 m (at least 2 m apart), uniform speeds wit
 VCO, exact V-f table) with the examples' timing (128 steps of 2 MHz, 8 sweeps; band_hop 16
 MHz hops at 0.5 MHz) and processed by the kind's plan. A scene is right when it gives
 exactly its targets, each within 0.05 m (at the frame's mid time) and 0.1 m/s (every kind
-with ``max_speed_mps = 40``, the default). Prints one line per case and, last,
+with ``max_speed_mps = 40``, set here: the kinds' default is 0, no bank). Prints one line per case and, last,
 a JSON object with the counts (docs/methods.md, "Beyond the velocity fold").
 
 Usage: ``python bench/velocity_fold_003.py [--scenes 30] [--seed 100]``
@@ -24,9 +24,10 @@ from hil.vf_table import VfTable
 from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
 
 SWEEP = {"f_start_hz": 76.3e9, "step_hz": 2e6, "steps": 128, "sweeps": 8}
-KINDS = {"pn_stepped": ({"kind": "pn_stepped", **SWEEP, "settle_ticks": 1}, 1e6, 0.9e-6),
-         "band_hop": ({"kind": "band_hop", **SWEEP, "max_hop_hz": 16e6}, 5e5, 1.5e-6),
-         "bitreversed": ({"kind": "bitreversed", **SWEEP, "settle_ticks": 1, "max_speed_mps": 40.0}, 1e6, 0.9e-6)}
+BANK = {"max_speed_mps": 40.0}  # the bank, opted in (the kinds' default is 0: no bank)
+KINDS = {"pn_stepped": ({"kind": "pn_stepped", **SWEEP, "settle_ticks": 1, **BANK}, 1e6, 0.9e-6),
+         "band_hop": ({"kind": "band_hop", **SWEEP, "max_hop_hz": 16e6, **BANK}, 5e5, 1.5e-6),
+         "bitreversed": ({"kind": "bitreversed", **SWEEP, "settle_ticks": 1, **BANK}, 1e6, 0.9e-6)}
 CASES = [(1, 38.0), (2, 20.0), (3, 38.0)]  # (targets, vmax)
 
 

@@ -23,8 +23,8 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.detect import Detections, ca_cfar_alpha, os_cfar_alpha
 from hil.processing.doppler import coupling_s, element_doppler
-from hil.processing.foldbank import (DopplerBank, bank_velocities, choose_fold, fold_contrast, fold_gains,
-                                     scramble_offsets_s)
+from hil.processing.foldbank import DopplerBank, bank_velocities, fold_contrast, fold_gains, scramble_offsets_s
+from hil.processing.foldclean import BankTargets
 from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.processing.range import check_iq
 from hil.processing.rearrange import rearrangement_index
@@ -42,14 +42,6 @@ ghosts of targets beyond the fold, at a price a config should choose knowingly â
 (11 hypotheses: ~6 ms per 1,024-sample frame), a model-error floor 30 dB under each
 accepted target (weaker targets are not reported) and a refusal of frames too long for the
 speed (range walk). A schedule recorded without the key is processed with one hypothesis."""
-
-_CLEAN_KEEP = 0.1  # a peak keeping less of its power once the targets are subtracted was their sidelobe
-# What subtracting a target's model leaves, relative to its power, anywhere in the bank: up to
-# -36 dB measured (bitreversed, one target at 19 m, -4.2 m/s, its -30 dB sidelobes mispredicted
-# by 6 dB); a residual peak must exceed it.
-_MODEL_ERROR = 10.0 ** (-30.0 / 10.0)
-_RELAX_PASSES = 2  # re-estimations of every accepted target with the others subtracted
-_MAX_TARGETS = 32  # targets per frame with a bank (one detection pass on the residual each)
 
 
 def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
@@ -116,7 +108,7 @@ def check_max_speed(waveform, sample_rate_hz: float) -> None:
                                                  f"from the next: give max_speed_mps <= {d.fold_mps / 2:.4g}")
 
 
-class SweepDopplerRows:
+class SweepDopplerRows(BankTargets):
     """Mixin of a plan whose sweeps are permuted and may repeat per element.
 
     ``detected_rows`` gives each frame's detections ``velocity_mps`` from the sweep-to-sweep
@@ -197,6 +189,7 @@ class SweepDopplerRows:
                 self._bank_fft_into(bank.compensate(x, h, out=xc), spectra[h])
         self._bank_power = self.detector.integrate(spectra)  # (n_hyp, n_frames, n_fft)
         self._bank_spectra = spectra
+        self._bank_frames = x
         return out
 
     def _bank_fft_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -235,154 +228,16 @@ class SweepDopplerRows:
             if self.bank is None:
                 detections, velocity = velocity_and_motion_sidelobes(detections, spectra[k], power[k], rp,
                                                                      self.doppler, self._t_in_order)
+            elif self.detector.sidelobe_margin_db is None:  # no screening asked for: every peak, unfolded
+                x = self._bank_spectra[:, k][:, :, detections.bin]
+                velocity = self._fold(np.mean(np.abs(x) ** 2, axis=1).T, x, detections.delta)
             else:
-                detections, velocity = self._clean_passes(detections, k)
-                if self.doppler is None:
-                    velocity = np.full(velocity.size, np.nan)  # one sweep: the bank's guess is not a measurement
+                range_m, velocity, power_db = self._bank_targets(detections, k)
+                out.append(make_targets(first_index + k, range_m, power_db, velocity_mps=velocity))
+                continue
             range_m = detections.range_m - np.nan_to_num(velocity) * self.coupling_s
             out.append(make_targets(first_index + k, range_m, detections.power_db, velocity_mps=velocity))
         return out
-
-    def _clean_passes(self, found: Detections, k: int):
-        """Frame ``k``'s targets, one at a time (CLEAN): :meth:`_accept` the detection whose model
-        explains the most power and subtract it, with all its sidelobes, from every
-        hypothesis; detect again on the residual; until nothing is detected (at most
-        ``_MAX_TARGETS``). Then each target is re-estimated with the others subtracted
-        (RELAX) and dropped if less than ``_CLEAN_KEEP`` of its power remains (it was the
-        others' sidelobe). A residual peak must keep ``_CLEAN_KEEP`` of the power its bin had
-        and of what the subtracted models put there, exceed the models' error floor
-        (``_MODEL_ERROR`` of each target) and lie outside the accepted targets' main lobes
-        (the CFAR guard): else it is what subtraction left of a target."""
-        residual = self._bank_spectra[:, k].astype(np.complex128)
-        before = self._bank_power[:, k]
-        rp = self.range_plan
-        guard = int(np.min(np.abs(self.detector.cfar.offsets))) - 1  # guard cells, padded bins
-        if self.detector.sidelobe_margin_db is None:  # no screening asked for: every peak, unfolded
-            x = residual[:, :, found.bin]
-            return found, self._fold(np.mean(np.abs(x) ** 2, axis=1).T, x, found.delta)
-        subtracted = np.zeros_like(before)  # the accepted targets' models' power, per hypothesis and bin
-        model_floor = 0.0
-        rows, items = [], []
-        for _ in range(_MAX_TARGETS):
-            if rows:
-                power = self.detector.integrate(residual)
-                floor = np.maximum(_CLEAN_KEEP * np.maximum(before, subtracted), model_floor)
-                found = self._bank_detect(power, floor)
-                taken = np.array([r[0].bin[0] for r in rows])
-                near = np.abs((found.bin[:, None] - taken[None, :] + rp.n_fft // 2) % rp.n_fft - rp.n_fft // 2)
-                found = Detections(*(f[np.all(near > guard, axis=1)] for f in found))
-            if found.bin.size == 0:
-                break
-            row, velocity, item = self._accept(found, residual)
-            rows.append((row, velocity))
-            items.append(item)
-            b, h, unit, a, _ = item
-            subtracted += np.mean(np.abs(unit * a[None, :, None]) ** 2, axis=1)
-            model_floor += _MODEL_ERROR * float(np.mean(np.abs(a) ** 2))
-        keep = np.ones(len(rows), dtype=bool)
-        for _ in range(_RELAX_PASSES if len(rows) > 1 else 0):
-            for n, item in enumerate(items):
-                b, h, unit, a, start = item
-                if not keep[n]:
-                    continue
-                residual += unit * a[None, :, None]
-                if np.mean(np.abs(residual[h, :, b]) ** 2) < _CLEAN_KEEP * start:
-                    keep[n] = False
-                    continue
-                item[3] = self._subtract(residual, unit, h, b)
-        rows = [r for r, kept in zip(rows, keep) if kept]
-        if not rows:
-            return Detections(*(f[:0] for f in found)), np.zeros(0)
-        merged = Detections(*(np.concatenate(f) for f in zip(*(r[0] for r in rows))))
-        velocity = np.array([r[1] for r in rows])
-        order = np.argsort(merged.range_m, kind="stable")
-        return Detections(*(f[order] for f in merged)), velocity[order]
-
-    def _accept(self, found: Detections, spectra: np.ndarray):
-        """The detection whose model explains the most observed power, unfolded, and subtracted.
-
-        ``spectra`` (n_hyp, n_chirps, n_fft), complex128: the frame's bank, the residual
-        (the target is subtracted from it in place). Each peak's fold is chosen from its
-        hypothesis powers (:meth:`_fold`); peak ``i`` explains peak ``j`` when its predicted
-        leakage (:meth:`~hil.processing.foldbank.DopplerBank.response`, in ``j``'s best
-        hypothesis) is within the sidelobe margin of ``j``'s power. A target's model predicts
-        every sidelobe it makes, a sidelobe's own model (a wrong rate) few, so a sidelobe as
-        strong as its target (a bit-reversed order copies a target ``N/2^m`` bins away one
-        fold off at nearly its level) is not taken for one. The target's complex amplitude
-        per sweep is its value in its best hypothesis over its gain there, its response
-        follows each sweep's range walk. Returns the target's detection row, its velocity and
-        ``[bin, hypothesis, unit response (n_hyp, n_chirps, n_fft), amplitude per sweep,
-        power]`` for the RELAX step.
-        """
-        rp, bank = self.range_plan, self.bank
-        n = found.bin.size
-        factor = 10.0 ** (self.detector.sidelobe_margin_db / 10.0)
-        x = spectra[:, :, found.bin]  # (hyp, chirps, peaks)
-        p = np.mean(np.abs(x) ** 2, axis=1).T  # (peaks, hyp)
-        v = self._fold(p, x, found.delta)
-        response = bank.response(v, found.delta, rp.window, rp.n_fft)  # (peaks, hyp, n_fft)
-        hyp = np.argmax(p, axis=1)
-        observed = p[np.arange(n), hyp]
-        # Fully compensated power; the own gain floored at the fold edge's (a real target's best
-        # hypothesis is within half a fold), so a sidelobe's misfit cannot claim a huge parent.
-        amplitude = observed / np.maximum(np.abs(response[np.arange(n), hyp, 0]) ** 2, self._gain_floor)
-        gap = (found.bin[None, :] - found.bin[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
-        leak = amplitude[:, None] * np.abs(response[np.arange(n)[:, None], hyp[None, :], gap]) ** 2
-        explains = observed[None, :] < factor * leak
-        np.fill_diagonal(explains, True)
-        i = int(np.argmax(explains @ observed))
-        sweep_delta = found.delta[i] + v[i] * self._walk_bins  # (chirps,)
-        unit = np.roll(bank.response(v[i], sweep_delta, rp.window, rp.n_fft), found.bin[i],
-                       axis=-1).transpose(1, 0, 2)  # (hyp, chirps, n_fft)
-        a = self._subtract(spectra, unit, hyp[i], found.bin[i])
-        row = Detections(*(f[i:i + 1] for f in found))
-        return row, float(v[i]), [int(found.bin[i]), int(hyp[i]), unit, a, float(observed[i])]
-
-    def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
-        """Local maxima of the largest hypothesis power per bin above that hypothesis' own CFAR
-        threshold (and above ``floor``, per hypothesis and bin, where given)."""
-        power = hyp_power.max(axis=0)
-        ring = np.concatenate((power[-1:], power, power[:1]))
-        centre = ring[1:-1]
-        candidates = np.flatnonzero((centre > ring[:-2]) & (centre >= ring[2:]))
-        if candidates.size:
-            best = np.argmax(hyp_power[:, candidates], axis=0)
-            threshold = self._bank_cfar.threshold_at(hyp_power, candidates)[best, np.arange(candidates.size)]
-            if floor is not None:
-                threshold = np.maximum(threshold, floor[best, candidates] * (1.0 + 1e-9))
-            candidates = candidates[power[candidates] > threshold]
-        return self.detector.report(power, candidates)
-
-    @staticmethod
-    def _subtract(spectra: np.ndarray, unit: np.ndarray, h: int, b: int) -> np.ndarray:
-        """Subtract ``unit * a`` from ``spectra`` (in place), ``a`` per sweep the value at bin ``b``
-        of hypothesis ``h`` over the unit response's there; returns ``a``."""
-        own = unit[h, :, b]
-        a = spectra[h, :, b] / np.where(np.abs(own) > 0, own, 1.0)
-        spectra -= unit * a[None, :, None]
-        return a
-
-    def _fold(self, p: np.ndarray, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
-        """Velocity of peaks with hypothesis powers ``p`` (peaks, hyp) and values ``x`` (hyp,
-        chirps, peaks): the aliased sweep-to-sweep rate at the fold whose predicted hypothesis
-        powers (:func:`~hil.processing.foldbank.fold_gains`) fit ``p`` best."""
-        rp, bank = self.range_plan, self.bank
-        n = p.shape[0]
-        plan, rows = self.doppler
-        best = np.argmax(p, axis=1)
-        aliased = plan.velocity(x[best, :, np.arange(n)][:, rows])  # (peaks,)
-        m, j = self._fold_m, (bank.n_hyp - 1) // 2
-        candidates = aliased[:, None] + self.fold_mps * np.arange(-m, m + 1)[None, :]
-        # Residual of candidate m' in hypothesis j' is aliased + (m' - j') D: its gain is one of
-        # 2 (m + j) + 1 (a table of exp(j q D phi) times each peak's own factor).
-        k = np.arange(rp.samples_per_chirp)
-        own = self._fold_window * np.exp(1j * (aliased[:, None] * self._fold_phi[None, :]
-                                               + (2.0 * np.pi / rp.n_fft) * delta[:, None] * k[None, :]))
-        table = np.abs(self._fold_table @ own.T).T ** 2  # (peaks, q)
-        q = (np.arange(-m, m + 1)[:, None] - np.arange(-j, j + 1)[None, :]) + m + j  # (candidates, hyp)
-        gains = table[:, q]  # (peaks, candidates, hyp)
-        gains = np.where((np.abs(candidates) <= self._fold_reach)[:, :, None], gains, np.nan)
-        return candidates[np.arange(n), choose_fold(p, gains)]
 
 
 class PermutedSweepPlan(SweepDopplerRows, MlRefinedPlan, ProcessingPlan):

@@ -1,0 +1,201 @@
+"""Targets of a Doppler-bank frame one at a time: detect, unfold, fit, subtract, look again.
+
+The mixin :class:`BankTargets` is the target search of :class:`hil.processing.permuted.SweepDopplerRows`
+when a Doppler hypothesis bank (:mod:`hil.processing.foldbank`) runs. One model serves every
+step: a target is ``A_g exp(j 4 pi f_n (R + v (t_n - t_ref)) / c)`` in the time domain (one
+amplitude per coherence group), fitted by the plan's ML refiner (:mod:`hil.processing.ml`:
+range and rate to the likelihood's maximum, all targets' amplitudes jointly,
+:func:`hil.processing.residual.joint_fit`); the residual frame ``x - fit`` is put through
+the bank's FFTs again, so what a target leaves in every hypothesis is measured, not
+predicted.
+
+**What subtraction leaves** (docs/methods.md, "Beyond the velocity fold"): with the fit at
+the likelihood's maximum the residual is the noise less its projection on the fitted
+model's tangent space, plus what the model lacks. The first part is the noise's own level
+(the fit removes ``2 + G`` of the frame's ``N`` degrees of freedom per target, ``G`` groups),
+so it needs no floor of its own: the CFAR threshold covers it. The second part is the
+model error of a target's signal, ``eps |m_h[d]|^2`` in hypothesis ``h`` and bin ``d``, where
+``|m_h[d]|^2`` is the fitted model's own power there: local to each target's spread, not a
+level over the whole bank. A residual peak must exceed ``MODEL_ERROR`` times the fitted
+models' power at its cell (and the CFAR threshold).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hil.processing.detect import Detections
+from hil.processing.foldbank import choose_fold
+
+__all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES"]
+
+# What the fitted model lacks, relative to its own power at each cell of the bank. The
+# commanded frequencies and instants stand in for the VCO's (its V-f table error, its
+# settling residue): after the ML fit, a 0.5 FS target leaves at most -33 dB of its own
+# spread (bitreversed, 12 m/s), the noise elsewhere; 10 dB of margin on that.
+MODEL_ERROR = 10.0 ** (-23.0 / 10.0)
+MAX_TARGETS = 16  # targets a frame (the cost bound: one fit and one bank of FFTs each)
+RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
+_KEEP = 0.1  # a target keeping less of its power with the others subtracted was their sidelobe
+_PICK_PEAKS = 8  # the strongest residual peaks compared for "which explains the others"
+
+
+class BankTargets:
+    """Mixin: the frame's targets with a Doppler bank (see the module docstring).
+
+    The host plan provides ``bank``, ``range_plan``, ``detector``, ``ml``, ``coupling_s``,
+    ``fold_mps``, ``doppler``, ``_bank_cfar``, ``_fft_into``, ``_bank_fft_into`` and the fold
+    tables of ``_setup_sweep_doppler``, and keeps the frames and their bank in
+    ``_bank_frames`` and ``_bank_spectra`` (:meth:`_spectra`).
+    """
+
+    def _bank_of(self, y: np.ndarray) -> np.ndarray:
+        """Every hypothesis' range spectra of one frame ``y`` (n_samples,): (n_hyp, n_chirps, n_fft)."""
+        bank, rp = self.bank, self.range_plan
+        y1 = np.ascontiguousarray(y, dtype=np.complex64)[None]
+        out = np.empty((bank.n_hyp, 1, rp.n_chirps, rp.n_fft), dtype=np.complex64)
+        xc = np.empty_like(y1)
+        for h in range(bank.n_hyp):
+            if h == bank.zero:
+                self._fft_into(y1.copy(), out[h])
+            else:
+                self._bank_fft_into(bank.compensate(y1, h, out=xc), out[h])
+        return out[:, 0]
+
+    def _bank_targets(self, found: Detections, k: int):
+        """Frame ``k``'s targets: (range at ``t_ref`` m, velocity m/s, power dB) arrays, by range.
+
+        CLEAN: of the detections, the one whose predicted leakage explains most of the others
+        (:meth:`_pick`) is taken, unfolded (:meth:`_fold`), and all taken targets are fitted
+        jointly (ML range and rate) and subtracted from the frame; the residual's bank is
+        detected again against ``MODEL_ERROR`` times the fitted models' power per cell; until
+        nothing is left (at most ``MAX_TARGETS``). RELAX: each target's fold is chosen again
+        from the bank of the frame with the *others'* fits subtracted (another target's
+        spread had biased its hypothesis powers), the set refitted, and a target keeping
+        less than ``_KEEP`` of its power there is dropped (it was the others' sidelobe).
+        """
+        x = self._bank_frames[k]
+        full = self._bank_spectra[:, k]
+        residual = full
+        guard = int(np.min(np.abs(self.detector.cfar.offsets))) - 1  # guard cells, padded bins
+        n_fft = self.range_plan.n_fft
+        r, v, bins, start, level = [], [], [], [], []
+        floor = None
+        for _ in range(MAX_TARGETS):
+            if r:
+                found = self._bank_detect(self.detector.integrate(residual), floor)
+                near = np.abs((found.bin[:, None] - np.array(bins)[None, :] + n_fft // 2) % n_fft - n_fft // 2)
+                found = Detections(*(f[np.all(near > guard, axis=1)] for f in found))
+            if found.bin.size == 0:
+                break
+            i, vi, pi = self._pick(found, residual)
+            r.append(float(found.range_m[i] - vi * self.coupling_s))
+            v.append(vi)
+            bins.append(int(found.bin[i]))
+            start.append(pi)
+            level.append(float(found.power_db[i]))
+            rr, vv = self.ml.refine(x, np.array(r), np.array(v))
+            r, v = list(rr), list(vv)
+            residual = self._bank_of(x - self.ml.fitted(x, rr, vv))
+            floor = MODEL_ERROR * self.detector.integrate(full - residual)
+        r, v = np.array(r), np.array(v)
+        keep = np.ones(r.size, dtype=bool)
+        for _ in range(RELAX_PASSES if r.size > 1 else 0):
+            changed = False
+            for n in range(r.size):
+                if not keep[n]:
+                    continue
+                others = keep.copy()
+                others[n] = False
+                alone = self._bank_of(x - self.ml.fitted(x, r[others], v[others])) if others.any() else full
+                b = bins[n]
+                xb = alone[:, :, [b]]
+                p = np.mean(np.abs(xb) ** 2, axis=1).T  # (1, hyp)
+                if p.max() < _KEEP * start[n]:
+                    keep[n], changed = False, True
+                    continue
+                delta = np.array([(r[n] + v[n] * self.coupling_s) / self.range_plan.bin_m - b])
+                vn = float(self._fold(p, xb, delta)[0])
+                if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold: the coupling moves the range too
+                    r[n] -= (vn - v[n]) * self.coupling_s
+                    v[n] = vn
+                    changed = True
+            if not changed:
+                break
+            if keep.any():
+                r[keep], v[keep] = self.ml.refine(x, r[keep], v[keep])
+        order = np.argsort(r[keep], kind="stable")
+        return r[keep][order], v[keep][order], np.array(level)[keep][order]
+
+    def _pick(self, found: Detections, spectra: np.ndarray) -> tuple[int, float, float]:
+        """The detection whose model explains the most observed power, its unfolded rate and power.
+
+        ``spectra`` (n_hyp, n_chirps, n_fft): the frame's bank or a residual's. Each peak's
+        fold is chosen from its hypothesis powers (:meth:`_fold`); peak ``i`` explains peak
+        ``j`` when its predicted leakage (:meth:`~hil.processing.foldbank.DopplerBank.response`,
+        in ``j``'s best hypothesis) is within the sidelobe margin of ``j``'s power. A target's
+        model predicts every sidelobe it makes, a sidelobe's own model (a wrong rate) few, so
+        a sidelobe as strong as its target (a bit-reversed order copies a target ``N/2^m``
+        bins away one fold off at nearly its level) is not taken for one. Only the
+        ``_PICK_PEAKS`` strongest peaks are compared (the cost bound; a weaker one is taken
+        on a later pass, if the subtraction leaves it).
+        """
+        rp, bank = self.range_plan, self.bank
+        x = spectra[:, :, found.bin]  # (hyp, chirps, peaks)
+        p = np.mean(np.abs(x) ** 2, axis=1).T  # (peaks, hyp)
+        hyp = np.argmax(p, axis=1)
+        observed = p[np.arange(p.shape[0]), hyp]
+        top = np.argsort(observed)[::-1][:_PICK_PEAKS]
+        v = self._fold(p[top], x[:, :, top], found.delta[top])
+        n = top.size
+        if self.detector.sidelobe_margin_db is None or n == 1:
+            return int(top[0]), float(v[0]), float(observed[top[0]])
+        factor = 10.0 ** (self.detector.sidelobe_margin_db / 10.0)
+        response = bank.response(v, found.delta[top], rp.window, rp.n_fft)  # (peaks, hyp, n_fft)
+        h, obs, b = hyp[top], observed[top], found.bin[top]
+        # Fully compensated power; the own gain floored at the fold edge's (a real target's best
+        # hypothesis is within half a fold), so a sidelobe's misfit cannot claim a huge parent.
+        amplitude = obs / np.maximum(np.abs(response[np.arange(n), h, 0]) ** 2, self._gain_floor)
+        gap = (b[None, :] - b[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
+        leak = amplitude[:, None] * np.abs(response[np.arange(n)[:, None], h[None, :], gap]) ** 2
+        explains = obs[None, :] < factor * leak
+        np.fill_diagonal(explains, True)
+        i = int(np.argmax(explains @ obs))
+        return int(top[i]), float(v[i]), float(obs[i])
+
+    def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
+        """Local maxima over bins of the largest hypothesis power per bin above that hypothesis'
+        own CFAR threshold; with ``floor`` (per hypothesis and bin), only the hypotheses above
+        it count in a bin (a weaker target is seen in its own hypothesis though a stronger
+        one's residue is larger in another)."""
+        seen = hyp_power if floor is None else np.where(hyp_power > floor * (1.0 + 1e-9), hyp_power, 0.0)
+        power = seen.max(axis=0)
+        ring = np.concatenate((power[-1:], power, power[:1]))
+        centre = ring[1:-1]
+        candidates = np.flatnonzero((centre > ring[:-2]) & (centre >= ring[2:]) & (centre > 0))
+        if candidates.size:
+            best = np.argmax(seen[:, candidates], axis=0)
+            threshold = self._bank_cfar.threshold_at(hyp_power, candidates)[best, np.arange(candidates.size)]
+            candidates = candidates[power[candidates] > threshold]
+        return self.detector.report(power, candidates)
+
+    def _fold(self, p: np.ndarray, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Velocity of peaks with hypothesis powers ``p`` (peaks, hyp) and values ``x`` (hyp,
+        chirps, peaks): the aliased sweep-to-sweep rate at the fold whose predicted hypothesis
+        powers (:func:`~hil.processing.foldbank.fold_gains`) fit ``p`` best."""
+        rp, bank = self.range_plan, self.bank
+        n = p.shape[0]
+        plan, rows = self.doppler
+        best = np.argmax(p, axis=1)
+        aliased = plan.velocity(x[best, :, np.arange(n)][:, rows])  # (peaks,)
+        m, j = self._fold_m, (bank.n_hyp - 1) // 2
+        candidates = aliased[:, None] + self.fold_mps * np.arange(-m, m + 1)[None, :]
+        # Residual of candidate m' in hypothesis j' is aliased + (m' - j') D: its gain is one of
+        # 2 (m + j) + 1 (a table of exp(j q D phi) times each peak's own factor).
+        k = np.arange(rp.samples_per_chirp)
+        own = self._fold_window * np.exp(1j * (aliased[:, None] * self._fold_phi[None, :]
+                                               + (2.0 * np.pi / rp.n_fft) * delta[:, None] * k[None, :]))
+        table = np.abs(self._fold_table @ own.T).T ** 2  # (peaks, q)
+        q = (np.arange(-m, m + 1)[:, None] - np.arange(-j, j + 1)[None, :]) + m + j  # (candidates, hyp)
+        gains = table[:, q]  # (peaks, candidates, hyp)
+        gains = np.where((np.abs(candidates) <= self._fold_reach)[:, :, None], gains, np.nan)
+        return candidates[np.arange(n), choose_fold(p, gains)]
