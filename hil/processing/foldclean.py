@@ -25,6 +25,7 @@ import numpy as np
 
 from hil.processing.detect import Detections
 from hil.processing.foldbank import choose_fold
+from hil.processing.residual import NEW_TARGET_BINS
 
 __all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES"]
 
@@ -61,22 +62,52 @@ class BankTargets:
                 self._bank_fft_into(bank.compensate(y1, h, out=xc), out[h])
         return out[:, 0]
 
+    def _bank_at(self, y: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        """Every hypothesis' spectra of one frame ``y`` at ``bins`` only (direct sums, for a few
+        bins cheaper than :meth:`_bank_of`): (n_hyp, n_chirps, bins.size)."""
+        rp = self.range_plan
+        wy = rp.window_into(y[None], np.empty((1, rp.n_chirps, rp.n_fft), dtype=np.complex64))[0, :, :rp.samples_per_chirp]
+        k = np.arange(rp.samples_per_chirp)
+        kernel = self.bank._undo[:, None, :] * np.exp((-2j * np.pi / rp.n_fft) * np.outer(bins, k))[None]
+        return np.einsum("ck,hbk->hcb", wy, kernel)
+
+    def _ml_fold(self, y: np.ndarray, detected_m: float, velocity_mps: float) -> tuple[float, float, float]:
+        """The fold of one target by likelihood: each candidate ``v + m D`` inside the bank's cover
+        refined (ML range and rate, from the detected range less the candidate's coupling) in
+        ``y``, the frame with the other targets' fits subtracted, and the candidate whose fit
+        explains most of ``y`` (matched energy, amplitudes free per group) taken. Returns its
+        range (at ``t_ref``), rate and that energy."""
+        m = np.arange(-self._fold_m - 1, self._fold_m + 2)
+        cand = velocity_mps + self.fold_mps * m
+        cand = cand[np.abs(cand) <= self._fold_reach]
+        r0 = detected_m - cand * self.coupling_s
+        yy = np.broadcast_to(y, (cand.size, y.size))
+        rr, vv = self.ml.refine_batch(yy, r0, np.arange(cand.size), cand)
+        sums = self.ml.group_sums(y, rr, vv)  # (candidates, groups)
+        energy = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
+        i = int(np.argmax(energy))
+        return float(rr[i]), float(vv[i]), float(energy[i])
+
     def _bank_targets(self, found: Detections, k: int):
         """Frame ``k``'s targets: (range at ``t_ref`` m, velocity m/s, power dB) arrays, by range.
 
         CLEAN: of the detections, the one whose predicted leakage explains most of the others
-        (:meth:`_pick`) is taken, unfolded (:meth:`_fold`), and all taken targets are fitted
-        jointly (ML range and rate) and subtracted from the frame; the residual's bank is
-        detected again against ``MODEL_ERROR`` times the fitted models' power per cell; until
-        nothing is left (at most ``MAX_TARGETS``). RELAX: each target's fold is chosen again
-        from the bank of the frame with the *others'* fits subtracted (another target's
-        spread had biased its hypothesis powers), the set refitted, and a target keeping
-        less than ``_KEEP`` of its power there is dropped (it was the others' sidelobe).
+        (:meth:`_pick`) is taken, its fold chosen by likelihood (:meth:`_ml_fold`, with the
+        targets taken before subtracted), all taken targets fitted jointly (ML range and rate)
+        and subtracted from the frame; the residual's bank is detected again against
+        ``MODEL_ERROR`` times the fitted models' power per cell; until nothing is left (at
+        most ``MAX_TARGETS``). RELAX: each target's fold is chosen again with the *others'*
+        fits subtracted (a target taken before them was fitted among their spread), the set
+        refitted; a target whose power there is under the noise threshold, under
+        ``MODEL_ERROR`` of the others' models or under ``_KEEP`` of the power it was
+        detected with, is dropped (it was the others' residue).
         """
         x = self._bank_frames[k]
         full = self._bank_spectra[:, k]
-        residual = full
-        guard = int(np.min(np.abs(self.detector.cfar.offsets))) - 1  # guard cells, padded bins
+        residual, model = full, np.zeros_like(x)
+        # A residual peak this near a taken target is what its fit left (residual.NEW_TARGET_BINS:
+        # nearer, two targets are one main lobe); in padded bins.
+        guard = NEW_TARGET_BINS * self.range_plan.zero_pad
         n_fft = self.range_plan.n_fft
         r, v, bins, start, level = [], [], [], [], []
         floor = None
@@ -88,17 +119,28 @@ class BankTargets:
             if found.bin.size == 0:
                 break
             i, vi, pi = self._pick(found, residual)
-            r.append(float(found.range_m[i] - vi * self.coupling_s))
+            ri, vi, _ = self._ml_fold(x - model, float(found.range_m[i]), vi)
+            r.append(ri)
             v.append(vi)
             bins.append(int(found.bin[i]))
             start.append(pi)
             level.append(float(found.power_db[i]))
-            rr, vv = self.ml.refine(x, np.array(r), np.array(v))
+            rr, vv = np.array(r), np.array(v)
+            # The folds taken before, chosen again with this one subtracted (its spread biased them).
+            for n in range(rr.size - 1):
+                others = np.arange(rr.size) != n
+                y = x - self.ml.fitted(x, rr[others], vv[others]).astype(np.complex64)
+                rn, vn, _ = self._ml_fold(y, float(rr[n] + vv[n] * self.coupling_s), float(vv[n]))
+                if abs(vn - vv[n]) > 0.5 * self.fold_mps:
+                    rr[n], vv[n] = rn, vn
+            rr, vv = self.ml.refine(x, rr, vv)
             r, v = list(rr), list(vv)
-            residual = self._bank_of(x - self.ml.fitted(x, rr, vv))
+            model = self.ml.fitted(x, rr, vv).astype(np.complex64)
+            residual = self._bank_of(x - model)
             floor = MODEL_ERROR * self.detector.integrate(full - residual)
         r, v = np.array(r), np.array(v)
         keep = np.ones(r.size, dtype=bool)
+        noise = self.detector.integrate(residual)
         for _ in range(RELAX_PASSES if r.size > 1 else 0):
             changed = False
             for n in range(r.size):
@@ -106,19 +148,18 @@ class BankTargets:
                     continue
                 others = keep.copy()
                 others[n] = False
-                alone = self._bank_of(x - self.ml.fitted(x, r[others], v[others])) if others.any() else full
-                b = bins[n]
-                xb = alone[:, :, [b]]
-                p = np.mean(np.abs(xb) ** 2, axis=1).T  # (1, hyp)
-                if p.max() < _KEEP * start[n]:
+                fit = self.ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else np.zeros_like(x)
+                b = np.array([bins[n]])
+                p = np.mean(np.abs(self._bank_at(x - fit, b)) ** 2, axis=1)[:, 0]  # (hyp,)
+                h = int(np.argmax(p))
+                spread = MODEL_ERROR * np.mean(np.abs(self._bank_at(fit, b)[h]) ** 2) if others.any() else 0.0
+                threshold = self._bank_cfar.threshold_at(noise, b)[h, 0]
+                if p[h] < max(_KEEP * start[n], spread, threshold):
                     keep[n], changed = False, True
                     continue
-                delta = np.array([(r[n] + v[n] * self.coupling_s) / self.range_plan.bin_m - b])
-                vn = float(self._fold(p, xb, delta)[0])
-                if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold: the coupling moves the range too
-                    r[n] -= (vn - v[n]) * self.coupling_s
-                    v[n] = vn
-                    changed = True
+                rn, vn, _ = self._ml_fold(x - fit, float(r[n] + v[n] * self.coupling_s), float(v[n]))
+                if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold
+                    r[n], v[n], changed = rn, vn, True
             if not changed:
                 break
             if keep.any():

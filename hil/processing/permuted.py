@@ -163,6 +163,7 @@ class SweepDopplerRows(BankTargets):
             edge = np.array([[-0.5, 0.5]]) * self.fold_mps
             self._gain_floor = float(fold_gains(self.bank.offsets_s, self.bank.freq_hz, rp.window, edge,
                                                 np.array([0.5]), rp.n_fft).min())
+            self._group_sizes = np.bincount(self.ml._inv).astype(np.float64)  # samples per coherence group
             self._bank_x = np.zeros((0, schedule.n_samples), dtype=np.complex64)
             self._bank_spectrum = np.zeros((velocities.size, 0, rp.n_chirps, rp.n_fft), dtype=np.complex64)
 
