@@ -77,8 +77,8 @@ class BankTargets:
         ``y``, the frame with the other targets' fits subtracted, and the candidate whose fit
         explains most of ``y`` (matched energy, amplitudes free per group) taken. Returns its
         range (at ``t_ref``), rate and that energy."""
-        m = np.arange(-self._fold_m - 1, self._fold_m + 2)
-        cand = velocity_mps + self.fold_mps * m
+        aliased = velocity_mps - self.fold_mps * np.round(velocity_mps / self.fold_mps)
+        cand = aliased + self.fold_mps * np.arange(-self._fold_m, self._fold_m + 1)
         cand = cand[np.abs(cand) <= self._fold_reach]
         r0 = detected_m - cand * self.coupling_s
         yy = np.broadcast_to(y, (cand.size, y.size))
@@ -107,7 +107,7 @@ class BankTargets:
         residual, model = full, np.zeros_like(x)
         # A residual peak this near a taken target is what its fit left (residual.NEW_TARGET_BINS:
         # nearer, two targets are one main lobe); in padded bins.
-        guard = NEW_TARGET_BINS * self.range_plan.zero_pad
+        guard = 0.5 * self.range_plan.zero_pad
         n_fft = self.range_plan.n_fft
         r, v, bins, start, level = [], [], [], [], []
         floor = None
@@ -118,7 +118,7 @@ class BankTargets:
                 found = Detections(*(f[np.all(near > guard, axis=1)] for f in found))
             if found.bin.size == 0:
                 break
-            i, vi, pi = self._pick(found, residual)
+            i, vi, pi = self._pick(found, residual, x - model)
             ri, vi, _ = self._ml_fold(x - model, float(found.range_m[i]), vi)
             r.append(ri)
             v.append(vi)
@@ -167,41 +167,34 @@ class BankTargets:
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
 
-    def _pick(self, found: Detections, spectra: np.ndarray) -> tuple[int, float, float]:
-        """The detection whose model explains the most observed power, its unfolded rate and power.
+    def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float]:
+        """The detection whose model explains the most of ``y``: its index, rate and power.
 
-        ``spectra`` (n_hyp, n_chirps, n_fft): the frame's bank or a residual's. Each peak's
-        fold is chosen from its hypothesis powers (:meth:`_fold`); peak ``i`` explains peak
-        ``j`` when its predicted leakage (:meth:`~hil.processing.foldbank.DopplerBank.response`,
-        in ``j``'s best hypothesis) is within the sidelobe margin of ``j``'s power. A target's
-        model predicts every sidelobe it makes, a sidelobe's own model (a wrong rate) few, so
-        a sidelobe as strong as its target (a bit-reversed order copies a target ``N/2^m``
-        bins away one fold off at nearly its level) is not taken for one. Only the
-        ``_PICK_PEAKS`` strongest peaks are compared (the cost bound; a weaker one is taken
-        on a later pass, if the subtraction leaves it).
+        ``spectra`` (n_hyp, n_chirps, n_fft) is the bank of ``y`` (the frame, or what the
+        taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks
+        every fold candidate ``v_a + m D`` (``v_a`` the peak's sweep-to-sweep rate) is a
+        model, at the detected range less its coupling; the peak and fold whose model has the
+        largest matched energy in ``y`` (amplitudes free per group) is taken. A sidelobe as
+        strong as its target (a bit-reversed order copies a target ``N/2^m`` bins away one
+        fold off at nearly its level, and the copy's model holds ~60 % of the target's
+        energy) then loses to its target, whose model holds all of it.
         """
-        rp, bank = self.range_plan, self.bank
         x = spectra[:, :, found.bin]  # (hyp, chirps, peaks)
         p = np.mean(np.abs(x) ** 2, axis=1).T  # (peaks, hyp)
         hyp = np.argmax(p, axis=1)
         observed = p[np.arange(p.shape[0]), hyp]
         top = np.argsort(observed)[::-1][:_PICK_PEAKS]
-        v = self._fold(p[top], x[:, :, top], found.delta[top])
-        n = top.size
-        if self.detector.sidelobe_margin_db is None or n == 1:
-            return int(top[0]), float(v[0]), float(observed[top[0]])
-        factor = 10.0 ** (self.detector.sidelobe_margin_db / 10.0)
-        response = bank.response(v, found.delta[top], rp.window, rp.n_fft)  # (peaks, hyp, n_fft)
-        h, obs, b = hyp[top], observed[top], found.bin[top]
-        # Fully compensated power; the own gain floored at the fold edge's (a real target's best
-        # hypothesis is within half a fold), so a sidelobe's misfit cannot claim a huge parent.
-        amplitude = obs / np.maximum(np.abs(response[np.arange(n), h, 0]) ** 2, self._gain_floor)
-        gap = (b[None, :] - b[:, None]) % rp.n_fft  # [i, j]: from peak i to peak j
-        leak = amplitude[:, None] * np.abs(response[np.arange(n)[:, None], h[None, :], gap]) ** 2
-        explains = obs[None, :] < factor * leak
-        np.fill_diagonal(explains, True)
-        i = int(np.argmax(explains @ obs))
-        return int(top[i]), float(v[i]), float(obs[i])
+        plan, rows = self.doppler
+        aliased = plan.velocity(x[hyp[top], :, top][:, rows])  # (peaks,)
+        m = np.arange(-self._fold_m, self._fold_m + 1)
+        cand = aliased[:, None] + self.fold_mps * m[None, :]  # (peaks, candidates)
+        ok = np.abs(cand) <= self._fold_reach
+        r0 = found.range_m[top][:, None] - cand * self.coupling_s
+        sums = self.ml.group_sums(y, r0[ok], cand[ok])
+        energy = np.full(cand.shape, -np.inf)
+        energy[ok] = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
+        i, c = np.unravel_index(int(np.argmax(energy)), energy.shape)
+        return int(top[i]), float(cand[i, c]), float(observed[top[i]])
 
     def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
         """Local maxima over bins of the largest hypothesis power per bin above that hypothesis'
