@@ -82,8 +82,8 @@ class BankTargets:
         cand = cand[np.abs(cand) <= self._fold_reach]
         r0 = detected_m - cand * self.coupling_s
         yy = np.broadcast_to(y, (cand.size, y.size))
-        rr, vv = self.ml.refine_batch(yy, r0, np.arange(cand.size), cand)
-        sums = self.ml.group_sums(y, rr, vv)  # (candidates, groups)
+        rr, vv = self._bank_ml.refine_batch(yy, r0, np.arange(cand.size), cand)
+        sums = self._bank_ml.group_sums(y, rr, vv)  # (candidates, groups)
         energy = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
         i = int(np.argmax(energy))
         return float(rr[i]), float(vv[i]), float(energy[i])
@@ -129,13 +129,13 @@ class BankTargets:
             # The folds taken before, chosen again with this one subtracted (its spread biased them).
             for n in range(rr.size - 1):
                 others = np.arange(rr.size) != n
-                y = x - self.ml.fitted(x, rr[others], vv[others]).astype(np.complex64)
+                y = x - self._bank_ml.fitted(x, rr[others], vv[others]).astype(np.complex64)
                 rn, vn, _ = self._ml_fold(y, float(rr[n] + vv[n] * self.coupling_s), float(vv[n]))
                 if abs(vn - vv[n]) > 0.5 * self.fold_mps:
                     rr[n], vv[n] = rn, vn
-            rr, vv = self.ml.refine(x, rr, vv)
+            rr, vv = self._bank_ml.refine(x, rr, vv)
             r, v = list(rr), list(vv)
-            model = self.ml.fitted(x, rr, vv).astype(np.complex64)
+            model = self._bank_ml.fitted(x, rr, vv).astype(np.complex64)
             residual = self._bank_of(x - model)
             floor = MODEL_ERROR * self.detector.integrate(full - residual)
         r, v = np.array(r), np.array(v)
@@ -148,7 +148,7 @@ class BankTargets:
                     continue
                 others = keep.copy()
                 others[n] = False
-                fit = self.ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else np.zeros_like(x)
+                fit = self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else np.zeros_like(x)
                 b = np.array([bins[n]])
                 p = np.mean(np.abs(self._bank_at(x - fit, b)) ** 2, axis=1)[:, 0]  # (hyp,)
                 h = int(np.argmax(p))
@@ -163,7 +163,7 @@ class BankTargets:
             if not changed:
                 break
             if keep.any():
-                r[keep], v[keep] = self.ml.refine(x, r[keep], v[keep])
+                r[keep], v[keep] = self._bank_ml.refine(x, r[keep], v[keep])
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
 
@@ -190,7 +190,7 @@ class BankTargets:
         cand = aliased[:, None] + self.fold_mps * m[None, :]  # (peaks, candidates)
         ok = np.abs(cand) <= self._fold_reach
         r0 = found.range_m[top][:, None] - cand * self.coupling_s
-        sums = self.ml.group_sums(y, r0[ok], cand[ok])
+        sums = self._bank_ml.group_sums(y, r0[ok], cand[ok])
         energy = np.full(cand.shape, -np.inf)
         energy[ok] = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
         i, c = np.unravel_index(int(np.argmax(energy)), energy.shape)

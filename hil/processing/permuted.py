@@ -44,6 +44,9 @@ accepted target (weaker targets are not reported) and a refusal of frames too lo
 speed (range walk). A schedule recorded without the key is processed with one hypothesis."""
 
 
+_BANK_PASSES = 3  # alternating ML passes of the bank's fits
+
+
 def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
     """The velocity fold ``D``: the Doppler plan's span ``c / (2 f_c T_rep)``, or with one sweep
     per element ``c / (2 f_c T)``, ``T`` the sweep's sample span (n samples, n - 1 intervals)."""
@@ -163,7 +166,11 @@ class SweepDopplerRows(BankTargets):
             edge = np.array([[-0.5, 0.5]]) * self.fold_mps
             self._gain_floor = float(fold_gains(self.bank.offsets_s, self.bank.freq_hz, rp.window, edge,
                                                 np.array([0.5]), rp.n_fft).min())
-            self._group_sizes = np.bincount(self.ml._inv).astype(np.float64)  # samples per coherence group
+            # The bank's fits: a scrambled target spreads over every bin, so the targets' models
+            # overlap and their amplitudes are solved jointly; passes until the weak converge.
+            self._bank_ml = plan_refiner(schedule, rp, coherent="element", with_rate=True, iterations=_BANK_PASSES,
+                                         joint_amplitudes=True)
+            self._group_sizes = np.bincount(self._bank_ml._inv).astype(np.float64)  # samples per coherence group
             self._bank_x = np.zeros((0, schedule.n_samples), dtype=np.complex64)
             self._bank_spectrum = np.zeros((velocities.size, 0, rp.n_chirps, rp.n_fft), dtype=np.complex64)
 
