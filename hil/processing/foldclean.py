@@ -107,7 +107,7 @@ class BankTargets:
         residual, model = full, np.zeros_like(x)
         # A residual peak this near a taken target is what its fit left (residual.NEW_TARGET_BINS:
         # nearer, two targets are one main lobe); in padded bins.
-        guard = 0.5 * self.range_plan.zero_pad
+        guard = -1.0
         n_fft = self.range_plan.n_fft
         r, v, bins, start, level = [], [], [], [], []
         floor = None
