@@ -33,7 +33,7 @@ __all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES"]
 # commanded frequencies and instants stand in for the VCO's (its V-f table error, its
 # settling residue): after the ML fit, a 0.5 FS target leaves at most -33 dB of its own
 # spread (bitreversed, 12 m/s), the noise elsewhere; 10 dB of margin on that.
-MODEL_ERROR = 10.0 ** (-23.0 / 10.0)
+MODEL_ERROR = 10.0 ** (-35.0 / 10.0)
 MAX_TARGETS = 16  # targets a frame (the cost bound: one fit and one bank of FFTs each)
 RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
 _KEEP = 0.1  # a target keeping less of its power with the others subtracted was their sidelobe
