@@ -25,7 +25,6 @@ import numpy as np
 
 from hil.processing.detect import Detections
 from hil.processing.foldbank import choose_fold
-from hil.processing.residual import NEW_TARGET_BINS
 
 __all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES"]
 
@@ -71,93 +70,92 @@ class BankTargets:
         kernel = self.bank._undo[:, None, :] * np.exp((-2j * np.pi / rp.n_fft) * np.outer(bins, k))[None]
         return np.einsum("ck,hbk->hcb", wy, kernel)
 
-    def _ml_fold(self, y: np.ndarray, detected_m: float, velocity_mps: float) -> tuple[float, float, float]:
-        """The fold of one target by likelihood: each candidate ``v + m D`` inside the bank's cover
-        refined (ML range and rate, from the detected range less the candidate's coupling) in
-        ``y``, the frame with the other targets' fits subtracted, and the candidate whose fit
-        explains most of ``y`` (matched energy, amplitudes free per group) taken. Returns its
-        range (at ``t_ref``), rate and that energy."""
-        aliased = velocity_mps - self.fold_mps * np.round(velocity_mps / self.fold_mps)
-        cand = aliased + self.fold_mps * np.arange(-self._fold_m, self._fold_m + 1)
+    def _ml_fold(self, y: np.ndarray, range_m: float, velocity_mps: float) -> tuple[float, float]:
+        """The fold of one fitted target by likelihood: the candidates ``v + m D`` inside the
+        bank's cover, each at ``R - m D c_b`` (``c_b`` the coupling: a fold moves a reading by
+        it), compared by matched energy in ``y`` (the frame with the other targets' fits
+        subtracted; amplitudes free per group); returns the best one's range and rate.
+
+        ``range_m``, ``velocity_mps`` is the target's ML fit: a fold changes the
+        sweep-to-sweep phase by whole cycles and the reading by the coupling only, so the
+        other folds' maxima lie where the candidates are put, to second order."""
+        m = np.arange(-self._fold_m, self._fold_m + 1)
+        cand = velocity_mps + self.fold_mps * m
         cand = cand[np.abs(cand) <= self._fold_reach]
-        r0 = detected_m - cand * self.coupling_s
-        yy = np.broadcast_to(y, (cand.size, y.size))
-        rr, vv = self._bank_ml.refine_batch(yy, r0, np.arange(cand.size), cand)
-        sums = self._bank_ml.group_sums(y, rr, vv)  # (candidates, groups)
-        energy = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
-        i = int(np.argmax(energy))
-        return float(rr[i]), float(vv[i]), float(energy[i])
+        if cand.size < 2:
+            return range_m, velocity_mps
+        r0 = range_m - (cand - velocity_mps) * self.coupling_s
+        sums = self._bank_ml.group_sums(y, r0, cand)  # (candidates, groups)
+        i = int(np.argmax(np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)))
+        return float(r0[i]), float(cand[i])
+
+    def _refold(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, which) -> bool:
+        """:meth:`_ml_fold` of targets ``which`` (indices into ``r``, ``v``, changed in place),
+        each with all the others' joint fit subtracted; True if a fold changed."""
+        changed = False
+        for n in which:
+            others = np.arange(r.size) != n
+            y = x - self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else x
+            rn, vn = self._ml_fold(y, float(r[n]), float(v[n]))
+            if abs(vn - v[n]) > 0.5 * self.fold_mps:
+                r[n], v[n], changed = rn, vn, True
+        return changed
 
     def _bank_targets(self, found: Detections, k: int):
         """Frame ``k``'s targets: (range at ``t_ref`` m, velocity m/s, power dB) arrays, by range.
 
-        CLEAN: of the detections, the one whose predicted leakage explains most of the others
-        (:meth:`_pick`) is taken, its fold chosen by likelihood (:meth:`_ml_fold`, with the
-        targets taken before subtracted), all taken targets fitted jointly (ML range and rate)
-        and subtracted from the frame; the residual's bank is detected again against
-        ``MODEL_ERROR`` times the fitted models' power per cell; until nothing is left (at
-        most ``MAX_TARGETS``). RELAX: each target's fold is chosen again with the *others'*
-        fits subtracted (a target taken before them was fitted among their spread), the set
-        refitted; a target whose power there is under the noise threshold, under
-        ``MODEL_ERROR`` of the others' models or under ``_KEEP`` of the power it was
-        detected with, is dropped (it was the others' residue).
+        CLEAN: of the detections, the one (and fold) whose model explains most of what is left
+        (:meth:`_pick`) is taken; the folds of the targets taken before are chosen again by
+        likelihood with it subtracted (:meth:`_refold`: its spread had biased them); all are
+        fitted jointly (ML range and rate, joint amplitudes) and subtracted from the frame;
+        the residual's bank is detected again against ``MODEL_ERROR`` times the fitted
+        models' power per cell; until nothing is left (at most ``MAX_TARGETS``). RELAX: each
+        target with the *others'* fits subtracted must hold, at its cell, more than the noise
+        threshold, ``MODEL_ERROR`` of the others' models there and ``_KEEP`` of the power it
+        was detected with, else it is dropped (it was the others' residue); its fold is
+        chosen again; the set is refitted if anything changed.
         """
         x = self._bank_frames[k]
         full = self._bank_spectra[:, k]
-        residual, model = full, np.zeros_like(x)
-        # A residual peak this near a taken target is what its fit left (residual.NEW_TARGET_BINS:
-        # nearer, two targets are one main lobe); in padded bins.
-        guard = -1.0
-        n_fft = self.range_plan.n_fft
-        r, v, bins, start, level = [], [], [], [], []
+        residual, y = full, x
+        r, v, bins, start, level = np.zeros(0), np.zeros(0), [], [], []
         floor = None
         for _ in range(MAX_TARGETS):
-            if r:
+            if r.size:
                 found = self._bank_detect(self.detector.integrate(residual), floor)
-                near = np.abs((found.bin[:, None] - np.array(bins)[None, :] + n_fft // 2) % n_fft - n_fft // 2)
-                found = Detections(*(f[np.all(near > guard, axis=1)] for f in found))
             if found.bin.size == 0:
                 break
-            i, vi, pi = self._pick(found, residual, x - model)
-            ri, vi, _ = self._ml_fold(x - model, float(found.range_m[i]), vi)
-            r.append(ri)
-            v.append(vi)
+            i, vi, pi = self._pick(found, residual, y)
+            r = np.append(r, float(found.range_m[i]) - vi * self.coupling_s)
+            v = np.append(v, vi)
             bins.append(int(found.bin[i]))
             start.append(pi)
             level.append(float(found.power_db[i]))
-            rr, vv = np.array(r), np.array(v)
-            # The folds taken before, chosen again with this one subtracted (its spread biased them).
-            for n in range(rr.size - 1):
-                others = np.arange(rr.size) != n
-                y = x - self._bank_ml.fitted(x, rr[others], vv[others]).astype(np.complex64)
-                rn, vn, _ = self._ml_fold(y, float(rr[n] + vv[n] * self.coupling_s), float(vv[n]))
-                if abs(vn - vv[n]) > 0.5 * self.fold_mps:
-                    rr[n], vv[n] = rn, vn
-            rr, vv = self._bank_ml.refine(x, rr, vv)
-            r, v = list(rr), list(vv)
-            model = self._bank_ml.fitted(x, rr, vv).astype(np.complex64)
-            residual = self._bank_of(x - model)
+            if r.size > 1:
+                self._refold(x, r, v, range(r.size - 1))
+            r, v = self._bank_ml.refine(x, r, v)
+            y = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
+            residual = self._bank_of(y)
             floor = MODEL_ERROR * self.detector.integrate(full - residual)
-        r, v = np.array(r), np.array(v)
         keep = np.ones(r.size, dtype=bool)
         noise = self.detector.integrate(residual)
         for _ in range(RELAX_PASSES if r.size > 1 else 0):
             changed = False
             for n in range(r.size):
-                if not keep[n]:
-                    continue
                 others = keep.copy()
                 others[n] = False
-                fit = self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else np.zeros_like(x)
+                if not keep[n] or not others.any():
+                    continue
+                fit = self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64)
                 b = np.array([bins[n]])
                 p = np.mean(np.abs(self._bank_at(x - fit, b)) ** 2, axis=1)[:, 0]  # (hyp,)
                 h = int(np.argmax(p))
-                spread = MODEL_ERROR * np.mean(np.abs(self._bank_at(fit, b)[h]) ** 2) if others.any() else 0.0
+                spread = MODEL_ERROR * np.mean(np.abs(self._bank_at(fit, b)[h]) ** 2)
                 threshold = self._bank_cfar.threshold_at(noise, b)[h, 0]
                 if p[h] < max(_KEEP * start[n], spread, threshold):
                     keep[n], changed = False, True
                     continue
-                rn, vn, _ = self._ml_fold(x - fit, float(r[n] + v[n] * self.coupling_s), float(v[n]))
+                rn, vn = self._ml_fold(x - fit, float(r[n]), float(v[n]))
                 if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold
                     r[n], v[n], changed = rn, vn, True
             if not changed:
