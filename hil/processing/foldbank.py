@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike
 from hil.constants import C
 from hil.errors import ConfigError
 
-__all__ = ["scramble_offsets_s", "bank_velocities", "residual_response", "fold_gains", "choose_fold",
+__all__ = ["scramble_offsets_s", "bank_velocities", "residual_response", "fold_gains", "choose_fold", "fold_misfit",
            "fold_contrast", "DopplerBank"]
 
 
@@ -116,7 +116,13 @@ def fold_gains(offsets_s: ArrayLike, freq_hz: ArrayLike, window: ArrayLike, resi
 
 
 def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
-    """Candidate whose predicted hypothesis powers fit the observed ones best (least squares).
+    """Candidate whose predicted hypothesis powers fit the observed ones best (least squares):
+    the argmin of :func:`fold_misfit`, shapes as there; returns (n_peaks,) int."""
+    return np.argmin(fold_misfit(power, gains), axis=-1)
+
+
+def fold_misfit(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """Residual sum of squares of each candidate's fit of the observed hypothesis powers.
 
     Parameters
     ----------
@@ -128,9 +134,9 @@ def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    numpy.ndarray of int, shape (n_peaks,)
-        Index of the candidate with the smallest residual of ``power ~ a gains + b``
-        (``a >= 0`` the target's power, ``b`` the noise in the peak's bin).
+    numpy.ndarray of float, shape (n_peaks, n_cand)
+        The residual of ``power ~ a gains + b`` (``a >= 0`` the target's power, ``b`` the
+        noise in the peak's bin) per candidate; ``inf`` for a candidate left out.
     """
     y = power[:, None, :]
     g = gains
@@ -142,7 +148,7 @@ def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
     a = np.where(sgg > 0, sgy / np.where(sgg > 0, sgg, 1.0), 0.0)
     a = np.maximum(a, 0.0)
     rss = np.sum((yc - a[..., None] * gc) ** 2, axis=-1)
-    return np.argmin(np.where(np.isfinite(rss), rss, np.inf), axis=-1)  # NaN gains: a candidate left out
+    return np.where(np.isfinite(rss), rss, np.inf)  # NaN gains: a candidate left out
 
 
 def fold_contrast(offsets_s: ArrayLike, freq_hz: ArrayLike, fold_mps: float, *, folds: int = 1) -> float:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from hil.processing.detect import Detections
-from hil.processing.foldbank import choose_fold
+from hil.processing.foldbank import fold_misfit
 
 __all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES"]
 
@@ -36,7 +36,8 @@ MODEL_ERROR = 10.0 ** (-35.0 / 10.0)
 MAX_TARGETS = 16  # targets a frame (the cost bound: one fit and one bank of FFTs each)
 RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
 _KEEP = 0.1  # a target keeping less of its power with the others subtracted was their sidelobe
-_PICK_PEAKS = 8  # the strongest residual peaks compared for "which explains the others"
+_PICK_PEAKS = 8  # the strongest residual peaks whose models are compared (the cost bound of a pick) ...
+_PICK_FOLDS = 3  # ... each at the folds its hypothesis powers fit best (all folds: _refold)
 
 
 class BankTargets:
@@ -182,11 +183,10 @@ class BankTargets:
         hyp = np.argmax(p, axis=1)
         observed = p[np.arange(p.shape[0]), hyp]
         top = np.argsort(observed)[::-1][:_PICK_PEAKS]
-        plan, rows = self.doppler
-        aliased = plan.velocity(x[hyp[top], :, top][:, rows])  # (peaks,)
-        m = np.arange(-self._fold_m, self._fold_m + 1)
-        cand = aliased[:, None] + self.fold_mps * m[None, :]  # (peaks, candidates)
-        ok = np.abs(cand) <= self._fold_reach
+        cand, misfit = self._fold_candidates(p[top], x[:, :, top], found.delta[top])  # (peaks, candidates)
+        ok = np.zeros(cand.shape, dtype=bool)
+        np.put_along_axis(ok, np.argsort(misfit, axis=1)[:, :_PICK_FOLDS], True, axis=1)
+        ok &= np.isfinite(misfit)
         r0 = found.range_m[top][:, None] - cand * self.coupling_s
         sums = self._bank_ml.group_sums(y, r0[ok], cand[ok])
         energy = np.full(cand.shape, -np.inf)
@@ -214,6 +214,13 @@ class BankTargets:
         """Velocity of peaks with hypothesis powers ``p`` (peaks, hyp) and values ``x`` (hyp,
         chirps, peaks): the aliased sweep-to-sweep rate at the fold whose predicted hypothesis
         powers (:func:`~hil.processing.foldbank.fold_gains`) fit ``p`` best."""
+        candidates, misfit = self._fold_candidates(p, x, delta)
+        return candidates[np.arange(p.shape[0]), np.argmin(misfit, axis=1)]
+
+    def _fold_candidates(self, p: np.ndarray, x: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The fold candidates ``v_a + m D`` of each peak (peaks, candidates) and their misfit
+        of the hypothesis powers (:func:`~hil.processing.foldbank.fold_misfit`; inf outside
+        the bank's cover)."""
         rp, bank = self.range_plan, self.bank
         n = p.shape[0]
         plan, rows = self.doppler
@@ -230,4 +237,4 @@ class BankTargets:
         q = (np.arange(-m, m + 1)[:, None] - np.arange(-j, j + 1)[None, :]) + m + j  # (candidates, hyp)
         gains = table[:, q]  # (peaks, candidates, hyp)
         gains = np.where((np.abs(candidates) <= self._fold_reach)[:, :, None], gains, np.nan)
-        return candidates[np.arange(n), choose_fold(p, gains)]
+        return candidates, fold_misfit(p, gains)

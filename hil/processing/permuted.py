@@ -200,6 +200,18 @@ class SweepDopplerRows(BankTargets):
         self._bank_frames = x
         return out
 
+    def _bank_fitted(self) -> bool:
+        """True when the rows come from the bank's own ML fits (:meth:`_bank_targets`)."""
+        return self.bank is not None and self.detector.sidelobe_margin_db is not None
+
+    def refine(self, iq: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The plan's ML refinement, except for rows the bank has fitted already (jointly)."""
+        return rows if self._bank_fitted() else super().refine(iq, rows)
+
+    def refine_batch(self, iq: np.ndarray, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`refine` of a batch."""
+        return rows if self._bank_fitted() else super().refine_batch(iq, rows)
+
     def _bank_fft_into(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Window and range FFT of the compensated hypotheses' frames (the plan's own FFT by
         default; any FFT equal to it within rounding will do)."""
