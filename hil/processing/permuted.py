@@ -44,7 +44,7 @@ accepted target (weaker targets are not reported) and a refusal of frames too lo
 speed (range walk). A schedule recorded without the key is processed with one hypothesis."""
 
 
-_BANK_PASSES = 3  # alternating ML passes of the bank's fits
+_BANK_PASSES = 2  # alternating ML passes of the bank's fits
 
 
 def sweep_fold_mps(t_in_order: ArrayLike, center_freq_hz: float, doppler) -> float:
