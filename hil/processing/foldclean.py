@@ -26,7 +26,7 @@ import numpy as np
 from hil.processing.detect import Detections
 from hil.processing.foldbank import fold_misfit
 
-__all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES"]
+__all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES", "FOLD_LLR"]
 
 # What the fitted model lacks, relative to its own power at each cell of the bank. The
 # commanded frequencies and instants stand in for the VCO's (its V-f table error, its
@@ -35,6 +35,10 @@ __all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES"]
 MODEL_ERROR = 10.0 ** (-35.0 / 10.0)
 MAX_TARGETS = 16  # targets a frame (the cost bound: one fit and one bank of FFTs each)
 RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
+# Log-likelihood ratio a target's fold must have over the next one, else its velocity is NaN:
+# the posterior odds of the two are e^LLR, so a fold reported is the wrong one of them with
+# probability under 1 %.
+FOLD_LLR = float(np.log(100.0))
 _KEEP = 0.1  # a target keeping less of its power with the others subtracted was their sidelobe
 _PICK_PEAKS = 8  # the strongest residual peaks whose models are compared (the cost bound of a pick) ...
 _PICK_FOLDS = 3  # ... each at the folds its hypothesis powers fit best (all folds: _refold)
@@ -71,7 +75,7 @@ class BankTargets:
         kernel = self.bank._undo[:, None, :] * np.exp((-2j * np.pi / rp.n_fft) * np.outer(bins, k))[None]
         return np.einsum("ck,hbk->hcb", wy, kernel)
 
-    def _ml_fold(self, y: np.ndarray, range_m: float, velocity_mps: float) -> tuple[float, float]:
+    def _ml_fold(self, y: np.ndarray, range_m: float, velocity_mps: float) -> tuple[float, float, float]:
         """The fold of one fitted target by likelihood: the candidates ``v + m D`` inside the
         bank's cover, each at ``R - m D c_b`` (``c_b`` the coupling: a fold moves a reading by
         it), compared by matched energy in ``y`` (the frame with the other targets' fits
@@ -79,16 +83,19 @@ class BankTargets:
 
         ``range_m``, ``velocity_mps`` is the target's ML fit: a fold changes the
         sweep-to-sweep phase by whole cycles and the reading by the coupling only, so the
-        other folds' maxima lie where the candidates are put, to second order."""
+        other folds' maxima lie where the candidates are put, to second order. The third value
+        is the best candidate's matched energy less the second best's (``inf`` with one): over
+        the noise variance, the log-likelihood ratio of the two folds."""
         m = np.arange(-self._fold_m, self._fold_m + 1)
         cand = velocity_mps + self.fold_mps * m
         cand = cand[np.abs(cand) <= self._fold_reach]
         if cand.size < 2:
-            return range_m, velocity_mps
+            return range_m, velocity_mps, np.inf
         r0 = range_m - (cand - velocity_mps) * self.coupling_s
         sums = self._bank_ml.group_sums(y, r0, cand)  # (candidates, groups)
-        i = int(np.argmax(np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)))
-        return float(r0[i]), float(cand[i])
+        energy = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
+        i = int(np.argmax(energy))
+        return float(r0[i]), float(cand[i]), float(energy[i] - np.partition(energy, -2)[-2])
 
     def _refold(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, which) -> bool:
         """:meth:`_ml_fold` of targets ``which`` (indices into ``r``, ``v``, changed in place),
@@ -97,7 +104,7 @@ class BankTargets:
         for n in which:
             others = np.arange(r.size) != n
             y = x - self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else x
-            rn, vn = self._ml_fold(y, float(r[n]), float(v[n]))
+            rn, vn, _ = self._ml_fold(y, float(r[n]), float(v[n]))
             if abs(vn - v[n]) > 0.5 * self.fold_mps:
                 r[n], v[n], changed = rn, vn, True
         return changed
@@ -140,29 +147,35 @@ class BankTargets:
             floor = MODEL_ERROR * self.detector.integrate(full - residual)
         keep = np.ones(r.size, dtype=bool)
         noise = self.detector.integrate(residual)
-        for _ in range(RELAX_PASSES if r.size > 1 else 0):
+        margin = np.full(r.size, np.inf)  # log-likelihood ratio of each target's best fold to the next, x sigma^2
+        for _ in range(RELAX_PASSES):
             changed = False
             for n in range(r.size):
                 others = keep.copy()
                 others[n] = False
-                if not keep[n] or not others.any():
+                if not keep[n]:
                     continue
-                fit = self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64)
-                b = np.array([bins[n]])
-                p = np.mean(np.abs(self._bank_at(x - fit, b)) ** 2, axis=1)[:, 0]  # (hyp,)
-                h = int(np.argmax(p))
-                spread = MODEL_ERROR * np.mean(np.abs(self._bank_at(fit, b)[h]) ** 2)
-                threshold = self._bank_cfar.threshold_at(noise, b)[h, 0]
-                if p[h] < max(_KEEP * start[n], spread, threshold):
-                    keep[n], changed = False, True
-                    continue
-                rn, vn = self._ml_fold(x - fit, float(r[n]), float(v[n]))
+                fit = self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else 0.0 * x
+                if others.any():
+                    b = np.array([bins[n]])
+                    p = np.mean(np.abs(self._bank_at(x - fit, b)) ** 2, axis=1)[:, 0]  # (hyp,)
+                    h = int(np.argmax(p))
+                    spread = MODEL_ERROR * np.mean(np.abs(self._bank_at(fit, b)[h]) ** 2)
+                    threshold = self._bank_cfar.threshold_at(noise, b)[h, 0]
+                    if p[h] < max(_KEEP * start[n], spread, threshold):
+                        keep[n], changed = False, True
+                        continue
+                rn, vn, margin[n] = self._ml_fold(x - fit, float(r[n]), float(v[n]))
                 if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold
                     r[n], v[n], changed = rn, vn, True
             if not changed:
                 break
             if keep.any():
                 r[keep], v[keep] = self._bank_ml.refine(x, r[keep], v[keep])
+        # A fold the data cannot tell from the next (band_hop at a low SNR: 0.7 % of the power
+        # tells one fold from the next) is not reported: NaN velocity, the likelier fold's range.
+        sigma2 = float(np.vdot(y, y).real) / max(y.size - 3 * r.size, 1)
+        v = np.where(margin >= FOLD_LLR * sigma2, v, np.nan)
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
 
