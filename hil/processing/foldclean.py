@@ -33,6 +33,14 @@ __all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES", "FOLD_LL
 # settling residue): after the ML fit, a 0.5 FS target leaves at most -33 dB of its own
 # spread (bitreversed, 12 m/s), the noise elsewhere; 10 dB of margin on that.
 MODEL_ERROR = 10.0 ** (-35.0 / 10.0)
+# ... and, whatever the model's shape, what it lacks of the VCO's true frequencies (calibration,
+# settling; the DAC codes are in the model): a phase error 2 pi tau e_n, white over the steps,
+# a floor in every bin and hypothesis of the target's power times (2 pi tau sigma_e)^2
+# sum(w^2) / sum(w)^2, growing as the range squared. Measured (the examples through the
+# session, counter calibration): up to -66 dB of a 0.3 FS target at 60 m per bin; 10 dB of
+# margin on that.
+MODEL_LACK = 10.0 ** (-56.0 / 10.0)
+MODEL_LACK_RANGE_M = 60.0
 MAX_TARGETS = 16  # targets a frame (the cost bound: one fit and one bank of FFTs each)
 RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
 # Log-likelihood ratio a target's fold must have over the next one, else its velocity is NaN:
@@ -126,17 +134,19 @@ class BankTargets:
         x = self._bank_frames[k]
         full = self._bank_spectra[:, k]
         residual, y = full, x
-        r, v, bins, start, level = np.zeros(0), np.zeros(0), [], [], []
+        r, v, bins, position, start, level = np.zeros(0), np.zeros(0), [], [], [], []
         floor = None
         for _ in range(MAX_TARGETS):
             if r.size:
-                found = self._bank_detect(self.detector.integrate(residual), floor)
+                found = self._screen(self._bank_detect(self.detector.integrate(residual), floor), residual,
+                                     np.array(position), np.array(level))
             if found.bin.size == 0:
                 break
             i, vi, pi = self._pick(found, residual, y)
             r = np.append(r, float(found.range_m[i]) - vi * self.coupling_s)
             v = np.append(v, vi)
             bins.append(int(found.bin[i]))
+            position.append(float(found.bin[i] + found.delta[i]))
             start.append(pi)
             level.append(float(found.power_db[i]))
             if r.size > 1:
@@ -144,7 +154,8 @@ class BankTargets:
             r, v = self._bank_ml.refine(x, r, v)
             y = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
             residual = self._bank_of(y)
-            floor = MODEL_ERROR * self.detector.integrate(full - residual)
+            lack = float(np.sum(10.0 ** (np.array(level) / 10.0) * MODEL_LACK * (r / MODEL_LACK_RANGE_M) ** 2))
+            floor = MODEL_ERROR * self.detector.integrate(full - residual) + lack
         keep = np.ones(r.size, dtype=bool)
         noise = self.detector.integrate(residual)
         margin = np.full(r.size, np.inf)  # log-likelihood ratio of each target's best fold to the next, x sigma^2
@@ -160,7 +171,8 @@ class BankTargets:
                     b = np.array([bins[n]])
                     p = np.mean(np.abs(self._bank_at(x - fit, b)) ** 2, axis=1)[:, 0]  # (hyp,)
                     h = int(np.argmax(p))
-                    spread = MODEL_ERROR * np.mean(np.abs(self._bank_at(fit, b)[h]) ** 2)
+                    spread = MODEL_ERROR * np.mean(np.abs(self._bank_at(fit, b)[h]) ** 2) + float(np.sum(
+                        10.0 ** (np.array(level)[others] / 10.0) * MODEL_LACK * (r[others] / MODEL_LACK_RANGE_M) ** 2))
                     threshold = self._bank_cfar.threshold_at(noise, b)[h, 0]
                     if p[h] < max(_KEEP * start[n], spread, threshold):
                         keep[n], changed = False, True
@@ -178,6 +190,25 @@ class BankTargets:
         v = np.where(margin >= FOLD_LLR * sigma2, v, np.nan)
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
+
+    def _screen(self, found: Detections, residual: np.ndarray, position: np.ndarray, level_db: np.ndarray) -> Detections:
+        """Residual peaks less those the taken targets' window sidelobes and DAC spurs explain.
+
+        The detector's own screen (:meth:`hil.processing.Detector._sidelobe_mask`, the rule of
+        the plan without a bank) with the taken targets (their positions, bins, and levels
+        at detection) as the stronger peaks: what the model of a target lacks besides its
+        own spread (the VCO's true frequencies: calibration, settling) sits where its
+        window's sidelobes and the grid's spurs do, at levels relative to the target's
+        power; the plan without a bank drops such peaks, so the bank must not report them.
+        """
+        if found.bin.size == 0 or position.size == 0:
+            return found
+        bin_power = self.detector.integrate(residual[:, :, found.bin]).max(axis=0)
+        taken = 10.0 ** (level_db / 10.0)
+        keep = self.detector._sidelobe_mask(np.concatenate([position, found.bin + found.delta]),
+                                            np.concatenate([taken, bin_power]),
+                                            np.concatenate([taken, 10.0 ** (found.power_db / 10.0)]))[position.size:]
+        return Detections(*(f[keep] for f in found))
 
     def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float]:
         """The detection whose model explains the most of ``y``: its index, rate and power.
