@@ -134,19 +134,17 @@ class BankTargets:
         x = self._bank_frames[k]
         full = self._bank_spectra[:, k]
         residual, y = full, x
-        r, v, bins, position, start, level = np.zeros(0), np.zeros(0), [], [], [], []
+        r, v, bins, start, level = np.zeros(0), np.zeros(0), [], [], []
         floor = None
         for _ in range(MAX_TARGETS):
             if r.size:
-                found = self._screen(self._bank_detect(self.detector.integrate(residual), floor), residual,
-                                     np.array(position), np.array(level))
+                found = self._bank_detect(self.detector.integrate(residual), floor)
             if found.bin.size == 0:
                 break
             i, vi, pi = self._pick(found, residual, y)
             r = np.append(r, float(found.range_m[i]) - vi * self.coupling_s)
             v = np.append(v, vi)
             bins.append(int(found.bin[i]))
-            position.append(float(found.bin[i] + found.delta[i]))
             start.append(pi)
             level.append(float(found.power_db[i]))
             if r.size > 1:
@@ -190,25 +188,6 @@ class BankTargets:
         v = np.where(margin >= FOLD_LLR * sigma2, v, np.nan)
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
-
-    def _screen(self, found: Detections, residual: np.ndarray, position: np.ndarray, level_db: np.ndarray) -> Detections:
-        """Residual peaks less those the taken targets' window sidelobes and DAC spurs explain.
-
-        The detector's own screen (:meth:`hil.processing.Detector._sidelobe_mask`, the rule of
-        the plan without a bank) with the taken targets (their positions, bins, and levels
-        at detection) as the stronger peaks: what the model of a target lacks besides its
-        own spread (the VCO's true frequencies: calibration, settling) sits where its
-        window's sidelobes and the grid's spurs do, at levels relative to the target's
-        power; the plan without a bank drops such peaks, so the bank must not report them.
-        """
-        if found.bin.size == 0 or position.size == 0:
-            return found
-        bin_power = self.detector.integrate(residual[:, :, found.bin]).max(axis=0)
-        taken = 10.0 ** (level_db / 10.0)
-        keep = self.detector._sidelobe_mask(np.concatenate([position, found.bin + found.delta]),
-                                            np.concatenate([taken, bin_power]),
-                                            np.concatenate([taken, 10.0 ** (found.power_db / 10.0)]))[position.size:]
-        return Detections(*(f[keep] for f in found))
 
     def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float]:
         """The detection whose model explains the most of ``y``: its index, rate and power.
