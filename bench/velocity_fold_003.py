@@ -28,7 +28,7 @@ BANK = {"max_speed_mps": 40.0}  # the bank, opted in (the kinds' default is 0: n
 KINDS = {"pn_stepped": ({"kind": "pn_stepped", **SWEEP, "settle_ticks": 1, **BANK}, 1e6, 0.9e-6),
          "band_hop": ({"kind": "band_hop", **SWEEP, "max_hop_hz": 16e6, **BANK}, 5e5, 1.5e-6),
          "bitreversed": ({"kind": "bitreversed", **SWEEP, "settle_ticks": 1, **BANK}, 1e6, 0.9e-6)}
-CASES = [(1, 38.0), (2, 20.0), (3, 38.0)]  # (targets, vmax)
+CASES = [(1, 38.0), (2, 20.0), (3, 38.0), (3, 3.6)]  # (targets, vmax); the last within the fold
 
 
 def _setup(kind):
