@@ -3,45 +3,55 @@
 The mixin :class:`BankTargets` is the target search of :class:`hil.processing.permuted.SweepDopplerRows`
 when a Doppler hypothesis bank (:mod:`hil.processing.foldbank`) runs. One model serves every
 step: a target is ``A_g exp(j 4 pi f_n (R + v (t_n - t_ref)) / c)`` in the time domain (one
-amplitude per coherence group), fitted by the plan's ML refiner (:mod:`hil.processing.ml`:
-range and rate to the likelihood's maximum, all targets' amplitudes jointly,
-:func:`hil.processing.residual.joint_fit`); the residual frame ``x - fit`` is put through
-the bank's FFTs again, so what a target leaves in every hypothesis is measured, not
-predicted.
+amplitude per coherence group), fitted by an ML refiner (:mod:`hil.processing.ml`: range
+and rate to the likelihood's maximum, all targets' amplitudes jointly); the residual frame
+``x - fit`` is put through the bank's FFTs again, so what the targets leave in every
+hypothesis is measured, not predicted.
 
-**What subtraction leaves** (docs/methods.md, "Beyond the velocity fold"): with the fit at
-the likelihood's maximum the residual is the noise less its projection on the fitted
-model's tangent space, plus what the model lacks. The first part is the noise's own level
-(the fit removes ``2 + G`` of the frame's ``N`` degrees of freedom per target, ``G`` groups),
-so it needs no floor of its own: the CFAR threshold covers it. The second part is the
-model error of a target's signal, ``eps |m_h[d]|^2`` in hypothesis ``h`` and bin ``d``, where
-``|m_h[d]|^2`` is the fitted model's own power there: local to each target's spread, not a
-level over the whole bank. A residual peak must exceed ``MODEL_ERROR`` times the fitted
-models' power at its cell (and the CFAR threshold).
+**What subtraction leaves** (derived in docs/methods.md, "Beyond the velocity fold"): in
+hypothesis ``h`` and bin ``d``, with ``m_i`` target ``i``'s fitted model and ``L_i`` its power,
+
+    E|r_h[d]|^2 = noise_h[d] (1 - O(p / N))  +  sum_i eps |m_i,h[d]|^2  +  sum_i L_i lack(R_i),
+
+the noise less its projection on the fitted models' tangent space (``p = 2 + G`` of the
+frame's ``N`` degrees of freedom per target: what a fit at the likelihood's maximum does;
+a fit off it, a detector's biased sub-bin offset for one, leaves ``|dm/dtheta|^2 dtheta^2``
+instead: -30 dB of a target at 0.035 bin off, the old bank's floor), the error of each
+model's own shape (``eps``: amplitude, rate and position off by their noise, the commanded
+instants for the true ones; local to the model's own spread), and what the model lacks
+whatever its shape: the VCO's true frequencies (calibration, settling; the DAC codes are in
+the model), a white phase error ``2 pi tau e_n`` whose floor is the target's power times
+``(2 pi tau sigma_e)^2 sum(w^2) / sum(w)^2`` in every cell, growing as ``tau^2``. The noise
+is the CFAR threshold's; a further target must also exceed ``MODEL_ERROR`` times the fitted
+models' own power at its cell plus ``MODEL_LACK (R_i / 60 m)^2`` of each fitted target's
+power: local, so a target 35 dB under a strong one is reported anywhere the strong one's
+spread is under it.
 """
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 
 from hil.processing.detect import Detections
 from hil.processing.foldbank import fold_misfit
 
-__all__ = ["BankTargets", "MODEL_ERROR", "MAX_TARGETS", "RELAX_PASSES", "FOLD_LLR"]
+__all__ = ["BankTargets", "MODEL_ERROR", "MODEL_LACK", "MAX_TARGETS", "RELAX_PASSES", "FOLD_LLR"]
 
-# What the fitted model lacks, relative to its own power at each cell of the bank. The
-# commanded frequencies and instants stand in for the VCO's (its V-f table error, its
-# settling residue): after the ML fit, a 0.5 FS target leaves at most -33 dB of its own
-# spread (bitreversed, 12 m/s), the noise elsewhere; 10 dB of margin on that.
+_log = logging.getLogger(__name__)
+
+# The error of a fitted model's own shape, relative to its power in each cell of the bank:
+# a 0.5 FS target's fit leaves -48 to -53 dB of it where the model is 50 dB over the noise
+# (3 kinds x 0, 1, 5, 12, -20, 33 m/s x 2 noise seeds; tests/test_seed003_foldbank.py holds
+# it 10 dB under this); 13 dB of margin on the worst.
 MODEL_ERROR = 10.0 ** (-35.0 / 10.0)
-# ... and, whatever the model's shape, what it lacks of the VCO's true frequencies (calibration,
-# settling; the DAC codes are in the model): a phase error 2 pi tau e_n, white over the steps,
-# a floor in every bin and hypothesis of the target's power times (2 pi tau sigma_e)^2
-# sum(w^2) / sum(w)^2, growing as the range squared. Measured (the examples through the
-# session, counter calibration): up to -66 dB of a 0.3 FS target at 60 m per bin; 10 dB of
-# margin on that.
+# ... and what the model lacks whatever its shape, per cell, relative to the target's power,
+# at 60 m (as tau^2 elsewhere): -62.5 dB (band_hop, 7 bins off) and -66 dB (bitreversed)
+# measured through the session (the examples' counter calibration, 0.3 FS at 60 m:
+# tests/test_seed003_dac_spurs.py, which fails without this term); 6.5 dB of margin.
 MODEL_LACK = 10.0 ** (-56.0 / 10.0)
 MODEL_LACK_RANGE_M = 60.0
-MAX_TARGETS = 16  # targets a frame (the cost bound: one fit and one bank of FFTs each)
+MAX_TARGETS = 16  # targets a frame: the cost bound (~2.3 ms each, docs/methods.md); more are not searched
 RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
 # Log-likelihood ratio a target's fold must have over the next one, else its velocity is NaN:
 # the posterior odds of the two are e^LLR, so a fold reported is the wrong one of them with
@@ -124,12 +134,14 @@ class BankTargets:
         (:meth:`_pick`) is taken; the folds of the targets taken before are chosen again by
         likelihood with it subtracted (:meth:`_refold`: its spread had biased them); all are
         fitted jointly (ML range and rate, joint amplitudes) and subtracted from the frame;
-        the residual's bank is detected again against ``MODEL_ERROR`` times the fitted
-        models' power per cell; until nothing is left (at most ``MAX_TARGETS``). RELAX: each
-        target with the *others'* fits subtracted must hold, at its cell, more than the noise
-        threshold, ``MODEL_ERROR`` of the others' models there and ``_KEEP`` of the power it
-        was detected with, else it is dropped (it was the others' residue); its fold is
-        chosen again; the set is refitted if anything changed.
+        the residual's bank is detected again against the floor of what subtraction leaves
+        (the module docstring: ``MODEL_ERROR`` times the fitted models' power per cell plus
+        ``MODEL_LACK`` of each one's power); until nothing is left (at most ``MAX_TARGETS``).
+        RELAX: each target with the *others'* fits subtracted must hold, at its cell, more
+        than the noise threshold, that floor of the others and ``_KEEP`` of the power it was
+        detected with, else it is dropped (it was the others' residue); its fold is chosen
+        again; the set is refitted if anything changed. A fold less than ``FOLD_LLR`` (log
+        odds) likelier than the next is not reported (NaN velocity, the likelier one's range).
         """
         x = self._bank_frames[k]
         full = self._bank_spectra[:, k]
@@ -154,6 +166,10 @@ class BankTargets:
             residual = self._bank_of(y)
             lack = float(np.sum(10.0 ** (np.array(level) / 10.0) * MODEL_LACK * (r / MODEL_LACK_RANGE_M) ** 2))
             floor = MODEL_ERROR * self.detector.integrate(full - residual) + lack
+        else:  # the cost bound reached: what is left is not searched (said once per plan)
+            if not getattr(self, "_bank_truncated", False):
+                self._bank_truncated = True
+                _log.warning("Doppler bank: a frame has more than %d targets; the rest are not searched", MAX_TARGETS)
         keep = np.ones(r.size, dtype=bool)
         noise = self.detector.integrate(residual)
         margin = np.full(r.size, np.inf)  # log-likelihood ratio of each target's best fold to the next, x sigma^2

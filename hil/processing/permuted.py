@@ -6,9 +6,10 @@ bit-reversed plan, adds what a moving target needs when the steps are not sent i
 order: with several sweeps per element, velocity from the sweep-to-sweep phase; and,
 when the waveform's ``max_speed_mps`` reaches beyond the velocity fold ``lambda / (4
 T_sweep)``, the Doppler hypothesis bank of :mod:`hil.processing.foldbank` (detection on
-the best-compensated hypothesis per bin, the fold chosen from the hypotheses' powers, each
-target and all its sidelobes subtracted from every hypothesis, one target at a time). Used by the ``pn_stepped``, ``band_hop`` and
-``bitreversed`` kinds (their waveform gives the pattern).
+the best-compensated hypothesis per bin, each target fitted by likelihood, its fold chosen
+by likelihood too, and subtracted, one target at a time: :mod:`hil.processing.foldclean`).
+Used by the ``pn_stepped``, ``band_hop`` and ``bitreversed`` kinds (their waveform gives
+the pattern).
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from hil.constants import C
 from hil.errors import ConfigError
 from hil.processing.detect import Detections, ca_cfar_alpha, os_cfar_alpha
 from hil.processing.doppler import coupling_s, element_doppler
-from hil.processing.foldbank import DopplerBank, bank_velocities, fold_contrast, fold_gains, scramble_offsets_s
+from hil.processing.foldbank import DopplerBank, bank_velocities, fold_contrast, scramble_offsets_s
 from hil.processing.foldclean import BankTargets
 from hil.processing.ml import MlRefinedPlan, plan_refiner
 from hil.processing.range import check_iq
@@ -37,11 +38,13 @@ __all__ = ["PermutedSweepPlan", "SweepDopplerRows", "DEFAULT_MAX_SPEED_MPS", "sw
 
 DEFAULT_MAX_SPEED_MPS = 0.0
 """Default ``waveform.max_speed_mps`` of the permuted kinds: no Doppler bank (one hypothesis,
-rates within the fold). The bank is opt-in (the shipped examples set 40 m/s): it removes the
-ghosts of targets beyond the fold, at a price a config should choose knowingly — host CPU
-(11 hypotheses: ~6 ms per 1,024-sample frame), a model-error floor 30 dB under each
-accepted target (weaker targets are not reported) and a refusal of frames too long for the
-speed (range walk). A schedule recorded without the key is processed with one hypothesis."""
+rates within the fold). The bank is opt-in (the shipped examples set 40 m/s) for its host
+CPU: ~0.3 ms plus ~2.3 ms per target of a 1,024-sample frame with 11 hypotheses (the
+examples' three targets: ~6.7 ms of one core per 2 ms frame), where one hypothesis costs
+0.5-0.8 ms; and for its refusal of frames too long for the speed (range walk). Its rows
+are right beyond the fold, within it and 35 dB under a strong target (docs/methods.md,
+"Beyond the velocity fold"). A schedule recorded without the key is processed with one
+hypothesis."""
 
 
 _BANK_PASSES = 2  # alternating ML passes of the bank's fits
@@ -160,12 +163,6 @@ class SweepDopplerRows(BankTargets):
             q = np.arange(-(self._fold_m + velocities.size // 2), self._fold_m + velocities.size // 2 + 1)
             self._fold_table = np.exp(1j * q[:, None] * self.fold_mps * self._fold_phi[None, :])
             self._fold_window = rp.window / rp.window.sum()
-            # Range walk: sweep c's peak sits v * walk[c] bins from the frame's (2 df n_fft (t_c - t) / c).
-            t_sweep = schedule.t_s[rp.index_map].mean(axis=1)
-            self._walk_bins = 2.0 * rp.step_hz * rp.n_fft * (t_sweep - t_sweep.mean()) / C
-            edge = np.array([[-0.5, 0.5]]) * self.fold_mps
-            self._gain_floor = float(fold_gains(self.bank.offsets_s, self.bank.freq_hz, rp.window, edge,
-                                                np.array([0.5]), rp.n_fft).min())
             # The bank's fits: a scrambled target spreads over every bin, so the targets' models
             # overlap and their amplitudes are solved jointly; passes until the weak converge.
             self._bank_ml = plan_refiner(schedule, rp, coherent="element", with_rate=True, iterations=_BANK_PASSES,
