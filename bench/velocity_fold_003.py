@@ -1,7 +1,7 @@
 """Random scenes beyond the velocity fold for pn_stepped, band_hop and bitreversed.
 
 Each scene: 1-3 point targets at 5-60 m (at least 2 m apart), uniform speeds within
-``+-vmax``, amplitudes 0.01-0.1 FS, noise 1e-3 FS, played through the RF world (the mock's
+``+-vmax`` (38 m/s, 20 m/s, and 3.6 m/s: within the fold, where the bank must add nothing), amplitudes 0.01-0.1 FS, noise 1e-3 FS, played through the RF world (the mock's
 VCO, exact V-f table) with the examples' timing (128 steps of 2 MHz, 8 sweeps; band_hop 16
 MHz hops at 0.5 MHz) and processed by the kind's plan. A scene is right when it gives
 exactly its targets, each within 0.05 m (at the frame's mid time) and 0.1 m/s (every kind

@@ -18,11 +18,12 @@ is within half a fold (at most the loss of the fold's edge, 3.9 dB for a permute
 As the bank compensates only ``e``, which is the same in every sweep, it changes neither
 the coupling shift nor the sweep-to-sweep phase, so the aliased velocity is measured in
 any hypothesis, and the fold is chosen by the hypotheses' powers at the peak, whose
-pattern over ``h`` is known for each candidate ``v_a + n D`` (:func:`fold_gains`); the
-sidelobes a target leaves in each hypothesis are known too (:func:`residual_response`,
-:meth:`DopplerBank.response`), so the plan subtracts each target found from every
-hypothesis and the peaks that were its sidelobes vanish
-(:class:`hil.processing.permuted.SweepDopplerRows`).
+pattern over ``h`` is known for each candidate ``v_a + n D`` (:func:`fold_gains`,
+:func:`fold_misfit`): it ranks the candidates, and the plan chooses among them by
+likelihood. The sidelobes a target leaves in each hypothesis are known too
+(:func:`residual_response`, :meth:`DopplerBank.response`); the plan fits each target found
+in time, subtracts it and puts the residual through the bank again, so the peaks that were
+its sidelobes vanish (:mod:`hil.processing.foldclean`).
 """
 from __future__ import annotations
 
