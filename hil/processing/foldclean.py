@@ -209,9 +209,10 @@ class BankTargets:
         """The detection whose model explains the most of ``y``: its index, rate and power.
 
         ``spectra`` (n_hyp, n_chirps, n_fft) is the bank of ``y`` (the frame, or what the
-        taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks
-        every fold candidate ``v_a + m D`` (``v_a`` the peak's sweep-to-sweep rate) is a
-        model, at the detected range less its coupling; the peak and fold whose model has the
+        taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks the
+        ``_PICK_FOLDS`` fold candidates ``v_a + m D`` (``v_a`` the peak's sweep-to-sweep rate)
+        whose hypothesis powers fit best are models, at the detected range less their
+        coupling (the others are for :meth:`_refold`); the peak and fold whose model has the
         largest matched energy in ``y`` (amplitudes free per group) is taken. A sidelobe as
         strong as its target (a bit-reversed order copies a target ``N/2^m`` bins away one
         fold off at nearly its level, and the copy's model holds ~60 % of the target's
