@@ -60,6 +60,11 @@ FOLD_LLR = float(np.log(100.0))
 _KEEP = 0.1  # a target keeping less of its power with the others subtracted was their sidelobe
 _PICK_PEAKS = 8  # the strongest residual peaks whose models are compared (the cost bound of a pick) ...
 _PICK_FOLDS = 3  # ... each at the folds its hypothesis powers fit best (all folds: _refold)
+# A fold whose matched energy leads the next by this fraction of its own is not chosen again
+# after each new target (pn_stepped, bitreversed: ~1, one fold off loses the peak; band_hop
+# ~0.007): another target's leakage into the matched filter would have to be of the order
+# of the target itself. The RELAX pass still chooses every fold again.
+_SURE_LEAD = 0.5
 
 
 class BankTargets:
@@ -146,21 +151,22 @@ class BankTargets:
         x = self._bank_frames[k]
         full = self._bank_spectra[:, k]
         residual, y = full, x
-        r, v, bins, start, level = np.zeros(0), np.zeros(0), [], [], []
+        r, v, bins, start, level, lead = np.zeros(0), np.zeros(0), [], [], [], []
         floor = None
         for _ in range(MAX_TARGETS):
             if r.size:
                 found = self._bank_detect(self.detector.integrate(residual), floor)
             if found.bin.size == 0:
                 break
-            i, vi, pi = self._pick(found, residual, y)
+            i, vi, pi, lead_i = self._pick(found, residual, y)
             r = np.append(r, float(found.range_m[i]) - vi * self.coupling_s)
             v = np.append(v, vi)
             bins.append(int(found.bin[i]))
             start.append(pi)
             level.append(float(found.power_db[i]))
-            if r.size > 1:
-                self._refold(x, r, v, range(r.size - 1))
+            lead.append(lead_i)
+            if r.size > 1:  # only folds another target's spread could overturn (the cost bound)
+                self._refold(x, r, v, [n for n in range(r.size - 1) if lead[n] < _SURE_LEAD])
             r, v = self._bank_ml.refine(x, r, v)
             y = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
             residual = self._bank_of(y)
@@ -205,8 +211,9 @@ class BankTargets:
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
 
-    def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float]:
-        """The detection whose model explains the most of ``y``: its index, rate and power.
+    def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float, float]:
+        """The detection whose model explains the most of ``y``: its index, rate, power and fold
+        lead (its fold's matched energy less the next evaluated one's, over its own).
 
         ``spectra`` (n_hyp, n_chirps, n_fft) is the bank of ``y`` (the frame, or what the
         taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks the
@@ -232,7 +239,9 @@ class BankTargets:
         energy = np.full(cand.shape, -np.inf)
         energy[ok] = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
         i, c = np.unravel_index(int(np.argmax(energy)), energy.shape)
-        return int(top[i]), float(cand[i, c]), float(observed[top[i]])
+        e = np.sort(energy[i][np.isfinite(energy[i])])
+        lead = (e[-1] - e[-2]) / e[-1] if e.size > 1 and e[-1] > 0 else 1.0
+        return int(top[i]), float(cand[i, c]), float(observed[top[i]]), float(lead)
 
     def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
         """Local maxima over bins of the largest hypothesis power per bin above that hypothesis'
