@@ -51,7 +51,7 @@ class BandHop(Waveform):
         Largest radial speed the processing looks for, m/s (>= 0). Beyond the velocity
         fold ``lambda / (4 T_sweep)`` the plan runs a Doppler hypothesis bank
         (:mod:`hil.processing.foldbank`; ``2 ceil(max_speed / D - 1/2) + 1`` range FFTs per
-        sweep, ``D`` the fold; ~2.3 ms of host CPU per target of a 1,024-sample frame). Default
+        sweep, ``D`` the fold; ~2 ms of host CPU per target of a 1,024-sample frame). Default
         0: no bank (docs/methods.md, "Beyond the velocity fold", says why).
     """
 

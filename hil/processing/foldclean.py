@@ -51,7 +51,7 @@ MODEL_ERROR = 10.0 ** (-35.0 / 10.0)
 # tests/test_seed003_dac_spurs.py, which fails without this term); 6.5 dB of margin.
 MODEL_LACK = 10.0 ** (-56.0 / 10.0)
 MODEL_LACK_RANGE_M = 60.0
-MAX_TARGETS = 16  # targets a frame: the cost bound (~2.3 ms each, docs/methods.md); more are not searched
+MAX_TARGETS = 16  # targets a frame: the cost bound (~2 ms each, docs/methods.md); more are not searched
 RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
 # Log-likelihood ratio a target's fold must have over the next one, else its velocity is NaN:
 # the posterior odds of the two are e^LLR, so a fold reported is the wrong one of them with

@@ -39,8 +39,8 @@ __all__ = ["PermutedSweepPlan", "SweepDopplerRows", "DEFAULT_MAX_SPEED_MPS", "sw
 DEFAULT_MAX_SPEED_MPS = 0.0
 """Default ``waveform.max_speed_mps`` of the permuted kinds: no Doppler bank (one hypothesis,
 rates within the fold). The bank is opt-in (the shipped examples set 40 m/s) for its host
-CPU: ~0.3 ms plus ~2.3 ms per target of a 1,024-sample frame with 11 hypotheses (the
-examples' three targets: ~6.7 ms of one core per 2 ms frame), where one hypothesis costs
+CPU: ~0.3 ms plus ~2 ms per target of a 1,024-sample frame with 11 hypotheses (the
+examples' three targets: ~6 ms of one core per 2 ms frame), where one hypothesis costs
 0.5-0.8 ms; and for its refusal of frames too long for the speed (range walk). Its rows
 are right beyond the fold, within it and 35 dB under a strong target (docs/methods.md,
 "Beyond the velocity fold"). A schedule recorded without the key is processed with one
