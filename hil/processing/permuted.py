@@ -167,7 +167,8 @@ class SweepDopplerRows(BankTargets):
             # overlap and their amplitudes are solved jointly; passes until the weak converge.
             self._bank_ml = plan_refiner(schedule, rp, coherent="element", with_rate=True, iterations=_BANK_PASSES,
                                          joint_amplitudes=True)
-            self._group_sizes = np.bincount(self._bank_ml._inv).astype(np.float64)  # samples per coherence group
+            # samples per coherence group, in group_sums' order (numpy.unique of the groups)
+            self._group_sizes = np.unique(self._bank_ml.groups, return_counts=True)[1].astype(np.float64)
             self._bank_x = np.zeros((0, schedule.n_samples), dtype=np.complex64)
             self._bank_spectrum = np.zeros((velocities.size, 0, rp.n_chirps, rp.n_fft), dtype=np.complex64)
 
