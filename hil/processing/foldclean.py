@@ -58,7 +58,8 @@ RELAX_PASSES = 2  # each target's fold re-decided with the others subtracted
 # probability under 1 %.
 FOLD_LLR = float(np.log(100.0))
 _KEEP = 0.1  # a target keeping less of its power with the others subtracted was their sidelobe
-_PICK_PEAKS = 8  # the strongest residual peaks whose models are compared (the cost bound of a pick) ...
+_PICK_PEAKS = 8  # the strongest residual peaks whose models are compared (and all within 10 dB of the
+_PICK_PEAKS_MAX = 32  # strongest, up to this: the cost bound of a pick) ...
 _PICK_FOLDS = 3  # ... each at the folds its hypothesis powers fit best (all folds: _refold)
 # A fold whose matched energy leads the next by this fraction of its own is not chosen again
 # after each new target (pn_stepped, bitreversed: ~1, one fold off loses the peak; band_hop
@@ -216,7 +217,8 @@ class BankTargets:
         lead (its fold's matched energy less the next evaluated one's, over its own).
 
         ``spectra`` (n_hyp, n_chirps, n_fft) is the bank of ``y`` (the frame, or what the
-        taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks the
+        taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks (and
+        every one within 10 dB of the strongest, up to ``_PICK_PEAKS_MAX``) the
         ``_PICK_FOLDS`` fold candidates ``v_a + m D`` (``v_a`` the peak's sweep-to-sweep rate)
         whose hypothesis powers fit best are models, at the detected range less their
         coupling (the others are for :meth:`_refold`); the peak and fold whose model has the
@@ -229,7 +231,12 @@ class BankTargets:
         p = np.mean(np.abs(x) ** 2, axis=1).T  # (peaks, hyp)
         hyp = np.argmax(p, axis=1)
         observed = p[np.arange(p.shape[0]), hyp]
-        top = np.argsort(observed)[::-1][:_PICK_PEAKS]
+        order = np.argsort(observed)[::-1]
+        # The strongest peaks and every one within 10 dB of the strongest (a target's own peak
+        # is up to 3.9 dB under its best hypothesis' at the fold's edge, and a bit-reversed
+        # order makes several copies near its level), at most _PICK_PEAKS_MAX.
+        n_top = max(min(_PICK_PEAKS, order.size), int(np.sum(observed >= 0.1 * observed[order[0]])))
+        top = order[:min(n_top, _PICK_PEAKS_MAX)]
         cand, misfit = self._fold_candidates(p[top], x[:, :, top], found.delta[top])  # (peaks, candidates)
         ok = np.zeros(cand.shape, dtype=bool)
         np.put_along_axis(ok, np.argsort(misfit, axis=1)[:, :_PICK_FOLDS], True, axis=1)
