@@ -122,3 +122,25 @@ def test_a_fitted_target_leaves_less_than_the_model_error_floor(kind, speed):
     cells = own > 1e5 * noise
     assert cells.sum() >= 20  # the main lobes and, where scrambled, the spread
     assert np.max((left[cells] - noise) / own[cells]) < 0.1 * MODEL_ERROR
+
+
+def test_a_bitreversed_target_outnumbered_by_its_copies_is_one_row():
+    # bench/accuracy_003.py's 8-sweep bank variant, 20 dB per sample, trial 55 of seed 1: the
+    # copies one fold off (N / 2^m bins away, near the target's level) were 8 of the strongest
+    # peaks, the target's own not among them; a copy was fitted and the frame gave 16 rows.
+    from hil.methods import processing_plan
+    from hil.schedule import compile_schedule
+    from hil.vf_table import VfTable
+    from mocks.rf import ArrayGeometry, RfWorld, TickTables, VcoModel
+
+    vco = VcoModel(ideal=True)
+    wf = {"kind": "bitreversed", "f_start_hz": 76.3e9, "step_hz": 2e6, "steps": 128, "sweeps": 8, **BANK}
+    sched = compile_schedule(wf, vf_table=VfTable.linear(vco.f_min_hz, vco.f_max_hz), sample_rate_hz=1e6,
+                             gate_delay_s=0.9e-6)
+    tables = TickTables(tick_period_s=1e-6, dac_code=sched.dac_code, element=sched.element,
+                        sample_mask=sched.sample_mask, gate_delay_s=0.9e-6)
+    r0, v = 22.054711919595896, -11.543606521234832
+    world = RfWorld(targets=[PointTarget(r0, v, 0.0, 0.1)], array=ArrayGeometry(np.array([0.0])), vco=vco,
+                    noise_rms=0.1 / np.sqrt(200.0), adc_bits=16, seed=100003 + 55)
+    rows = processing_plan(sched, min_range_m=1.0).process(world.synthesize_frame(tables, 0.0).iq, 0)
+    _check(rows, float(sched.t_s.mean()), [(r0, v)], range_tol=0.02, rate_tol=0.05)
