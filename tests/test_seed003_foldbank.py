@@ -6,7 +6,8 @@ target's spread biasing another's fold choice), 21 of these 47 fail: every weak-
 (not reported), 6 of the 8 three-target scenes (3-24 rows, or a fold off), 2 of the 4
 within-fold scenes (ghosts, a fold off), one same-speed pair (band_hop at -20 m/s), the
 low-SNR fold test (docs/reviews/2026-12-16-session7-review.md 4.0, 4.1, 4.1b); the others
-guard what main already did right."""
+guard what main already did right (the last one, which main gets right, failed on this
+search's first pick of the 8 strongest peaks only)."""
 from __future__ import annotations
 
 import numpy as np
