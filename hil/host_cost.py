@@ -23,9 +23,9 @@ __all__ = ["COSTS", "MEASURED", "HostLoad", "host_cost_s", "host_load"]
 MEASURED = '2026-12-16 on vm (2 cores, load average 1.1 at the start), whole host process CPU, paced, (3F - F frames) / 2F with F >= 20 and >= 3 s, lowest of 2 per size, x1 and x4'
 COSTS: dict[str, tuple[float, float]] = {
     'stepped': (0.0003325, 3.478e-07),
-    'pn_stepped': (0.005182, 1.429e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 11.3
-    'bitreversed': (0.004787, 1.701e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 11.3
-    'band_hop': (0.005349, 1.308e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 11.3
+    'pn_stepped': (0.004376, 1.57e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 7.6
+    'bitreversed': (0.005673, 1.4e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 7.6
+    'band_hop': (0.005457, 1.349e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 7.6
     'dual_cw': (0.002086, 4.378e-07),
     'dual_cw_random': (0.001935, 1.582e-07),
     'two_period': (0.002276, 3.837e-07),
