@@ -18,11 +18,12 @@ is within half a fold (at most the loss of the fold's edge, 3.9 dB for a permute
 As the bank compensates only ``e``, which is the same in every sweep, it changes neither
 the coupling shift nor the sweep-to-sweep phase, so the aliased velocity is measured in
 any hypothesis, and the fold is chosen by the hypotheses' powers at the peak, whose
-pattern over ``h`` is known for each candidate ``v_a + n D`` (:func:`fold_gains`); the
-sidelobes a target leaves in each hypothesis are known too (:func:`residual_response`,
-:meth:`DopplerBank.response`), so the plan subtracts each target found from every
-hypothesis and the peaks that were its sidelobes vanish
-(:class:`hil.processing.permuted.SweepDopplerRows`).
+pattern over ``h`` is known for each candidate ``v_a + n D`` (:func:`fold_gains`,
+:func:`fold_misfit`): it ranks the candidates, and the plan chooses among them by
+likelihood. The sidelobes a target leaves in each hypothesis are known too
+(:func:`residual_response`, :meth:`DopplerBank.response`); the plan fits each target found
+in time, subtracts it and puts the residual through the bank again, so the peaks that were
+its sidelobes vanish (:mod:`hil.processing.foldclean`).
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from numpy.typing import ArrayLike
 from hil.constants import C
 from hil.errors import ConfigError
 
-__all__ = ["scramble_offsets_s", "bank_velocities", "residual_response", "fold_gains", "choose_fold",
+__all__ = ["scramble_offsets_s", "bank_velocities", "residual_response", "fold_gains", "choose_fold", "fold_misfit",
            "fold_contrast", "DopplerBank"]
 
 
@@ -116,7 +117,13 @@ def fold_gains(offsets_s: ArrayLike, freq_hz: ArrayLike, window: ArrayLike, resi
 
 
 def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
-    """Candidate whose predicted hypothesis powers fit the observed ones best (least squares).
+    """Candidate whose predicted hypothesis powers fit the observed ones best (least squares):
+    the argmin of :func:`fold_misfit`, shapes as there; returns (n_peaks,) int."""
+    return np.argmin(fold_misfit(power, gains), axis=-1)
+
+
+def fold_misfit(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """Residual sum of squares of each candidate's fit of the observed hypothesis powers.
 
     Parameters
     ----------
@@ -128,9 +135,9 @@ def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    numpy.ndarray of int, shape (n_peaks,)
-        Index of the candidate with the smallest residual of ``power ~ a gains + b``
-        (``a >= 0`` the target's power, ``b`` the noise in the peak's bin).
+    numpy.ndarray of float, shape (n_peaks, n_cand)
+        The residual of ``power ~ a gains + b`` (``a >= 0`` the target's power, ``b`` the
+        noise in the peak's bin) per candidate; ``inf`` for a candidate left out.
     """
     y = power[:, None, :]
     g = gains
@@ -142,7 +149,7 @@ def choose_fold(power: np.ndarray, gains: np.ndarray) -> np.ndarray:
     a = np.where(sgg > 0, sgy / np.where(sgg > 0, sgg, 1.0), 0.0)
     a = np.maximum(a, 0.0)
     rss = np.sum((yc - a[..., None] * gc) ** 2, axis=-1)
-    return np.argmin(np.where(np.isfinite(rss), rss, np.inf), axis=-1)  # NaN gains: a candidate left out
+    return np.where(np.isfinite(rss), rss, np.inf)  # NaN gains: a candidate left out
 
 
 def fold_contrast(offsets_s: ArrayLike, freq_hz: ArrayLike, fold_mps: float, *, folds: int = 1) -> float:
