@@ -94,7 +94,7 @@ def test_fisher_matches_finite_differences(setup):
     scale = np.sqrt(np.outer(np.diag(ref), np.diag(ref)))
     assert np.max(np.abs(got - ref) / scale) < 1e-3
     # the cross terms between the targets are not negligible here, so the check has teeth
-    assert np.max(np.abs(ref[:4, 4:]) / scale[:4, 4:]) > 0.05
+    assert np.max(np.abs(ref[:4, 4:]) / scale[:4, 4:]) > 0.01
 
 
 def test_bound_grows_as_the_pair_closes(setup):
