@@ -42,9 +42,18 @@ m/s here: targets 3 m apart in range may share a beat) are counted apart as ``cl
 one Rayleigh cell apart in a beat or the apparent angle (:func:`pair_resolvable`) are
 also counted as ``resolv.`` (``close_resolvable``, ``close_resolvable_failed``).
 
+``--criterion pair`` (default): the targets of a close group (targets linked by beats
+within ``CLOSE_M`` on a ramp direction; two, or all three) are judged against
+``max(fixed, 6 sigma)`` of their *joint* bound (:func:`hil.processing.crb_pair.multi_target_crb`,
+the worst over 8 relative phases, range included), lone targets against the single bound
+as before. ``--criterion single``: every target against the single bound (the figures
+before the pair bound). Both are counted in every run; the table shows the chosen one,
+the JSON both (``by_criterion``).
+
 Prints a table per example and one JSON object on the last line.
 
-Usage: ``python bench/scenes_000.py [--scenes 40] [--seed 0] [--session 2] [--only NAME] [--verbose]``
+Usage: ``python bench/scenes_000.py [--scenes 40] [--seed 0] [--session 2] [--only NAME] [--verbose]
+[--criterion pair|single]``
 """
 from __future__ import annotations
 
@@ -59,6 +68,7 @@ import numpy as np
 
 from hil.config import load_config_text
 from hil.methods import processing_plan
+from hil.processing.crb_pair import multi_target_crb, sample_model
 from hil.table_select import compile_tables
 from hil.vf_table import VfTable
 from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
@@ -68,6 +78,8 @@ KMH = 1 / 3.6
 TOL = (0.3, 0.5 * KMH, 0.5)  # range m, velocity m/s, azimuth deg at dt = 50 us
 CLOSE_M = 3.0
 CRB_SIGMAS = 6.0
+PAIR_PHASES = 8  # relative phases the joint bound is maximised over
+CRITERIA = ("pair", "single")
 KINDS = ("range", "velocity", "azimuth", "missed", "ghost", "wrap")
 
 # name -> (example file, waveform overrides)
@@ -135,6 +147,33 @@ def tolerances(wf, positions_m, targets, noise_rms: float) -> np.ndarray:
         sv, sa = crb_sigmas(wf, positions_m, amp, noise_rms, az)
         out.append((TOL[0], max(TOL[1], CRB_SIGMAS * sv), max(TOL[2], CRB_SIGMAS * sa)))
     return np.array(out)
+
+
+def close_groups(targets, w: dict) -> list[list[int]]:
+    """Indices of the targets linked by beats within ``CLOSE_M`` on a ramp direction
+    (connected groups of two or more)."""
+    beats = beats_m(targets, w)
+    n = len(targets)
+    label = list(range(n))
+    for i in range(n):
+        for k in range(i + 1, n):
+            if any(abs(b[i] - b[k]) < CLOSE_M for b in beats):
+                old, new = label[k], label[i]
+                label = [new if x == old else x for x in label]
+    groups = [[i for i in range(n) if label[i] == g] for g in sorted(set(label))]
+    return [g for g in groups if len(g) > 1]
+
+
+def tolerances_pair(wf, model, positions_m, targets, noise_rms: float, w: dict) -> np.ndarray:
+    """:func:`tolerances`, but the targets of a close group get ``max(TOL, 6 sigma)`` of
+    the group's joint bound (:func:`hil.processing.crb_pair.multi_target_crb`, the worst
+    of ``PAIR_PHASES`` relative phases; range, velocity and azimuth)."""
+    tol = tolerances(wf, positions_m, targets, noise_rms)
+    for group in close_groups(targets, w):
+        sig = multi_target_crb(model, [targets[i] for i in group], 2 * noise_rms**2, phases=PAIR_PHASES)
+        for i, row in zip(group, sig):
+            tol[i] = np.maximum(TOL, CRB_SIGMAS * row)
+    return tol
 
 
 def evaluate(rows: np.ndarray, targets, t_mid: float, tol: np.ndarray, period: float = 0.0) -> dict[str, int]:
@@ -242,10 +281,21 @@ class Example:
         self.t_mid = float(sched.t_s.mean())
         self.positions = cfg.array.positions_m
         self.period = cfg.waveform.wavelength_m / cfg.waveform.element_spacing_m
+        self.model = sample_model(self.plan.waveform, self.positions, sched.tick_period_s)
+        self.criterion = "pair"
+        self.last: dict[str, dict[str, int]] = {}  # the last scene's failures under each criterion
         self.t_proc, self.n_proc = 0.0, 0
 
-    def tol(self, targets) -> np.ndarray:
-        return tolerances(self.cfg.waveform, self.positions, targets, float(self.dict["mock"]["noise_rms"]))
+    def tol(self, targets, criterion: str | None = None) -> np.ndarray:
+        noise = float(self.dict["mock"]["noise_rms"])
+        if (criterion or self.criterion) == "single":
+            return tolerances(self.cfg.waveform, self.positions, targets, noise)
+        return tolerances_pair(self.cfg.waveform, self.model, self.positions, targets, noise, self.w)
+
+    def judge(self, rows, targets, t_mid: float) -> dict[str, int]:
+        """Failures under :attr:`criterion`; both criteria's in :attr:`last`."""
+        self.last = {c: evaluate(rows, targets, t_mid, self.tol(targets, c), self.period) for c in CRITERIA}
+        return self.last[self.criterion]
 
     def scene(self, i: int, seed: int):
         rng = np.random.default_rng([seed, list(EXAMPLES).index(self.name), i])
@@ -263,7 +313,7 @@ class Example:
         rows = self.plan.process(iq, i)
         self.t_proc += time.process_time() - t0
         self.n_proc += 1
-        return targets, rows, evaluate(rows, targets, self.t_mid, self.tol(targets), self.period)
+        return targets, rows, self.judge(rows, targets, self.t_mid)
 
     def run_session(self, i: int, seed: int = 0):
         """(targets, rows, failures) of scene ``i`` through a real session on the mock bench."""
@@ -284,7 +334,7 @@ class Example:
         t_mid = (n - 0.5) * result.frame_duration_s
         if not result.ok or result.invalid_frames:
             return targets, rows, dict.fromkeys(KINDS, 0) | {"missed": len(targets)}
-        return targets, rows, evaluate(rows, targets, t_mid, self.tol(targets), self.period)
+        return targets, rows, self.judge(rows, targets, t_mid)
 
 
 def fmt(targets, rows) -> str:
@@ -301,27 +351,36 @@ def main() -> None:
     parser.add_argument("--session", type=int, default=0, help="scenes per example also run as a real session")
     parser.add_argument("--only", action="append", help="example name (repeatable)")
     parser.add_argument("--verbose", action="store_true")
+    parser.add_argument("--criterion", choices=CRITERIA, default="pair",
+                        help="tolerance of close targets: 6 sigma of the pair's joint bound (default) or the "
+                             "single-target bound (the figures before it); both are counted")
     args = parser.parse_args()
     names = args.only or list(EXAMPLES)
     out: dict[str, dict] = {}
+    other = [c for c in CRITERIA if c != args.criterion][0]
     header = (f"{'example':22s} {'scenes':>6s} {'failed':>6s} {'close':>9s} {'resolv.':>9s} "
               + " ".join(f"{k:>8s}" for k in KINDS))
-    print(header + f" {'ms/frame':>8s} {'session':>8s}")
+    print(f"criterion {args.criterion} (the last column: close and resolvable failures under '{other}')")
+    print(header + f" {'ms/frame':>8s} {'session':>8s} {other:>9s}")
     for name in names:
         ex = Example(name)
-        failed = close_failed = n_close = wraps = n_res = res_failed = 0
+        ex.criterion = args.criterion
+        n_close = wraps = n_res = 0
+        count = {c: {"failed": 0, "close_failed": 0, "close_resolvable_failed": 0} for c in CRITERIA}
         kinds = dict.fromkeys(KINDS, 0)
         for i in range(args.scenes):
             targets, rows, f = ex.run_direct(i, args.seed)
             wraps += f["wrap"]
-            bad = sum(v for k, v in f.items() if k != "wrap") > 0
             close = close_scene(targets, ex.w)
             n_close += close
-            failed += bad and not close
-            close_failed += bad and close
             res = close and close_resolvable(targets, ex.w, ex.cfg.waveform)
             n_res += res
-            res_failed += bad and res
+            for c, fc in ex.last.items():
+                bad_c = sum(v for k, v in fc.items() if k != "wrap") > 0
+                count[c]["failed"] += bad_c and not close
+                count[c]["close_failed"] += bad_c and close
+                count[c]["close_resolvable_failed"] += bad_c and res
+            bad = sum(v for k, v in f.items() if k != "wrap") > 0
             if not close:
                 for k in KINDS:
                     kinds[k] += f[k]
@@ -336,22 +395,31 @@ def main() -> None:
             if args.verbose and sum(f.values()):
                 print(f"  {name} session scene {i}: {f} {fmt(targets, rows)}")
         ms = 1e3 * ex.t_proc / max(ex.n_proc, 1)
-        print(f"{name:22s} {args.scenes - n_close:6d} {failed:6d} {close_failed:4d}/{n_close:<4d} {res_failed:4d}/{n_res:<4d} "
+        cc, co = count[args.criterion], count[other]
+        print(f"{name:22s} {args.scenes - n_close:6d} {cc['failed']:6d} {cc['close_failed']:4d}/{n_close:<4d} "
+              f"{cc['close_resolvable_failed']:4d}/{n_res:<4d} "
               + " ".join(f"{kinds[k]:8d}" for k in KINDS)
-              + f" {ms:8.2f} {f'{sess_failed}/{args.session}' if args.session else '-':>8s}")
-        out[name] = {"scenes": args.scenes - n_close, "failed": failed, "close_scenes": n_close, "wrap_all": wraps,
-                     "close_failed": close_failed,
-                     "close_resolvable": n_res, "close_resolvable_failed": res_failed, **kinds, "cpu_ms_per_frame": round(ms, 2),
-                     "session_scenes": args.session, "session_failed": sess_failed}
-    print(f"tolerances: range 0.3 m; velocity 0.5 km/h, azimuth 0.5 deg or {CRB_SIGMAS:g} sigma of the CRB if larger;"
-          f" 'close' = scenes with two beats < {CLOSE_M:g} m apart on a ramp direction (failed/count),"
+              + f" {ms:8.2f} {f'{sess_failed}/{args.session}' if args.session else '-':>8s}"
+              + f" {co['close_failed']:4d} {co['close_resolvable_failed']:4d}")
+        out[name] = {"scenes": args.scenes - n_close, "failed": cc["failed"], "close_scenes": n_close,
+                     "wrap_all": wraps, "close_failed": cc["close_failed"],
+                     "close_resolvable": n_res, "close_resolvable_failed": cc["close_resolvable_failed"], **kinds,
+                     "cpu_ms_per_frame": round(ms, 2), "session_scenes": args.session, "session_failed": sess_failed,
+                     "by_criterion": count}
+    print(f"tolerances: range 0.3 m; velocity 0.5 km/h, azimuth 0.5 deg or {CRB_SIGMAS:g} sigma of the CRB if larger"
+          " (criterion 'pair': the joint bound of a close group's targets, range included; 'single': each target's"
+          f" own bound); 'close' = scenes with two beats < {CLOSE_M:g} m apart on a ramp direction (failed/count),"
           " not in the other columns; 'resolv.' = the close scenes whose close pairs are more than one Rayleigh"
           " cell apart in a beat or the apparent angle (failed/count)")
+    totals = {c: {k: sum(v["by_criterion"][c][k] for v in out.values())
+                  for k in ("failed", "close_failed", "close_resolvable_failed")} for c in CRITERIA}
     print(json.dumps({"examples": out, "scenes_per_example": args.scenes, "seed": args.seed,
+                      "criterion": args.criterion,
                       "tolerance": {"range_m": TOL[0], "velocity_kmh": 0.5, "azimuth_deg": TOL[2],
                                     "or_crb_sigmas": CRB_SIGMAS},
-                      "total_failed": sum(v["failed"] for v in out.values()),
-                      "total_close_resolvable_failed": sum(v["close_resolvable_failed"] for v in out.values()),
+                      "total_failed": totals[args.criterion]["failed"],
+                      "total_close_resolvable_failed": totals[args.criterion]["close_resolvable_failed"],
+                      "totals_by_criterion": totals,
                       "total_session_failed": sum(v["session_failed"] for v in out.values())}))
 
 
