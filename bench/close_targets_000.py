@@ -6,8 +6,13 @@ ADC, noise_rms 1e-3), processed by the kind's processing. Two targets: the first
 uniform range in 10..70 m, the second ``gap`` farther (uniform in the bin's interval),
 azimuths uniform in -18..18 deg at least 4 deg apart, velocities uniform in -35..95 km/h,
 amplitudes uniform in 0.05..0.1. A scene **fails** if a target has no row within
-0.3 m in range, 0.5 km/h in velocity and 0.5 deg in azimuth, or if the frame has more rows
-than targets. Seeds fixed (scene ``i`` of a bin: ``default_rng([seed, bin, i])``).
+its tolerances, or if the frame has more rows than targets. Seeds fixed (scene ``i`` of
+a bin: ``default_rng([seed, bin, i])``). Tolerances (``--criterion``): ``fixed`` 0.3 m in
+range, 0.5 km/h in velocity and 0.5 deg in azimuth (the figures before the pair bound);
+``pair`` (default) the larger of those and 6 sigma of the pair's joint Cramer-Rao bound
+(:func:`hil.processing.crb_pair.multi_target_crb`, worst of 8 relative phases) when the
+two beats are within 3 m on a ramp direction (``bench/scenes_000``'s close scenes; every
+scene of the first two bins), else the fixed ones. Both are counted in every run.
 
 Each scene is also classed by the resolution criterion (:func:`separations`,
 :func:`resolvable`): *resolvable* if the two targets are more than one Rayleigh cell apart
@@ -20,7 +25,7 @@ the matched rows, and one JSON object on the last line:
 ``{"bins": {"0-1.5": failures, ...}, "by_criterion": {"0-1.5": {"resolvable": n,
 "resolvable_failed": n, ...}}, "scenes_per_bin": n, ...}``.
 
-Usage: ``python bench/close_targets_000.py [--scenes 30] [--seed 0] [--verbose]``
+Usage: ``python bench/close_targets_000.py [--scenes 30] [--seed 0] [--verbose] [--criterion pair|fixed]``
 """
 from __future__ import annotations
 
@@ -34,6 +39,7 @@ import numpy as np
 from hil.config import load_config
 from hil.constants import C
 from hil.methods import processing_plan
+from hil.processing.crb_pair import multi_target_crb, sample_model
 from hil.schedule import compile_schedule
 from hil.vf_table import VfTable
 from mocks.rf import ArrayGeometry, PointTarget, RfWorld, TickTables, VcoModel
@@ -42,6 +48,9 @@ ROOT = Path(__file__).resolve().parents[1]
 KMH = 1 / 3.6
 BINS = ((0.0, 1.5), (1.5, 3.0), (3.0, 6.0))
 TOL = (0.3, 0.5 * KMH, 0.5)  # range m, velocity m/s, azimuth deg
+NOISE_RMS = 1e-3
+CLOSE_M, CRB_SIGMAS, PAIR_PHASES = 3.0, 6.0, 8  # as bench/scenes_000.py
+CRITERIA = ("pair", "fixed")
 
 
 def scene(rng: np.random.Generator, gap: tuple[float, float]) -> list[tuple[float, float, float, float]]:
@@ -87,16 +96,36 @@ def resolvable(sep: dict[str, float]) -> bool:
     return max(sep.values()) > 1.0
 
 
-def evaluate(rows: np.ndarray, targets, t_mid: float):
-    """(failed, [(dr, dv, daz) of each target's best row])."""
+def tolerances(targets, criterion: str = "pair") -> np.ndarray:
+    """Per target (range m, velocity m/s, azimuth deg): ``TOL``, or with ``pair`` and the
+    beats within ``CLOSE_M`` on a direction, ``max(TOL, 6 sigma)`` of the pair's joint bound."""
+    tol = np.tile(np.array(TOL), (len(targets), 1))
+    if criterion == "fixed":
+        return tol
+    global _SETUP
+    if _SETUP is None:
+        _SETUP = _Setup()
+    w = _SETUP.plan.waveform
+    (r0, v0, _, _), (r1, v1, _, _) = targets
+    k = (w.f_start_hz + 0.5 * w.bandwidth_hz) * w.samples_per_ramp * 1e-6 / w.bandwidth_hz
+    if min(abs((r0 - r1) + k * (v0 - v1)), abs((r0 - r1) - k * (v0 - v1))) < CLOSE_M:
+        sig = multi_target_crb(_SETUP.model, targets, 2 * NOISE_RMS**2, phases=PAIR_PHASES)
+        tol = np.maximum(tol, CRB_SIGMAS * sig)
+    return tol
+
+
+def evaluate(rows: np.ndarray, targets, t_mid: float, tol=None):
+    """(failed, [(dr, dv, daz) of each target's best row]); ``tol`` per target (rows of
+    :func:`tolerances`), default the fixed ``TOL``."""
     errs, failed = [], rows.size > len(targets)
-    for r, v, az, _ in targets:
+    tol = np.broadcast_to(np.array(TOL) if tol is None else np.asarray(tol), (len(targets), 3))
+    for (r, v, az, _), t_tol in zip(targets, tol):
         if rows.size == 0:
             errs.append((np.inf, np.inf, np.inf))
             failed = True
             continue
         d = np.stack([rows["range_m"] - (r + v * t_mid), rows["velocity_mps"] - v, rows["azimuth_deg"] - az], axis=1)
-        score = np.nan_to_num(np.max(np.abs(d) / np.array(TOL), axis=1), nan=np.inf)
+        score = np.nan_to_num(np.max(np.abs(d) / t_tol, axis=1), nan=np.inf)
         k = int(np.argmin(score))
         errs.append(tuple(d[k]))
         failed |= not score[k] <= 1.0
@@ -117,11 +146,14 @@ class _Setup:
         self.tables = TickTables(sched.tick_period_s, sched.dac_code, sched.element, sched.sample_mask,
                                  sched.gate_delay_s)
         self.plan = processing_plan(sched, **cfg.processing.plan_options())
+        self.model = sample_model(self.plan.waveform, self.positions, sched.tick_period_s)
         self.t_mid = float(sched.t_s.mean())
         self.t_proc, self.n_proc = 0.0, 0
 
 
 _SETUP: _Setup | None = None
+CRITERION = "pair"  # the criterion run_targets reports (main's --criterion)
+LAST: dict[str, bool] = {}  # the last scene's failure under each criterion
 
 
 def run_scene(b: int, i: int, *, seed: int = 0):
@@ -140,15 +172,22 @@ def run_targets(targets, noise_seed: int, index: int = 0):
         _SETUP = _Setup()
     s = _SETUP
     world = RfWorld(targets=[PointTarget(*t) for t in targets], array=ArrayGeometry(s.positions),
-                    vco=s.vco, noise_rms=1e-3, adc_bits=12, seed=noise_seed)
+                    vco=s.vco, noise_rms=NOISE_RMS, adc_bits=12, seed=noise_seed)
     iq = world.synthesize_frame(s.tables, 0.0).iq
     s.plan.wrap.clear()  # scenes are independent frames (no previous frame's targets)
     t0 = time.perf_counter()
     rows = s.plan.process(iq, index)
     s.t_proc += time.perf_counter() - t0
     s.n_proc += 1
-    failed, errs = evaluate(rows, targets, s.t_mid)
+    judged = {c: evaluate(rows, targets, s.t_mid, tolerances(targets, c)) for c in CRITERIA}
+    LAST.clear()
+    LAST.update({c: j[0] for c, j in judged.items()})
+    failed, errs = judged[CRITERION]
     return targets, rows, failed, errs
+
+
+CRITERION_TEXT = {"fixed": "0.3 m, 0.5 km/h, 0.5 deg",
+                  "pair": "0.3 m, 0.5 km/h, 0.5 deg or 6 sigma of the pair's joint bound if larger (beats < 3 m apart)"}
 
 
 def run_bin(b: int, scenes: int, *, seed: int = 0) -> list[int]:
@@ -161,17 +200,25 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--verbose", action="store_true")
+    parser.add_argument("--criterion", choices=CRITERIA, default="pair",
+                        help="tolerances: max(fixed, 6 sigma of the pair bound) for close pairs (default), or the "
+                             "fixed ones (the figures before it); both are counted")
     args = parser.parse_args()
+    global CRITERION
+    CRITERION = args.criterion
+    other = [c for c in CRITERIA if c != args.criterion][0]
     out, by_cell = {}, {}
     for b, gap in enumerate(BINS):
         fails, worst = 0, np.zeros(3)
-        counts = {"resolvable": 0, "resolvable_failed": 0, "unresolvable": 0, "unresolvable_failed": 0}
+        counts = {"resolvable": 0, "resolvable_failed": 0, "unresolvable": 0, "unresolvable_failed": 0,
+                  f"resolvable_failed_{other}": 0, f"unresolvable_failed_{other}": 0}
         for i in range(args.scenes):
             targets, rows, failed, errs = run_scene(b, i, seed=args.seed)
             sep = separations(targets, _SETUP.plan.waveform)
             kind = "resolvable" if resolvable(sep) else "unresolvable"
             counts[kind] += 1
             counts[kind + "_failed"] += failed
+            counts[f"{kind}_failed_{other}"] += LAST[other]
             fails += failed
             good = np.array([e for e in errs if np.all(np.isfinite(e))]).reshape(-1, 3)
             if not failed and good.size:
@@ -185,14 +232,17 @@ def main() -> None:
         out[key] = fails
         by_cell[key] = counts
         print(f"gap {key:>7s} m: {fails:2d} of {args.scenes} failed (resolvable: {counts['resolvable_failed']} of "
-              f"{counts['resolvable']}, unresolvable: {counts['unresolvable_failed']} of {counts['unresolvable']}); "
+              f"{counts['resolvable']}, unresolvable: {counts['unresolvable_failed']} of {counts['unresolvable']}; "
+              f"'{other}': {counts[f'resolvable_failed_{other}']} and {counts[f'unresolvable_failed_{other}']}); "
               f"worst errors of the passing scenes: range {worst[0]:.3f} m, velocity {worst[1] / KMH:.3f} km/h, "
               f"azimuth {worst[2]:.3f} deg")
     ms = 1e3 * _SETUP.t_proc / _SETUP.n_proc
     print("resolvable = more than one Rayleigh cell apart in the up beat, the down beat (2 bins = 1.0 m) or the "
           "apparent angle of phase 1 (lambda / (M d) = 0.137 in sine)")
     print(f"processing {ms:.2f} ms per frame")
+    print(f"criterion {args.criterion}: {CRITERION_TEXT[args.criterion]}")
     print(json.dumps({"bins": out, "by_criterion": by_cell, "scenes_per_bin": args.scenes, "seed": args.seed,
+                      "criterion": args.criterion,
                       "tolerance": {"range_m": TOL[0], "velocity_kmh": 0.5, "azimuth_deg": TOL[2]},
                       "processing_ms_per_frame": round(ms, 3)}))
 
