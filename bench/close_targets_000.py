@@ -100,7 +100,7 @@ def tolerances(targets, criterion: str = "pair") -> np.ndarray:
     """Per target (range m, velocity m/s, azimuth deg): ``TOL``, or with ``pair`` and the
     beats within ``CLOSE_M`` on a direction, ``max(TOL, 6 sigma)`` of the pair's joint bound."""
     tol = np.tile(np.array(TOL), (len(targets), 1))
-    if criterion == "fixed":
+    if criterion == "fixed" or len(targets) != 2:  # run_targets also takes one target (tests)
         return tol
     global _SETUP
     if _SETUP is None:

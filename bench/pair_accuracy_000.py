@@ -1,8 +1,8 @@
 """two_phase (US 7,928,897 B2): azimuth and velocity of two close targets against their joint bound.
 
-Seeded Monte Carlo: for each pair geometry (two targets 0.5-1.5 m apart in range, beats
-within one or two cells on both ramp directions: the "angle fit" class of
-docs/methods.md, "Close pairs: the remaining classes") and each example
+Seeded Monte Carlo: for each pair geometry (four of two targets 0.5-1.5 m apart in range,
+beats within one or two cells on both ramp directions; two taken from the "angle fit"
+failures of docs/methods.md, "Close pairs: the remaining classes") and each example
 (``bench/scenes_000.EXAMPLES``: the default, the virtual spacing), ``--trials`` frames of
 the mock RF world (the example's VCO, noise, 12-bit ADC; the noise seed changes, the
 targets do not), processed by the kind's processing. Each target takes its nearest row
@@ -40,6 +40,10 @@ PAIRS = [
     [(40.0, 50 * KMH, -8.0, 0.07), (41.0, 45 * KMH, 4.0, 0.07)],
     [(25.0, -10 * KMH, 10.0, 0.09), (26.5, -5 * KMH, 2.0, 0.06)],
     [(50.0, 80 * KMH, 0.0, 0.06), (50.8, 80 * KMH, 8.0, 0.08)],
+    # two "angle fit" failures of bench/scenes_000.py (two_phase_virtual, seed 3, scenes 41
+    # and 190: beats 0.2-0.9 m apart, velocities right, an azimuth 0.5-0.95 deg off)
+    [(79.3918, 17.5778, -15.6216, 0.072), (79.2132, 6.7097, -11.3688, 0.0961)],
+    [(23.0359, 26.7277, -13.4798, 0.0983), (22.9794, 24.0339, -10.9234, 0.0889)],
 ]
 
 
