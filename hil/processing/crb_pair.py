@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike
 
 from hil.constants import C
 
-__all__ = ["SampleModel", "multi_target_crb", "sample_model"]
+__all__ = ["SampleModel", "fisher", "multi_target_crb", "sample_model"]
 
 
 @dataclass(frozen=True)
@@ -145,7 +145,7 @@ def fisher(model: SampleModel, targets: ArrayLike, offsets: ArrayLike | None = N
 
 
 def multi_target_crb(model: SampleModel, targets: ArrayLike, noise_var: float = 1.0, *,
-                     phases: int = 0, _offsets: np.ndarray | None = None) -> np.ndarray:
+                     phases: int = 0, offsets: np.ndarray | None = None) -> np.ndarray:
     """Cramér-Rao bounds (standard deviations) of every target's range, velocity and azimuth.
 
     Parameters
@@ -169,9 +169,9 @@ def multi_target_crb(model: SampleModel, targets: ArrayLike, noise_var: float = 
         raise ValueError(f"targets must be rows (range, velocity, azimuth, amplitude > 0), got {t.tolist()}")
     if phases:
         k = np.arange(len(t))
-        return np.max([multi_target_crb(model, t, noise_var, phases=0, _offsets=2 * np.pi * k * q / phases)
+        return np.max([multi_target_crb(model, t, noise_var, phases=0, offsets=2 * np.pi * k * q / phases)
                        for q in range(phases)], axis=0)
-    j = fisher(model, t, _offsets) / noise_var
+    j = fisher(model, t, offsets) / noise_var
     n_t, n_p = len(t), 2 + len(model.directions)
     # scale to unit diagonal before inverting: the parameters differ by orders of magnitude
     scale = np.sqrt(np.diag(j))
