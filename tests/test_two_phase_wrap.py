@@ -139,3 +139,30 @@ def test_reprocessing_skips_clipped_frames_as_the_session_does(tmp_path):
         assert np.all(np.asarray(rec.valid)) and np.asarray(rec.targets).size == 0
     again = reprocess_recording(out)
     assert again.targets.size == 0 and again.matches_recorded
+
+
+def test_a_pair_at_opposite_ends_within_one_gate_is_no_worse_than_each_frame_alone():
+    """Review 8, 4.1: two targets 0.5 m and 0.2 m/s apart, at the two ends of the span
+    (+19.98 and -19.97 deg), fall in one another's gate (2 m, 1 m/s). A history shared
+    between them kept one row at the wrong end for the whole run (21 of 60 rows wrong
+    against 7 of 60 with each frame alone, through a session). Only a one-to-one match
+    carries a history, so the memory may not do worse than no memory here."""
+    s = _setup()
+    targets = [(25.0, 8.0, 19.98), (25.5, 8.2, -19.97)]
+    world = RfWorld(targets=[PointTarget(r, v, az, 0.05) for r, v, az in targets], array=ArrayGeometry(s.positions),
+                    vco=s.vco, noise_rms=2e-3, adc_bits=12, seed=7)
+    duration = s.tables.element.size * s.tables.tick_period_s
+    iqs = [world.synthesize_frame(s.tables, k * duration).iq for k in range(FRAMES)]
+
+    def wrong(rows_per_frame) -> int:
+        n = 0
+        for k, rows in enumerate(rows_per_frame):
+            t_mid = (k + 0.5) * duration
+            for row in rows:
+                j = int(np.argmin([abs(row["range_m"] - (r + v * t_mid)) for r, v, _ in targets]))
+                n += int(np.sign(row["azimuth_deg"]) != np.sign(targets[j][2]))
+        return n
+
+    alone = wrong(_run(s.plan, iqs, memory=False))
+    kept = wrong(_run(s.plan, iqs, memory=True))
+    assert kept <= alone, (kept, alone)

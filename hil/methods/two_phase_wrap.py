@@ -43,7 +43,11 @@ class WrapMemory:
     the candidate nearest the mean; the mean, updated, is then brought into the span by a
     whole period if it lies outside (the true sine is inside: of the mean's candidates only
     one is), and the row shifted with it. So one frame reported at the wrong end (the
-    first, say) is outvoted within a few frames, and a target stays on its side.
+    first, say) is outvoted within a few frames, and a lone target stays on its side. Only
+    a one-to-one match carries the history: a row with two previous rows in its gate, or
+    a previous row in the gate of two rows (two targets within 2 m and 1 m/s, e.g. at
+    opposite ends of the span), starts afresh, as without the memory (the review's pair
+    at 0.5 m: a shared history kept one of them at the wrong end for the whole run).
 
     Parameters
     ----------
@@ -78,17 +82,22 @@ class WrapMemory:
         ambiguous azimuth set as the class docstring says; the result becomes the
         previous frame of the next call."""
         prev = self._prev if self._last_index is not None and frame_index > self._last_index else []
+        finite = [np.isfinite(row[2]) and np.isfinite(row[1]) for row in rows]
+        gated = [[j for j, p in enumerate(prev) if abs(p[0] - row[0]) <= _GATE_M and abs(p[1] - row[1]) <= _GATE_MPS]
+                 if ok else [] for row, ok in zip(rows, finite)]
+        takers = [sum(j in g for g in gated) for j in range(len(prev))]
         out, kept = [], []
-        for row in rows:
-            r, v, az = row[0], row[1], row[2]
-            if not (np.isfinite(az) and np.isfinite(v)):
+        for row, ok, g in zip(rows, finite, gated):
+            if not ok:
                 out.append(row)
                 continue
-            s = math.sin(math.radians(az))
-            match = [p for p in prev if abs(p[0] - r) <= _GATE_M and abs(p[1] - v) <= _GATE_MPS]
+            r, v, s = row[0], row[1], math.sin(math.radians(row[2]))
             mean, n = s, 1
-            if match:
-                _, _, m, k = min(match, key=lambda p: abs(p[0] - r) / _GATE_M + abs(p[1] - v) / _GATE_MPS)
+            # Only a one-to-one match carries a target's history: two rows in one gate (a
+            # close pair, possibly at opposite ends of the span) or two previous rows in one
+            # row's gate could take each other's side; they start afresh instead.
+            if len(g) == 1 and takers[g[0]] == 1:
+                _, _, m, k = prev[g[0]]
                 cands = self._candidates(s)
                 s = min(cands, key=lambda c: abs(c - m))
                 n = min(k + 1, _MEAN_FRAMES)
