@@ -399,12 +399,7 @@ class Detector:
         row); each row's peaks are then reported as by :meth:`peaks`.
         """
         p = np.asarray(powers)
-        ring = np.concatenate((p[:, -1:], p, p[:, :1]), axis=1)
-        centre = ring[:, 1:-1]
-        is_max = centre > ring[:, :-2]
-        is_max &= centre >= ring[:, 2:]
-        is_max &= centre > self.cfar.floors(p)[:, None]
-        rows, cells = is_max.nonzero()
+        rows, cells, ring = self._maxima_many(p)
         if rows.size:
             threshold = self.cfar._statistic(p[rows[:, None], self.cfar._index[cells]])
             hit = p[rows, cells] > threshold
@@ -413,6 +408,23 @@ class Detector:
             ends = np.searchsorted(rows, np.arange(p.shape[0] + 1))  # rows ascending: one slice each
             return [self._report(p[b], cells[ends[b]:ends[b + 1]]) for b in range(p.shape[0])]
         return self._report_rows(p, ring, rows, cells)
+
+    def local_maxima_many(self, powers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cells) of the local maxima of each row of ``powers`` (B, n_fft; circular
+        neighbours) above the row's :meth:`Cfar.floor`: the candidates :meth:`peaks_many`
+        puts to the CFAR statistic, row ascending."""
+        rows, cells, _ = self._maxima_many(np.asarray(powers))
+        return rows, cells
+
+    def _maxima_many(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`local_maxima_many` and the padded ring it was found on."""
+        ring = np.concatenate((p[:, -1:], p, p[:, :1]), axis=1)  # circular neighbours without np.roll
+        centre = ring[:, 1:-1]
+        is_max = centre > ring[:, :-2]
+        is_max &= centre >= ring[:, 2:]
+        is_max &= centre > self.cfar.floors(p)[:, None]
+        rows, cells = is_max.nonzero()
+        return rows, cells, ring
 
     def _report_rows(self, p: np.ndarray, ring: np.ndarray, rows: np.ndarray, bins: np.ndarray) -> list[Detections]:
         """:meth:`_report` of every row's peaks at once (no ``max_targets``): one sub-bin

@@ -331,12 +331,7 @@ def may_hold_new_targets(power: np.ndarray, found: list[np.ndarray], detector, r
     """
     p = np.asarray(power)
     rp = detector.range_plan
-    ring = np.concatenate((p[:, -1:], p, p[:, :1]), axis=1)
-    centre = ring[:, 1:-1]
-    cell = centre > ring[:, :-2]
-    cell &= centre >= ring[:, 2:]
-    cell &= centre > detector.cfar.floors(p)[:, None]
-    rows, bins = cell.nonzero()
+    rows, bins = detector.local_maxima_many(p)
     if not rows.size:
         return np.zeros(p.shape[0], dtype=bool)
     sizes = np.array([r.size for r in found])
