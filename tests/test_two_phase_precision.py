@@ -3,7 +3,7 @@
 The default plan runs its per-ramp stages (window, range FFT, power integration, the second
 pass's DTFT) in complex64/float32 and its array stages in float64; ``precision="double"``
 runs the same arithmetic in complex128/float64 throughout. Single precision's rounding
-(~6e-8 relative) is ~70 dB below the 12-bit ADC's quantisation step of the mock bench, so
+(~6e-8 relative per sample, ~4e-6 at most in the 60-ramp power sums) is ~70 dB below the 12-bit ADC's quantisation step of the mock bench, so
 the rows may differ only by rounding carried through the fits: the tolerances below are
 ~17-160 times the largest differences seen on these scenes, four frames each (4.9e-6 deg,
 2.2e-7 m/s, 5.7e-7 m, 6.1e-7 dB), and far below what the method resolves (tenths of a

@@ -93,7 +93,7 @@ class TwoPhasePlan(TwoPhaseCells):
         ``"single"`` (default) in complex64, ``"double"`` in complex128 (the float64
         reference the single-precision rows are held to, ``tests/test_two_phase_precision.py``).
         The array stages (covariances, spectra, refinement) are float64 in both. Single
-        precision's rounding (~6e-8 relative) is some 70 dB below a 12-bit ADC's
+        precision's rounding (~6e-8 relative per sample, at most ~4e-6 in a sum of 60 ramps' squares) is some 70 dB below a 12-bit ADC's
         quantisation; it halves the bytes of the frame's largest arrays, which the frame
         after an idle wait reads from memory afresh.
     **detector_options :

@@ -132,7 +132,8 @@ def inverse(covs: np.ndarray) -> np.ndarray:
     raises :class:`numpy.linalg.LinAlgError` (the result is checked, and the public path
     taken for the error)."""
     if _INV is not None and covs.dtype == np.complex128 and covs.ndim == 3:
-        out = _INV(covs, signature="D->D")
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # a singular one: the public path says so
+            out = _INV(covs, signature="D->D")
         if np.isfinite(out).all():
             return out
     return np.linalg.inv(covs)

@@ -169,11 +169,15 @@ class LayoutFit:
     Raises
     ------
     ValueError
-        If a chirp spans two coherence groups, or the groups hold unequal numbers of chirps.
+        If a chirp spans two coherence groups, the groups hold unequal numbers of chirps,
+        or ``index_map`` is not a permutation of the frame's samples.
     """
 
     def __init__(self, index_map: np.ndarray, k: np.ndarray, kt: np.ndarray, groups: np.ndarray) -> None:
         idx = np.asarray(index_map)
+        if not np.array_equal(np.sort(idx.ravel()), np.arange(idx.size)):
+            # acquisition() scatters the layout back through it: every sample exactly once
+            raise ValueError(f"LayoutFit: index_map is not a permutation of the frame's {idx.size} samples")
         g = np.asarray(groups)[idx]
         if np.any(g != g[:, :1]):
             raise ValueError("LayoutFit: a chirp spans two coherence groups")
