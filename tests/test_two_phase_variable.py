@@ -101,3 +101,20 @@ def test_ambiguous_pairing_narrows_dt_then_tracking_widens_it():
         row = rows[np.argmin(np.abs(rows["azimuth_deg"] - az))]
         assert row["velocity_mps"] == pytest.approx(v, abs=0.05)
         assert row["azimuth_deg"] == pytest.approx(az, abs=0.2)
+
+
+def test_the_tables_share_one_wrap_memory():
+    """Review 8, 4.3: each table's plan kept its own previous frame (with variable dt that
+    is the last frame played with that table, possibly seconds old). The tables differ in
+    dt only, so "the previous frame" must be the frame before, whichever table played it:
+    a row remembered through one table's plan is seen by the next table's."""
+    _, vf = make_world(TARGETS, np.arange(5) * D_SEED, noise_rms=0.03, seed=3)
+    scheds = [compile_schedule(seed_waveform(cycles=4, delta_ticks=dt), vf_table=vf, sample_rate_hz=1e6,
+                               gate_delay_s=0.6e-6) for dt in (50, 100)]
+    ctl = VariableDeltaT(scheds, min_range_m=2.0)
+    first, second = ctl.plans[0].wrap, ctl.plans[1].wrap
+    first.resolve([(25.0, 11.0, 19.9, -30.0)], 0)
+    # the frame after, through the other table's plan: the row taken from the shared memory
+    # keeps its history (two frames), where a memory of its own would have started afresh
+    second.resolve([(25.5, 11.0, 19.9, -30.0)], 1)
+    assert [k for *_, k in first._prev] == [2]

@@ -91,6 +91,13 @@ class VariableDeltaT:
         dts = [p.delta_t_s for p in self.plans]
         if any(b <= a for a, b in zip(dts, dts[1:])):
             raise ConfigError(f"schedules must have increasing dt, got {dts}")
+        # One wrap memory for all tables (review 8, 4.3): "the previous frame" is the frame
+        # before, whichever table it was played with, not that table's last frame seconds ago.
+        # The tables differ in dt only: one period lambda / d and one span.
+        shared = self.plans[0].wrap
+        if all((p.wrap.period, p.wrap.lo, p.wrap.hi) == (shared.period, shared.lo, shared.hi) for p in self.plans):
+            for p in self.plans[1:]:
+                p.wrap = shared
         if not 0 <= base < len(self.plans):
             raise ConfigError(f"base = {base!r} must index one of the {len(self.plans)} schedules")
         self.base = int(base)
