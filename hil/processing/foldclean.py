@@ -66,6 +66,8 @@ _PICK_FOLDS = 3  # ... each at the folds its hypothesis powers fit best (all fol
 # ~0.007): another target's leakage into the matched filter would have to be of the order
 # of the target itself. The RELAX pass still chooses every fold again.
 _SURE_LEAD = 0.5
+_START_STEP, _START_REACH = 0.125, 8  # the refiner's start: the best of +-1 bin in 1/8 bin steps (_range_start)
+_FOLD_SPREAD_MARGIN = 2.0  # an undecided fold's residue (_fold_spread) counts 3 dB over its estimate
 
 
 class BankTargets:
@@ -119,19 +121,70 @@ class BankTargets:
         sums = self._bank_ml.group_sums(y, r0, cand)  # (candidates, groups)
         energy = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
         i = int(np.argmax(energy))
+        self._ml_runner_up = (float(r0[j]), float(cand[j])) if (j := int(np.argsort(energy)[-2])) != i else None
         return float(r0[i]), float(cand[i]), float(energy[i] - np.partition(energy, -2)[-2])
+
+    def _range_start(self, y: np.ndarray, range_m: float, velocity_mps: float) -> float:
+        """The range within a bin of ``range_m`` (steps of ``_START_STEP`` bin) whose model at
+        ``velocity_mps`` has the largest matched energy in ``y``: the refiner's start.
+
+        A detection in a stronger target's skirt can be most of a bin off (review 8, 1.1: a
+        weak target 0.6 bin off, where the joint refiner stayed, its residual 10x the one from
+        the true range); what that misfit left in band_hop's range sidelobes was taken as new
+        targets, one after another."""
+        grid = range_m + self.range_plan.bin_m * _START_STEP * np.arange(-_START_REACH, _START_REACH + 1)
+        sums = self._bank_ml.group_sums(y, grid, np.full(grid.size, velocity_mps))
+        return float(grid[int(np.argmax(np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)))])
+
+    def _fold_spread(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, n: int, sigma2: float) -> np.ndarray | None:
+        """What target ``n`` leaves in the bank (``detector.integrate`` of it: (n_hyp, n_fft))
+        if its fold is the runner-up one, when the data cannot tell the two apart (margin under
+        ``FOLD_LLR`` sigma^2); None when its fold is decided.
+
+        Its model (fitted alone with the others subtracted) less that model's projection on the
+        runner-up fold's: a fold off, band_hop's hops put a target's residue in range sidelobes
+        far from it (~13 dB under it, at its true rate), which were taken as new targets, each
+        fit leaving more (review 8, 1.1: up to 16 rows for a 2-target frame). The floor of a
+        further target includes twice this (3 dB)."""
+        others = np.arange(r.size) != n
+        xn = x - self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else x
+        _, _, gap = self._ml_fold(xn, float(r[n]), float(v[n]))
+        alt = self._ml_runner_up
+        if alt is None or not np.isfinite(gap) or gap >= FOLD_LLR * sigma2:
+            return None
+        m = self._bank_ml.fitted(xn, r[n:n + 1], v[n:n + 1]).astype(np.complex64)
+        d = m - self._bank_ml.fitted(m, [alt[0]], [alt[1]]).astype(np.complex64)
+        return _FOLD_SPREAD_MARGIN * self.detector.integrate(self._bank_of(d))
 
     def _refold(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, which) -> bool:
         """:meth:`_ml_fold` of targets ``which`` (indices into ``r``, ``v``, changed in place),
-        each with all the others' joint fit subtracted; True if a fold changed."""
+        each with all the others' joint fit subtracted; a new fold is taken only if the whole
+        set's joint fit explains more of ``x`` with it (:meth:`_joint_better`); True if a
+        fold changed."""
         changed = False
         for n in which:
             others = np.arange(r.size) != n
             y = x - self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else x
             rn, vn, _ = self._ml_fold(y, float(r[n]), float(v[n]))
-            if abs(vn - v[n]) > 0.5 * self.fold_mps:
+            if abs(vn - v[n]) > 0.5 * self.fold_mps and self._joint_better(x, r, v, n, rn, vn):
                 r[n], v[n], changed = rn, vn, True
         return changed
+
+    def _joint_better(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, n: int, rn: float, vn: float) -> bool:
+        """Whether target ``n`` at (``rn``, ``vn``) leaves less of ``x`` than at its present
+        fold, all the targets' amplitudes fitted jointly: the likelihood of the whole set.
+
+        A fold chosen with the others' fits subtracted is conditional on them: a weaker
+        target fitted a fold off (band_hop: its folds differ by ~0.7 % of its energy) leaves
+        its error, and its amplitude absorbs part of the stronger one's, which has flipped a
+        strong target's fold (review 8, 1.1). The joint fit of the set has no such bias."""
+        if r.size < 2:
+            return True
+        r2, v2 = r.copy(), v.copy()
+        r2[n], v2[n] = rn, vn
+        now = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
+        new = x - self._bank_ml.fitted(x, r2, v2).astype(np.complex64)
+        return float(np.vdot(new, new).real) < float(np.vdot(now, now).real)
 
     def _bank_targets(self, found: Detections, k: int):
         """Frame ``k``'s targets: (range at ``t_ref`` m, velocity m/s, power dB) arrays, by range.
@@ -153,14 +206,14 @@ class BankTargets:
         full = self._bank_spectra[:, k]
         residual, y = full, x
         r, v, bins, start, level, lead = np.zeros(0), np.zeros(0), [], [], [], []
-        floor = None
+        floor, fold_spread = None, 0.0
         for _ in range(MAX_TARGETS):
             if r.size:
                 found = self._bank_detect(self.detector.integrate(residual), floor)
             if found.bin.size == 0:
                 break
             i, vi, pi, lead_i = self._pick(found, residual, y)
-            r = np.append(r, float(found.range_m[i]) - vi * self.coupling_s)
+            r = np.append(r, self._range_start(y, float(found.range_m[i]) - vi * self.coupling_s, vi))
             v = np.append(v, vi)
             bins.append(int(found.bin[i]))
             start.append(pi)
@@ -172,7 +225,10 @@ class BankTargets:
             y = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
             residual = self._bank_of(y)
             lack = float(np.sum(10.0 ** (np.array(level) / 10.0) * MODEL_LACK * (r / MODEL_LACK_RANGE_M) ** 2))
-            floor = MODEL_ERROR * self.detector.integrate(full - residual) + lack
+            spread_n = self._fold_spread(x, r, v, r.size - 1, float(np.vdot(y, y).real) / max(y.size - 3 * r.size, 1))
+            if spread_n is not None:
+                fold_spread = fold_spread + spread_n
+            floor = MODEL_ERROR * self.detector.integrate(full - residual) + lack + fold_spread
         else:  # the cost bound reached: what is left is not searched (said once per plan)
             if not getattr(self, "_bank_truncated", False):
                 self._bank_truncated = True
@@ -199,7 +255,8 @@ class BankTargets:
                         keep[n], changed = False, True
                         continue
                 rn, vn, margin[n] = self._ml_fold(x - fit, float(r[n]), float(v[n]))
-                if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold
+                if abs(vn - v[n]) > 0.5 * self.fold_mps and self._joint_better(x, r[keep], v[keep],
+                                                                                int(np.sum(keep[:n])), rn, vn):
                     r[n], v[n], changed = rn, vn, True
             if not changed:
                 break
