@@ -67,7 +67,12 @@ _PICK_FOLDS = 3  # ... each at the folds its hypothesis powers fit best (all fol
 # of the target itself. The RELAX pass still chooses every fold again.
 _SURE_LEAD = 0.5
 _START_STEP, _START_REACH = 0.125, 8  # the refiner's start: the best of +-1 bin in 1/8 bin steps (_range_start)
-_FOLD_SPREAD_MARGIN = 2.0  # an undecided fold's residue (_fold_spread) counts 3 dB over its estimate
+# The CLEAN stops after this many targets whose fold the data could not tell at their pick (each
+# would be a NaN row): what a fit leaves of a stronger target a bin or so off, or of one whose
+# weaker neighbour it absorbed, sits in band_hop's range sidelobes and was taken as target after
+# target, each fit leaving more (review 8, 1.1: 11 rows for a 2-target frame, 96 ms). Targets
+# are taken strongest first, so a later one's fold is told no better.
+_UNDECIDED_STOP = 4
 
 
 class BankTargets:
@@ -121,7 +126,6 @@ class BankTargets:
         sums = self._bank_ml.group_sums(y, r0, cand)  # (candidates, groups)
         energy = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
         i = int(np.argmax(energy))
-        self._ml_runner_up = (float(r0[j]), float(cand[j])) if (j := int(np.argsort(energy)[-2])) != i else None
         return float(r0[i]), float(cand[i]), float(energy[i] - np.partition(energy, -2)[-2])
 
     def _range_start(self, y: np.ndarray, range_m: float, velocity_mps: float) -> float:
@@ -135,26 +139,6 @@ class BankTargets:
         grid = range_m + self.range_plan.bin_m * _START_STEP * np.arange(-_START_REACH, _START_REACH + 1)
         sums = self._bank_ml.group_sums(y, grid, np.full(grid.size, velocity_mps))
         return float(grid[int(np.argmax(np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)))])
-
-    def _fold_spread(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, n: int, sigma2: float) -> np.ndarray | None:
-        """What target ``n`` leaves in the bank (``detector.integrate`` of it: (n_hyp, n_fft))
-        if its fold is the runner-up one, when the data cannot tell the two apart (margin under
-        ``FOLD_LLR`` sigma^2); None when its fold is decided.
-
-        Its model (fitted alone with the others subtracted) less that model's projection on the
-        runner-up fold's: a fold off, band_hop's hops put a target's residue in range sidelobes
-        far from it (~13 dB under it, at its true rate), which were taken as new targets, each
-        fit leaving more (review 8, 1.1: up to 16 rows for a 2-target frame). The floor of a
-        further target includes twice this (3 dB)."""
-        others = np.arange(r.size) != n
-        xn = x - self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else x
-        _, _, gap = self._ml_fold(xn, float(r[n]), float(v[n]))
-        alt = self._ml_runner_up
-        if alt is None or not np.isfinite(gap) or gap >= FOLD_LLR * sigma2:
-            return None
-        m = self._bank_ml.fitted(xn, r[n:n + 1], v[n:n + 1]).astype(np.complex64)
-        d = m - self._bank_ml.fitted(m, [alt[0]], [alt[1]]).astype(np.complex64)
-        return _FOLD_SPREAD_MARGIN * self.detector.integrate(self._bank_of(d))
 
     def _refold(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, which) -> bool:
         """:meth:`_ml_fold` of targets ``which`` (indices into ``r``, ``v``, changed in place),
@@ -206,13 +190,17 @@ class BankTargets:
         full = self._bank_spectra[:, k]
         residual, y = full, x
         r, v, bins, start, level, lead = np.zeros(0), np.zeros(0), [], [], [], []
-        floor, fold_spread = None, 0.0
+        floor, undecided = None, 0
         for _ in range(MAX_TARGETS):
             if r.size:
                 found = self._bank_detect(self.detector.integrate(residual), floor)
             if found.bin.size == 0:
                 break
-            i, vi, pi, lead_i = self._pick(found, residual, y)
+            i, vi, pi, lead_i, gap_i = self._pick(found, residual, y)
+            if gap_i < FOLD_LLR * float(np.vdot(y, y).real) / max(y.size - 3 * r.size, 1):
+                undecided += 1
+                if undecided > _UNDECIDED_STOP:
+                    break
             r = np.append(r, self._range_start(y, float(found.range_m[i]) - vi * self.coupling_s, vi))
             v = np.append(v, vi)
             bins.append(int(found.bin[i]))
@@ -225,10 +213,7 @@ class BankTargets:
             y = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
             residual = self._bank_of(y)
             lack = float(np.sum(10.0 ** (np.array(level) / 10.0) * MODEL_LACK * (r / MODEL_LACK_RANGE_M) ** 2))
-            spread_n = self._fold_spread(x, r, v, r.size - 1, float(np.vdot(y, y).real) / max(y.size - 3 * r.size, 1))
-            if spread_n is not None:
-                fold_spread = fold_spread + spread_n
-            floor = MODEL_ERROR * self.detector.integrate(full - residual) + lack + fold_spread
+            floor = MODEL_ERROR * self.detector.integrate(full - residual) + lack
         else:  # the cost bound reached: what is left is not searched (said once per plan)
             if not getattr(self, "_bank_truncated", False):
                 self._bank_truncated = True
@@ -269,9 +254,10 @@ class BankTargets:
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
 
-    def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float, float]:
-        """The detection whose model explains the most of ``y``: its index, rate, power and fold
-        lead (its fold's matched energy less the next evaluated one's, over its own).
+    def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float, float, float]:
+        """The detection whose model explains the most of ``y``: its index, rate, power, fold
+        lead (its fold's matched energy less the next evaluated one's, over its own) and that
+        difference itself (over the noise variance, the log-likelihood ratio of the two).
 
         ``spectra`` (n_hyp, n_chirps, n_fft) is the bank of ``y`` (the frame, or what the
         taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks (and
@@ -304,8 +290,9 @@ class BankTargets:
         energy[ok] = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
         i, c = np.unravel_index(int(np.argmax(energy)), energy.shape)
         e = np.sort(energy[i][np.isfinite(energy[i])])
-        lead = (e[-1] - e[-2]) / e[-1] if e.size > 1 and e[-1] > 0 else 1.0
-        return int(top[i]), float(cand[i, c]), float(observed[top[i]]), float(lead)
+        gap = e[-1] - e[-2] if e.size > 1 else np.inf
+        lead = gap / e[-1] if e.size > 1 and e[-1] > 0 else 1.0
+        return int(top[i]), float(cand[i, c]), float(observed[top[i]]), float(lead), float(gap)
 
     def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
         """Local maxima over bins of the largest hypothesis power per bin above that hypothesis'
