@@ -145,3 +145,42 @@ def test_a_bitreversed_target_outnumbered_by_its_copies_is_one_row():
                     noise_rms=0.1 / np.sqrt(200.0), adc_bits=16, seed=100003 + 55)
     rows = processing_plan(sched, min_range_m=1.0).process(world.synthesize_frame(tables, 0.0).iq, 0)
     _check(rows, float(sched.t_s.mean()), [(r0, v)], range_tol=0.02, rate_tol=0.05)
+
+
+@pytest.fixture(scope="module")
+def band_hop_example():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "scenes_003.py"
+    spec = importlib.util.spec_from_file_location("scenes_003", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("scenes_003", mod)  # its dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod.KindBench("band_hop")  # the example: max_speed_mps = 40, the mock's noise and ADC
+
+
+# A strong band_hop target with a weak one 30-35 dB under it 2.5-8 bins away (review 8, 1.1:
+# its fold_weak.py draws, written out): (targets (range at t = 0 m, rate m/s, amplitude FS), noise seed).
+NEAR_WEAK = [
+    # seed 47 scene 11: main (21752a0) reads the strong one a fold off (-39.73 m/s): a later
+    # re-decision with the weak one fitted a fold off subtracted flipped it.
+    ([(30.73567, -32.13099, 0.17315), (27.51398, 13.61624, 0.00372)], 285959402),
+    # seed 41 scene 2: main gives 8 rows (16 on 2f01ee7), ghosts in band_hop's range sidelobes.
+    ([(14.63685, -34.02606, 0.26602), (12.25847, -3.48589, 0.00722)], 1051884526),
+    # seed 41 scene 54: main gives 16 rows, the weak one's fit started 0.6 bin off.
+    ([(36.06234, -1.37775, 0.2412), (39.65049, -36.50804, 0.0052)], 835641211),
+]
+
+
+@pytest.mark.parametrize("scene, seed", NEAR_WEAK)
+def test_band_hop_strong_target_keeps_its_fold_next_to_a_weak_one(band_hop_example, scene, seed):
+    kb = band_hop_example
+    rows = kb.run_direct(scene, seed)
+    (r0, v0, _), (r1, v1, _) = scene
+    k = int(np.argmin(np.abs(rows["range_m"] - kb.expected_range(r0, v0, kb.t_mid))))
+    assert abs(rows["range_m"][k] - kb.expected_range(r0, v0, kb.t_mid)) < 0.05, rows
+    assert abs(rows["velocity_mps"][k] - v0) < 0.1, rows  # a fold is 7.6 m/s
+    # The cascade bounded (at most 3 picks whose fold is undecided): at most 3 rows more.
+    assert rows.size <= 5, rows[["range_m", "velocity_mps", "power_db"]]
