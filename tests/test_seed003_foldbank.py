@@ -7,7 +7,9 @@ target's spread biasing another's fold choice), 21 of these 47 fail: every weak-
 within-fold scenes (ghosts, a fold off), one same-speed pair (band_hop at -20 m/s), the
 low-SNR fold test (docs/reviews/2026-12-16-session7-review.md 4.0, 4.1, 4.1b); the others
 guard what main already did right (the last one, which main gets right, failed on this
-search's first pick of the 8 strongest peaks only)."""
+search's first pick of the 8 strongest peaks only). The last 3 (review 8, 1.1: band_hop, a
+strong target and a weak one near it, the example's set-up) fail on main 21752a0 (the strong
+one a fold off; 8 and 16 rows)."""
 from __future__ import annotations
 
 import numpy as np

@@ -174,16 +174,19 @@ class BankTargets:
         """Frame ``k``'s targets: (range at ``t_ref`` m, velocity m/s, power dB) arrays, by range.
 
         CLEAN: of the detections, the one (and fold) whose model explains most of what is left
-        (:meth:`_pick`) is taken; the folds of the targets taken before are chosen again by
-        likelihood with it subtracted (:meth:`_refold`: its spread had biased them); all are
+        (:meth:`_pick`), its refiner start the best range within a bin (:meth:`_range_start`),
+        is taken; the folds of the targets taken before are chosen again by likelihood with it
+        subtracted (:meth:`_refold`: its spread had biased them; a new fold only where the
+        set's joint fit gains, :meth:`_joint_better`); all are
         fitted jointly (ML range and rate, joint amplitudes) and subtracted from the frame;
         the residual's bank is detected again against the floor of what subtraction leaves
         (the module docstring: ``MODEL_ERROR`` times the fitted models' power per cell plus
-        ``MODEL_LACK`` of each one's power); until nothing is left (at most ``MAX_TARGETS``).
+        ``MODEL_LACK`` of each one's power); until nothing is left (at most ``MAX_TARGETS``,
+        and no more than ``_UNDECIDED_STOP`` picks whose fold the data cannot tell).
         RELAX: each target with the *others'* fits subtracted must hold, at its cell, more
         than the noise threshold, that floor of the others and ``_KEEP`` of the power it was
         detected with, else it is dropped (it was the others' residue); its fold is chosen
-        again; the set is refitted if anything changed. A fold less than ``FOLD_LLR`` (log
+        again (taken where the joint fit gains); the set is refitted if anything changed. A fold less than ``FOLD_LLR`` (log
         odds) likelier than the next is not reported (NaN velocity, the likelier one's range).
         """
         x = self._bank_frames[k]
