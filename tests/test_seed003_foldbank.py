@@ -184,5 +184,5 @@ def test_band_hop_strong_target_keeps_its_fold_next_to_a_weak_one(band_hop_examp
     k = int(np.argmin(np.abs(rows["range_m"] - kb.expected_range(r0, v0, kb.t_mid))))
     assert abs(rows["range_m"][k] - kb.expected_range(r0, v0, kb.t_mid)) < 0.05, rows
     assert abs(rows["velocity_mps"][k] - v0) < 0.1, rows  # a fold is 7.6 m/s
-    # The cascade bounded (at most 3 picks whose fold is undecided): at most 3 rows more.
+    # The cascade bounded (at most _UNDECIDED_STOP = 4 picks whose fold is undecided).
     assert rows.size <= 5, rows[["range_m", "velocity_mps", "power_db"]]

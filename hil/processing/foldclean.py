@@ -70,8 +70,9 @@ _START_STEP, _START_REACH = 0.125, 8  # the refiner's start: the best of +-1 bin
 # The CLEAN stops after this many targets whose fold the data could not tell at their pick (each
 # would be a NaN row): what a fit leaves of a stronger target a bin or so off, or of one whose
 # weaker neighbour it absorbed, sits in band_hop's range sidelobes and was taken as target after
-# target, each fit leaving more (review 8, 1.1: 11 rows for a 2-target frame, 96 ms). Targets
-# are taken strongest first, so a later one's fold is told no better.
+# target, each fit leaving more (review 8, 1.1: 8-16 rows for a 2-target frame, up to 96 ms).
+# Targets are taken strongest first, so a later one's fold is told no better. Set on those
+# scenes: 2 cut a real (NaN-velocity) weak target that came after 4 ghosts; 3 and 4 keep it.
 _UNDECIDED_STOP = 4
 
 
