@@ -144,32 +144,33 @@ class BankTargets:
     def _refold(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, which) -> bool:
         """:meth:`_ml_fold` of targets ``which`` (indices into ``r``, ``v``, changed in place),
         each with all the others' joint fit subtracted; a new fold is taken only if the whole
-        set's joint fit explains more of ``x`` with it (:meth:`_joint_better`); True if a
+        set's joint fit explains more of ``x`` with it (:meth:`_joint_gain`); True if a
         fold changed."""
         changed = False
         for n in which:
             others = np.arange(r.size) != n
             y = x - self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else x
             rn, vn, _ = self._ml_fold(y, float(r[n]), float(v[n]))
-            if abs(vn - v[n]) > 0.5 * self.fold_mps and self._joint_better(x, r, v, n, rn, vn):
+            if abs(vn - v[n]) > 0.5 * self.fold_mps and self._joint_gain(x, r, v, n, rn, vn) > 0.0:
                 r[n], v[n], changed = rn, vn, True
         return changed
 
-    def _joint_better(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, n: int, rn: float, vn: float) -> bool:
-        """Whether target ``n`` at (``rn``, ``vn``) leaves less of ``x`` than at its present
-        fold, all the targets' amplitudes fitted jointly: the likelihood of the whole set.
+    def _joint_gain(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, n: int, rn: float, vn: float) -> float:
+        """How much less of ``x`` target ``n`` at (``rn``, ``vn``) leaves than at its present
+        fold, all the targets' amplitudes fitted jointly (over the noise variance, the
+        log-likelihood ratio of the whole set with the new fold to the set as it is).
 
         A fold chosen with the others' fits subtracted is conditional on them: a weaker
         target fitted a fold off (band_hop: its folds differ by ~0.7 % of its energy) leaves
         its error, and its amplitude absorbs part of the stronger one's, which has flipped a
         strong target's fold (review 8, 1.1). The joint fit of the set has no such bias."""
         if r.size < 2:
-            return True
+            return np.inf
         r2, v2 = r.copy(), v.copy()
         r2[n], v2[n] = rn, vn
         now = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
         new = x - self._bank_ml.fitted(x, r2, v2).astype(np.complex64)
-        return float(np.vdot(new, new).real) < float(np.vdot(now, now).real)
+        return float(np.vdot(now, now).real) - float(np.vdot(new, new).real)
 
     def _bank_targets(self, found: Detections, k: int):
         """Frame ``k``'s targets: (range at ``t_ref`` m, velocity m/s, power dB) arrays, by range.
@@ -178,7 +179,7 @@ class BankTargets:
         (:meth:`_pick`), its refiner start the best range within a bin (:meth:`_range_start`),
         is taken; the folds of the targets taken before are chosen again by likelihood with it
         subtracted (:meth:`_refold`: its spread had biased them; a new fold only where the
-        set's joint fit gains, :meth:`_joint_better`); all are
+        set's joint fit gains, :meth:`_joint_gain`); all are
         fitted jointly (ML range and rate, joint amplitudes) and subtracted from the frame;
         the residual's bank is detected again against the floor of what subtraction leaves
         (the module docstring: ``MODEL_ERROR`` times the fitted models' power per cell plus
@@ -244,9 +245,12 @@ class BankTargets:
                         keep[n], changed = False, True
                         continue
                 rn, vn, margin[n] = self._ml_fold(x - fit, float(r[n]), float(v[n]))
-                if abs(vn - v[n]) > 0.5 * self.fold_mps and self._joint_better(x, r[keep], v[keep],
-                                                                                int(np.sum(keep[:n])), rn, vn):
-                    r[n], v[n], changed = rn, vn, True
+                if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold, conditional on the others
+                    gain = self._joint_gain(x, r[keep], v[keep], int(np.sum(keep[:n])), rn, vn)
+                    if gain > 0.0:
+                        r[n], v[n], changed = rn, vn, True
+                    else:  # the set keeps this fold: its odds are the joint fit's, not the conditional's
+                        margin[n] = -gain
             if not changed:
                 break
             if keep.any():
