@@ -66,6 +66,14 @@ _PICK_FOLDS = 3  # ... each at the folds its hypothesis powers fit best (all fol
 # ~0.007): another target's leakage into the matched filter would have to be of the order
 # of the target itself. The RELAX pass still chooses every fold again.
 _SURE_LEAD = 0.5
+_START_STEP, _START_REACH = 0.125, 8  # the refiner's start: the best of +-1 bin in 1/8 bin steps (_range_start)
+# The CLEAN stops after this many targets whose fold the data could not tell at their pick (each
+# would be a NaN row): what a fit leaves of a stronger target a bin or so off, or of one whose
+# weaker neighbour it absorbed, sits in band_hop's range sidelobes and was taken as target after
+# target, each fit leaving more (review 8, 1.1: 8-16 rows for a 2-target frame, up to 96 ms).
+# Targets are taken strongest first, so a later one's fold is told no better. Set on those
+# scenes: 2 cut a real (NaN-velocity) weak target that came after 4 ghosts; 3 and 4 keep it.
+_UNDECIDED_STOP = 4
 
 
 class BankTargets:
@@ -121,46 +129,84 @@ class BankTargets:
         i = int(np.argmax(energy))
         return float(r0[i]), float(cand[i]), float(energy[i] - np.partition(energy, -2)[-2])
 
+    def _range_start(self, y: np.ndarray, range_m: float, velocity_mps: float) -> float:
+        """The range within a bin of ``range_m`` (steps of ``_START_STEP`` bin) whose model at
+        ``velocity_mps`` has the largest matched energy in ``y``: the refiner's start.
+
+        A detection in a stronger target's skirt can be most of a bin off (review 8, 1.1: a
+        weak target 0.6 bin off, where the joint refiner stayed, its residual 10x the one from
+        the true range); what that misfit left in band_hop's range sidelobes was taken as new
+        targets, one after another."""
+        grid = range_m + self.range_plan.bin_m * _START_STEP * np.arange(-_START_REACH, _START_REACH + 1)
+        sums = self._bank_ml.group_sums(y, grid, np.full(grid.size, velocity_mps))
+        return float(grid[int(np.argmax(np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)))])
+
     def _refold(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, which) -> bool:
         """:meth:`_ml_fold` of targets ``which`` (indices into ``r``, ``v``, changed in place),
-        each with all the others' joint fit subtracted; True if a fold changed."""
+        each with all the others' joint fit subtracted; a new fold is taken only if the whole
+        set's joint fit explains more of ``x`` with it (:meth:`_joint_gain`); True if a
+        fold changed."""
         changed = False
         for n in which:
             others = np.arange(r.size) != n
             y = x - self._bank_ml.fitted(x, r[others], v[others]).astype(np.complex64) if others.any() else x
             rn, vn, _ = self._ml_fold(y, float(r[n]), float(v[n]))
-            if abs(vn - v[n]) > 0.5 * self.fold_mps:
+            if abs(vn - v[n]) > 0.5 * self.fold_mps and self._joint_gain(x, r, v, n, rn, vn) > 0.0:
                 r[n], v[n], changed = rn, vn, True
         return changed
+
+    def _joint_gain(self, x: np.ndarray, r: np.ndarray, v: np.ndarray, n: int, rn: float, vn: float) -> float:
+        """How much less of ``x`` target ``n`` at (``rn``, ``vn``) leaves than at its present
+        fold, all the targets' amplitudes fitted jointly (over the noise variance, the
+        log-likelihood ratio of the whole set with the new fold to the set as it is).
+
+        A fold chosen with the others' fits subtracted is conditional on them: a weaker
+        target fitted a fold off (band_hop: its folds differ by ~0.7 % of its energy) leaves
+        its error, and its amplitude absorbs part of the stronger one's, which has flipped a
+        strong target's fold (review 8, 1.1). The joint fit of the set has no such bias."""
+        if r.size < 2:
+            return np.inf
+        r2, v2 = r.copy(), v.copy()
+        r2[n], v2[n] = rn, vn
+        now = x - self._bank_ml.fitted(x, r, v).astype(np.complex64)
+        new = x - self._bank_ml.fitted(x, r2, v2).astype(np.complex64)
+        return float(np.vdot(now, now).real) - float(np.vdot(new, new).real)
 
     def _bank_targets(self, found: Detections, k: int):
         """Frame ``k``'s targets: (range at ``t_ref`` m, velocity m/s, power dB) arrays, by range.
 
         CLEAN: of the detections, the one (and fold) whose model explains most of what is left
-        (:meth:`_pick`) is taken; the folds of the targets taken before are chosen again by
-        likelihood with it subtracted (:meth:`_refold`: its spread had biased them); all are
+        (:meth:`_pick`), its refiner start the best range within a bin (:meth:`_range_start`),
+        is taken; the folds of the targets taken before are chosen again by likelihood with it
+        subtracted (:meth:`_refold`: its spread had biased them; a new fold only where the
+        set's joint fit gains, :meth:`_joint_gain`); all are
         fitted jointly (ML range and rate, joint amplitudes) and subtracted from the frame;
         the residual's bank is detected again against the floor of what subtraction leaves
         (the module docstring: ``MODEL_ERROR`` times the fitted models' power per cell plus
-        ``MODEL_LACK`` of each one's power); until nothing is left (at most ``MAX_TARGETS``).
+        ``MODEL_LACK`` of each one's power); until nothing is left (at most ``MAX_TARGETS``,
+        and no more than ``_UNDECIDED_STOP`` picks whose fold the data cannot tell).
         RELAX: each target with the *others'* fits subtracted must hold, at its cell, more
         than the noise threshold, that floor of the others and ``_KEEP`` of the power it was
         detected with, else it is dropped (it was the others' residue); its fold is chosen
-        again; the set is refitted if anything changed. A fold less than ``FOLD_LLR`` (log
+        again (taken where the joint fit gains); the set is refitted if anything changed. A fold less than ``FOLD_LLR`` (log
         odds) likelier than the next is not reported (NaN velocity, the likelier one's range).
         """
         x = self._bank_frames[k]
         full = self._bank_spectra[:, k]
         residual, y = full, x
         r, v, bins, start, level, lead = np.zeros(0), np.zeros(0), [], [], [], []
-        floor = None
+        floor, undecided = None, 0
         for _ in range(MAX_TARGETS):
             if r.size:
                 found = self._bank_detect(self.detector.integrate(residual), floor)
             if found.bin.size == 0:
                 break
-            i, vi, pi, lead_i = self._pick(found, residual, y)
-            r = np.append(r, float(found.range_m[i]) - vi * self.coupling_s)
+            i, vi, pi, lead_i, gap_i = self._pick(found, residual, y)
+            if gap_i < FOLD_LLR * float(np.vdot(y, y).real) / max(y.size - 3 * r.size, 1):
+                undecided += 1
+                if undecided > _UNDECIDED_STOP:
+                    break
+            r = np.append(r, self._range_start(y, float(found.range_m[i]) - vi * self.coupling_s, vi))
             v = np.append(v, vi)
             bins.append(int(found.bin[i]))
             start.append(pi)
@@ -199,8 +245,12 @@ class BankTargets:
                         keep[n], changed = False, True
                         continue
                 rn, vn, margin[n] = self._ml_fold(x - fit, float(r[n]), float(v[n]))
-                if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold
-                    r[n], v[n], changed = rn, vn, True
+                if abs(vn - v[n]) > 0.5 * self.fold_mps:  # another fold, conditional on the others
+                    gain = self._joint_gain(x, r[keep], v[keep], int(np.sum(keep[:n])), rn, vn)
+                    if gain > 0.0:
+                        r[n], v[n], changed = rn, vn, True
+                    else:  # the set keeps this fold: its odds are the joint fit's, not the conditional's
+                        margin[n] = -gain
             if not changed:
                 break
             if keep.any():
@@ -212,9 +262,10 @@ class BankTargets:
         order = np.argsort(r[keep], kind="stable")
         return r[keep][order], v[keep][order], np.array(level)[keep][order]
 
-    def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float, float]:
-        """The detection whose model explains the most of ``y``: its index, rate, power and fold
-        lead (its fold's matched energy less the next evaluated one's, over its own).
+    def _pick(self, found: Detections, spectra: np.ndarray, y: np.ndarray) -> tuple[int, float, float, float, float]:
+        """The detection whose model explains the most of ``y``: its index, rate, power, fold
+        lead (its fold's matched energy less the next evaluated one's, over its own) and that
+        difference itself (over the noise variance, the log-likelihood ratio of the two).
 
         ``spectra`` (n_hyp, n_chirps, n_fft) is the bank of ``y`` (the frame, or what the
         taken targets' fits leave of it). For each of the ``_PICK_PEAKS`` strongest peaks (and
@@ -247,8 +298,9 @@ class BankTargets:
         energy[ok] = np.sum(np.abs(sums) ** 2 / self._group_sizes, axis=1)
         i, c = np.unravel_index(int(np.argmax(energy)), energy.shape)
         e = np.sort(energy[i][np.isfinite(energy[i])])
-        lead = (e[-1] - e[-2]) / e[-1] if e.size > 1 and e[-1] > 0 else 1.0
-        return int(top[i]), float(cand[i, c]), float(observed[top[i]]), float(lead)
+        gap = e[-1] - e[-2] if e.size > 1 else np.inf
+        lead = gap / e[-1] if e.size > 1 and e[-1] > 0 else 1.0
+        return int(top[i]), float(cand[i, c]), float(observed[top[i]]), float(lead), float(gap)
 
     def _bank_detect(self, hyp_power: np.ndarray, floor: np.ndarray | None = None) -> Detections:
         """Local maxima over bins of the largest hypothesis power per bin above that hypothesis'
