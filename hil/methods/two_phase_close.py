@@ -49,7 +49,7 @@ MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its 
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
 _LEFTOVER_BINS = 1.5  # ... or with a beat this close to a refitted target's (the first pass's merged beat)
-_ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less are one target
+_ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less (and velocities, _one_target) are one target
 _WEAK_TONE = 0.03  # a second tone weaker than this (power ratio, Capon's peak floor) is noise
 COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, split in angle
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
@@ -100,6 +100,17 @@ def _fit_side(plan: Any, side: Any, pos: list[float], vel: list[float], reach: f
         _debug("no sines", side.sign, pos, moved)
         return None
     return moved, alpha, sines
+
+
+def _one_target(plan: Any, sines: list, window: tuple[float, float]) -> bool:
+    """Whether two tones split from one beat, with apparent sines ``sines`` = ((u1, u2),
+    (u1, u2)), are one target: their phase-1 sines within ``_ONE_DIRECTION`` and their
+    Eq. 1 velocities within ``_SAME_VELOCITY_MPS``. (Phase 1's sine alone does not tell:
+    the apparent sine carries the velocity's phase advance, and two targets 12 deg and
+    1.4 m/s apart had phase-1 sines 0.01 apart, velocities 13.89 and 12.50 m/s.)"""
+    if abs(sines[0][0] - sines[1][0]) >= _ONE_DIRECTION:
+        return False
+    return abs(plan.velocity(*sines[0], window) - plan.velocity(*sines[1], window)) < _SAME_VELOCITY_MPS
 
 
 def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: float,
@@ -193,7 +204,7 @@ def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
         if fit is None:
             continue
         power = np.mean(np.abs(fit[1]) ** 2, axis=1)
-        if abs(fit[2][0][0] - fit[2][1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+        if _one_target(plan, fit[2], window) or power.min() < _WEAK_TONE * power.max():
             continue
         new = _one_side_rows(plan, up, 0, fit, window, predict=False)
         rest = [x for m, x in enumerate(zip(rows, used)) if m != n]
@@ -324,7 +335,7 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
         return None
     moved, alpha, sines = fit
     power = np.mean(np.abs(alpha) ** 2, axis=1)
-    if abs(sines[0][0] - sines[1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+    if _one_target(plan, sines, window) or power.min() < _WEAK_TONE * power.max():
         return None  # one target (two halves of it, or it and noise)
     to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
     firsts = []
