@@ -51,6 +51,7 @@ _LEFTOVER_M = 0.5
 _LEFTOVER_BINS = 1.5  # ... or with a beat this close to a refitted target's (the first pass's merged beat)
 _ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less (and velocities, _one_target) are one target
 _WEAK_TONE = 0.03  # a second tone weaker than this (power ratio, Capon's peak floor) is noise
+_DEAD_TONE = 1e-3  # a split's refitted tone this much weaker than its neighbour on a direction is nothing
 COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, split in angle
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
 _SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
@@ -224,12 +225,15 @@ def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
 
 
 def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[float, float], *,
-                reach: float = 1.0) -> list | None:
+                reach: float = 1.0, live: bool = False) -> list | None:
     """New (row, positions) of two first-pass targets ``a``, ``b`` = (row, (pos_up, pos_dn)).
 
     A direction on which the two beats are predicted (from the other direction's
     positions and the velocities: up - down = 2 f_D / bin) within ``SAME_BEAT_BINS`` is
     not split by frequency; the targets are then measured on the other direction alone.
+    With ``live`` (a split of one beat, :func:`_split_beat`), None if a fitted tone of a
+    direction holds less than ``_DEAD_TONE`` of the other's power: no target is there,
+    the split's predicted beat was wrong.
     """
     to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
     vel = [a[0][1], b[0][1]]
@@ -253,6 +257,12 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
         k = 0 if fits[0] is not None else 1
         return _one_side_rows(plan, (up, dn)[k], k, fits[k], window)
     (pu, au, su), (pd, ad, sd) = fits
+    if live:
+        for k, alpha in enumerate((au, ad)):
+            power = np.mean(np.abs(alpha) ** 2, axis=1)
+            if power.min() < _DEAD_TONE * power.max():
+                _debug("a dead tone", k, power)
+                return None
     if max(abs(pu[0] - pu[1]), abs(pd[0] - pd[1])) < COINCIDENT_BINS:
         # the fit found no real split on either direction: one beat, two directions
         merged = _angle_split(plan, up, dn, 0.5 * (given[0][0] + given[0][1]), 0.5 * (given[1][0] + given[1][1]),
@@ -290,6 +300,12 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
 def _tones(rows: list, used: list, k: int, skip: int) -> list[tuple[float, float]]:
     """(position, velocity) on side ``k`` of every row but ``skip`` (the known tones there)."""
     return [(u[k], r[1]) for m, (r, u) in enumerate(zip(rows, used)) if m != skip and u[k] is not None]
+
+
+def _shares_beat(mine: tuple, pos: tuple) -> bool:
+    """Whether beats ``mine`` and ``pos`` (up, down; None: none) share one detection on a
+    side (closer than ``MIN_SPLIT_BINS``): pairings of one cell's peaks."""
+    return any(m is not None and p is not None and abs(m - p) < MIN_SPLIT_BINS for m, p in zip(mine, pos))
 
 
 def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, before: list[float]) -> bool:
@@ -348,19 +364,20 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
         there = predicted if there is None else there
         positions = (moved[i], there) if side == 0 else (there, moved[i])
         firsts.append(((0.5 * (moved[i] + there) * plan.bin_m, v, float("nan"), 0.0), positions))
-    new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
+    new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window, live=True)
     if new is None:
         return None
-    return _again(plan, up, dn, new, (firsts[0][0][1], firsts[1][0][1]), window)  # the refit migrated at these
+    return _again(plan, up, dn, new, (firsts[0][0][1], firsts[1][0][1]), window, live=True)  # the refit migrated at these
 
 
-def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float]) -> list:
+def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float], *,
+           live: bool = False) -> list:
     """Refit once more from the refitted velocities if they moved by more than
     ``_MIGRATION_MPS`` (the range migration the fit followed was off by that)."""
     moved = [abs(row[1] - v) for (row, _), v in zip(new, before)]
     if all(m <= _MIGRATION_MPS for m in moved):  # NaN (no first-pass velocity) compares False
         return new
-    again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2)
+    again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2, live=live)
     return again if again is not None else new
 
 
@@ -462,7 +479,9 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         k = int(np.argmax(excess))
         _debug("shape excess", excess, "at", pos)
         new = _split_beat(plan, up, dn, pos[k], window, side=k, velocity=row[1])
-        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])]
+        # the other pairings of this row's beat are no targets to duplicate: the split
+        # explains that beat, and the leftover rule drops them
+        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1]) and not _shares_beat(used[m], pos)]
         if new is None or any(plan._duplicate(r, others) for r, _ in new) or not _explains(
                 plan, up, dn, new, [x for m, x in enumerate(zip(rows, used)) if m != n], pos, excess):
             continue
