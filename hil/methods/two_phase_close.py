@@ -479,9 +479,10 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         k = int(np.argmax(excess))
         _debug("shape excess", excess, "at", pos)
         new = _split_beat(plan, up, dn, pos[k], window, side=k, velocity=row[1])
-        # the other pairings of this row's beat are no targets to duplicate: the split
-        # explains that beat, and the leftover rule drops them
-        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1]) and not _shares_beat(used[m], pos)]
+        # the other first-pass pairings of this row's beat are no targets to duplicate: the
+        # split explains that beat, and the leftover rule drops them (refitted rows are kept)
+        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])
+                  and (m in taken or not _shares_beat(used[m], pos))]
         if new is None or any(plan._duplicate(r, others) for r, _ in new) or not _explains(
                 plan, up, dn, new, [x for m, x in enumerate(zip(rows, used)) if m != n], pos, excess):
             continue
