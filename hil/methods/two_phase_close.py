@@ -302,10 +302,10 @@ def _tones(rows: list, used: list, k: int, skip: int) -> list[tuple[float, float
     return [(u[k], r[1]) for m, (r, u) in enumerate(zip(rows, used)) if m != skip and u[k] is not None]
 
 
-def _shares_beat(mine: tuple, pos: tuple) -> bool:
-    """Whether beats ``mine`` and ``pos`` (up, down; None: none) share one detection on a
-    side (closer than ``MIN_SPLIT_BINS``): pairings of one cell's peaks."""
-    return any(m is not None and p is not None and abs(m - p) < MIN_SPLIT_BINS for m, p in zip(mine, pos))
+def _shares_beat(mine: float | None, pos: float | None) -> bool:
+    """Whether beats ``mine`` and ``pos`` (bins of one side; None: none) are one detection
+    (closer than ``MIN_SPLIT_BINS``): pairings of one cell's peaks."""
+    return mine is not None and pos is not None and abs(mine - pos) < MIN_SPLIT_BINS
 
 
 def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, before: list[float]) -> bool:
@@ -479,10 +479,12 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         k = int(np.argmax(excess))
         _debug("shape excess", excess, "at", pos)
         new = _split_beat(plan, up, dn, pos[k], window, side=k, velocity=row[1])
-        # the other first-pass pairings of this row's beat are no targets to duplicate: the
-        # split explains that beat, and the leftover rule drops them (refitted rows are kept)
+        # the other first-pass pairings of the beat split (side k) are no targets to
+        # duplicate: the split explains that beat, and the leftover rule drops them
+        # (refitted rows are kept, and so are the pairings sharing the other side's beat:
+        # FIG. 13's two targets paired in one up cell)
         others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])
-                  and (m in taken or not _shares_beat(used[m], pos))]
+                  and (m in taken or not _shares_beat(used[m][k], pos[k]))]
         if new is None or any(plan._duplicate(r, others) for r, _ in new) or not _explains(
                 plan, up, dn, new, [x for m, x in enumerate(zip(rows, used)) if m != n], pos, excess):
             continue
