@@ -51,7 +51,7 @@ _LEFTOVER_M = 0.5
 _LEFTOVER_BINS = 1.5  # ... or with a beat this close to a refitted target's (the first pass's merged beat)
 _ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less (and velocities, _one_target) are one target
 _WEAK_TONE = 0.03  # a second tone weaker than this (power ratio, Capon's peak floor) is noise
-_DEAD_TONE = 1e-3  # a split's refitted tone this much weaker than its neighbour on a direction is nothing
+_LIVE_RATIO = 0.1  # a split's weaker refitted tone on one direction below this of the other's: not there
 COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, split in angle
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
 _SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
@@ -231,9 +231,9 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
     A direction on which the two beats are predicted (from the other direction's
     positions and the velocities: up - down = 2 f_D / bin) within ``SAME_BEAT_BINS`` is
     not split by frequency; the targets are then measured on the other direction alone.
-    With ``live`` (a split of one beat, :func:`_split_beat`), None if a fitted tone of a
-    direction holds less than ``_DEAD_TONE`` of the other's power: no target is there,
-    the split's predicted beat was wrong.
+    With ``live`` (a split of one beat, :func:`_split_beat`), None if the weaker fitted
+    tone of one direction holds less than ``_LIVE_RATIO`` of the weaker's power on the
+    other: a target has about one level on both, so the split's predicted beat was wrong.
     """
     to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
     vel = [a[0][1], b[0][1]]
@@ -257,12 +257,11 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
         k = 0 if fits[0] is not None else 1
         return _one_side_rows(plan, (up, dn)[k], k, fits[k], window)
     (pu, au, su), (pd, ad, sd) = fits
-    if live:
-        for k, alpha in enumerate((au, ad)):
-            power = np.mean(np.abs(alpha) ** 2, axis=1)
-            if power.min() < _DEAD_TONE * power.max():
-                _debug("a dead tone", k, power)
-                return None
+    if live:  # the weaker tone about as strong on both directions (one target, one range)
+        weaker = [float(np.min(np.mean(np.abs(alpha) ** 2, axis=1))) for alpha in (au, ad)]
+        if min(weaker) < _LIVE_RATIO * max(weaker):
+            _debug("a tone missing on one direction", weaker)
+            return None
     if max(abs(pu[0] - pu[1]), abs(pd[0] - pd[1])) < COINCIDENT_BINS:
         # the fit found no real split on either direction: one beat, two directions
         merged = _angle_split(plan, up, dn, 0.5 * (given[0][0] + given[0][1]), 0.5 * (given[1][0] + given[1][1]),
