@@ -370,13 +370,15 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
 
 
 def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float], *,
-           live: bool = False) -> list:
+           live: bool = False) -> list | None:
     """Refit once more from the refitted velocities if they moved by more than
     ``_MIGRATION_MPS`` (the range migration the fit followed was off by that)."""
     moved = [abs(row[1] - v) for (row, _), v in zip(new, before)]
     if all(m <= _MIGRATION_MPS for m in moved):  # NaN (no first-pass velocity) compares False
         return new
     again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2, live=live)
+    if again is None and live:
+        return None  # the split's refit lost a tone: the first refit's migration was wrong too
     return again if again is not None else new
 
 
