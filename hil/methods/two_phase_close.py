@@ -49,8 +49,9 @@ MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones (a tone and its 
 SAME_BEAT_BINS = 0.5  # beats predicted this close on a direction are not split by frequency there
 _LEFTOVER_M = 0.5
 _LEFTOVER_BINS = 1.5  # ... or with a beat this close to a refitted target's (the first pass's merged beat)
-_ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less are one target
+_ONE_DIRECTION = 0.03  # separated tones whose phase-1 sines differ less (and velocities, _one_target) are one target
 _WEAK_TONE = 0.03  # a second tone weaker than this (power ratio, Capon's peak floor) is noise
+_LIVE_RATIO = 0.1  # a split's weaker refitted tone on one direction below this of the other's: not there
 COINCIDENT_BINS = 0.6  # fitted beats this close on both directions: one beat, split in angle
 _MIN_ANGLE_SPLIT = 0.03  # least sine distance of the two plane waves (a fifth of the beamwidth)
 _SAME_VELOCITY_MPS = 0.5  # an angle split must give about the velocity the beats' distance says
@@ -100,6 +101,17 @@ def _fit_side(plan: Any, side: Any, pos: list[float], vel: list[float], reach: f
         _debug("no sines", side.sign, pos, moved)
         return None
     return moved, alpha, sines
+
+
+def _one_target(plan: Any, sines: list, window: tuple[float, float]) -> bool:
+    """Whether two tones split from one beat, with apparent sines ``sines`` = ((u1, u2),
+    (u1, u2)), are one target: their phase-1 sines within ``_ONE_DIRECTION`` and their
+    Eq. 1 velocities within ``_SAME_VELOCITY_MPS``. (Phase 1's sine alone does not tell:
+    the apparent sine carries the velocity's phase advance, and two targets 12 deg and
+    1.4 m/s apart had phase-1 sines 0.01 apart, velocities 13.89 and 12.50 m/s.)"""
+    if abs(sines[0][0] - sines[1][0]) >= _ONE_DIRECTION:
+        return False
+    return abs(plan.velocity(*sines[0], window) - plan.velocity(*sines[1], window)) < _SAME_VELOCITY_MPS
 
 
 def _angle_split(plan: Any, up: Any, dn: Any, pos_up: float, pos_dn: float, v: float,
@@ -193,7 +205,7 @@ def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
         if fit is None:
             continue
         power = np.mean(np.abs(fit[1]) ** 2, axis=1)
-        if abs(fit[2][0][0] - fit[2][1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+        if _one_target(plan, fit[2], window) or power.min() < _WEAK_TONE * power.max():
             continue
         new = _one_side_rows(plan, up, 0, fit, window, predict=False)
         rest = [x for m, x in enumerate(zip(rows, used)) if m != n]
@@ -213,12 +225,15 @@ def _separate_up_only(plan: Any, up: Any, rows: list, used: list,
 
 
 def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[float, float], *,
-                reach: float = 1.0) -> list | None:
+                reach: float = 1.0, live: bool = False) -> list | None:
     """New (row, positions) of two first-pass targets ``a``, ``b`` = (row, (pos_up, pos_dn)).
 
     A direction on which the two beats are predicted (from the other direction's
     positions and the velocities: up - down = 2 f_D / bin) within ``SAME_BEAT_BINS`` is
     not split by frequency; the targets are then measured on the other direction alone.
+    With ``live`` (a split of one beat, :func:`_split_beat`), None if the weaker fitted
+    tone of one direction holds less than ``_LIVE_RATIO`` of the weaker's power on the
+    other: a target has about one level on both, so the split's predicted beat was wrong.
     """
     to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
     vel = [a[0][1], b[0][1]]
@@ -242,6 +257,11 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
         k = 0 if fits[0] is not None else 1
         return _one_side_rows(plan, (up, dn)[k], k, fits[k], window)
     (pu, au, su), (pd, ad, sd) = fits
+    if live:  # the weaker tone about as strong on both directions (one target, one range)
+        weaker = [float(np.min(np.mean(np.abs(alpha) ** 2, axis=1))) for alpha in (au, ad)]
+        if min(weaker) < _LIVE_RATIO * max(weaker):
+            _debug("a tone missing on one direction", weaker)
+            return None
     if max(abs(pu[0] - pu[1]), abs(pd[0] - pd[1])) < COINCIDENT_BINS:
         # the fit found no real split on either direction: one beat, two directions
         merged = _angle_split(plan, up, dn, 0.5 * (given[0][0] + given[0][1]), 0.5 * (given[1][0] + given[1][1]),
@@ -279,6 +299,12 @@ def _refit_pair(plan: Any, up: Any, dn: Any, a: tuple, b: tuple, window: tuple[f
 def _tones(rows: list, used: list, k: int, skip: int) -> list[tuple[float, float]]:
     """(position, velocity) on side ``k`` of every row but ``skip`` (the known tones there)."""
     return [(u[k], r[1]) for m, (r, u) in enumerate(zip(rows, used)) if m != skip and u[k] is not None]
+
+
+def _shares_beat(mine: float | None, pos: float | None) -> bool:
+    """Whether beats ``mine`` and ``pos`` (bins of one side; None: none) are one detection
+    (closer than ``MIN_SPLIT_BINS``): pairings of one cell's peaks."""
+    return mine is not None and pos is not None and abs(mine - pos) < MIN_SPLIT_BINS
 
 
 def _explains(plan: Any, up: Any, dn: Any, new: list, rest: list, pos: tuple, before: list[float]) -> bool:
@@ -324,7 +350,7 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
         return None
     moved, alpha, sines = fit
     power = np.mean(np.abs(alpha) ** 2, axis=1)
-    if abs(sines[0][0] - sines[1][0]) < _ONE_DIRECTION or power.min() < _WEAK_TONE * power.max():
+    if _one_target(plan, sines, window) or power.min() < _WEAK_TONE * power.max():
         return None  # one target (two halves of it, or it and noise)
     to_bins = 2.0 / plan.wavelength_m / plan.bin_hz
     firsts = []
@@ -337,19 +363,22 @@ def _split_beat(plan: Any, up: Any, dn: Any, pos: float, window: tuple[float, fl
         there = predicted if there is None else there
         positions = (moved[i], there) if side == 0 else (there, moved[i])
         firsts.append(((0.5 * (moved[i] + there) * plan.bin_m, v, float("nan"), 0.0), positions))
-    new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window)
+    new = _refit_pair(plan, up, dn, firsts[0], firsts[1], window, live=True)
     if new is None:
         return None
-    return _again(plan, up, dn, new, (firsts[0][0][1], firsts[1][0][1]), window)  # the refit migrated at these
+    return _again(plan, up, dn, new, (firsts[0][0][1], firsts[1][0][1]), window, live=True)  # the refit migrated at these
 
 
-def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float]) -> list:
+def _again(plan: Any, up: Any, dn: Any, new: list, before: tuple[float, float], window: tuple[float, float], *,
+           live: bool = False) -> list | None:
     """Refit once more from the refitted velocities if they moved by more than
     ``_MIGRATION_MPS`` (the range migration the fit followed was off by that)."""
     moved = [abs(row[1] - v) for (row, _), v in zip(new, before)]
     if all(m <= _MIGRATION_MPS for m in moved):  # NaN (no first-pass velocity) compares False
         return new
-    again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2)
+    again = _refit_pair(plan, up, dn, new[0], new[1], window, reach=0.2, live=live)
+    if again is None and live:
+        return None  # the split's refit lost a tone: the first refit's migration was wrong too
     return again if again is not None else new
 
 
@@ -451,7 +480,12 @@ def separate_close(plan: Any, up: Any, dn: Any, rows: list, used: list,
         k = int(np.argmax(excess))
         _debug("shape excess", excess, "at", pos)
         new = _split_beat(plan, up, dn, pos[k], window, side=k, velocity=row[1])
-        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])]
+        # the other first-pass pairings of the beat split (side k) are no targets to
+        # duplicate: the split explains that beat, and the leftover rule drops them
+        # (refitted rows are kept, and so are the pairings sharing the other side's beat:
+        # FIG. 13's two targets paired in one up cell)
+        others = [x for m, x in enumerate(rows) if m != n and np.isfinite(x[1])
+                  and (m in taken or not _shares_beat(used[m][k], pos[k]))]
         if new is None or any(plan._duplicate(r, others) for r, _ in new) or not _explains(
                 plan, up, dn, new, [x for m, x in enumerate(zip(rows, used)) if m != n], pos, excess):
             continue
