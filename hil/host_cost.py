@@ -26,13 +26,13 @@ COSTS: dict[str, tuple[float, float]] = {
     'pn_stepped': (0.004376, 1.57e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 7.6
     'bitreversed': (0.005673, 1.4e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 7.6
     'band_hop': (0.005457, 1.349e-06),  # the fitted bank search (s8-foldbank): --kinds, 2 repeats, load average 7.6
-    'dual_cw': (0.002086, 4.378e-07),
+    'dual_cw': (0.002796, 4.92e-07),  # re-measured on session 8's main (--kinds, 1 repeat, load ~1)
     'dual_cw_random': (0.001935, 1.582e-07),
-    'two_period': (0.002276, 3.837e-07),
-    'fmcw_pattern': (0.00141, 8.1e-07),
+    'two_period': (0.002819, 5.357e-07),  # re-measured on session 8's main (--kinds, 1 repeat, load ~1)
+    'fmcw_pattern': (0.001634, 1.278e-06),  # re-measured on session 8's main (--kinds, 1 repeat, load ~1)
     'fmcw_sawtooth': (0.0007535, 1.937e-07),
-    'two_phase': (0.001688, 2.01e-07),
-    'default': (0.004322, 3.049e-06),
+    'two_phase': (0.002588, 7.956e-08),  # re-measured on session 8's main (--kinds two_phase --repeats 2, load 0.5)
+    'default': (0.005673, 1.57e-06),  # the largest of the kinds above (an unknown kind is charged the worst)
 }
 # END MEASURED
 
