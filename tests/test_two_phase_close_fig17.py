@@ -65,10 +65,15 @@ def test_separated_scenes_are_left_alone(fig17):
 
 
 def test_constants_match_the_other_shapes():
-    """The split module's thresholds are two_phase_close's (copied: that module imports it)."""
+    """The split module's thresholds are the other shapes' (both take them from
+    two_phase_close_tones; the split module once kept copies)."""
     from hil.methods import two_phase_close as a
     from hil.methods import two_phase_close_split as b
+    from hil.methods import two_phase_close_tones as shared
 
     for name in ("CLOSE_BINS", "MIN_SPLIT_BINS", "COINCIDENT_BINS", "SHAPE_EXCESS", "_ONE_DIRECTION", "_WEAK_TONE",
                  "_LEFTOVER_BINS"):
-        assert getattr(a, name) == getattr(b, name), name
+        for module in (a, b):  # each threshold a module holds is the shared object, not a copy
+            if hasattr(module, name):
+                assert getattr(module, name) is getattr(shared, name), (module.__name__, name)
+    assert b._close_bins is shared.close_bins and a.close_bins is shared.close_bins

@@ -39,25 +39,15 @@ from typing import Any, Callable
 import numpy as np
 
 from hil.methods.two_phase_cells import _DOWN_MIN_LEVEL, _DOWN_SEARCH_BINS
+from hil.methods.two_phase_close_tones import (
+    _LEFTOVER_BINS, _ONE_DIRECTION, _WEAK_TONE, COINCIDENT_BINS, MIN_SPLIT_BINS, SHAPE_EXCESS, _tones,
+)
+from hil.methods.two_phase_close_tones import close_bins as _close_bins
 from hil.methods.two_phase_shape import SHAPE_BINS, shape_excess, single_tone_excess
 from hil.processing import angle_batch
 from hil.processing.tones import fit_two_tones
 
 __all__ = ["separate_close_split"]
-
-# the values of hil.methods.two_phase_close's namesakes (that module imports this one)
-CLOSE_BINS = 6.0  # beats this close (unpadded bins: 3 m) on a direction are fitted jointly (_close_bins)
-MIN_SPLIT_BINS = 0.35  # least distance of the two fitted tones
-COINCIDENT_BINS = 0.6  # fitted tones closer than this found no real split
-SHAPE_EXCESS = 0.08  # a profile departing from one tone's by this (of its power) may hold two
-_ONE_DIRECTION = 0.03  # tones split from one beat whose sines differ less are one target
-_WEAK_TONE = 0.03  # ... as is a second tone weaker than this (power ratio)
-_LEFTOVER_BINS = 1.5  # a row with every beat this close to a refitted target's is a leftover
-
-
-def _close_bins(plan: Any) -> float:
-    """``CLOSE_BINS`` in the plan's FFT bins (two_phase_close.close_bins)."""
-    return CLOSE_BINS * plan.n_fft / plan.waveform.samples_per_ramp
 
 
 def _spectrum_peaks(plan: Any, snaps: np.ndarray) -> list:
@@ -249,7 +239,6 @@ def separate_close_split(plan: Any, up: Any, dn: Any, rows: list, used: list,
     :func:`hil.methods.two_phase_close.separate_close`."""
     if not rows or dn is None:
         return rows, used
-    from hil.methods.two_phase_close import _tones  # (that module imports this one)
     w = plan.waveform
 
     def window_at(r: float):
